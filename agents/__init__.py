@@ -1,0 +1,19 @@
+"""Layer 5 - RL agents behind the shield, evaluation, benchmarks and the CLI's jobs.
+
+``DFMPCShield`` and ``DFMPCPolicy`` are imported lazily so that ``import dfmpc.agents`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {"DFMPCShield": "dfmpc.agents.shield", "DFMPCPolicy": "dfmpc.agents.policy"}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dfmpc.agents' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

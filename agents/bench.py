@@ -1,0 +1,256 @@
+"""``dfmpc bench``: speed of the exact DFMPC step, recorded in ``bench.json``.
+
+Measured in one run, on the same random admissible closed-loop states of the paper scenario:
+
+* ``dfmpc`` - the optimized exact solver (row generation, PIQP), end to end per closed-loop step
+  (candidate check, parameter update, solve, certification, unpacking) and per solve;
+* ``reference`` - the straightforward exact formulation (every row dualized, cvxpy + PIQP);
+* ``casadi`` - the same OCP written the way the paper did it, CasADi + IPOPT (optional extra);
+* ``scaling`` - solve time against the horizon N, with the fitted exponent;
+* ``shield`` - shielded environment steps per second;
+* ``memory`` - peak resident memory of the process.
+
+Benchmarks print and record figures; they never assert them (tests check correctness).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controllers.dfmpc import DFMPC, DFMPCController
+from ..core.scenario import Scenario, load_scenario
+from ..core.trajectories import episode_set, random_trajectory
+from ..ocp.dualized import DualizedOCP
+
+PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "memory")
+
+
+def machine() -> dict[str, Any]:
+    info = {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:  # pragma: no cover
+        pass
+    try:
+        import piqp
+
+        info["piqp"] = getattr(piqp, "__version__", "?")
+    except Exception:  # pragma: no cover
+        pass
+    import cvxpy
+
+    info["cvxpy"] = cvxpy.__version__
+    return info
+
+
+def percentiles(times: list[float]) -> dict[str, float]:
+    a = np.asarray(times) * 1e3
+    if a.size == 0:
+        return {"p50_ms": float("nan"), "p95_ms": float("nan"), "mean_ms": float("nan"), "n": 0}
+    return {"p50_ms": float(np.percentile(a, 50)), "p95_ms": float(np.percentile(a, 95)),
+            "mean_ms": float(a.mean()), "max_ms": float(a.max()), "n": int(a.size)}
+
+
+def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int) -> tuple[list, dict[str, Any]]:
+    """Run DFMPC closed loops on random admissible environments; return the visited states and
+    the per-step timings of the optimized controller."""
+    rng = np.random.default_rng(seed)
+    H = steps + scenario.N
+    W = episode_set(scenario, H)
+    t0 = time.perf_counter()
+    ctrl = DFMPCController(scenario)
+    compile_time = time.perf_counter() - t0
+    states, step_times, solve_times, first_times, lp_calls, rounds = [], [], [], [], [], []
+    fallbacks = 0
+    for ep in range(episodes):
+        o_traj = W.states(random_trajectory(scenario, rng, steps=H))
+        ctrl.reset()
+        x = np.array(scenario.x0)
+        for k in range(steps):
+            o = o_traj[k]
+            res = ctrl.act(x, o, k)
+            states.append((x.copy(), o.copy(), k))
+            (first_times if (ep == 0 and k == 0) else step_times).append(res.solve_time)
+            solve_times.append(res.solution.solve_time)
+            lp_calls.append(res.solution.info.get("lp_calls", 0))
+            rounds.append(res.solution.info.get("rounds", 0))
+            fallbacks += res.fallback
+            x = scenario.A @ x + scenario.B @ res.u
+    return states, {
+        "construct_s": compile_time,
+        "first_step_s": first_times[0] if first_times else float("nan"),
+        "step": percentiles(step_times),
+        "solve": percentiles(solve_times),
+        "mean_lp_calls": float(np.mean(lp_calls)),
+        "mean_rounds": float(np.mean(rounds)),
+        "fallbacks": fallbacks,
+        "steps": len(states),
+    }
+
+
+def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
+    """Straightforward formulation vs the optimized solver on the same states (cold solves)."""
+    t0 = time.perf_counter()
+    ref = DualizedOCP(scenario, policy="disturbance")
+    build = time.perf_counter() - t0
+    fast = DFMPC(scenario)
+    times_ref, times_fast, rel, iters, verdict_mismatch = [], [], [], [], 0
+    for x, o, k in states[:limit]:
+        out = ref.solve(x, o, k)
+        fast.ocp.forget()  # cold: no warm start from the closed loop
+        sol = fast.solve(x, o, k)
+        times_ref.append(out["solve_time"])
+        times_fast.append(sol.solve_time)
+        iters.append(out.get("iterations") or 0)
+        ok_ref = out["status"] in ("optimal", "optimal_inaccurate")
+        if ok_ref != sol.feasible:
+            verdict_mismatch += 1
+        if ok_ref and sol.feasible:
+            rel.append(abs(sol.objective - out["objective"]) / max(1.0, abs(out["objective"])))
+    return {
+        "build_s": build,
+        "first_solve_s": ref.compile_time,
+        "solve": percentiles(times_ref),
+        "optimized_cold_solve": percentiles(times_fast),
+        "iterations_mean": float(np.mean(iters)) if iters else float("nan"),
+        "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
+        "verdict_mismatches": verdict_mismatch,
+        "states": min(limit, len(states)),
+        "size": ref.size(),
+    }
+
+
+def bench_scaling(horizons: list[int], seed: int, episodes: int = 1, steps: int = 8) -> dict[str, Any]:
+    """Closed-loop solve time against the horizon; fit time ~ N^p by least squares in log-log."""
+    rows = []
+    for N in horizons:
+        sc = load_scenario("paper", horizon=N)
+        _, stats = closed_loop_states(sc, episodes, steps, seed)
+        rows.append({"N": N, **stats["step"]})
+    Ns = np.array([r["N"] for r in rows], float)
+    t = np.array([r["p50_ms"] for r in rows], float)
+    slope = float(np.polyfit(np.log(Ns), np.log(t), 1)[0]) if len(rows) >= 2 else float("nan")
+    return {"rows": rows, "fitted_exponent": slope}
+
+
+def bench_shield(steps: int, seed: int) -> dict[str, Any]:
+    """Shielded environment steps per second with a random policy."""
+    import gymnasium as gym
+
+    from .shield import DFMPCShield
+
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    n = 0
+    interventions = 0
+    while n < steps:
+        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
+        interventions += bool(info["shield"]["intervened"])
+        n += 1
+        if term or trunc:
+            obs, _ = env.reset()
+    el = time.perf_counter() - t0
+    env.close()
+    return {"steps": n, "seconds": el, "steps_per_s": n / el, "intervention_rate": interventions / n}
+
+
+def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
+    try:
+        from .casadi_ocp import CasadiOCP
+    except ImportError as exc:
+        return {"skipped": f"casadi not installed ({exc}); pip install -e '.[bench]'"}
+    ocp = CasadiOCP(scenario)
+    times, rel, iters = [], [], []
+    ref = DualizedOCP(scenario)
+    for x, o, k in states[:limit]:
+        out = ocp.solve(x, o, k)
+        times.append(out["solve_time"])
+        iters.append(out.get("iterations", 0))
+        r = ref.solve(x, o, k)
+        if out["status"] == "optimal" and r["status"] == "optimal":
+            rel.append(abs(out["objective"] - r["objective"]) / max(1.0, abs(r["objective"])))
+    return {"solve": percentiles(times), "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
+            "iterations_mean": float(np.mean(iters)) if iters else float("nan"), "states": len(times)}
+
+
+def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, include: str = "all") -> dict[str, Any]:
+    parts = set(PARTS) if include == "all" else {p.strip() for p in include.split(",")}
+    unknown = parts - set(PARTS)
+    if unknown:
+        from ..core.errors import ValidationError
+
+        raise ValidationError("--include", f"parts among {list(PARTS)}", sorted(unknown))
+    sc = load_scenario(scenario)
+    episodes, steps = (3, 20) if quick else (10, 30)
+    result: dict[str, Any] = {"machine": machine(), "quick": quick, "scenario": sc.name, "N": sc.N, "seed": seed}
+    t_start = time.perf_counter()
+    print(f"dfmpc bench ({'quick' if quick else 'full'}) on {result['machine'].get('cpu', '?')}, "
+          f"{result['machine']['cpus']} cores")
+    states, stats = closed_loop_states(sc, episodes, steps, seed)
+    result["dfmpc"] = stats
+    _print_row("optimized DFMPC step", stats["step"])
+    _print_row("optimized DFMPC solve", stats["solve"])
+    print(f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
+          f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}")
+    rng = np.random.default_rng(seed + 1)
+    sample = [states[i] for i in rng.permutation(len(states))]
+    if "reference" in parts:
+        ref = bench_reference(sc, sample, 6 if quick else 30)
+        result["reference"] = ref
+        _print_row("reference (all rows dualized)", ref["solve"])
+        _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
+        print(f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e}; "
+              f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}")
+        sp = ref["solve"]["p50_ms"] / stats["step"]["p50_ms"]
+        result["speedup_p50_vs_reference"] = sp
+        print(f"  speed-up (p50, reference solve / optimized step): {sp:.1f}x")
+    if "casadi" in parts:
+        cas = bench_casadi(sc, sample, 3 if quick else 15)
+        result["casadi"] = cas
+        if "solve" in cas:
+            _print_row("CasADi + IPOPT (paper's toolchain)", cas["solve"])
+            result["speedup_p50_vs_casadi"] = cas["solve"]["p50_ms"] / stats["step"]["p50_ms"]
+        else:
+            print(f"  casadi: {cas['skipped']}")
+    if "scaling" in parts:
+        horizons = [6, 12, 18] if quick else [6, 9, 12, 15, 18, 24, 30]
+        scal = bench_scaling(horizons, seed, episodes=1, steps=6 if quick else 10)
+        result["scaling"] = scal
+        print("  solve time against N: " + ", ".join(f"N={r['N']}: {r['p50_ms']:.1f} ms" for r in scal["rows"])
+              + f"; fitted exponent {scal['fitted_exponent']:.2f}")
+    if "shield" in parts:
+        try:
+            sh = bench_shield(60 if quick else 600, seed)
+            result["shield"] = sh
+            print(f"  shielded env: {sh['steps_per_s']:.1f} steps/s ({sh['steps']} steps)")
+        except ImportError as exc:  # shield not available
+            result["shield"] = {"skipped": str(exc)}
+    if "memory" in parts:
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        result["memory"] = {"peak_rss_mb": peak_mb}
+        print(f"  peak memory (RSS) {peak_mb:.0f} MB")
+    result["wall_time_s"] = time.perf_counter() - t_start
+    path = Path(out) / "bench.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2, default=float))
+    tmp.replace(path)
+    print(f"wrote {path} ({result['wall_time_s']:.0f} s)")
+    return result
+
+
+def _print_row(name: str, p: dict[str, float]) -> None:
+    print(f"  {name:<40s} p50 {p['p50_ms']:8.1f} ms   p95 {p['p95_ms']:8.1f} ms   (n={p['n']})")

@@ -1,0 +1,89 @@
+"""The closed-loop controller interface shared by DFMPC and the baselines.
+
+``solve(x, o, k) -> Solution`` is stateless; :class:`RecedingHorizonController` adds the state a
+closed loop needs: the last plan, the candidate check of every step and the fallback.
+
+Fallback (paper, Proposition 2): when the solver fails at time ``k``, the shifted candidate built
+from the last applied plan is applied and becomes the plan; consecutive failures keep shifting
+it.  For robust policies the candidate is certified feasible whenever the assumptions hold, so
+the closed loop stays safe even if every later solve fails.  Without any plan (a failure at the
+first step) the controller applies :meth:`emergency_input` and says so.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..core.errors import ValidationError, as_vector
+from ..core.scenario import Scenario
+from ..ocp.solution import Solution
+
+log = logging.getLogger("dfmpc.controllers")
+
+
+class SupportsSolve(Protocol):
+    scenario: Scenario
+
+    def solve(self, x: np.ndarray, o: np.ndarray, k: int) -> Solution: ...
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """What a controller did at one step.
+
+    Attributes
+    ----------
+    u:
+        The applied input.
+    status:
+        The solver status of this step (``"optimal"``, ``"infeasible"``, ...).
+    fallback:
+        ``True`` when ``u`` is not the optimal input of this step (candidate or emergency input).
+    fallback_kind:
+        ``""``, ``"candidate"`` or ``"emergency"``.
+    candidate_feasible:
+        Whether the shifted candidate from the previous step is feasible now (Proposition 2);
+        ``True`` at the first step of an episode (nothing to check) and for controllers that do
+        not check it (see ``candidate_checked``).
+    candidate_checked:
+        ``True`` when the candidate check actually ran at this step.
+    solution:
+        The :class:`Solution` of this step's solve.
+    solve_time:
+        Seconds for the whole step (candidate check, solve, fallback).
+    """
+
+    u: np.ndarray
+    status: str
+    fallback: bool
+    candidate_feasible: bool
+    solution: Solution
+    fallback_kind: str = ""
+    candidate_checked: bool = False
+    candidate_violation: float = float("nan")
+    solve_time: float = 0.0
+    k: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def validate_measurement(scenario: Scenario, x: Any, o: Any, k: Any) -> tuple[np.ndarray, np.ndarray, int]:
+    """Check the shapes and values of ``(x, o, k)``; errors name the field."""
+    x = as_vector(x, "x", scenario.n_x)
+    o = as_vector(o, "o", scenario.n_o)
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise ValidationError("k", "a time index (integer >= 0)", k)
+    return x, o, int(k)
+
+
+def emergency_input(scenario: Scenario) -> np.ndarray:
+    """The input in ``U`` closest to zero (used only when no certified input exists)."""
+    U = scenario.U
+    if U.contains(np.zeros(scenario.m)):
+        return np.zeros(scenario.m)
+    from ..core.prediction import least_distance_point
+
+    return least_distance_point(U.H, U.h, field="U")

@@ -1,0 +1,433 @@
+"""Prediction sets of the environment and the admissible environment trajectories.
+
+Implements section 2.1 of the paper: the input prediction sets ``V_{i|k}`` (eq. v_tube), the
+state prediction sets ``O_{i|k}`` (eq. outer_tube) and the set of admissible environment
+trajectories of eq. (O_pred)::
+
+    bold O_k = { (o_0, ..., o_N) : o_0 = o(k), o_i in O_{i|k}, o_i - T o_{i-1} in S V_{i-1|k} }.
+
+The set is represented in the *environment-input coordinates* ``w = (v_0, ..., v_{N-1})``::
+
+    W_k = { w : E_{i|k} v_i <= e_{i|k} (i < N),  H_{i|k} o_i(w) <= h_{i|k} (1 <= i <= N) },
+    o_stack(w) = bold T o(k) + bold S w,
+
+so ``bold O_k`` is the image of ``W_k`` under the affine map ``o_stack``.  In these coordinates the
+set is full-dimensional whenever it has an interior at all, which is why the Chebyshev radius
+(Assumption 7, the "ball" assumption) is measured here: in the stacked-state coordinates
+``bold O_k`` always lies in an affine subspace of dimension ``N m_o`` and has no interior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+from scipy.optimize import nnls
+
+from .errors import EmptySetError, ValidationError
+from .polytope import Polytope, lp_max
+
+HalfSpaces = tuple[np.ndarray, np.ndarray]
+
+#: Row kinds of the W_k description.
+INPUT_ROW = 0
+STATE_ROW = 1
+
+
+@runtime_checkable
+class PredictionSets(Protocol):
+    """The prediction sets at time ``k``: ``(k, o_k) -> list of (H, h)``.
+
+    Shapes must not change with ``k`` (pad with ``0 <= 1`` rows if needed) so that the OCP can be
+    compiled once with parameters.
+    """
+
+    N: int
+    n_o: int
+    m_o: int
+    #: True when the sets depend on ``o_k`` (disables caching of the W_k matrices).
+    depends_on_state: bool
+
+    def input_sets(self, k: int, o: np.ndarray) -> Sequence[HalfSpaces]:
+        """``V_{i|k}`` for ``i = 0..N-1``."""
+        ...
+
+    def state_sets(self, k: int, o: np.ndarray) -> Sequence[HalfSpaces]:
+        """``O_{i|k}`` for ``i = 0..N``."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class TimeWindow:
+    """``O(t) = set`` for ``start <= t <= stop`` (``stop=None``: for ever)."""
+
+    start: int
+    stop: int | None
+    set: Polytope
+
+
+class AbsoluteTimeSets:
+    """The paper's choice ``V_{i|k} = V`` and ``O_{i|k} = O(k + i)`` with absolute-time sets ``O(t)``.
+
+    Assumption 1 holds by construction (``O_{i-1|k+1} = O(k+i) = O_{i|k}``).
+
+    Parameters
+    ----------
+    V:
+        The environment input set (constant).
+    windows:
+        Pieces ``O(t)`` over absolute time; they must cover every ``t >= 0`` without overlap.
+    N:
+        Horizon.
+    """
+
+    depends_on_state = False
+
+    def __init__(self, V: Polytope, windows: Sequence[TimeWindow], N: int) -> None:
+        if not windows:
+            raise ValidationError("prediction.state_sets", "at least one time window", windows)
+        ordered = sorted(windows, key=lambda w: w.start)
+        if ordered[0].start != 0:
+            raise ValidationError("prediction.state_sets[0].from", "0 (the windows must start at t = 0)", ordered[0].start)
+        for a, b in zip(ordered, ordered[1:]):
+            if a.stop is None or a.stop + 1 != b.start:
+                raise ValidationError(
+                    "prediction.state_sets", "contiguous windows (stop + 1 == next start)", (a.start, a.stop, b.start)
+                )
+        if ordered[-1].stop is not None:
+            raise ValidationError("prediction.state_sets[-1].to", "null (the last window lasts for ever)", ordered[-1].stop)
+        n_o = ordered[0].set.dim
+        for i, w in enumerate(ordered):
+            if w.set.dim != n_o:
+                raise ValidationError(f"prediction.state_sets[{i}].H", f"{n_o} columns", w.set.H)
+            if w.set.is_empty():
+                raise EmptySetError(f"prediction.state_sets[{i}]", "a non-empty set", "an empty set")
+        if V.is_empty():
+            raise EmptySetError("prediction.input_set", "a non-empty set", "an empty set")
+        self.V = V
+        self.windows = tuple(ordered)
+        self.N = int(N)
+        self.n_o = n_o
+        self.m_o = V.dim
+        rows = max(w.set.n_rows for w in ordered)
+        self._padded = [self._pad(w.set, rows) for w in ordered]
+        self._V = (V.H, V.h)
+
+    @staticmethod
+    def _pad(P: Polytope, rows: int) -> HalfSpaces:
+        extra = rows - P.n_rows
+        H = np.vstack([P.H, np.zeros((extra, P.dim))])
+        h = np.concatenate([P.h, np.ones(extra)])
+        return H, h
+
+    def window_index(self, t: int) -> int:
+        for i, w in enumerate(self.windows):
+            if t >= w.start and (w.stop is None or t <= w.stop):
+                return i
+        raise ValidationError("t", "a time index >= 0", t)  # pragma: no cover - windows cover t >= 0
+
+    def O(self, t: int) -> Polytope:
+        """The absolute-time set ``O(t)`` (unpadded)."""
+        return self.windows[self.window_index(t)].set
+
+    def input_sets(self, k: int, o: np.ndarray | None = None) -> list[HalfSpaces]:
+        return [self._V] * self.N
+
+    def state_sets(self, k: int, o: np.ndarray | None = None) -> list[HalfSpaces]:
+        return [self._padded[self.window_index(k + i)] for i in range(self.N + 1)]
+
+    def pattern(self, k: int) -> tuple[int, ...]:
+        """Window index of every prediction step: W_k matrices are equal for equal patterns."""
+        return tuple(self.window_index(k + i) for i in range(self.N + 1))
+
+
+def environment_matrices(T: np.ndarray, S: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked maps ``o_stack = bold T o + bold S w`` for ``o_stack = (o_0, ..., o_N)``."""
+    n_o, m_o = S.shape
+    powers = [np.eye(n_o)]
+    for _ in range(N):
+        powers.append(T @ powers[-1])
+    Tbar = np.vstack(powers)
+    Sbar = np.zeros(((N + 1) * n_o, N * m_o))
+    for i in range(1, N + 1):
+        for j in range(i):
+            Sbar[i * n_o : (i + 1) * n_o, j * m_o : (j + 1) * m_o] = powers[i - 1 - j] @ S
+    return Tbar, Sbar
+
+
+@dataclass(frozen=True, eq=False)
+class AdmissibleSet:
+    """``W_k = {w : P w <= q}`` together with the map to stacked environment states.
+
+    Attributes
+    ----------
+    P, q:
+        Half-space description in the environment-input coordinates ``w``.
+    Tbar, Sbar, o0:
+        ``o_stack(w) = Tbar @ o0 + Sbar @ w`` with ``o_stack = (o_0, ..., o_N)``.
+    stage, kind:
+        For every row of ``P``: its prediction step and whether it comes from ``V`` (0) or ``O`` (1).
+    lower, upper:
+        A box that contains ``W_k`` (from the input sets); used for cheap bounds.
+    k:
+        The time at which the prediction was made.
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    Tbar: np.ndarray
+    Sbar: np.ndarray
+    o0: np.ndarray
+    stage: np.ndarray
+    kind: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    k: int
+    n_o: int
+    m_o: int
+    group_index: np.ndarray | None = None
+    _lookup: dict | None = None
+
+    def row_keys(self, rows: np.ndarray) -> tuple[tuple[int, int, int], ...]:
+        """Stable identity of rows across time steps: (absolute time, kind, index in its group)."""
+        gi = self.group_index
+        assert gi is not None
+        return tuple((self.k + int(self.stage[r]), int(self.kind[r]), int(gi[r])) for r in rows)
+
+    def rows_of_keys(self, keys: tuple[tuple[int, int, int], ...]) -> np.ndarray:
+        """Rows of this set with the given keys (keys that do not exist here are skipped)."""
+        lookup = self._lookup
+        assert lookup is not None
+        out = []
+        for t, kd, idx in keys:
+            r = lookup.get((t - self.k, kd, idx))
+            if r is not None:
+                out.append(r)
+        return np.asarray(out, dtype=int)
+
+    @property
+    def N(self) -> int:
+        return self.P.shape[1] // self.m_o
+
+    @property
+    def dim(self) -> int:
+        return int(self.P.shape[1])
+
+    def polytope(self) -> Polytope:
+        return Polytope(self.P, self.q, name="W_k")
+
+    def states(self, w: np.ndarray) -> np.ndarray:
+        """Environment trajectory ``(o_0, ..., o_N)`` as an array of shape ``(N+1, n_o)``."""
+        return (self.Tbar @ self.o0 + self.Sbar @ np.asarray(w, float)).reshape(self.N + 1, self.n_o)
+
+    def contains(self, w: np.ndarray, tol: float = 1e-9) -> bool:
+        return bool(np.all(self.P @ np.asarray(w, float) <= self.q + tol))
+
+    def is_empty(self) -> bool:
+        return self.polytope().is_empty()
+
+    def chebyshev(self) -> tuple[np.ndarray | None, float]:
+        """Chebyshev centre and radius in the input coordinates ``w`` (Assumption 7)."""
+        return self.polytope().chebyshev()
+
+    def support(self, a: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+        """``max_{w in W_k} a @ w`` with its maximiser (HiGHS)."""
+        return lp_max(a, self.P, self.q)
+
+    def min_norm_point(self) -> np.ndarray:
+        """The admissible input sequence with the smallest Euclidean norm.
+
+        Least-distance programming solved exactly through non-negative least squares
+        (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23) with scipy's ``nnls``.
+        """
+        return least_distance_point(self.P, self.q, field=f"W_{self.k}")
+
+    def implicit_equalities(self, tol: float = 1e-7) -> np.ndarray:
+        """Rows of ``P w <= q`` that hold with equality on the whole set (empty interior).
+
+        Found with one LP per candidate row: row ``i`` is an implicit equality when
+        ``min_{w in W} P_i w >= q_i - tol``.  Only rows whose Chebyshev test is tight are tested.
+        """
+        center, radius = self.chebyshev()
+        if center is None or radius > tol:
+            return np.zeros(0, dtype=int)
+        candidates = np.flatnonzero(self.q - self.P @ center <= 1e-6 * (1 + np.abs(self.q)))
+        equal = []
+        for i in candidates:
+            status, value, _ = lp_max(-self.P[i], self.P, self.q)
+            if status == "optimal" and -value >= self.q[i] - tol:
+                equal.append(i)
+        return np.asarray(equal, dtype=int)
+
+
+def least_distance_point(P: np.ndarray, q: np.ndarray, field: str = "set") -> np.ndarray:
+    """``argmin ||w||`` subject to ``P w <= q`` (LDP via NNLS).  Raises EmptySetError if empty."""
+    norms = np.linalg.norm(P, axis=1)
+    norms[norms == 0] = 1.0
+    G = -P / norms[:, None]  # G w >= hq
+    hq = -q / norms
+    n = P.shape[1]
+    E = np.vstack([G.T, hq[None, :]])
+    f = np.zeros(n + 1)
+    f[-1] = 1.0
+    try:
+        u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+        r = E @ u - f
+    except RuntimeError:  # iteration limit on a degenerate problem
+        r = np.zeros(n + 1)
+    if abs(r[-1]) < 1e-12:
+        # NNLS declares the set empty; on sets without interior (degenerate admissible sets)
+        # this can be round-off.  Decide emptiness with an LP and, if not empty, use the LDP of a
+        # slightly relaxed set, pulled back inside.
+        status, _, x = lp_max(np.zeros(n), P, q)
+        if status != "optimal" or x is None:
+            raise EmptySetError(field, "a non-empty admissible set", "an empty set", "least-distance problem infeasible")
+        relax = 1e-9 * (1.0 + np.abs(q))
+        try:
+            w = least_distance_point(P, q + relax, field)
+        except EmptySetError:
+            return x
+        return _pull_inside(P, q, w, x)
+    w = -r[:n] / r[-1]
+    viol = P @ w - q
+    if np.max(viol, initial=-np.inf) > 1e-9:
+        status, _, x = lp_max(np.zeros(n), P, q)
+        if status != "optimal" or x is None:
+            raise EmptySetError(field, "a non-empty admissible set", "an empty set")
+        return _pull_inside(P, q, w, x)
+    return w
+
+
+def _pull_inside(P: np.ndarray, q: np.ndarray, w: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """The point of the segment [w, inside] closest to ``w`` that satisfies ``P z <= q`` (1e-9)."""
+    if np.max(P @ w - q) <= 1e-9:
+        return w
+    for lam in (1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1, 0.5, 1.0):
+        cand = (1 - lam) * w + lam * inside
+        if np.max(P @ cand - q) <= 1e-9:
+            return cand
+    return inside
+
+
+class AdmissibleSetBuilder:
+    """Builds ``W_k`` for a prediction model; caches the k-dependent matrices when possible.
+
+    With state-independent prediction sets, ``P`` depends on ``k`` only and ``q`` is affine in
+    ``o(k)``, so the expensive part is computed once per distinct pattern of sets.
+    """
+
+    def __init__(self, T: np.ndarray, S: np.ndarray, sets: PredictionSets) -> None:
+        self.T = np.asarray(T, float)
+        self.S = np.asarray(S, float)
+        self.sets = sets
+        self.N = sets.N
+        self.n_o, self.m_o = self.S.shape
+        self.Tbar, self.Sbar = environment_matrices(self.T, self.S, self.N)
+        self._cache: dict[object, tuple[np.ndarray, ...]] = {}
+        self._boxes: dict[object, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _box(self, E: np.ndarray, e: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding box of an input set (LPs), cached by the set's data."""
+        key = (E.shape, E.tobytes(), e.tobytes())
+        box = self._boxes.get(key)
+        if box is None:
+            box = Polytope(E, e, name=name).bounding_box()
+            self._boxes[key] = box
+        return box
+
+    def _key(self, k: int) -> object:
+        pattern = getattr(self.sets, "pattern", None)
+        return pattern(k) if callable(pattern) else k
+
+    def _matrices(self, k: int, o: np.ndarray) -> tuple[np.ndarray, ...]:
+        cacheable = not getattr(self.sets, "depends_on_state", True)
+        key = self._key(k)
+        if cacheable and key in self._cache:
+            return self._cache[key]
+        N, n_o, m_o = self.N, self.n_o, self.m_o
+        V = list(self.sets.input_sets(k, o))
+        O = list(self.sets.state_sets(k, o))
+        if len(V) != N:
+            raise ValidationError("prediction.input_sets", f"{N} sets (i = 0..N-1)", f"{len(V)} sets")
+        if len(O) != N + 1:
+            raise ValidationError("prediction.state_sets", f"{N + 1} sets (i = 0..N)", f"{len(O)} sets")
+        rows, q0, qo, stage, kind, lo, hi = [], [], [], [], [], [], []
+        for i, (E, e) in enumerate(V):
+            E = np.asarray(E, float)
+            block = np.zeros((E.shape[0], N * m_o))
+            block[:, i * m_o : (i + 1) * m_o] = E
+            rows.append(block)
+            q0.append(np.asarray(e, float))
+            qo.append(np.zeros((E.shape[0], n_o)))
+            stage += [i] * E.shape[0]
+            kind += [INPUT_ROW] * E.shape[0]
+            l, u = self._box(E, np.asarray(e, float), f"V_{i}|{k}")
+            lo.append(l)
+            hi.append(u)
+        for i in range(1, N + 1):
+            H, h = (np.asarray(a, float) for a in O[i])
+            rows.append(H @ self.Sbar[i * n_o : (i + 1) * n_o])
+            q0.append(h)
+            qo.append(H @ self.Tbar[i * n_o : (i + 1) * n_o])
+            stage += [i] * H.shape[0]
+            kind += [STATE_ROW] * H.shape[0]
+        P = np.vstack(rows)
+        nonzero = np.linalg.norm(P, axis=1) > 0  # padding rows 0 <= 1 carry no information
+        stage_arr = np.asarray(stage)
+        kind_arr = np.asarray(kind)
+        # index of every row within its (stage, kind) group, counting padding rows too, so that
+        # a row keeps its key whatever the padding
+        group = np.zeros(stage_arr.size, dtype=int)
+        counters: dict[tuple[int, int], int] = {}
+        for r, (st_, kd) in enumerate(zip(stage_arr, kind_arr)):
+            c = counters.get((int(st_), int(kd)), 0)
+            group[r] = c
+            counters[(int(st_), int(kd))] = c + 1
+        out = (
+            P[nonzero],
+            np.concatenate(q0)[nonzero],
+            np.vstack(qo)[nonzero],
+            stage_arr[nonzero],
+            kind_arr[nonzero],
+            np.concatenate(lo),
+            np.concatenate(hi),
+            group[nonzero],
+        )
+        for a in out:
+            a.setflags(write=False)
+        lookup = {(int(a), int(b), int(c)): r for r, (a, b, c) in enumerate(zip(out[3], out[4], out[7]))}
+        out = out + (lookup,)  # type: ignore[assignment]
+        if cacheable:
+            self._cache[key] = out
+        return out
+
+    def build(self, k: int, o: np.ndarray) -> AdmissibleSet:
+        o = np.asarray(o, float)
+        P, q0, Qo, stage, kind, lo, hi, group, lookup = self._matrices(k, o)
+        q = q0 - Qo @ o
+        return AdmissibleSet(P, q, self.Tbar, self.Sbar, o, stage, kind, lo, hi, int(k), self.n_o, self.m_o,
+                             group, lookup)
+
+    def stage_matrices(self, k: int, o: np.ndarray) -> tuple[list[HalfSpaces], list[HalfSpaces]]:
+        """The raw (padded) prediction sets at time k."""
+        return list(self.sets.input_sets(k, o)), list(self.sets.state_sets(k, o))
+
+
+NominalChooser = Callable[[AdmissibleSet], np.ndarray]
+
+
+def min_norm_nominal(W: AdmissibleSet) -> np.ndarray:
+    """Default nominal environment inputs: the admissible ``w`` with the smallest norm (SCENARIO.md)."""
+    return W.min_norm_point()
+
+
+def chebyshev_nominal(W: AdmissibleSet) -> np.ndarray:
+    """Alternative nominal: the Chebyshev centre of ``W_k`` (the most 'central' trajectory)."""
+    center, radius = W.chebyshev()
+    if center is None:
+        raise EmptySetError(f"W_{W.k}", "a non-empty admissible set", "an empty set")
+    return center
+
+
+NOMINALS: dict[str, NominalChooser] = {"min-norm": min_norm_nominal, "chebyshev": chebyshev_nominal}

@@ -1,0 +1,203 @@
+"""The straightforward exact formulation of eq. (OCP) in cvxpy: every robust row dualized.
+
+This is the *reference*: every robust row of ``Pi_k`` is dualized against the whole admissible
+set ``W_k = {w : P w <= q}`` (LP duality, the paper's Remark on implementation), each row with its
+own multiplier vector.  The cvxpy problem is built once with named Parameters
+
+* ``x`` and ``o`` - the measured ego and environment states,
+* ``P`` and ``q`` - the prediction-set data in the environment-input coordinates (fixed shapes:
+  padded rows ``0 <= 1`` keep the shape constant over ``k``),
+* ``w_hat`` - the nominal environment inputs,
+
+written in matrix form, and it is DPP (``problem.is_dpp()``), so re-solving only re-binds
+parameter values.  Both policy parameterisations are built literally:
+
+* ``policy="state"``: ``u = c + K o`` with ``K`` block lower triangular (eq. inputParam);
+* ``policy="disturbance"``: ``u = mu + M v`` with ``M`` strictly block lower triangular
+  (eq. inputParam2).
+
+It is slow (about 15,000 variables at N = 12) and kept as the reference that the fast
+:class:`~dfmpc.ocp.rowgen.RowGenerationOCP` is tested against.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from ..core.prediction import AdmissibleSet
+from ..core.scenario import Scenario
+from .structure import OCPStructure
+
+Policy = Literal["state", "disturbance"]
+
+_STATUS = {
+    cp.OPTIMAL: "optimal",
+    cp.OPTIMAL_INACCURATE: "optimal_inaccurate",
+    cp.INFEASIBLE: "infeasible",
+    cp.INFEASIBLE_INACCURATE: "infeasible",
+    cp.UNBOUNDED: "unbounded",
+}
+
+
+def padded_admissible(scenario: Scenario, k: int, o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, q)`` of ``W_k`` with the padding rows kept (shape constant over ``k``)."""
+    builder = scenario.admissible
+    V, O = builder.stage_matrices(k, o)
+    N, m_o, n_o = builder.N, builder.m_o, builder.n_o
+    rows, rhs = [], []
+    for i, (E, e) in enumerate(V):
+        block = np.zeros((E.shape[0], N * m_o))
+        block[:, i * m_o : (i + 1) * m_o] = E
+        rows.append(block)
+        rhs.append(np.asarray(e, float))
+    for i in range(1, N + 1):
+        H, h = (np.asarray(a, float) for a in O[i])
+        rows.append(H @ builder.Sbar[i * n_o : (i + 1) * n_o])
+        rhs.append(h - H @ builder.Tbar[i * n_o : (i + 1) * n_o] @ o)
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+class DualizedOCP:
+    """Reference formulation, compiled once; :meth:`solve` re-binds the parameters.
+
+    Parameters
+    ----------
+    scenario:
+        Problem data.
+    policy:
+        ``"state"`` or ``"disturbance"``.
+    feedback:
+        ``False`` forces ``K = 0`` / ``M = 0`` (the open-loop robust MPC).
+    solver:
+        A cvxpy solver name; PIQP by default.
+    """
+
+    def __init__(self, scenario: Scenario, policy: Policy = "disturbance", feedback: bool = True,
+                 solver: str = "PIQP") -> None:
+        self.scenario = scenario
+        self.policy = policy
+        self.solver = solver
+        st = self.structure = OCPStructure(scenario, feedback=feedback)
+        N = st.N
+        n, m, n_o, m_o = st.n, st.m, st.n_o, st.m_o
+        nw = N * m_o
+        P0, q0 = padded_admissible(scenario, 0, scenario.o0)
+        nW = P0.shape[0]
+        robust = np.flatnonzero(st.robust)
+        det = np.flatnonzero(st.deterministic)
+        nR = robust.size
+        t0 = time.perf_counter()
+        self.x = cp.Parameter(n, name="x")
+        self.o = cp.Parameter(n_o, name="o")
+        self.P = cp.Parameter((nW, nw), name="P")
+        self.q = cp.Parameter(nW, name="q")
+        self.w_hat = cp.Parameter(nw, name="w_hat")
+        if policy == "state":
+            self.c = cp.Variable(N * m, name="c")
+            K_mask = np.zeros((N * m, (N + 1) * n_o), dtype=bool)
+            if feedback:
+                for t in range(N):
+                    K_mask[t * m : (t + 1) * m, : (t + 1) * n_o] = True
+            self._K_mask = K_mask
+            nK = int(K_mask.sum())
+            self.k_entries = cp.Variable(nK, name="K_entries")
+            K = self._embed(K_mask, self.k_entries)
+            self.K = K
+            # mu = c + K bold T o(k),  M = K bold S
+            mu = self.c + K @ (st.Tbar @ self.o)
+            M = K @ st.Sbar
+        else:
+            self.mu = cp.Variable(N * m, name="mu")
+            self.m_entries = cp.Variable(st.n_M, name="M_entries") if st.n_M else None
+            M = self._embed(st.mask, self.m_entries) if st.n_M else np.zeros(st.mask.shape)
+            mu = self.mu
+        self._mu_expr, self._M_expr = mu, M
+        d = st.Dx @ self.x + st.Do @ self.o + st.d0
+        # robust rows: a_j = Sw_j + Gam_j M  (a row vector over w),  b_j = -(d_j + Gam_j mu)
+        A_lin = st.Sw[robust] + st.Gam[robust] @ M
+        self.lam = cp.Variable((nR, nW), nonneg=True, name="lambda")
+        constraints = [
+            self.lam @ self.P == A_lin,  # P' lambda_j = a_j for every robust row j
+            self.lam @ self.q + d[robust] + st.Gam[robust] @ mu <= 0,  # q' lambda_j <= b_j
+        ]
+        if det.size:
+            constraints.append(d[det] + st.Gam[det] @ mu <= 0)
+        u_hat = mu + M @ self.w_hat
+        x_hat = st.Abar @ self.x + st.Bbar @ u_hat
+        Lq = np.linalg.cholesky(st.Qbar + 1e-12 * np.eye(st.Qbar.shape[0])).T
+        Lr = np.linalg.cholesky(st.Rbar).T
+        cost = cp.sum_squares(Lq @ x_hat) + cp.sum_squares(Lr @ u_hat)
+        x0 = scenario.x0
+        ax = st.Abar @ x0
+        self.cost_scale = 1.0 / max(1.0, float(ax @ st.Qbar @ ax))
+        self.problem = cp.Problem(cp.Minimize(self.cost_scale * cost), constraints)
+        self.is_dpp = self.problem.is_dpp()
+        self.build_time = time.perf_counter() - t0
+        self.compile_time = float("nan")
+        self.n_robust = nR
+
+    @staticmethod
+    def _embed(mask: np.ndarray, entries: Any) -> Any:
+        """Matrix with ``entries`` at the ``True`` positions of ``mask`` (zero elsewhere)."""
+        rows, cols = np.nonzero(mask)
+        E = sp.csc_matrix((np.ones(rows.size), (rows * mask.shape[1] + cols, np.arange(rows.size))),
+                          shape=(mask.size, rows.size))
+        return cp.reshape(E @ entries, mask.shape, order="C")
+
+    def bind(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None) -> AdmissibleSet:
+        W = self.scenario.admissible.build(k, o)
+        if w_hat is None:
+            w_hat = self.scenario.nominal_chooser(W)
+        P, q = padded_admissible(self.scenario, k, o)
+        self.x.value = np.asarray(x, float)
+        self.o.value = np.asarray(o, float)
+        self.P.value = P
+        self.q.value = q
+        self.w_hat.value = np.asarray(w_hat, float)
+        return W
+
+    def solve(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None, **solver_opts: Any) -> dict[str, Any]:
+        """Solve at ``(x, o, k)``; returns status, objective, policy and solver statistics."""
+        W = self.bind(x, o, k, w_hat)
+        t0 = time.perf_counter()
+        try:
+            self.problem.solve(solver=self.solver, **solver_opts)
+            status = _STATUS.get(self.problem.status, "solver_error")
+        except cp.SolverError:
+            status = "solver_error"
+        elapsed = time.perf_counter() - t0
+        if np.isnan(self.compile_time):
+            self.compile_time = elapsed
+        out: dict[str, Any] = {"status": status, "solve_time": elapsed, "W": W,
+                               "w_hat": np.asarray(self.w_hat.value)}
+        stats = self.problem.solver_stats
+        out["iterations"] = getattr(stats, "num_iters", None)
+        out["solver_time"] = getattr(stats, "solve_time", None)
+        if status in ("optimal", "optimal_inaccurate"):
+            st = self.structure
+            mu = np.asarray(self._mu_expr.value).ravel()
+            M = np.asarray(self._M_expr.value) if not isinstance(self._M_expr, np.ndarray) else self._M_expr
+            out["mu"], out["M"] = mu, M
+            H, f, c0 = st.cost(np.asarray(x, float), out["w_hat"])
+            theta = st.join(mu, M)
+            out["theta"] = theta
+            out["objective"] = float(theta @ H @ theta + 2 * f @ theta + c0)
+            if self.policy == "state":
+                out["c"] = np.asarray(self.c.value)
+                out["K"] = np.asarray(self.K.value)
+        else:
+            out["objective"] = float("nan")
+        return out
+
+    def size(self) -> dict[str, int]:
+        """Scalar variables and constraint rows of the compiled problem."""
+        n_var = sum(int(np.prod(v.shape)) for v in self.problem.variables())
+        n_con = sum(int(np.prod(c.shape)) if c.shape else 1 for c in self.problem.constraints)
+        return {"variables": n_var, "constraints": n_con}
+
+

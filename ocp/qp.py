@@ -1,0 +1,154 @@
+"""Solving the convex QPs of the OCP: PIQP first, other cvxpy solvers as fallbacks.
+
+The problem form is PIQP's::
+
+    min 1/2 z'Pz + c'z   s.t.   A z = b,   G z <= h,   z_lower <= z <= z_upper.
+
+:func:`solve_qp` calls PIQP directly (sparse backend) because cvxpy's per-solve overhead is a
+large share of a small QP; when PIQP fails it retries through cvxpy with the configured fallback
+solvers (Clarabel, OSQP, ...).  A failure is a status, never an exception.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+log = logging.getLogger("dfmpc.qp")
+
+try:  # PIQP is a hard dependency, but keep the import error readable
+    import piqp
+except ImportError as exc:  # pragma: no cover
+    raise ImportError("dfmpc needs the 'piqp' package (pip install piqp)") from exc
+
+
+@dataclass
+class QPResult:
+    status: str  # "optimal", "infeasible", "max_iterations", "solver_error"
+    x: np.ndarray | None
+    iterations: int = 0
+    solver_time: float = 0.0
+    solver: str = ""
+    attempts: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "optimal" and self.x is not None
+
+
+@dataclass
+class QPSettings:
+    """Solver settings; ``fallbacks`` are cvxpy solver names tried after PIQP."""
+
+    solver: str = "PIQP"
+    fallbacks: Sequence[str] = ("CLARABEL",)
+    eps_abs: float = 1e-9
+    eps_rel: float = 1e-10
+    max_iter: int = 300
+    #: test hook: a callable () -> bool that, when True, makes the next solve fail (see faults.py)
+    fault: object | None = None
+
+
+_PIQP_STATUS = {
+    piqp.PIQP_SOLVED: "optimal",
+    piqp.PIQP_PRIMAL_INFEASIBLE: "infeasible",
+    piqp.PIQP_DUAL_INFEASIBLE: "unbounded",
+    piqp.PIQP_MAX_ITER_REACHED: "max_iterations",
+    piqp.PIQP_NUMERICS: "solver_error",
+    piqp.PIQP_UNSOLVED: "solver_error",
+    piqp.PIQP_INVALID_SETTINGS: "solver_error",
+}
+
+
+def _piqp(P, c, A, b, G, h, lo, hi, settings: QPSettings) -> QPResult:  # type: ignore[no-untyped-def]
+    solver = piqp.SparseSolver()
+    s = solver.settings
+    s.eps_abs = settings.eps_abs
+    s.eps_rel = settings.eps_rel
+    s.max_iter = settings.max_iter
+    s.compute_timings = True
+    solver.setup(
+        sp.csc_matrix(P), np.asarray(c, float),
+        None if A is None else sp.csc_matrix(A), None if b is None else np.asarray(b, float),
+        None if G is None else sp.csc_matrix(G), None, None if h is None else np.asarray(h, float),
+        None if lo is None else np.asarray(lo, float), None if hi is None else np.asarray(hi, float),
+    )
+    status = _PIQP_STATUS.get(solver.solve(), "solver_error")
+    info = solver.result.info
+    x = np.asarray(solver.result.x) if status == "optimal" else None
+    return QPResult(status, x, int(info.iter), float(info.run_time), "PIQP")
+
+
+def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-untyped-def]
+    import cvxpy as cp
+
+    n = len(c)
+    z = cp.Variable(n)
+    P = sp.csc_matrix(P)
+    P = 0.5 * (P + P.T)
+    cons = []
+    if A is not None and A.shape[0]:
+        cons.append(sp.csc_matrix(A) @ z == b)
+    if G is not None and G.shape[0]:
+        cons.append(sp.csc_matrix(G) @ z <= h)
+    if lo is not None:
+        idx = np.flatnonzero(np.isfinite(lo))
+        if idx.size:
+            cons.append(z[idx] >= np.asarray(lo)[idx])
+    if hi is not None:
+        idx = np.flatnonzero(np.isfinite(hi))
+        if idx.size:
+            cons.append(z[idx] <= np.asarray(hi)[idx])
+    objective = 0.5 * cp.quad_form(z, cp.psd_wrap(P)) + c @ z
+    prob = cp.Problem(cp.Minimize(objective), cons)
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver=name)
+    except Exception as exc:  # solver errors are statuses
+        return QPResult("solver_error", None, 0, time.perf_counter() - t0, name, [f"{name}: {exc}"])
+    status = {
+        cp.OPTIMAL: "optimal", cp.INFEASIBLE: "infeasible", cp.UNBOUNDED: "unbounded",
+        cp.OPTIMAL_INACCURATE: "solver_error", cp.INFEASIBLE_INACCURATE: "infeasible",
+    }.get(prob.status, "solver_error")
+    iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
+    x = None if z.value is None or status != "optimal" else np.asarray(z.value)
+    return QPResult(status, x, iters, time.perf_counter() - t0, name)
+
+
+def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: QPSettings | None = None) -> QPResult:  # type: ignore[no-untyped-def]
+    """Solve the QP; PIQP first, then the fallbacks.  Never raises for solver trouble."""
+    settings = settings or QPSettings()
+    attempts: list[str] = []
+    fault = settings.fault
+    if callable(fault) and fault():
+        return QPResult("injected_fault", None, 0, 0.0, "fault", ["injected fault"])
+    names = [settings.solver, *[f for f in settings.fallbacks if f != settings.solver]]
+    result = QPResult("solver_error", None)
+    said_infeasible: QPResult | None = None
+    for name in names:
+        try:
+            if name.upper() == "PIQP":
+                result = _piqp(P, c, A, b, G, h, lo, hi, settings)
+            else:
+                result = _cvxpy(P, c, A, b, G, h, lo, hi, name.upper())
+        except Exception as exc:  # pragma: no cover - defensive: a crash inside a solver binding
+            result = QPResult("solver_error", None, 0, 0.0, name)
+            attempts.append(f"{name}: {exc}")
+            continue
+        attempts.append(f"{name}: {result.status}")
+        if result.status == "optimal":
+            break
+        if result.status == "infeasible":
+            # interior-point methods can misreport infeasibility on degenerate but feasible
+            # problems (SPEED-NOTES.md); a second solver confirms the verdict
+            said_infeasible = said_infeasible or result
+        log.info("QP solver %s returned %s; trying the next solver", name, result.status)
+    if result.status != "optimal" and said_infeasible is not None:
+        result = said_infeasible
+    result.attempts = attempts
+    return result

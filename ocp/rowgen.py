@@ -1,0 +1,322 @@
+"""The exact robust OCP solved by row generation on the dualized constraints (the fast path).
+
+Each robust row ``max_{w in W_k} a_j(theta)' w <= b_j(theta)`` is, by LP duality (the paper's
+Remark on implementation, as in Goulart et al. 2006), equivalent to::
+
+    exists lambda_j >= 0 :  P' lambda_j = a_j(theta),   q' lambda_j <= b_j(theta).
+
+Dualizing all ~100 rows against all ~140 rows of ``W_k`` gives ~15,000 variables.  Only a
+quarter of the rows are active at the optimum, so this solver keeps a *working set* ``R``:
+
+1. solve the master QP with the rows in ``R`` dualized exactly (a relaxation of the OCP);
+2. certify **every** robust row at the master's policy with :class:`~dfmpc.core.worstcase.WorstCaseOracle`
+   (box bound, cached LP-duality certificate, or a HiGHS LP);
+3. add the violated rows to ``R`` and repeat.
+
+When step 2 certifies every row, the master's optimum is feasible for the full OCP and, being
+the optimum of a relaxation, optimal for it: the result is exact, not approximate.  The working
+set is warm-started from the previous step (rows keyed by absolute time) and from the same time
+index of earlier episodes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Hashable, Literal
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..core.prediction import AdmissibleSet
+from ..core.scenario import Scenario
+from ..core.worstcase import RowCheck, WorstCaseOracle
+from .qp import QPResult, QPSettings, solve_qp
+from .structure import OCPStructure
+
+log = logging.getLogger("dfmpc.ocp")
+
+Objective = Literal["mpc", "filter"]
+
+
+@dataclass
+class RowGenSettings:
+    """Settings of the row-generation solver.
+
+    Attributes
+    ----------
+    tol:
+        Feasibility tolerance of the robust rows [constraint units: m, m/s, m/s^2].
+    backoff:
+        The master tightens dualized rows by this amount so that solver round-off cannot turn
+        into a violation of the certified rows.
+    max_rounds:
+        Master solves per OCP before giving up with ``"max_iterations"``.
+    near_active:
+        Rows whose certified margin is below this value stay in the warm working set.
+    candidate_band:
+        Rows whose margin under the shifted candidate is below this value join the working set.
+    filter_regularization:
+        Weight of the scaled DFMPC cost in the safety-filter objective (uniqueness).
+    """
+
+    tol: float = 1e-6
+    backoff: float = 1e-7
+    max_rounds: int = 12
+    near_active: float = 1e-3
+    candidate_band: float = 0.5
+    filter_regularization: float = 1e-6
+    anchor: float = 1e-6
+    qp: QPSettings = field(default_factory=QPSettings)
+
+
+@dataclass
+class MasterOutcome:
+    status: str
+    theta: np.ndarray | None
+    objective: float
+    check: RowCheck | None
+    W: AdmissibleSet
+    w_hat: np.ndarray
+    info: dict[str, Any]
+
+
+class RowGenerationOCP:
+    """Exact DFMPC OCP (or its open-loop variant) solved by row generation.
+
+    Parameters
+    ----------
+    scenario:
+        Problem data.
+    feedback:
+        DFMPC policy (``True``) or one open-loop input sequence (``False``).
+    settings:
+        :class:`RowGenSettings`.
+    """
+
+    def __init__(self, scenario: Scenario, feedback: bool = True, settings: RowGenSettings | None = None) -> None:
+        self.scenario = scenario
+        self.settings = settings or RowGenSettings()
+        self.structure = OCPStructure(scenario, feedback=feedback)
+        self.oracle = WorstCaseOracle(tol=self.settings.tol)
+        self._warm: set[Hashable] = set()
+        self._by_time: dict[int, set[Hashable]] = {}
+        self._robust_idx = np.flatnonzero(self.structure.robust)
+        self._det_idx = np.flatnonzero(self.structure.deterministic)
+        self._labels_cache: dict[int, list[Hashable]] = {}
+
+    # ------------------------------------------------------------------ warm start
+    def reset_warm_start(self) -> None:
+        """Forget the working set of the previous step (the per-time cache is kept)."""
+        self._warm = set()
+
+    def forget(self) -> None:
+        """Forget every warm start and certificate."""
+        self._warm = set()
+        self._by_time.clear()
+        self.oracle.clear()
+
+    def labels(self, k: int) -> list[Hashable]:
+        lab = self._labels_cache.get(k)
+        if lab is None:
+            lab = self.structure.labels(k)
+            self._labels_cache[k] = lab
+        return lab
+
+    # ------------------------------------------------------------------ master QP
+    def _master(
+        self, R: np.ndarray, W: AdmissibleSet, Wrows: np.ndarray, d: np.ndarray, H: np.ndarray, f: np.ndarray,
+        scale: float, cuts: list[tuple[int, np.ndarray]] | None = None,
+    ) -> QPResult:
+        st = self.structure
+        P = W.P[Wrows]
+        q = W.q[Wrows]
+        nR, nW, nw = R.size, P.shape[0], P.shape[1]
+        n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
+        n_z = n_th + nR * nW
+        # equalities  P' lambda_j - Dm_j m = Sw_j
+        if n_M:
+            Gt = st._Gam_t[R]  # (nR, n_M)
+            rows = (np.arange(nR)[:, None] * nw + st.midx[None, :, 1]).ravel()
+            cols = np.tile(n_mu + np.arange(n_M), nR)
+            vals = -Gt.ravel()
+            keep = vals != 0
+            Dm = sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(nR * nw, n_z))
+        else:
+            Dm = sp.csc_matrix((nR * nw, n_z))
+        PT = sp.csr_matrix(P.T)
+        lam_block = sp.kron(sp.eye(nR, format="csr"), PT, format="csr")
+        Aeq = Dm + sp.hstack([sp.csr_matrix((nR * nw, n_th)), lam_block], format="csc")
+        beq = st.Sw[R].ravel()
+        # inequalities  q' lambda_j + Gam_j mu <= -d_j - backoff ; deterministic rows on mu only
+        det = self._det_idx
+        Gmu = np.vstack([st.Gam[R, :n_mu], st.Gam[det, :n_mu]])
+        Gtop = sp.hstack([sp.csr_matrix(Gmu), sp.csr_matrix((nR + det.size, n_M))], format="csr")
+        qblock = sp.vstack(
+            [sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(q[None, :]), format="csr"),
+             sp.csr_matrix((det.size, nR * nW))],
+            format="csr",
+        )
+        Gin = sp.hstack([Gtop, qblock], format="csc")
+        hin = np.concatenate([-d[R] - self.settings.backoff, -d[det]])
+        if cuts:
+            # cutting planes  d_j + Gam_j (mu + M w) + Sw_j w <= 0  at known points w of W
+            js = np.array([j for j, _ in cuts], dtype=int)
+            ws = np.array([w for _, w in cuts])
+            C = np.zeros((js.size, n_z))
+            C[:, :n_mu] = st.Gam[js, :n_mu]
+            if n_M:
+                C[:, n_mu:n_th] = st._Gam_t[js] * ws[:, st.midx[:, 1]]
+            Gin = sp.vstack([Gin, sp.csr_matrix(C)], format="csc")
+            hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - self.settings.backoff])
+        Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((nR * nW, nR * nW))], format="csc")
+        cq = np.concatenate([2 * scale * f, np.zeros(nR * nW)])
+        lo = np.concatenate([np.full(n_th, -np.inf), np.zeros(nR * nW)])
+        return solve_qp(Pq, cq, Aeq, beq, Gin, hin, lo, None, self.settings.qp)
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        objective: Objective = "mpc",
+        proposal: np.ndarray | None = None,
+        extra_rows: set[Hashable] | None = None,
+        W: AdmissibleSet | None = None,
+        w_hat: np.ndarray | None = None,
+        points: dict[Hashable, np.ndarray] | None = None,
+        anchor: np.ndarray | None = None,
+    ) -> MasterOutcome:
+        """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
+
+        ``objective="filter"`` solves the predictive safety filter
+        ``min ||u_0 - proposal||^2 + eps J`` over the same policy set.
+        ``points`` maps row labels to known points of ``W_k`` (e.g. worst cases of the candidate);
+        rows outside the working set get a cutting plane at them, which keeps the relaxation exact.
+        """
+        st = self.structure
+        sc = self.scenario
+        t0 = time.perf_counter()
+        info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
+        if W is None:
+            W = sc.admissible.build(k, o)
+        if w_hat is None:
+            w_hat = sc.nominal_chooser(W)
+        H, f, c0 = st.cost(x, w_hat)
+        scale = 1.0 / max(1.0, c0)
+        if objective == "filter":
+            if proposal is None:
+                raise ValueError("proposal: expected the proposed input for objective='filter', received None")
+            a = np.atleast_1d(np.asarray(proposal, float))
+            eps = self.settings.filter_regularization
+            Hf = eps * H
+            ff = eps * f
+            m = st.m
+            Hf[:m, :m] += np.eye(m) / scale
+            ff[:m] -= a / scale
+            H_obj, f_obj = Hf, ff
+        else:
+            H_obj, f_obj = H, f
+        if anchor is not None and self.settings.anchor > 0 and st.n_M:
+            # tiny proximal term on the feedback gains towards a feasible policy (the candidate):
+            # the cost does not depend on the gains in most directions, and without an anchor the
+            # relaxation may return gains that violate rows outside the working set
+            rho = self.settings.anchor / scale
+            H_obj = H_obj.copy()
+            f_obj = f_obj.copy()
+            idx = np.arange(st.n_mu, st.n_theta)
+            H_obj[idx, idx] += rho
+            f_obj[idx] -= rho * np.asarray(anchor)[idx]
+        d = st.d(x, o)
+        labels = self.labels(k)
+        robust = self._robust_idx
+        # rows of W that cannot be active: their box bound is below the right-hand side
+        box = np.maximum(W.P * W.lower, W.P * W.upper).sum(axis=1)
+        Wrows = np.flatnonzero(box > W.q - 1e-12)
+        if Wrows.size == 0:
+            Wrows = np.arange(W.P.shape[0])
+        # working set
+        wanted = set(self._warm) | self._by_time.get(k, set()) | (extra_rows or set())
+        if wanted:
+            R = np.array([j for j in robust if labels[j] in wanted], dtype=int)
+        else:
+            R = robust.copy()
+        info["warm_rows"] = int(R.size)
+        known: dict[int, np.ndarray] = {}
+        if points:
+            lab_index = {labels[j]: j for j in robust}
+            for key, w in points.items():
+                j = lab_index.get(key)
+                if j is not None:
+                    known[j] = w
+        outcome_status = "max_iterations"
+        theta = None
+        check = None
+        retried_full = False
+        for rnd in range(self.settings.max_rounds):
+            info["rounds"] = rnd + 1
+            in_R = set(R.tolist())
+            cuts = [(j, w) for j, w in known.items() if j not in in_R]
+            res = self._master(R, W, Wrows, d, H_obj, f_obj, scale, cuts)
+            info["qp_iterations"] += res.iterations
+            info["qp_time"] += res.solver_time
+            info["solver"] = res.solver
+            info["attempts"] = res.attempts
+            if not res.ok:
+                if res.status == "infeasible":
+                    # a relaxation is infeasible: so is the OCP (no need to add rows)
+                    outcome_status = "infeasible"
+                else:
+                    outcome_status = res.status
+                theta = None
+                break
+            assert res.x is not None
+            theta = res.x[: st.n_theta]
+            A_rows, b_rows = st.rows_at(theta, x, o)
+            check = self.oracle.check(W, A_rows[robust], b_rows[robust], [labels[j] for j in robust])
+            info["lp_calls"] += check.lp_calls
+            for i_, w in check.witness.items():
+                known[int(robust[i_])] = w
+            bad = robust[~check.ok]
+            if bad.size == 0:
+                # deterministic rows are exact in the master up to solver tolerance: verify them too
+                det = self._det_idx
+                det_val = -b_rows[det]
+                if det.size and np.max(det_val) > self.settings.tol:
+                    outcome_status = "numerical_check_failed"
+                    theta = None
+                    break
+                outcome_status = "optimal"
+                break
+            new = np.setdiff1d(bad, R)
+            if new.size == 0:
+                # rows already dualized came out violated: the QP answer is not accurate enough
+                if not retried_full:
+                    retried_full = True
+                    log.info("k=%d: dualized rows violated by %.2e after the master; retrying", k, check.max_violation)
+                    R = robust.copy()
+                    continue
+                outcome_status = "numerical_check_failed"
+                info["max_violation"] = check.max_violation
+                theta = None
+                break
+            R = np.union1d(R, new)
+        info["working_rows"] = int(R.size)
+        info["solve_time"] = time.perf_counter() - t0
+        if outcome_status != "optimal" or theta is None or check is None:
+            return MasterOutcome(outcome_status, None, float("nan"), check, W, w_hat, info)
+        # warm start for the next step: rows that are active or nearly so, under both their
+        # absolute-time label (the same constraint one step later) and their relative label (the
+        # same position in the horizon, e.g. the last steps before the terminal set)
+        margins = -check.value
+        near = robust[(margins <= self.settings.near_active) | np.isnan(margins)]
+        keep = {labels[j] for j in near}
+        nxt = self.labels(k + 1)
+        keep |= {nxt[j] for j in near}
+        self._warm = keep
+        self._by_time[k] = {labels[j] for j in near}
+        info["active_rows"] = int(np.count_nonzero(margins <= self.settings.near_active))
+        objective_value = float(theta @ H @ theta + 2 * f @ theta + c0)
+        return MasterOutcome("optimal", theta, objective_value, check, W, w_hat, info)

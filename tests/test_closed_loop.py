@@ -1,0 +1,63 @@
+"""Closed loop of the paper scenario: recursive feasibility and convergence (Propositions 2, 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.core.trajectories import episode_set, paper_environment, random_trajectory
+
+STEPS = 22
+
+
+def run_closed_loop(scenario, controller, o_traj, steps=STEPS):
+    x = np.array(scenario.x0)
+    log = []
+    for k in range(steps):
+        o = o_traj[k]
+        # the environment stays in its sets (independent check with the set math)
+        assert scenario.O(k).contains(o, tol=1e-7)
+        res = controller.act(x, o, k)
+        margins = scenario.g - scenario.F @ x - scenario.G @ o
+        assert scenario.U.contains(res.u, tol=1e-7)
+        log.append((res, float(np.max(-margins, initial=0.0))))
+        x = scenario.A @ x + scenario.B @ res.u
+    return x, log
+
+
+def assert_run(scenario, x_final, log):
+    for res, viol in log:
+        assert viol <= 1e-6, f"constraint violated by {viol} at k={res.k}"
+        assert res.status == "optimal" or res.fallback_kind == "candidate"
+        assert res.candidate_feasible
+    assert sum(r.candidate_checked for r, _ in log) == len(log) - 1
+    assert np.linalg.norm(x_final) <= 1e-2
+
+
+@pytest.fixture(scope="module")
+def controller(paper):
+    return DFMPCController(paper)
+
+
+@pytest.mark.parametrize("which", ["A", "B"])
+def test_paper_environments(paper, controller, which):
+    w = paper_environment(paper, which, steps=STEPS + paper.N)
+    o_traj = episode_set(paper, STEPS + paper.N).states(w)
+    controller.reset()
+    x, log = run_closed_loop(paper, controller, o_traj)
+    assert_run(paper, x, log)
+    assert all(r.status == "optimal" for r, _ in log)  # SCENARIO.md: solvable at every step
+
+
+def test_twenty_random_admissible_environments(paper, controller):
+    rng = np.random.default_rng(2024)
+    W = episode_set(paper, STEPS + paper.N)
+    finals = []
+    for _ in range(20):
+        o_traj = W.states(random_trajectory(paper, rng, steps=STEPS + paper.N))
+        controller.reset()
+        x, log = run_closed_loop(paper, controller, o_traj)
+        assert_run(paper, x, log)
+        finals.append(np.linalg.norm(x))
+    assert max(finals) <= 1e-2

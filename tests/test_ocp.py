@@ -1,0 +1,181 @@
+"""The DFMPC OCP on the paper scenario, checked against independent mathematics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from independent import disturbance_to_state, random_admissible_lifted, worst_case_rows
+
+from dfmpc.controllers.baselines import OpenLoopRobustMPC
+from dfmpc.controllers.dfmpc import DFMPC
+from dfmpc.ocp.candidate import check_candidate, paper_candidate, realized_input, shift_disturbance_policy
+from dfmpc.ocp.dualized import DualizedOCP
+from dfmpc.ocp.structure import disturbance_from_state_feedback, state_feedback_from_disturbance
+
+
+@pytest.fixture(scope="module")
+def sol0(paper_dfmpc, paper):
+    return paper_dfmpc.solve(paper.x0, paper.o0, 0)
+
+
+def test_dfmpc_feasible_and_open_loop_infeasible_at_k0(paper, sol0):
+    assert sol0.status == "optimal" and sol0.feasible
+    assert np.isfinite(sol0.objective) and sol0.objective > 0
+    ol = OpenLoopRobustMPC(paper).solve(paper.x0, paper.o0, 0)
+    assert ol.status == "infeasible" and not ol.feasible
+    assert np.all(np.isnan(ol.u0))
+
+
+def test_solution_is_robustly_feasible_by_independent_lp(paper, sol0):
+    """Every row of Pi_0, maximised over the lifted admissible set with its own LP, is <= g."""
+    c, K = disturbance_to_state(paper, sol0.mu, sol0.M)
+    worst = worst_case_rows(paper, paper.terminal.X_f, c, K, paper.x0, paper.o0, 0)
+    assert worst.size == 6 * (paper.N - 1) + 2 * paper.N + paper.terminal.X_f.n_rows
+    assert np.max(worst) <= 1e-6
+    # the solution is not trivially slack: some robust rows are active
+    assert np.sum(worst > -1e-5) >= 5
+
+
+def test_state_form_solution_matches_its_disturbance_form(paper):
+    sol = DFMPC(paper, policy="state").solve(paper.x0, paper.o0, 0)
+    assert sol.feasible and sol.c is not None and sol.K is not None
+    # K is block lower triangular (blocks K_(i,l), l <= i) with a zero last block column
+    N, n_o = paper.N, paper.n_o
+    for i in range(N):
+        assert np.all(sol.K[i, (i + 1) * n_o :] == 0)
+    # the two forms give the same inputs on random admissible trajectories
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        o, v = random_admissible_lifted(paper, 0, paper.o0, rng)
+        u_dist = sol.mu + sol.M @ v.ravel()
+        u_state = sol.c + sol.K @ o.ravel()
+        assert np.allclose(u_dist, u_state, atol=1e-8)
+    worst = worst_case_rows(paper, paper.terminal.X_f, sol.c, sol.K, paper.x0, paper.o0, 0)
+    assert np.max(worst) <= 1e-6
+
+
+def test_conversion_roundtrip(paper, sol0, paper_dfmpc):
+    st = paper_dfmpc.structure
+    c, K = state_feedback_from_disturbance(st, sol0.mu, sol0.M)
+    mu, M = disturbance_from_state_feedback(st, c, K, paper.o0)
+    assert np.allclose(mu, sol0.mu, atol=1e-9) and np.allclose(M, sol0.M, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_reference_parameterisations_agree_and_match_fast_solver(paper, sol0):
+    """The literal cvxpy OCP in both parameterisations and the row-generation solver agree."""
+    values = {}
+    for policy in ("state", "disturbance"):
+        ref = DualizedOCP(paper, policy=policy)
+        assert ref.is_dpp
+        out = ref.solve(paper.x0, paper.o0, 0)
+        assert out["status"] == "optimal"
+        values[policy] = out["objective"]
+    rel = lambda a, b: abs(a - b) / abs(b)  # noqa: E731
+    assert rel(values["state"], values["disturbance"]) <= 1e-6
+    assert rel(sol0.objective, values["disturbance"]) <= 1e-6
+
+
+def test_reference_is_dpp_and_built_once(paper):
+    ref = DualizedOCP(paper, policy="disturbance")
+    assert ref.is_dpp
+    names = {p.name() for p in ref.problem.parameters()}
+    assert {"x", "o", "P", "q", "w_hat"} <= names
+
+
+def test_paper_candidate_equals_disturbance_shift(paper, sol0, paper_dfmpc):
+    """Eqs. (candidate_c)/(candidate_K) and the disturbance-form shift define the same policy."""
+    st = paper_dfmpc.structure
+    rng = np.random.default_rng(7)
+    o_traj, v_traj = random_admissible_lifted(paper, 0, paper.o0, rng)
+    x1 = paper.A @ paper.x0 + paper.B @ sol0.u0
+    o1 = o_traj[1]
+    c, K = disturbance_to_state(paper, sol0.mu, sol0.M)
+    c_new, K_new = paper_candidate(st, c, K, paper.x0, paper.o0)
+    v0 = realized_input(st, paper.o0, o1)
+    assert np.allclose(v0, v_traj[0], atol=1e-9)
+    mu_new, M_new = shift_disturbance_policy(st, sol0.mu, sol0.M, paper.x0, v0)
+    # compare on admissible continuations from o(1)
+    for _ in range(4):
+        o_next, v_next = random_admissible_lifted(paper, 1, o1, rng)
+        u_paper = c_new + K_new @ o_next.ravel()
+        u_shift = mu_new + M_new @ v_next.ravel()
+        assert np.allclose(u_paper, u_shift, atol=1e-7)
+
+
+def test_candidate_is_feasible_by_independent_lp(paper, sol0, paper_dfmpc):
+    """Proposition 2: the shifted candidate is feasible at k+1 (independent lifted LPs)."""
+    st = paper_dfmpc.structure
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        o_traj, _ = random_admissible_lifted(paper, 0, paper.o0, rng)
+        o1 = o_traj[1]
+        x1 = paper.A @ paper.x0 + paper.B @ sol0.u0
+        v0 = realized_input(st, paper.o0, o1)
+        mu_new, M_new = shift_disturbance_policy(st, sol0.mu, sol0.M, paper.x0, v0)
+        c, K = disturbance_to_state(paper, mu_new, M_new)
+        worst = worst_case_rows(paper, paper.terminal.X_f, c, K, x1, o1, 1)
+        assert np.max(worst) <= 1e-6
+        # the library's own check agrees, with plain LPs and with the certificate cache
+        W1 = paper.admissible.build(1, o1)
+        plain = check_candidate(st, mu_new, M_new, x1, o1, W1, oracle=None)
+        cached = check_candidate(st, mu_new, M_new, x1, o1, W1, oracle=paper_dfmpc.ocp.oracle,
+                                 labels=paper_dfmpc.ocp.labels(1))
+        assert plain.feasible and cached.feasible
+        assert abs(plain.max_violation - np.max(worst)) <= 1e-6
+
+
+def test_candidate_check_detects_an_infeasible_policy(paper, sol0, paper_dfmpc):
+    """A policy that is feasible at k = 0 but perturbed to break a row is rejected."""
+    st = paper_dfmpc.structure
+    W0 = paper.admissible.build(0, paper.o0)
+    bad_mu = np.array(sol0.mu)
+    bad_mu[3] += 3.0  # accelerate hard at step 3
+    chk = check_candidate(st, bad_mu, sol0.M, paper.x0, paper.o0, W0, oracle=None)
+    c, K = disturbance_to_state(paper, bad_mu, sol0.M)
+    worst = worst_case_rows(paper, paper.terminal.X_f, c, K, paper.x0, paper.o0, 0)
+    assert not chk.feasible
+    assert np.max(worst) > 1e-3
+    assert abs(chk.max_violation - np.max(worst)) <= 1e-6
+
+
+def test_solution_fields(sol0, paper):
+    N = paper.N
+    assert sol0.x_hat.shape == (N + 1, 2) and sol0.u_hat.shape == (N, 1) and sol0.o_hat.shape == (N + 1, 4)
+    assert np.allclose(sol0.x_hat[0], paper.x0)
+    assert sol0.mu.shape == (N,) and sol0.M.shape == (N, 2 * N)
+    for t in range(N):  # strictly block lower triangular
+        assert np.all(sol0.M[t, 2 * t :] == 0)
+    with pytest.raises(Exception):
+        sol0.u0[0] = 1.0  # frozen arrays
+    # the nominal trajectory follows the dynamics
+    for i in range(N):
+        assert np.allclose(sol0.x_hat[i + 1], paper.A @ sol0.x_hat[i] + paper.B @ sol0.u_hat[i])
+    assert sol0.solve_time > 0
+
+
+def test_solver_choice_clarabel_agrees(paper, sol0):
+    sol = DFMPC(paper, solver="CLARABEL").solve(paper.x0, paper.o0, 0)
+    assert sol.feasible
+    assert abs(sol.objective - sol0.objective) / sol0.objective <= 1e-5
+
+
+def test_bad_inputs_name_the_field(paper_dfmpc, paper):
+    from dfmpc.core.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="^x:"):
+        paper_dfmpc.solve([1.0, np.nan], paper.o0, 0)
+    with pytest.raises(ValidationError, match="^o:"):
+        paper_dfmpc.solve(paper.x0, [1.0, 2.0], 0)
+    with pytest.raises(ValidationError, match="^k:"):
+        paper_dfmpc.solve(paper.x0, paper.o0, -1)
+    with pytest.raises(ValidationError, match="^policy:"):
+        DFMPC(paper, policy="feedback")
+    with pytest.raises(ValidationError, match="^solver:"):
+        DFMPC(paper, solver="GUROBI_PLUS")
+
+
+def test_state_outside_constraints_is_a_status_not_an_exception(paper_dfmpc, paper):
+    x_bad = np.array([-47.0, 8.0])  # ahead of the leader: violates the leader gap
+    sol = paper_dfmpc.solve(x_bad, paper.o0, 0)
+    assert sol.status == "invalid_state" and not sol.feasible
