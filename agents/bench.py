@@ -170,7 +170,7 @@ def bench_shield(steps: int, seed: int) -> dict[str, Any]:
 
 def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
     try:
-        from .casadi_ocp import CasadiOCP
+        from ..ocp.casadi_ocp import CasadiOCP
     except ImportError as exc:
         return {"skipped": f"casadi not installed ({exc}); pip install -e '.[bench]'"}
     ocp = CasadiOCP(scenario)

@@ -47,8 +47,8 @@ class QPSettings:
 
     solver: str = "PIQP"
     fallbacks: Sequence[str] = ("CLARABEL",)
-    eps_abs: float = 1e-9
-    eps_rel: float = 1e-10
+    eps_abs: float = 1e-8
+    eps_rel: float = 1e-9
     max_iter: int = 300
     #: test hook: a callable () -> bool that, when True, makes the next solve fail (see faults.py)
     fault: object | None = None
@@ -120,6 +120,24 @@ def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-
     return QPResult(status, x, iters, time.perf_counter() - t0, name)
 
 
+def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-def]
+    """Decide feasibility of the constraints exactly with a HiGHS LP (simplex, no objective).
+
+    Interior-point QP solvers can misreport infeasibility on degenerate problems; this check is
+    cheap next to a second QP solve.
+    """
+    from scipy.optimize import linprog
+
+    n = (A.shape[1] if A is not None else G.shape[1])
+    bounds = list(zip(
+        [None if (lo is None or not np.isfinite(v)) else float(v) for v in (lo if lo is not None else np.full(n, -np.inf))],
+        [None if (hi is None or not np.isfinite(v)) else float(v) for v in (hi if hi is not None else np.full(n, np.inf))],
+    ))
+    res = linprog(np.zeros(n), A_ub=None if G is None else sp.csr_matrix(G), b_ub=h,
+                  A_eq=None if A is None else sp.csr_matrix(A), b_eq=b, bounds=bounds, method="highs")
+    return bool(res.status == 2)
+
+
 def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: QPSettings | None = None) -> QPResult:  # type: ignore[no-untyped-def]
     """Solve the QP; PIQP first, then the fallbacks.  Never raises for solver trouble."""
     settings = settings or QPSettings()
@@ -145,7 +163,12 @@ def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: Q
             break
         if result.status == "infeasible":
             # interior-point methods can misreport infeasibility on degenerate but feasible
-            # problems (SPEED-NOTES.md); a second solver confirms the verdict
+            # problems (SPEED-NOTES.md): confirm with an exact LP feasibility check
+            if confirm_infeasible(A, b, G, h, lo, hi):
+                attempts.append("HiGHS feasibility LP: infeasible")
+                result.attempts = attempts
+                return result
+            attempts.append("HiGHS feasibility LP: feasible")
             said_infeasible = said_infeasible or result
         log.info("QP solver %s returned %s; trying the next solver", name, result.status)
     if result.status != "optimal" and said_infeasible is not None:
