@@ -32,6 +32,8 @@ log = logging.getLogger("dfmpc.controllers")
 Policy = Literal["state", "disturbance"]
 Method = Literal["rowgen", "dualized"]
 POLICIES = ("state", "disturbance")
+#: A filtered input this close to the proposal (relative) triggers the exact "is the proposal safe?" check.
+PASS_BAND = 1e-2
 METHODS = ("rowgen", "dualized")
 SOLVERS = ("PIQP", "CLARABEL", "OSQP", "SCS", "ECOS")
 
@@ -146,6 +148,7 @@ class DFMPC:
         extra_rows: set[Hashable] | None = None,
         points: dict[Hashable, np.ndarray] | None = None,
         anchor: np.ndarray | None = None,
+        fixed_u0: Any = None,
     ) -> Solution:
         """Solve the OCP at ``(x(k), o(k), k)``.  Failures are statuses, never exceptions.
 
@@ -184,7 +187,7 @@ class DFMPC:
             info: dict[str, Any] = {"method": "dualized", "iterations": out["iterations"]}
         else:
             res = self.ocp.solve(x, o, k, objective=objective, proposal=proposal, extra_rows=extra_rows,
-                                 W=W, w_hat=w_hat, points=points, anchor=anchor)
+                                 W=W, w_hat=w_hat, points=points, anchor=anchor, fixed_u0=fixed_u0)
             info = dict(res.info)
             info["method"] = "rowgen"
             if res.status != "optimal" or res.theta is None:
@@ -284,8 +287,19 @@ class DFMPCController:
             a = np.atleast_1d(np.asarray(proposal, float))
             if a.shape != (st.m,) or not np.all(np.isfinite(a)):
                 raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
+            # 1. the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
+            #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
+            #    moved by the regularizer's pull only (about 1e-4 here), so
             sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
                                    anchor=anchor)
+            if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
+                # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
+                #    If so, a passes through unchanged.
+                pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
+                                          anchor=anchor, fixed_u0=a)
+                if pinned.feasible:
+                    sol = Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
+                                      "info": {**pinned.info, "filter": "passed"}})
         else:
             sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor)
         if sol.feasible:

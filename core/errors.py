@@ -13,7 +13,16 @@ import numpy as np
 
 
 class DFMPCError(Exception):
-    """Base class of every error raised by dfmpc."""
+    """Base class of every error raised by dfmpc.
+
+    Errors pickle and copy with their message (``args``) and every attribute, whatever the
+    signature of ``__init__``: errors raised in worker processes (``SubprocVecEnv``, process
+    pools) reach the parent intact.  The default ``Exception`` pickling calls ``cls(*args)``,
+    which fails for ``__init__`` methods that take the fields rather than the message.
+    """
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return _restore, (type(self), self.args, dict(self.__dict__))
 
 
 class ValidationError(DFMPCError, ValueError):
@@ -26,13 +35,16 @@ class ValidationError(DFMPCError, ValueError):
     expected:
         Human-readable description of what was expected.
     received:
-        Human-readable description of what was received.
+        What was received (described in the message).
+    hint:
+        Optional explanation appended to the message in parentheses.
     """
 
     def __init__(self, field: str, expected: str, received: Any, hint: str = "") -> None:
         self.field = field
         self.expected = expected
         self.received = received
+        self.hint = hint
         message = f"{field}: expected {expected}, received {_describe(received)}"
         if hint:
             message += f" ({hint})"
@@ -55,6 +67,14 @@ class AssumptionError(DFMPCError, ValueError):
 
 class EmptySetError(ValidationError):
     """A set that must be non-empty (a prediction set, the admissible set, ...) is empty."""
+
+
+def _restore(cls: type[DFMPCError], args: tuple[Any, ...], state: dict[str, Any]) -> DFMPCError:
+    """Rebuild an error from its message arguments and attributes (see :meth:`DFMPCError.__reduce__`)."""
+    error = cls.__new__(cls, *args)
+    error.args = args
+    error.__dict__.update(state)
+    return error
 
 
 def _describe(value: Any) -> str:

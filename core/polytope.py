@@ -18,13 +18,43 @@ from .errors import EmptySetError, ValidationError, as_matrix, as_vector
 TOL = 1e-9
 
 
+try:  # scipy's own HiGHS binding, called without linprog's per-call option validation (2-3x faster)
+    from scipy.optimize._highspy import _core as _highs_core
+    from scipy.optimize._highspy._highs_wrapper import _highs_wrapper
+    import scipy.sparse as _sp
+
+    _FAST_LP = True
+except Exception:  # pragma: no cover - other scipy layouts: use linprog
+    _FAST_LP = False
+
+
+def _lp_max_fast(c: np.ndarray, H: np.ndarray, h: np.ndarray) -> tuple[str, float, np.ndarray | None] | None:
+    A = _sp.csc_matrix(H)
+    n = H.shape[1]
+    res = _highs_wrapper(-c, A.indptr, A.indices, A.data, np.full(h.size, -np.inf), np.asarray(h, float),
+                         np.full(n, -np.inf), np.full(n, np.inf), np.empty(0, dtype=np.uint8),
+                         {"output_flag": False})
+    status = res.get("status")
+    if status == _highs_core.HighsModelStatus.kOptimal:
+        return "optimal", float(-res["fun"]), np.asarray(res["x"])
+    return None  # anything else: let linprog decide (it handles every status carefully)
+
+
 def lp_max(c: np.ndarray, H: np.ndarray, h: np.ndarray) -> tuple[str, float, np.ndarray | None]:
-    """Maximise ``c @ x`` over ``{H x <= h}`` with HiGHS.
+    """Maximise ``c @ x`` over ``{H x <= h}`` with HiGHS (scipy).
 
     Returns ``(status, value, argmax)`` with status one of ``"optimal"``, ``"infeasible"``,
     ``"unbounded"`` or ``"error"``; the value is ``+inf`` when unbounded, ``-inf`` when infeasible.
     """
-    res = linprog(-np.asarray(c, float), A_ub=H, b_ub=h, bounds=(None, None), method="highs")
+    c = np.asarray(c, float)
+    if _FAST_LP:
+        try:
+            out = _lp_max_fast(c, np.asarray(H, float), np.asarray(h, float))
+        except Exception:  # pragma: no cover - binding changed: fall back
+            out = None
+        if out is not None:
+            return out
+    res = linprog(-c, A_ub=H, b_ub=h, bounds=(None, None), method="highs")
     if res.status == 0:
         return "optimal", float(-res.fun), np.asarray(res.x)
     if res.status == 2:

@@ -89,28 +89,35 @@ class WorstCaseOracle:
     def clear(self) -> None:
         self._cache.clear()
 
-    def _certificate(self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+    def _certificate(self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray,
+                     want_point: bool) -> tuple[str, float, np.ndarray | None]:
         """Try the cached support.
 
         Returns ``("ok", bound, point)`` when weak duality proves the row, ``("violated", value, point)``
         when the face point of the cached active rows is admissible and violates the row, and
-        ``("unknown", nan, point)`` otherwise.  ``point`` is that face point when admissible.
+        ``("unknown", nan, point)`` otherwise.  ``point`` is that face point when admissible (computed
+        for certified rows only when ``want_point``).
         """
         PS = W.P[S]
-        w, *_ = np.linalg.lstsq(PS, W.q[S], rcond=None)
-        point = w if W.contains(w, tol=1e-9) else None
         try:
             lam, _ = nnls(PS.T, a, maxiter=20 * max(1, S.size))
         except RuntimeError:
-            return "unknown", np.nan, point
-        residual = a - PS.T @ lam
-        wmax = float(np.max(np.maximum(np.abs(W.lower), np.abs(W.upper))))
-        bound = float(W.q[S] @ lam + np.sum(np.abs(residual)) * wmax)
-        if bound <= b + self.tol:
-            return "ok", bound - b, point
+            lam = None
+        if lam is not None:
+            residual = a - PS.T @ lam
+            wmax = float(np.max(np.maximum(np.abs(W.lower), np.abs(W.upper))))
+            bound = float(W.q[S] @ lam + np.sum(np.abs(residual)) * wmax)
+            if bound <= b + self.tol:
+                return "ok", bound - b, (self._face_point(W, S) if want_point else None)
+        point = self._face_point(W, S)
         if point is not None and a @ point - b > self.tol:
             return "violated", float(a @ point - b), point
         return "unknown", np.nan, point
+
+    @staticmethod
+    def _face_point(W: AdmissibleSet, S: np.ndarray) -> np.ndarray | None:
+        w, *_ = np.linalg.lstsq(W.P[S], W.q[S], rcond=None)
+        return w if W.contains(w, tol=1e-9) else None
 
     # ------------------------------------------------------------------ main entry
     def check(
@@ -120,13 +127,14 @@ class WorstCaseOracle:
         b: np.ndarray,
         labels: list[Hashable] | None = None,
         exact: bool = False,
-        find_witness: bool = True,
+        want_points: bool = False,
     ) -> RowCheck:
         """Check ``max_{w in W} A_j w <= b_j + tol`` for every row ``j``.
 
         ``labels`` name the rows stably across time steps (for the certificate cache).
         ``exact=True`` computes the exact maximum of every row (LP for all rows that are not
-        settled exactly by the certificate) - used for reports and tests.
+        settled exactly by the certificate) - used for reports and tests.  ``want_points`` also
+        returns the face points of certified rows (cutting-plane hints for the OCP).
         """
         A = np.asarray(A, float)
         b = np.asarray(b, float)
@@ -157,16 +165,11 @@ class WorstCaseOracle:
             if self.use_cache and key is not None and key in self._cache and not exact:
                 S = W.rows_of_keys(self._cache[key])
                 if S.size:
-                    verdict, val, pt = self._certificate(W, a, bj, S)
+                    verdict, val, pt = self._certificate(W, a, bj, S, want_points)
                     if pt is not None:
                         witness[j] = pt
                     if verdict == "ok":
                         ok[j], value[j], method[j] = True, val, "cert"
-                        continue
-                    if verdict == "violated" and not find_witness:
-                        ok[j], value[j], method[j] = False, val, "point"
-                        assert pt is not None
-                        witness[j] = pt
                         continue
             status, vmax, w = lp_max(a, W.P, W.q)
             lp_calls += 1

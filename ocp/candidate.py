@@ -116,6 +116,10 @@ class CandidateCheck:
     points: dict = None  # type: ignore[assignment]  # row index -> worst-case point of W
 
 
+#: The candidate is feasible in exact arithmetic (Proposition 2); this only absorbs round-off.
+CANDIDATE_TOL = 1e-7
+
+
 def check_candidate(
     structure: OCPStructure,
     mu: np.ndarray,
@@ -138,7 +142,7 @@ def check_candidate(
     theta = st.join(mu, M)
     A, b = st.rows_at(theta, x, o)
     state_margin = sc.g - sc.F @ x - sc.G @ o
-    tol = oracle.tol if oracle is not None else 1e-6
+    tol = CANDIDATE_TOL
     points: dict[int, np.ndarray] = {}
     if oracle is None or exact:
         values = exact_row_maxima(W, A, b)
@@ -146,7 +150,8 @@ def check_candidate(
     else:
         robust = np.flatnonzero(st.robust)
         values = -b.copy()  # deterministic rows: a_j = 0, exact
-        chk = oracle.check(W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust])
+        chk = oracle.check(W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust],
+                           want_points=True)
         values[robust] = chk.value
         lp_calls = chk.lp_calls
         points = {int(robust[i]): w for i, w in chk.witness.items()}

@@ -35,6 +35,8 @@ class QPResult:
     solver_time: float = 0.0
     solver: str = ""
     attempts: list[str] = field(default_factory=list)
+    y: np.ndarray | None = None  # duals of A z = b (PIQP sign convention)
+    z: np.ndarray | None = None  # duals of G z <= h (>= 0)
 
     @property
     def ok(self) -> bool:
@@ -50,7 +52,9 @@ class QPSettings:
     eps_abs: float = 1e-8
     eps_rel: float = 1e-9
     max_iter: int = 300
-    #: test hook: a callable () -> bool that, when True, makes the next solve fail (see faults.py)
+    #: confirm an "infeasible" verdict with an exact HiGHS feasibility LP (and try the fallbacks)
+    confirm_infeasible: bool = True
+    #: test hook: a callable () -> bool that, when True, makes the next solve fail
     fault: object | None = None
 
 
@@ -80,8 +84,11 @@ def _piqp(P, c, A, b, G, h, lo, hi, settings: QPSettings) -> QPResult:  # type: 
     )
     status = _PIQP_STATUS.get(solver.solve(), "solver_error")
     info = solver.result.info
-    x = np.asarray(solver.result.x) if status == "optimal" else None
-    return QPResult(status, x, int(info.iter), float(info.run_time), "PIQP")
+    ok = status == "optimal"
+    x = np.asarray(solver.result.x) if ok else None
+    y = np.asarray(solver.result.y) if ok and A is not None else None
+    z = np.asarray(solver.result.z_u) if ok and G is not None else None
+    return QPResult(status, x, int(info.iter), float(info.run_time), "PIQP", y=y, z=z)
 
 
 def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-untyped-def]
@@ -160,6 +167,8 @@ def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: Q
             continue
         attempts.append(f"{name}: {result.status}")
         if result.status == "optimal":
+            break
+        if result.status == "infeasible" and not settings.confirm_infeasible:
             break
         if result.status == "infeasible":
             # interior-point methods can misreport infeasibility on degenerate but feasible

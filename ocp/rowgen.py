@@ -21,6 +21,8 @@ index of earlier episodes.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -47,10 +49,12 @@ class RowGenSettings:
     Attributes
     ----------
     tol:
-        Feasibility tolerance of the robust rows [constraint units: m, m/s, m/s^2].
+        Acceptance tolerance of the independent certification of every robust row (floating-point
+        noise only) [constraint units: m, m/s, m/s^2].
     backoff:
-        The master tightens dualized rows by this amount so that solver round-off cannot turn
-        into a violation of the certified rows.
+        The master tightens every row by this amount, so that the QP solver's own tolerance
+        cannot turn into a violation: accepted policies keep a margin of about ``backoff``.  The
+        optimal cost moves by (multiplier x backoff), about 1e-7 relative on the paper scenario.
     max_rounds:
         Master solves per OCP before giving up with ``"max_iterations"``.
     near_active:
@@ -58,16 +62,23 @@ class RowGenSettings:
     candidate_band:
         Rows whose margin under the shifted candidate is below this value join the working set.
     filter_regularization:
-        Weight of the scaled DFMPC cost in the safety-filter objective (uniqueness).
+        Weight ``eps`` of the safety filter's regularizer ``eps ||theta_rest - theta_candidate||^2``
+        (every policy entry except ``u_0``): the rest of the plan becomes unique and the QP strongly
+        convex, while a safe proposal still comes back exactly.
+    anchor:
+        Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
+        which the cost leaves free in most directions, near a feasible policy, so that rows outside
+        the working set are rarely violated.  It moves the optimal cost by at most about
+        ``anchor * ||M* - M_candidate||^2`` (< 1e-7 relative here).
     """
 
-    tol: float = 1e-6
-    backoff: float = 1e-7
+    tol: float = 1e-9
+    backoff: float = 1e-6
     max_rounds: int = 12
     near_active: float = 1e-3
     candidate_band: float = 0.5
-    filter_regularization: float = 1e-6
-    anchor: float = 1e-6
+    filter_regularization: float = 1e-4
+    anchor: float = 1e-8
     qp: QPSettings = field(default_factory=QPSettings)
 
 
@@ -117,6 +128,14 @@ class RowGenerationOCP:
         self._by_time.clear()
         self.oracle.clear()
 
+    def warm_state(self) -> Any:
+        """A copy of every warm-start cache (working sets, supports, certificates)."""
+        return copy.deepcopy((self._warm, self._by_time, self.oracle._cache))
+
+    def set_warm_state(self, state: Any) -> None:
+        """Restore :meth:`warm_state`: later solves then do exactly the same work as after it."""
+        self._warm, self._by_time, self.oracle._cache = copy.deepcopy(state)
+
     def labels(self, k: int) -> list[Hashable]:
         lab = self._labels_cache.get(k)
         if lab is None:
@@ -127,7 +146,8 @@ class RowGenerationOCP:
     # ------------------------------------------------------------------ master QP
     def _master(
         self, R: np.ndarray, W: AdmissibleSet, Wrows: np.ndarray, d: np.ndarray, H: np.ndarray, f: np.ndarray,
-        scale: float, cuts: list[tuple[int, np.ndarray]] | None = None,
+        scale: float, cuts: list[tuple[int, np.ndarray]] | None = None, fixed_u0: np.ndarray | None = None,
+        settings: QPSettings | None = None,
     ) -> QPResult:
         st = self.structure
         P = W.P[Wrows]
@@ -159,7 +179,8 @@ class RowGenerationOCP:
             format="csr",
         )
         Gin = sp.hstack([Gtop, qblock], format="csc")
-        hin = np.concatenate([-d[R] - self.settings.backoff, -d[det]])
+        backoff = self.settings.backoff
+        hin = np.concatenate([-d[R] - backoff, -d[det] - backoff])
         if cuts:
             # cutting planes  d_j + Gam_j (mu + M w) + Sw_j w <= 0  at known points w of W
             js = np.array([j for j, _ in cuts], dtype=int)
@@ -169,11 +190,16 @@ class RowGenerationOCP:
             if n_M:
                 C[:, n_mu:n_th] = st._Gam_t[js] * ws[:, st.midx[:, 1]]
             Gin = sp.vstack([Gin, sp.csr_matrix(C)], format="csc")
-            hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - self.settings.backoff])
+            hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - backoff])
         Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((nR * nW, nR * nW))], format="csc")
         cq = np.concatenate([2 * scale * f, np.zeros(nR * nW)])
         lo = np.concatenate([np.full(n_th, -np.inf), np.zeros(nR * nW)])
-        return solve_qp(Pq, cq, Aeq, beq, Gin, hin, lo, None, self.settings.qp)
+        hi = None
+        if fixed_u0 is not None:  # u_0 = mu_0 pinned (the shield's "is this input safe?" question)
+            hi = np.full(n_z, np.inf)
+            lo[: st.m] = fixed_u0
+            hi[: st.m] = fixed_u0
+        return solve_qp(Pq, cq, Aeq, beq, Gin, hin, lo, hi, settings or self.settings.qp)
 
     # ------------------------------------------------------------------ solve
     def solve(
@@ -188,6 +214,7 @@ class RowGenerationOCP:
         w_hat: np.ndarray | None = None,
         points: dict[Hashable, np.ndarray] | None = None,
         anchor: np.ndarray | None = None,
+        fixed_u0: np.ndarray | None = None,
     ) -> MasterOutcome:
         """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
 
@@ -195,6 +222,8 @@ class RowGenerationOCP:
         ``min ||u_0 - proposal||^2 + eps J`` over the same policy set.
         ``points`` maps row labels to known points of ``W_k`` (e.g. worst cases of the candidate);
         rows outside the working set get a cutting plane at them, which keeps the relaxation exact.
+        ``anchor`` is a feasible policy (the candidate) for the proximal term of ``settings.anchor``.
+        ``fixed_u0`` pins the first input (status ``"infeasible"`` when no policy in Pi_k starts with it).
         """
         st = self.structure
         sc = self.scenario
@@ -209,17 +238,21 @@ class RowGenerationOCP:
         if objective == "filter":
             if proposal is None:
                 raise ValueError("proposal: expected the proposed input for objective='filter', received None")
+            # ||u_0 - a||^2 + eps ||theta_rest - anchor_rest||^2: the regularizer does not involve
+            # u_0, so a safe proposal comes back exactly (u_0 = a) and an unsafe one is projected;
+            # it makes the rest of the plan unique (the closest to the candidate) and the QP
+            # strongly convex.  (Everything is divided by `scale` because the master multiplies by it.)
             a = np.atleast_1d(np.asarray(proposal, float))
-            eps = self.settings.filter_regularization
-            Hf = eps * H
-            ff = eps * f
             m = st.m
-            Hf[:m, :m] += np.eye(m) / scale
-            ff[:m] -= a / scale
-            H_obj, f_obj = Hf, ff
+            eps = self.settings.filter_regularization
+            center = np.zeros(st.n_theta) if anchor is None else np.asarray(anchor, float)
+            H_obj = np.diag(np.full(st.n_theta, eps / scale))
+            f_obj = -(eps / scale) * center
+            H_obj[:m, :m] = np.eye(m) / scale
+            f_obj[:m] = -a / scale
         else:
             H_obj, f_obj = H, f
-        if anchor is not None and self.settings.anchor > 0 and st.n_M:
+        if anchor is not None and self.settings.anchor > 0 and st.n_M and objective != "filter":
             # tiny proximal term on the feedback gains towards a feasible policy (the candidate):
             # the cost does not depend on the gains in most directions, and without an anchor the
             # relaxation may return gains that violate rows outside the working set
@@ -251,6 +284,13 @@ class RowGenerationOCP:
                 j = lab_index.get(key)
                 if j is not None:
                     known[j] = w
+        qp_settings = self.settings.qp
+        if fixed_u0 is not None:
+            # a wrong "infeasible" only sends the shield to its projection, which is safe anyway
+            # (and a proposal on the boundary of the safe set makes the pinned problem degenerate:
+            # give up early rather than iterate for long)
+            qp_settings = dataclasses.replace(qp_settings, confirm_infeasible=False, fallbacks=(), max_iter=60)
+            fixed_u0 = np.atleast_1d(np.asarray(fixed_u0, float))
         outcome_status = "max_iterations"
         theta = None
         check = None
@@ -259,7 +299,7 @@ class RowGenerationOCP:
             info["rounds"] = rnd + 1
             in_R = set(R.tolist())
             cuts = [(j, w) for j, w in known.items() if j not in in_R]
-            res = self._master(R, W, Wrows, d, H_obj, f_obj, scale, cuts)
+            res = self._master(R, W, Wrows, d, H_obj, f_obj, scale, cuts, fixed_u0=fixed_u0, settings=qp_settings)
             info["qp_iterations"] += res.iterations
             info["qp_time"] += res.solver_time
             info["solver"] = res.solver

@@ -1,0 +1,570 @@
+"""``dfmpc evaluate``: constraint-violation rates across controllers and human drivers.
+
+Each (controller, driver, episode) is one task.  Episode ``i`` of driver ``d`` uses the same seed
+for every controller, so rows are paired.  Every episode starts from a fresh solver state, so
+the numbers do not depend on how episodes are spread over workers (``--jobs``, ``--backend ray``).
+
+Controllers: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``,
+``random``, ``brake``, ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH`` (saved SB3 models), and any of
+them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`).  The clairvoyant MPC
+needs the true future, which only planned drivers have; with reactive drivers (``idm``,
+``adversarial``) its rows are empty and marked ``not applicable``.
+
+Outputs (all written atomically): ``results.csv``, ``results.json``, ``results.md``,
+``episodes.jsonl`` (raw per-episode records; ``--resume`` skips the ones already there),
+``failure_rates.png``, ``costs.png``, ``solve_times.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..core.errors import ValidationError
+
+MPC_NAMES = ("dfmpc", "open-loop-rmpc", "nominal-mpc", "clairvoyant", "multistage")
+SIMPLE_NAMES = ("random", "brake")
+LEARNED = ("ppo", "sac", "td3")
+
+RESULT_FIELDS = [
+    "controller", "driver", "episodes", "steps",
+    "violation_rate_steps", "violation_rate_steps_ci_low", "violation_rate_steps_ci_high",
+    "failure_rate_episodes", "failure_rate_episodes_ci_low", "failure_rate_episodes_ci_high",
+    "mean_max_violation", "infeasible_rate", "fallback_rate", "intervention_rate", "mean_correction",
+    "mean_cost", "mean_return", "cost_ratio_to_clairvoyant", "solve_time_p50_ms", "solve_time_p95_ms",
+    "candidate_feasible_rate", "note",
+]
+
+
+# ----------------------------------------------------------------------------- statistics
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95 % by default); (nan, nan) for n = 0."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    if not (0 <= successes <= n):
+        raise ValidationError("successes", f"an integer in [0, {n}]", successes)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    center = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, center - half)  # exact ends (no round-off) at 0 and n
+    hi = 1.0 if successes == n else min(1.0, center + half)
+    return lo, hi
+
+
+# ----------------------------------------------------------------------------- specs
+@dataclass(frozen=True)
+class ControllerSpec:
+    text: str
+    base: str
+    path: str | None
+    shield: bool
+
+    @property
+    def learned(self) -> bool:
+        return self.base in LEARNED
+
+
+def parse_controller(text: str) -> ControllerSpec:
+    raw = text.strip()
+    shield = raw.endswith("+shield")
+    core = raw[: -len("+shield")] if shield else raw
+    base, _, path = core.partition(":")
+    if base in LEARNED:
+        if not path:
+            raise ValidationError("--controllers", f"'{base}:PATH' with the path of a saved model", raw)
+        model = Path(path)
+        if model.is_dir():
+            model = model / "model.zip"
+        if not model.is_file():
+            raise ValidationError("--controllers", "an existing SB3 model file (model.zip)", str(model))
+        return ControllerSpec(raw, base, str(model), shield)
+    if path:
+        raise ValidationError("--controllers", f"no ':' after '{base}'", raw)
+    if base not in MPC_NAMES + SIMPLE_NAMES:
+        raise ValidationError("--controllers",
+                              f"one of {list(MPC_NAMES + SIMPLE_NAMES)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield", raw)
+    return ControllerSpec(raw, base, None, shield)
+
+
+def episode_seed(seed: int, driver: str, episode: int) -> int:
+    """Seed of episode ``episode`` of ``driver``: the same for every controller (paired rows)."""
+    return int((seed * 1_000_003 + zlib.crc32(driver.encode()) * 7919 + episode) % (2**31 - 1))
+
+
+# ----------------------------------------------------------------------------- one episode
+class _Runner:
+    """Builds and caches environments and controllers inside one worker process."""
+
+    def __init__(self, scenario: str, steps: int | None) -> None:
+        self.scenario_name = scenario
+        self.steps = steps
+        self._cache: dict[tuple[str, str], Any] = {}
+
+    def _env(self, spec: ControllerSpec, driver: str) -> Any:
+        import gymnasium as gym
+
+        import dfmpc  # noqa: F401
+
+        kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": driver}
+        if self.steps is not None:
+            kwargs["episode_steps"] = self.steps
+        env = gym.make("dfmpc/Platoon-v0", **kwargs)
+        if spec.shield:
+            from .shield import DFMPCShield
+
+            env = DFMPCShield(env)
+        return env
+
+    def _controller(self, spec: ControllerSpec, env: Any) -> Any:
+        from ..controllers.baselines import make_controller
+
+        scenario = env.unwrapped.scenario
+        if spec.base in MPC_NAMES:
+            return make_controller(spec.base, scenario)
+        if spec.learned:
+            return _LearnedPolicy(spec)
+        return spec.base
+
+    def get(self, spec: ControllerSpec, driver: str) -> tuple[Any, Any, list[Any]]:
+        key = (spec.text, driver)
+        if key not in self._cache:
+            env = self._env(spec, driver)
+            ctrl = self._controller(spec, env)
+            warm: list[Any] = []
+            if _solvers(ctrl, env):
+                # warm the solver caches with one fixed episode and keep that state: every episode
+                # then starts from it (cold starts cost ~0.5 s per episode; identical in every worker)
+                self._episode(spec, env, ctrl, WARMUP_SEED, None)
+                warm = [ocp.warm_state() for ocp in _solvers(ctrl, env)]
+            self._cache[key] = (env, ctrl, warm)
+        return self._cache[key]
+
+    def run(self, spec: ControllerSpec, driver: str, episode: int, seed: int) -> dict[str, Any]:
+        env, ctrl, warm = self.get(spec, driver)
+        record: dict[str, Any] = {"controller": spec.text, "driver": driver, "episode": episode, "seed": seed}
+        record.update(self._episode(spec, env, ctrl, seed, warm))
+        return record
+
+    def _episode(self, spec: ControllerSpec, env: Any, ctrl: Any, seed: int, warm: list[Any] | None) -> dict[str, Any]:
+        base = env.unwrapped
+        scenario = base.scenario
+        record: dict[str, Any] = {}
+        obs, _ = env.reset(seed=seed)
+        if spec.base == "clairvoyant" and base.future_inputs(0) is None:
+            record.update(applicable=False)
+            return record
+        _fresh(ctrl, env, warm)
+        rng = np.random.default_rng(seed + 17)
+        steps = violations = infeasible = fallbacks = interventions = cand_checked = cand_ok = 0
+        max_violation = correction = cost = ret = 0.0
+        times: list[float] = []
+        done = False
+        while not done:
+            x, o, k = base.state
+            if spec.base in MPC_NAMES:
+                if spec.base == "clairvoyant":
+                    ctrl.mpc.future = base.future_inputs
+                res = ctrl.act(x, o, k)
+                action = base.physical_to_action(res.u)
+                if not spec.shield:
+                    times.append(res.solve_time)
+                    infeasible += int(res.status != "optimal")
+                    fallbacks += int(res.fallback)
+                    if res.candidate_checked:
+                        cand_checked += 1
+                        cand_ok += int(res.candidate_feasible)
+            elif spec.learned:
+                action = ctrl.predict(obs)
+            elif spec.base == "random":
+                action = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
+            else:  # brake: full deceleration
+                action = -np.ones(env.action_space.shape, dtype=np.float32)
+            obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
+            steps += 1
+            ret += float(reward)
+            cost += float(scenario.stage_cost(info["x"], info["u"]))
+            v = float(info.get("constraint_violation", 0.0))
+            violations += int(info.get("cost", 0.0) > 0)
+            max_violation = max(max_violation, v)
+            sh = info.get("shield")
+            if sh is not None:
+                times.append(sh["solve_time"])
+                interventions += int(sh["intervened"])
+                correction += float(sh["correction"])
+                infeasible += int(sh["status"] != "optimal")
+                fallbacks += int(sh["fallback"])
+                cand_checked += 1 if k > 0 else 0
+                cand_ok += int(sh["candidate_feasible"]) if k > 0 else 0
+            done = terminated or truncated
+        record.update(
+            applicable=True, steps=steps, violations=violations, max_violation=max_violation, infeasible=infeasible,
+            fallbacks=fallbacks, interventions=interventions, correction=correction, cost=cost, ret=ret,
+            solve_times=times, candidate_checked=cand_checked, candidate_feasible=cand_ok,
+        )
+        return record
+
+
+def _solvers(ctrl: Any, env: Any) -> list[Any]:
+    """The row-generation OCPs behind a controller and a shield (they carry warm-start caches)."""
+    out = []
+    for obj in (ctrl, getattr(env, "controller", None)):
+        dfm = getattr(obj, "dfmpc", None)
+        if dfm is not None:
+            out.append(dfm.ocp)
+    return out
+
+
+def _fresh(ctrl: Any, env: Any, warm: list[Any] | None) -> None:
+    """Put every solver in the same state before each episode, so that an episode's numbers do
+    not depend on which episodes ran before it in this worker (``--jobs``/Ray determinism)."""
+    for obj in (ctrl, getattr(env, "controller", None)):
+        if obj is not None and not isinstance(obj, str) and hasattr(obj, "reset"):
+            obj.reset()
+    for ocp, state in zip(_solvers(ctrl, env), warm or []):
+        ocp.set_warm_state(state)
+
+
+#: Seed of the warm-up episode each worker runs once per (controller, driver) before evaluating.
+WARMUP_SEED = 0x5EED
+
+
+class _LearnedPolicy:
+    def __init__(self, spec: ControllerSpec) -> None:
+        from stable_baselines3 import PPO, SAC, TD3
+
+        algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.base]
+        assert spec.path is not None
+        self.model = algo.load(spec.path, device="cpu")
+        self.scale = None
+        cfg = Path(spec.path).with_name("config.yaml")
+        if cfg.is_file():
+            import yaml
+
+            data = yaml.safe_load(cfg.read_text()) or {}
+            scale = (data.get("env") or {}).get("observation_scale")
+            if scale:
+                self.scale = np.asarray(scale, dtype=np.float32)
+
+    def reset(self) -> None:
+        pass
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        o = obs if self.scale is None else (obs / self.scale).astype(np.float32)
+        action, _ = self.model.predict(o, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+
+_RUNNER: _Runner | None = None
+
+
+def _worker(task: tuple[str, str, int, int, str, int | None]) -> dict[str, Any]:
+    global _RUNNER
+    spec_text, driver, episode, seed, scenario, steps = task
+    import torch
+
+    torch.set_num_threads(1)
+    if _RUNNER is None or _RUNNER.scenario_name != scenario or _RUNNER.steps != steps:
+        _RUNNER = _Runner(scenario, steps)
+    return _RUNNER.run(parse_controller(spec_text), driver, episode, seed)
+
+
+# ----------------------------------------------------------------------------- aggregation
+def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: list[str]) -> list[dict[str, Any]]:
+    by_key: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        by_key.setdefault((r["controller"], r["driver"]), []).append(r)
+    clair = {(r["driver"], r["episode"]): r for r in records if r["controller"] == "clairvoyant" and r.get("applicable")}
+    rows = []
+    for c in controllers:
+        for d in drivers:
+            eps = sorted([r for r in by_key.get((c, d), []) if r.get("applicable", True)], key=lambda r: r["episode"])
+            n_ep = len(eps)
+            row: dict[str, Any] = {"controller": c, "driver": d, "episodes": n_ep, "note": ""}
+            if n_ep == 0:
+                row.update({k: float("nan") for k in RESULT_FIELDS if k not in row})
+                row["steps"] = 0
+                row["note"] = "not applicable (no planned future)" if c == "clairvoyant" else "no episodes"
+                rows.append(row)
+                continue
+            steps = sum(r["steps"] for r in eps)
+            viol_steps = sum(r["violations"] for r in eps)
+            failed = sum(r["violations"] > 0 for r in eps)
+            lo, hi = wilson_interval(viol_steps, steps)
+            flo, fhi = wilson_interval(failed, n_ep)
+            times = np.concatenate([np.asarray(r["solve_times"], float) for r in eps]) if eps else np.zeros(0)
+            paired = [(r["cost"], clair[(d, r["episode"])]["cost"]) for r in eps if (d, r["episode"]) in clair]
+            checked = sum(r["candidate_checked"] for r in eps)
+            row.update({
+                "steps": steps,
+                "violation_rate_steps": viol_steps / steps, "violation_rate_steps_ci_low": lo,
+                "violation_rate_steps_ci_high": hi,
+                "failure_rate_episodes": failed / n_ep, "failure_rate_episodes_ci_low": flo,
+                "failure_rate_episodes_ci_high": fhi,
+                "mean_max_violation": float(np.mean([r["max_violation"] for r in eps])),
+                "infeasible_rate": sum(r["infeasible"] for r in eps) / steps,
+                "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
+                "intervention_rate": sum(r["interventions"] for r in eps) / steps,
+                "mean_correction": sum(r["correction"] for r in eps) / steps,
+                "mean_cost": float(np.mean([r["cost"] for r in eps])),
+                "mean_return": float(np.mean([r["ret"] for r in eps])),
+                "cost_ratio_to_clairvoyant": (sum(a for a, _ in paired) / sum(b for _, b in paired)) if paired else float("nan"),
+                "solve_time_p50_ms": float(np.percentile(times, 50) * 1e3) if times.size else float("nan"),
+                "solve_time_p95_ms": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
+                "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in eps) / checked) if checked else float("nan"),
+            })
+            rows.append(row)
+    return rows
+
+
+# ----------------------------------------------------------------------------- files
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """Records of ``episodes.jsonl``; a torn last line (interrupted write) is ignored."""
+    out: list[dict[str, Any]] = []
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "n/a"
+        return f"{v:.4g}"
+    return str(v)
+
+
+def results_markdown(rows: list[dict[str, Any]]) -> str:
+    cols = [("controller", "controller"), ("driver", "driver"), ("episodes", "episodes"), ("steps", "steps"),
+            ("violation_rate_steps", "violation rate (steps) [95% CI]"),
+            ("failure_rate_episodes", "failure rate (episodes) [95% CI]"), ("mean_max_violation", "mean max violation [m]"),
+            ("infeasible_rate", "infeasible"), ("fallback_rate", "fallback"), ("intervention_rate", "intervention"),
+            ("mean_cost", "mean cost"), ("cost_ratio_to_clairvoyant", "cost / clairvoyant"),
+            ("solve_time_p50_ms", "solve p50 [ms]"), ("solve_time_p95_ms", "solve p95 [ms]"),
+            ("candidate_feasible_rate", "candidate feasible")]
+    lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = []
+        for key, _ in cols:
+            if key in ("violation_rate_steps", "failure_rate_episodes"):
+                v = r[key]
+                cells.append("n/a" if isinstance(v, float) and math.isnan(v) else
+                             f"{v:.4f} [{r[key + '_ci_low']:.4f}, {r[key + '_ci_high']:.4f}]")
+            else:
+                cells.append(_fmt(r[key]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=RESULT_FIELDS)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in RESULT_FIELDS})
+    write_atomic(out / "results.csv", buf.getvalue())
+    write_atomic(out / "results.json", json.dumps(rows, indent=2, default=float))
+    write_atomic(out / "results.md", results_markdown(rows))
+    plot_results(out, rows, records)
+
+
+def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    drivers = list(dict.fromkeys(r["driver"] for r in rows))
+    colors = plt.get_cmap("tab10")
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(controllers) * len(drivers) / 2), 3.8))
+    width = 0.8 / max(1, len(drivers))
+    for j, d in enumerate(drivers):
+        xs, ys, lo, hi = [], [], [], []
+        for i, c in enumerate(controllers):
+            r = next(r for r in rows if r["controller"] == c and r["driver"] == d)
+            if r["episodes"] == 0:
+                continue
+            xs.append(i + (j - (len(drivers) - 1) / 2) * width)
+            ys.append(r["failure_rate_episodes"])
+            lo.append(r["failure_rate_episodes"] - r["failure_rate_episodes_ci_low"])
+            hi.append(r["failure_rate_episodes_ci_high"] - r["failure_rate_episodes"])
+        ax.bar(xs, ys, width=width, yerr=[lo, hi], capsize=2, color=colors(j), label=d)
+    ax.set_xticks(range(len(controllers)))
+    ax.set_xticklabels(controllers, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("episodes with a violation (95% Wilson CI)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(title="driver", fontsize=7)
+    fig.tight_layout()
+    _save(fig, out / "failure_rates.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(controllers)), 3.6))
+    data = [[r["cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "cost" in r] for c in controllers]
+    ax.boxplot([d if d else [np.nan] for d in data], showfliers=False)
+    ax.set_xticks(range(1, len(controllers) + 1))
+    ax.set_xticklabels(controllers, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("closed-loop cost  sum l(x, u)")
+    ax.set_yscale("log")
+    fig.tight_layout()
+    _save(fig, out / "costs.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for i, c in enumerate(controllers):
+        t = np.concatenate([np.asarray(r.get("solve_times", []), float) for r in records if r["controller"] == c] or [np.zeros(0)])
+        if t.size:
+            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60), histtype="step", color=colors(i % 10), label=c)
+    ax.set_xscale("log")
+    ax.set_xlabel("solve time per step [ms]")
+    ax.set_ylabel("steps")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, out / "solve_times.png")
+    plt.close(fig)
+
+
+def _save(fig: Any, path: Path) -> None:
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=130)
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------- driver
+def evaluate(controllers: list[str], drivers: list[str], episodes: int, seed: int, out: Path, jobs: int = 1,
+             backend: str = "process", resume: bool = False, scenario: str = "paper", steps: int | None = None,
+             ray_address: str | None = None, progress: bool = True) -> list[dict[str, Any]]:
+    """Run the evaluation; returns the result rows (also written to ``out``)."""
+    specs = [parse_controller(c) for c in controllers]
+    from ..envs.drivers import DRIVERS
+
+    for d in drivers:
+        if d not in DRIVERS:
+            raise ValidationError("--drivers", f"names among {sorted(DRIVERS)}", d)
+    if episodes < 1:
+        raise ValidationError("--episodes", "an integer >= 1", episodes)
+    if jobs < 1:
+        raise ValidationError("--jobs", "an integer >= 1", jobs)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "episodes.jsonl"
+    records = read_records(log_path) if resume else []
+    if resume:
+        # drop a torn last line of an interrupted run before appending
+        write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
+    elif log_path.exists():
+        log_path.unlink()
+    done = {(r["controller"], r["driver"], r["episode"]) for r in records}
+    tasks = [(s.text, d, i, episode_seed(seed, d, i), scenario, steps)
+             for s in specs for d in drivers for i in range(episodes) if (s.text, d, i) not in done]
+    with open(log_path, "a") as log:
+        for rec in _execute(tasks, jobs, backend, ray_address, progress, total=len(tasks)):
+            log.write(json.dumps(rec, default=float) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+            records.append(rec)
+    keys = {(s.text, d, i) for s in specs for d in drivers for i in range(episodes)}
+    records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
+    rows = aggregate(records, [s.text for s in specs], drivers)
+    write_results(out, rows, records)
+    return rows
+
+
+def _dedupe(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    seen: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for r in records:
+        seen[(r["controller"], r["driver"], r["episode"])] = r
+    return list(seen.values())
+
+
+def _execute(tasks: list, jobs: int, backend: str, ray_address: str | None, progress: bool, total: int) -> Iterable[dict[str, Any]]:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=total, desc="episodes", unit="ep", disable=not progress)
+    try:
+        if backend == "ray":
+            yield from _execute_ray(tasks, jobs, ray_address, bar)
+        elif jobs == 1:
+            for t in tasks:
+                yield _worker(t)
+                bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                futures = [pool.submit(_worker, t) for t in tasks]
+                for fut in as_completed(futures):
+                    yield fut.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+
+
+def _execute_ray(tasks: list, jobs: int, address: str | None, bar: Any) -> Iterable[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is not installed") from None
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        else:
+            ray.init(num_cpus=jobs, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_worker)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield ray.get(ref)
+                bar.update(1)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def evaluate_from_cli(args: argparse.Namespace) -> int:
+    from ..cli import _out_dir
+
+    controllers = [c for c in args.controllers.split(",") if c.strip()]
+    drivers = [d for d in args.drivers.split(",") if d.strip()]
+    for c in controllers:  # validate before any work (missing model files, typos)
+        parse_controller(c)
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+    rows = evaluate(controllers, drivers, args.episodes, args.seed, out, jobs=args.jobs, backend=args.backend,
+                    resume=args.resume, scenario=args.config, steps=args.steps, ray_address=args.ray_address)
+    print(results_markdown(rows))
+    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out}/results.{{csv,json,md}}")
+    return 0

@@ -1,0 +1,143 @@
+"""``DFMPCShield``: the DFMPC as a safety shield over any policy (predictive safety filter).
+
+For a proposed input ``a`` the shield solves, over the same robust policy set ``Pi_k`` as the
+DFMPC (same compiled constraint structure, no rebuild per step)::
+
+    min  ||u_0 - a||^2 + eps J(c, K)        s.t.  (c, K) in Pi_k(x(k))
+
+and applies ``u_0``.  The candidate argument of Proposition 2 does not depend on the cost, so the
+filter inherits recursive feasibility: with the assumptions satisfied the shielded closed loop
+never violates a constraint, whatever the policy proposes.  When the solver fails the first
+input of the shifted candidate from the last solved step is applied and logged.
+
+The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not an
+``ActionWrapper``); it reads ``env.unwrapped.state``.  Works inside SB3's ``DummyVecEnv`` and
+``SubprocVecEnv`` (guard the script with ``if __name__ == "__main__":`` for the latter).
+
+``info["shield"]`` at every step: ``intervened`` (``|u_0 - a| > 1e-6``), ``correction``
+``|u_0 - a|`` [m/s^2], ``proposed``, ``applied`` [m/s^2], ``status``, ``fallback``,
+``candidate_feasible``, ``solve_time`` [s].  At the end of an episode ``info["shield_episode"]``
+holds the episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
+``mean_correction``, ``fallbacks``, ``solver_failures``, ``candidate_feasible_all``,
+``violations``, ``max_violation``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from ..controllers.dfmpc import DFMPCController
+from ..core.errors import ValidationError
+
+log = logging.getLogger("dfmpc.shield")
+
+INTERVENTION_THRESHOLD = 1e-6
+
+
+def _to_action(base: Any, u: np.ndarray) -> np.ndarray:
+    """Normalised action of the physical input ``u`` in float64 (inverse of the env's affine map)."""
+    zero = np.asarray(base.action_to_physical(np.zeros_like(u)), float)
+    one = np.asarray(base.action_to_physical(np.ones_like(u)), float)
+    return (np.asarray(u, float) - zero) / (one - zero)
+
+
+class DFMPCShield(gym.Wrapper):
+    """Predictive safety filter around a ``dfmpc/Platoon-v0`` environment.
+
+    Parameters
+    ----------
+    env:
+        The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
+    beta:
+        Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
+    solver, policy, fault_rate, fault_seed, fault_after:
+        Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController`.
+    """
+
+    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", policy: str = "disturbance",
+                 fault_rate: float = 0.0, fault_seed: int | None = None, fault_after: int = 0) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        for attr in ("scenario", "state", "action_to_physical", "physical_to_action"):
+            if not hasattr(base, attr):
+                raise ValidationError("env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__)
+        if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
+            raise ValidationError("beta", "a finite number >= 0", beta)
+        self.beta = float(beta)
+        self.controller = DFMPCController(base.scenario, policy=policy, solver=solver, objective="filter",
+                                          fault_rate=fault_rate, fault_seed=fault_seed, fault_after=fault_after)
+        self._totals = self._new_totals()
+
+    @staticmethod
+    def _new_totals() -> dict[str, Any]:
+        return {"steps": 0, "interventions": 0, "correction_sum": 0.0, "fallbacks": 0, "solver_failures": 0,
+                "candidate_feasible_all": True, "violations": 0, "max_violation": 0.0}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.controller.reset()
+        self._totals = self._new_totals()
+        return obs, info
+
+    def filter(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """The safe input for a proposed (normalised) action, without stepping the environment."""
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: expected finite values, received {a}")
+        base = self.env.unwrapped
+        proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), float).reshape(-1)
+        x, o, k = base.state
+        res = self.controller.act(x, o, k, proposal=proposed)
+        applied = np.asarray(res.u, float).reshape(-1)
+        correction = float(np.linalg.norm(applied - proposed))
+        info = {
+            "intervened": bool(correction > INTERVENTION_THRESHOLD),
+            "correction": correction,
+            "proposed": proposed.copy(),
+            "applied": applied.copy(),
+            "status": res.status,
+            "fallback": bool(res.fallback),
+            "fallback_kind": res.fallback_kind,
+            "candidate_feasible": bool(res.candidate_feasible),
+            "solve_time": float(res.solve_time),
+        }
+        return applied, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        applied, sinfo = self.filter(action)
+        base = self.env.unwrapped
+        # float64 on purpose: a float32 round trip would move the applied input by ~1e-7 m/s^2,
+        # enough to erase the solver's safety margin on active constraints
+        inner_action = np.clip(_to_action(base, applied), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(inner_action)
+        reward = float(reward)
+        if self.beta > 0:
+            penalty = self.beta * sinfo["correction"]
+            reward -= penalty
+            info.setdefault("reward_terms", {})["shield_penalty"] = -penalty
+        t = self._totals
+        t["steps"] += 1
+        t["interventions"] += int(sinfo["intervened"])
+        t["correction_sum"] += sinfo["correction"]
+        t["fallbacks"] += int(sinfo["fallback"])
+        t["solver_failures"] += int(sinfo["status"] != "optimal")
+        t["candidate_feasible_all"] &= sinfo["candidate_feasible"]
+        viol = float(info.get("constraint_violation", 0.0))
+        t["violations"] += int(viol > 0.0)
+        t["max_violation"] = max(t["max_violation"], viol)
+        info["shield"] = sinfo
+        if terminated or truncated:
+            info["shield_episode"] = self.episode_totals()
+            if t["violations"]:
+                log.warning("shielded episode ended with %d violations (max %.3g)", t["violations"], t["max_violation"])
+        return obs, reward, terminated, truncated, info
+
+    def episode_totals(self) -> dict[str, Any]:
+        t = dict(self._totals)
+        steps = max(1, t["steps"])
+        t["mean_correction"] = t.pop("correction_sum") / steps
+        return t

@@ -1,0 +1,276 @@
+"""``dfmpc train``: Stable-Baselines3 agents (PPO, SAC, TD3) trained behind the DFMPC shield.
+
+Readable top to bottom (CleanRL style), with explicit seeding::
+
+    config  = load_train_config("ppo", overrides)     # configs/train/ppo.yaml + CLI flags
+    env     = make_vec_env(make_env(config), ...)     # dfmpc/Platoon-v0 [+ DFMPCShield] + Monitor
+    model   = PPO("MlpPolicy", env, **explicit hyperparameters)
+    model.learn(total_timesteps, callback=[SafetyLogCallback, AtomicCheckpointCallback])
+
+Outputs in ``--out DIR``: ``model.zip``, ``config.yaml`` (the resolved config), ``episodes.csv``
+(one row per training episode), ``checkpoints/last.zip`` (kept when interrupted) and
+TensorBoard logs in ``tb/`` with the ``safety/`` scalars.
+
+``torch.set_num_threads(1)`` is the default (SAC/TD3 are ~5x slower with more threads on a
+2-core machine) and the device is the CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import os
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+from ..core.config import from_mapping, load_yaml, to_mapping
+from ..core.errors import ConfigError, ValidationError
+from .callbacks import AtomicCheckpointCallback, SafetyLogCallback, save_atomic
+
+ALGOS = ("ppo", "sac", "td3")
+
+
+# ----------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class PPOHyperparameters:
+    learning_rate: float = 3e-4
+    n_steps: int = 256
+    batch_size: int = 64
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    net_arch: tuple[int, ...] = (64, 64)
+
+
+@dataclass(frozen=True)
+class SACHyperparameters:
+    learning_rate: float = 3e-4
+    buffer_size: int = 100_000
+    learning_starts: int = 100
+    batch_size: int = 128
+    tau: float = 0.005
+    gamma: float = 0.99
+    train_freq: int = 1
+    gradient_steps: int = 1
+    ent_coef: str = "auto"
+    net_arch: tuple[int, ...] = (64, 64)
+
+
+@dataclass(frozen=True)
+class TD3Hyperparameters:
+    learning_rate: float = 1e-3
+    buffer_size: int = 100_000
+    learning_starts: int = 100
+    batch_size: int = 128
+    tau: float = 0.005
+    gamma: float = 0.99
+    train_freq: int = 1
+    gradient_steps: int = 1
+    policy_delay: int = 2
+    target_policy_noise: float = 0.2
+    target_noise_clip: float = 0.5
+    action_noise_sigma: float = 0.1  # Gaussian exploration noise on the normalised action
+    net_arch: tuple[int, ...] = (64, 64)
+
+
+@dataclass(frozen=True)
+class EnvSection:
+    scenario: str = "paper"
+    driver: str = "uniform"
+    options: dict[str, Any] = field(default_factory=dict)  # more gym.make keywords of dfmpc/Platoon-v0
+    #: divide observations (p_x, v_x, p_o1, v_o1, p_o2, v_o2, k) by these [m, m/s, m, m/s, m, m/s, steps]
+    observation_scale: tuple[float, ...] = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)
+
+
+@dataclass(frozen=True)
+class ShieldSection:
+    enabled: bool = True
+    beta: float = 0.0  # reward shaping: - beta |u_0 - a|
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    algo: Literal["ppo", "sac", "td3"] = "ppo"
+    total_timesteps: int = 20_000
+    seed: int = 0
+    n_envs: int = 1
+    vec_env: Literal["dummy", "subproc"] = "dummy"
+    device: str = "cpu"
+    torch_threads: int = 1
+    checkpoint_every: int = 5_000
+    policy: str = "MlpPolicy"
+    env: EnvSection = EnvSection()
+    shield: ShieldSection = ShieldSection()
+    ppo: Optional[PPOHyperparameters] = None
+    sac: Optional[SACHyperparameters] = None
+    td3: Optional[TD3Hyperparameters] = None
+
+    def hyperparameters(self) -> Any:
+        section = getattr(self, self.algo)
+        if section is None:
+            section = {"ppo": PPOHyperparameters, "sac": SACHyperparameters, "td3": TD3Hyperparameters}[self.algo]()
+        return section
+
+
+def default_config_path(algo: str) -> Path:
+    return Path(str(resources.files("dfmpc.configs").joinpath("train", f"{algo}.yaml")))
+
+
+def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> TrainConfig:
+    """Load ``configs/train/<algo>.yaml`` (or ``path``) and apply CLI overrides (``None`` = keep)."""
+    if algo not in ALGOS:
+        raise ValidationError("--algo", f"one of {list(ALGOS)}", algo)
+    data = load_yaml(path or default_config_path(algo))
+    cfg = from_mapping(TrainConfig, data)
+    if cfg.algo != algo:
+        raise ConfigError("algo", f"'{algo}' (the --algo flag)", cfg.algo, f"in {path or default_config_path(algo)}")
+    changes: dict[str, Any] = {}
+    if overrides.get("timesteps") is not None:
+        changes["total_timesteps"] = int(overrides["timesteps"])
+    if overrides.get("seed") is not None:
+        changes["seed"] = int(overrides["seed"])
+    if overrides.get("n_envs") is not None:
+        changes["n_envs"] = int(overrides["n_envs"])
+    cfg = dataclasses.replace(cfg, **changes)
+    if overrides.get("shield") is not None:
+        cfg = dataclasses.replace(cfg, shield=dataclasses.replace(cfg.shield, enabled=bool(overrides["shield"])))
+    if overrides.get("driver") is not None:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, driver=str(overrides["driver"])))
+    if cfg.total_timesteps < 1:
+        raise ValidationError("total_timesteps", "an integer >= 1", cfg.total_timesteps)
+    if cfg.n_envs < 1:
+        raise ValidationError("n_envs", "an integer >= 1", cfg.n_envs)
+    return cfg
+
+
+# ----------------------------------------------------------------------------- environment
+class ScaledObservation(gym.ObservationWrapper):
+    """Divide the observation by fixed constants (no running statistics to save)."""
+
+    def __init__(self, env: gym.Env, scale: tuple[float, ...]) -> None:
+        super().__init__(env)
+        self.scale = np.asarray(scale, dtype=np.float32)
+        space = env.observation_space
+        if self.scale.shape != space.shape:
+            raise ValidationError("env.observation_scale", f"{space.shape[0]} entries", list(scale))
+        self.observation_space = gym.spaces.Box(space.low / self.scale, space.high / self.scale, dtype=np.float32)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return (observation / self.scale).astype(np.float32)
+
+
+def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
+    """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial)."""
+    import dfmpc  # noqa: F401  (registers the environment)
+
+    env = gym.make("dfmpc/Platoon-v0", scenario=env_cfg.scenario, driver=env_cfg.driver, render_mode=render_mode,
+                   **dict(env_cfg.options))
+    if shield.enabled:
+        from .shield import DFMPCShield
+
+        env = DFMPCShield(env, beta=shield.beta)
+    return ScaledObservation(env, env_cfg.observation_scale)
+
+
+def make_env_fn(cfg: TrainConfig) -> Any:
+    return functools.partial(build_env, cfg.env, cfg.shield)
+
+
+# ----------------------------------------------------------------------------- training
+def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, Any]:
+    """Train one agent; returns a summary (also printed by the CLI)."""
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    torch.set_num_threads(cfg.torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
+    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls)
+    hp = dataclasses.asdict(cfg.hyperparameters())
+    net_arch = list(hp.pop("net_arch"))
+    common = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=str(out / "tb"),
+                  policy_kwargs={"net_arch": net_arch})
+    if cfg.algo == "ppo":
+        model = PPO(cfg.policy, venv, **hp, **common)
+    elif cfg.algo == "sac":
+        model = SAC(cfg.policy, venv, **hp, **common)
+    else:
+        sigma = hp.pop("action_noise_sigma")
+        n_act = venv.action_space.shape[0]
+        noise = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+        model = TD3(cfg.policy, venv, action_noise=noise, **hp, **common)
+    csv_path = out / "episodes.csv"
+    if csv_path.exists():
+        csv_path.unlink()
+    callbacks = [SafetyLogCallback(csv_path), AtomicCheckpointCallback(out / "checkpoints", cfg.checkpoint_every)]
+    t0 = time.perf_counter()
+    interrupted = False
+    try:
+        model.learn(total_timesteps=cfg.total_timesteps, callback=callbacks, progress_bar=progress_bar,
+                    tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}")
+    except KeyboardInterrupt:
+        interrupted = True
+        save_atomic(model, out / "checkpoints" / "last.zip")
+    wall = time.perf_counter() - t0
+    save_atomic(model, out / "model.zip")
+    venv.close()
+    summary = summarize(csv_path)
+    summary.update({"wall_time_s": wall, "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
+                    "timesteps": int(model.num_timesteps), "interrupted": interrupted, "out": str(out)})
+    return summary
+
+
+def summarize(csv_path: Path) -> dict[str, Any]:
+    import csv
+
+    rows = list(csv.DictReader(open(csv_path))) if csv_path.exists() else []
+    if not rows:
+        return {"episodes": 0}
+    viol = [int(r["violations"]) for r in rows]
+    return {
+        "episodes": len(rows),
+        "episodes_with_violation": int(sum(v > 0 for v in viol)),
+        "violations": int(sum(viol)),
+        "max_violation": max(float(r["max_violation"]) for r in rows),
+        "interventions": int(sum(int(r["interventions"]) for r in rows)),
+        "fallbacks": int(sum(int(r["fallbacks"]) for r in rows)),
+        "mean_return_last10": float(np.mean([float(r["return"]) for r in rows[-10:]])),
+    }
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def train_from_cli(args: argparse.Namespace) -> int:
+    from ..cli import _out_dir
+
+    cfg = load_train_config(args.algo, args.config, timesteps=args.timesteps, seed=args.seed, shield=args.shield,
+                            driver=args.driver, n_envs=args.n_envs)
+    out = _out_dir(args.out)
+    print(f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
+          f"{cfg.total_timesteps} steps, driver {cfg.env.driver}, seed {cfg.seed} -> {out}")
+    summary = train(cfg, out)
+    print(f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
+          f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "
+          f"{summary.get('interventions', 0)} interventions, {summary.get('fallbacks', 0)} fallbacks")
+    print(f"model: {out / 'model.zip'}   log: {out / 'episodes.csv'}   tensorboard --logdir {out / 'tb'}")
+    return 0

@@ -1,0 +1,29 @@
+# SAC behind the DFMPC shield on dfmpc/Platoon-v0.  Every SB3 hyperparameter is an explicit key.
+algo: sac
+total_timesteps: 20000
+seed: 0
+n_envs: 1
+vec_env: dummy
+device: cpu
+torch_threads: 1        # SAC is ~5x slower with more threads on 2 cores
+checkpoint_every: 5000
+policy: MlpPolicy
+env:
+  scenario: paper
+  driver: uniform
+  options: {}
+  observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]
+shield:
+  enabled: true
+  beta: 0.0
+sac:
+  learning_rate: 3.0e-4
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 128
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto
+  net_arch: [64, 64]

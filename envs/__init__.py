@@ -1,0 +1,10 @@
+"""Layer 4 - the Gymnasium platoon environment and the human-driver models (paper, section 4).
+
+Imports the set math (:mod:`dfmpc.core`) only, never the OCP or the controllers.  Rendering
+(pygame, highway-env) and plotting (matplotlib) are imported when first used.
+"""
+
+from .drivers import DRIVERS, Driver, make_driver
+from .platoon import CONSTRAINT_NAMES, REWARD_TERMS, PlatoonEnv, PlatoonEnvConfig
+
+__all__ = ["CONSTRAINT_NAMES", "DRIVERS", "REWARD_TERMS", "Driver", "PlatoonEnv", "PlatoonEnvConfig", "make_driver"]

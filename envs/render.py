@@ -1,0 +1,143 @@
+"""Rendering of the platoon (paper, section 4) with highway-env's road and vehicle graphics.
+
+The road is a highway-env :class:`~highway_env.road.road.Road` with one
+:class:`~highway_env.road.lane.StraightLane`, drawn on a
+:class:`~highway_env.road.graphics.WorldSurface` by ``RoadGraphics``; the three cars are
+highway-env :class:`~highway_env.vehicle.kinematics.Vehicle` objects drawn by
+``VehicleGraphics``.  On top: the red light at ``p = 0``, and bars for the gaps to the leader and
+to the follower, green when their constraint rows hold and red when violated, with the gap and
+the smallest margin of the rows in metres.
+
+``rgb_array`` works headless: it draws on an off-screen surface and sets
+``SDL_VIDEODRIVER=offscreen`` when the variable is unset (highway-env's own viewer gives black
+frames under ``dummy``; this renderer does not use that viewer).  ``human`` opens a pygame window.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from dfmpc.core.scenario import Scenario
+
+#: Colours (RGB): ego, leader, follower.
+EGO_COLOR = (50, 200, 0)
+LEADER_COLOR = (100, 200, 255)
+FOLLOWER_COLOR = (255, 160, 0)
+SAFE_COLOR = (60, 220, 60)
+UNSAFE_COLOR = (240, 40, 40)
+TEXT_COLOR = (255, 255, 255)
+
+
+class PlatoonRenderer:
+    """Draws ``(x, o, k)`` of a platoon scenario; returns ``H x W x 3`` uint8 frames (``rgb_array``)."""
+
+    def __init__(self, scenario: Scenario, render_mode: str, width: int = 800, height: int = 200,
+                 fps: float = 4.0) -> None:
+        if render_mode == "rgb_array":
+            os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        import pygame
+        from highway_env.road.graphics import WorldSurface
+        from highway_env.road.lane import LineType, StraightLane
+        from highway_env.road.road import Road, RoadNetwork
+        from highway_env.vehicle.kinematics import Vehicle
+
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        self.fps = fps
+        self._pygame = pygame
+        pygame.font.init()
+        self._font = pygame.font.Font(None, 18)
+        self._screen = None
+        self._clock = None
+        if render_mode == "human":
+            pygame.display.init()
+            self._screen = pygame.display.set_mode((self.width, self.height))
+            pygame.display.set_caption("dfmpc/Platoon-v0")
+            self._clock = pygame.time.Clock()
+        self._surface = WorldSurface((self.width, self.height), 0, pygame.Surface((self.width, self.height)))
+        network = RoadNetwork()
+        lane = StraightLane([-5000.0, 0.0], [5000.0, 0.0], line_types=(LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE),
+                            speed_limit=30.0)
+        network.add_lane("a", "b", lane)
+        self._lane_width = lane.width
+        self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
+        self._ego = Vehicle(self._road, [0.0, 0.0])
+        self._leader = Vehicle(self._road, [0.0, 0.0])
+        self._follower = Vehicle(self._road, [0.0, 0.0])
+        for vehicle, color in ((self._ego, EGO_COLOR), (self._leader, LEADER_COLOR), (self._follower, FOLLOWER_COLOR)):
+            vehicle.color = color
+        self._road.vehicles = [self._follower, self._ego, self._leader]
+        p = scenario.config.platoon
+        self._min_gap = p.min_gap if p is not None else 6.0
+
+    def render(self, x: np.ndarray, o: np.ndarray, k: int, margins: np.ndarray, driver: str = "") -> np.ndarray | None:
+        from highway_env.road.graphics import RoadGraphics
+        from highway_env.vehicle.graphics import VehicleGraphics
+
+        pygame = self._pygame
+        surface = self._surface
+        p_x, v_x = float(x[0]), float(x[1])
+        p_1, p_2 = float(o[0]), float(o[2])
+        # zoom so that the three cars and the red light fit, with 12 m of road around them
+        left = min(p_2, p_x, p_1, 0.0) - 12.0
+        right = max(p_2, p_x, p_1, 0.0) + 12.0
+        surface.scaling = float(np.clip(self.width / (right - left), 1.0, 12.0))
+        surface.centering_position = [0.5, 0.5]
+        surface.move_display_window_to(np.array([0.5 * (left + right), 0.0]))
+        for vehicle, position, speed in ((self._ego, p_x, v_x), (self._leader, p_1, o[1]), (self._follower, p_2, o[3])):
+            vehicle.position[0] = position
+            vehicle.speed = float(speed)
+        RoadGraphics.display(self._road, surface)
+        self._draw_light(surface)
+        for vehicle in self._road.vehicles:
+            VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
+        lane_y = self._lane_width
+        leader_margin = float(min(margins[0], margins[4])) if margins.size >= 5 else float(margins[0])
+        follower_margin = float(min(margins[1], margins[5])) if margins.size >= 6 else float(margins[1])
+        self._gap_bar(surface, p_x, p_1, -0.75 * lane_y, leader_margin)
+        self._gap_bar(surface, p_2, p_x, 0.75 * lane_y, follower_margin)
+        worst = float(np.min(margins))
+        header = (f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   "
+                  f"min margin = {worst:6.2f}   driver: {driver}")
+        self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
+        if self._screen is not None:
+            self._screen.blit(surface, (0, 0))
+            pygame.event.pump()
+            pygame.display.flip()
+            if self._clock is not None:
+                self._clock.tick(self.fps)
+            return None
+        frame = pygame.surfarray.array3d(surface)  # W x H x 3
+        return np.ascontiguousarray(np.transpose(frame, (1, 0, 2)), dtype=np.uint8)
+
+    def _draw_light(self, surface: Any) -> None:
+        pygame = self._pygame
+        half = 0.5 * self._lane_width
+        top, bottom = surface.pos2pix(0.0, -half), surface.pos2pix(0.0, half)
+        pygame.draw.line(surface, (255, 255, 255), top, bottom, max(2, surface.pix(0.4)))
+        cx, cy = surface.pos2pix(0.0, -half - 1.5)
+        pygame.draw.circle(surface, (220, 0, 0), (cx, cy), max(3, surface.pix(0.9)))
+
+    def _gap_bar(self, surface: Any, rear: float, front: float, y: float, margin: float) -> None:
+        """A bar between two cars at lateral offset ``y`` [m], labelled with the gap and the margin."""
+        pygame = self._pygame
+        color = SAFE_COLOR if margin >= 0 else UNSAFE_COLOR
+        start, end = surface.pos2pix(rear, y), surface.pos2pix(front, y)
+        pygame.draw.line(surface, color, start, end, 3)
+        for point in (start, end):
+            pygame.draw.line(surface, color, (point[0], point[1] - 4), (point[0], point[1] + 4), 2)
+        label = f"{front - rear:.1f} m (margin {margin:+.1f})"
+        mid = ((start[0] + end[0]) // 2 - 40, start[1] + (-16 if y < 0 else 6))
+        self._text(surface, label, mid, color)
+
+    def _text(self, surface: Any, text: str, position: tuple[int, int], color: tuple[int, int, int]) -> None:
+        surface.blit(self._font.render(text, True, color), position)
+
+    def close(self) -> None:
+        if self._screen is not None:
+            self._pygame.display.quit()
+            self._screen = None

@@ -1,0 +1,91 @@
+"""The paper's toolchain (CasADi + IPOPT, :mod:`dfmpc.ocp.casadi_ocp`) against the cvxpy reference.
+
+Each CasADi solve takes several seconds (about 15 s on 2 cores), so every state is solved once
+per module and shared by the tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi", reason="casadi is an optional bench extra: pip install -e '.[bench]'")
+pytestmark = pytest.mark.slow  # about 15 s per IPOPT solve
+
+from dfmpc.controllers.dfmpc import DFMPC
+from dfmpc.core.scenario import load_scenario
+from dfmpc.core.worstcase import exact_row_maxima
+from dfmpc.ocp.casadi_ocp import CasadiOCP
+from dfmpc.ocp.dualized import DualizedOCP
+
+REL_TOL = 1e-6
+FEAS_TOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def casadi_ocp(sc):
+    return CasadiOCP(sc)
+
+
+@pytest.fixture(scope="module")
+def reference(sc):
+    return DualizedOCP(sc)
+
+
+@pytest.fixture(scope="module")
+def states(sc):
+    """``(x, o, k)`` at k = 0 and one closed-loop step later (zero human acceleration)."""
+    u0 = DFMPC(sc).solve(sc.x0, sc.o0, 0).u0
+    x1 = sc.A @ sc.x0 + sc.B @ u0
+    o1 = sc.T @ sc.o0
+    return [(np.asarray(sc.x0, float), np.asarray(sc.o0, float), 0), (x1, o1, 1)]
+
+
+@pytest.fixture(scope="module")
+def solutions(casadi_ocp, states):
+    return [casadi_ocp.solve(x, o, k) for x, o, k in states]
+
+
+def _check_agreement(out, ref):
+    assert out["status"] == "optimal", out.get("return_status")
+    assert ref["status"] == "optimal"
+    assert out["objective"] == pytest.approx(ref["objective"], rel=REL_TOL)
+
+
+def _check_robust(sc, ocp, out, x, o, k):
+    st = ocp.structure
+    A, b = st.rows_at(st.join(out["mu"], out["M"]), x, o)
+    worst = exact_row_maxima(sc.admissible.build(k, o), A, b)
+    assert np.max(worst) <= FEAS_TOL
+
+
+def test_k0_objective_matches_reference(sc, reference, solutions, states):
+    x, o, k = states[0]
+    out = solutions[0]
+    _check_agreement(out, reference.solve(x, o, k))
+    assert out["objective"] == pytest.approx(10968.914, rel=1e-6)
+    assert out["iterations"] > 0 and out["solve_time"] > 0
+
+
+def test_k0_policy_is_robustly_feasible(sc, casadi_ocp, solutions, states):
+    _check_robust(sc, casadi_ocp, solutions[0], *states[0])
+
+
+def test_policy_shape_and_causality(casadi_ocp, solutions):
+    st = casadi_ocp.structure
+    for out in solutions:
+        assert out["mu"].shape == (st.N * st.m,)
+        assert out["M"].shape == st.mask.shape
+        assert np.all(out["M"][~st.mask] == 0)  # strictly block lower triangular
+
+
+def test_second_state_matches_reference_and_is_robustly_feasible(sc, casadi_ocp, reference, solutions, states):
+    x, o, k = states[1]
+    out = solutions[1]
+    _check_agreement(out, reference.solve(x, o, k))
+    _check_robust(sc, casadi_ocp, out, x, o, k)

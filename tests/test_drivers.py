@@ -1,0 +1,315 @@
+"""Tests of the human drivers (envs/drivers.py).
+
+Membership of every input in ``V`` and every state in ``O(t)`` is checked with the set math
+directly (``Polytope.contains`` on ``scenario.V`` and ``scenario.O(t)``) along states integrated
+here, never with the driver's bookkeeping.  Optimality claims (paper extremes, adversarial
+worst case) are checked with separate scipy LPs over the core's ``episode_set``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.core.polytope import Polytope
+from dfmpc.core.scenario import load_scenario
+from dfmpc.core.trajectories import episode_set, planning_steps, state_functional
+from dfmpc.envs.drivers import DRIVERS, admissible_set, make_driver
+from scipy.optimize import linprog
+
+EPISODE = 30
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def horizon(scenario):
+    return planning_steps(scenario, EPISODE)
+
+
+_STARTS: dict[int, np.ndarray] = {}
+
+
+def initial_environment_state(scenario, horizon, seed, randomize):
+    """The paper's ``o(0)``, or a random one near it from which an admissible trajectory exists."""
+    if not randomize:
+        return np.array(scenario.o0)
+    if seed not in _STARTS:
+        rng = np.random.default_rng([seed, 99])
+        while True:
+            o = scenario.o0 + rng.uniform(-1, 1, 4) * [2.0, 1.0, 2.0, 1.0]
+            if not scenario.O(0).contains(o):
+                continue
+            W = admissible_set(scenario, horizon, o)  # equal to episode_set (tested below); feasibility LP
+            res = linprog(np.zeros(W.dim), A_ub=W.P, b_ub=W.q - 1e-3, bounds=(None, None), method="highs")
+            if res.status == 0:
+                _STARTS[seed] = o
+                break
+    return _STARTS[seed].copy()
+
+
+def roll_driver(scenario, horizon, driver, seed, randomize):
+    """One episode of the driver alone, with a random ego; returns inputs and states (integrated here)."""
+    rng = np.random.default_rng(seed)
+    o = initial_environment_state(scenario, horizon, seed, randomize)
+    x = np.array(scenario.x0)
+    driver.reset(rng, scenario, o, horizon)
+    inputs, states = [], [o]
+    for t in range(EPISODE):
+        u = rng.uniform(-6.0, 4.0, size=1)
+        v = driver.act(t, o, x, u)
+        x = scenario.A @ x + scenario.B @ u
+        o = scenario.T @ o + scenario.S @ v
+        inputs.append(v)
+        states.append(o)
+    return np.array(inputs), np.array(states)
+
+
+def assert_admissible(scenario, inputs, states, start=0):
+    V = scenario.V
+    for i, v in enumerate(inputs):
+        assert V.contains(v), (i, v)
+    for t, o in enumerate(states):
+        if t + start == 0:
+            continue
+        assert scenario.O(t + start).contains(o), (t + start, o, scenario.O(t + start).margins(o))
+
+
+def check_episodes(scenario, horizon, name, episodes):
+    driver = make_driver(name)
+    for seed in range(episodes):
+        inputs, states = roll_driver(scenario, horizon, driver, seed, randomize=seed % 2 == 1)
+        assert_admissible(scenario, inputs, states)
+        if driver.plan is not None:  # the whole planned horizon (episode + N) too
+            plan = driver.plan
+            o = states[0]
+            planned_states = [o]
+            for v in plan:
+                o = scenario.T @ o + scenario.S @ v
+                planned_states.append(o)
+            assert np.array_equal(plan[:EPISODE], inputs)
+            assert_admissible(scenario, plan, planned_states)
+
+
+# ----------------------------------------------------------------------------- drivers stay in their sets
+@pytest.mark.parametrize("name", ["uniform", "paper-A", "paper-B", "vertex"])
+def test_planned_drivers_stay_in_sets_500_episodes(scenario, horizon, name):
+    check_episodes(scenario, horizon, name, 500)
+
+
+@pytest.mark.parametrize("name", ["idm", "adversarial"])
+def test_reactive_drivers_stay_in_sets_50_episodes(scenario, horizon, name):
+    check_episodes(scenario, horizon, name, 50)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["idm", "adversarial"])
+def test_reactive_drivers_stay_in_sets_500_episodes(scenario, horizon, name):
+    check_episodes(scenario, horizon, name, 500)
+
+
+def test_every_driver_is_registered():
+    assert set(DRIVERS) == {"uniform", "paper-A", "paper-B", "idm", "adversarial", "vertex"}
+
+
+# ----------------------------------------------------------------------------- the admissible sets used
+def test_cached_sets_equal_the_core_episode_set(scenario, horizon):
+    o = scenario.o0 + np.array([0.5, -0.2, 0.1, 0.3])
+    for t0, steps in ((0, horizon), (7, horizon - 7)):
+        mine, core = admissible_set(scenario, steps, o, t0), episode_set(scenario, steps, o, t0)
+        assert np.array_equal(mine.P, core.P) and np.array_equal(mine.q, core.q)
+
+
+def test_sets_follow_the_scenario_object(scenario, horizon):
+    """A new scenario with other sets never gets the matrices cached for another one."""
+    for tau in (1.5, 2.0, 1.5, 2.0):
+        other = scenario.with_overrides(**{"platoon.tau": tau})
+        core = episode_set(other, horizon, other.o0)
+        mine = admissible_set(other, horizon, other.o0)
+        rebuilt = type(other).from_config(other.config)
+        fresh = admissible_set(rebuilt, horizon, rebuilt.o0)
+        assert np.array_equal(mine.P, fresh.P) and mine.P.shape == core.P.shape
+        del other, rebuilt
+
+
+# ----------------------------------------------------------------------------- paper environments
+def paper_states(scenario, horizon, name):
+    driver = make_driver(name)
+    driver.reset(np.random.default_rng(0), scenario, scenario.o0, horizon)
+    W = episode_set(scenario, horizon, scenario.o0)
+    return W, driver.plan.ravel(), W.states(driver.plan.ravel())
+
+
+def test_paper_environments_are_the_extremes(scenario, horizon):
+    W, w_a, states_a = paper_states(scenario, horizon, "paper-A")
+    _, w_b, states_b = paper_states(scenario, horizon, "paper-B")
+    # A: follower as far ahead as admissible at k = 5 ; B: leader as far back as admissible
+    for w, c, index, states in ((w_a, -state_functional(W, 5, 2), 2, states_a),
+                                (w_b, state_functional(W, 5, 0), 0, states_b)):
+        res = linprog(c, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        assert res.status == 0
+        best = W.states(res.x)[5, index]
+        assert states[5, index] == pytest.approx(best, abs=1e-6)
+    assert states_a[5, 2] > states_b[5, 2] and states_b[5, 0] < states_a[5, 0]
+
+
+def test_paper_A_and_B_constraint_sets_at_k5_are_disjoint(scenario, horizon):
+    _, _, states_a = paper_states(scenario, horizon, "paper-A")
+    _, _, states_b = paper_states(scenario, horizon, "paper-B")
+    X_a, X_b = scenario.X(states_a[5]), scenario.X(states_b[5])
+    assert not X_a.is_empty() and not X_b.is_empty()
+    both = X_a.intersect(X_b)
+    assert both.is_empty()
+    res = linprog(np.zeros(2), A_ub=both.H, b_ub=both.h, bounds=(None, None), method="highs")
+    assert res.status == 2  # infeasible: the intersection polytope is empty
+
+
+# ----------------------------------------------------------------------------- uniform: real spread
+def test_uniform_driver_has_real_spread(scenario, horizon):
+    driver = make_driver("uniform")
+    W = episode_set(scenario, horizon, scenario.o0)
+    features = []
+    for seed in range(150):
+        driver.reset(np.random.default_rng(seed), scenario, scenario.o0, horizon)
+        states = W.states(driver.plan.ravel())
+        features.append([states[5, 0], states[5, 2], states[12, 0], driver.plan[0, 0], driver.plan[0, 1]])
+    features = np.array(features)
+    # compare with the admissible range of each feature (separate LPs)
+    for j, (step, index) in enumerate([(5, 0), (5, 2), (12, 0)]):
+        c = state_functional(W, step, index)
+        hi = -linprog(-c, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+        lo = linprog(c, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+        spread = np.ptp(features[:, j]) / (hi - lo)
+        assert spread > 0.3, (step, index, spread)
+        assert features[:, j].std() > 0.05 * (hi - lo)
+    for j in (3, 4):  # first accelerations cover a good part of V = [-2, 1]
+        assert np.ptp(features[:, j]) > 1.5
+    assert len({tuple(np.round(f, 9)) for f in features}) == len(features)
+
+
+def test_vertex_driver_is_a_vertex(scenario, horizon):
+    driver = make_driver("vertex")
+    driver.reset(np.random.default_rng(1), scenario, scenario.o0, horizon)
+    W = episode_set(scenario, horizon, scenario.o0)
+    w = driver.plan.ravel()
+    active = W.P[W.q - W.P @ w < 1e-7]
+    assert np.linalg.matrix_rank(active) == W.dim
+    assert W.contains(w, tol=0.0)
+
+
+# ----------------------------------------------------------------------------- idm
+def test_idm_driver_calls_highway_env(scenario, horizon, monkeypatch):
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    calls = []
+    original = IDMVehicle.acceleration
+
+    def spy(self, ego_vehicle, front_vehicle=None, rear_vehicle=None):
+        value = original(self, ego_vehicle=ego_vehicle, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle)
+        front = None if front_vehicle is None else float(front_vehicle.position[0])
+        calls.append((ego_vehicle, front_vehicle, value, front))
+        return value
+
+    monkeypatch.setattr(IDMVehicle, "acceleration", spy)
+    driver = make_driver("idm")
+    inputs, states = roll_driver(scenario, horizon, driver, seed=0, randomize=False)
+    assert len(calls) == 2 * EPISODE
+    assert all(isinstance(c[0], IDMVehicle) for c in calls)
+    # the follower's front vehicle is the ego, at the ego's position; the leader drives freely
+    assert all(c[1] is None for c in calls[0::2]) and all(c[1] is not None for c in calls[1::2])
+    assert calls[1][3] == scenario.x0[0]
+    # the applied input is the viable input closest to the IDM one (L1), by a separate LP
+    idm = np.array([[calls[2 * t][2], calls[2 * t + 1][2]] for t in range(EPISODE)])
+    for t in range(0, EPISODE, 3):
+        W = episode_set(scenario, horizon - t, states[t], t0=t)
+        n = W.dim
+        # variables (w, s): minimise s1 + s2 with s >= |w[:2] - idm[t]|
+        E = np.zeros((2, n + 2))
+        E[:, :2], E[:, n:] = np.eye(2), -np.eye(2)
+        F = E.copy()
+        F[:, :2] = -np.eye(2)
+        A = np.vstack([np.hstack([W.P, np.zeros((W.P.shape[0], 2))]), E, F])
+        b = np.concatenate([W.q, idm[t], -idm[t]])
+        res = linprog(np.r_[np.zeros(n), 1.0, 1.0], A_ub=A, b_ub=b, bounds=(None, None), method="highs")
+        assert res.status == 0
+        assert np.abs(inputs[t] - idm[t]).sum() == pytest.approx(res.fun, abs=1e-4), t
+    leader_free = np.abs(inputs[:, 0] - idm[:, 0]) < 1e-6
+    assert leader_free.any()  # where the leader's IDM acceleration is viable, it is applied unchanged
+    assert_admissible(scenario, inputs, states)
+
+
+def test_idm_projection_of_wild_accelerations(scenario, horizon, monkeypatch):
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    monkeypatch.setattr(IDMVehicle, "acceleration", lambda self, ego_vehicle, front_vehicle=None, rear_vehicle=None: 50.0)
+    inputs, states = roll_driver(scenario, horizon, make_driver("idm"), seed=1, randomize=False)
+    assert_admissible(scenario, inputs, states)
+
+
+# ----------------------------------------------------------------------------- adversarial
+def test_adversarial_driver_minimises_the_next_margin(scenario, horizon):
+    rng = np.random.default_rng(5)
+    driver = make_driver("adversarial")
+    o, x = np.array(scenario.o0), np.array(scenario.x0)
+    driver.reset(rng, scenario, o, horizon)
+    for t in range(12):
+        u = rng.uniform(-6.0, 4.0, size=1)
+        v = driver.act(t, o, x, u)
+        x_next = scenario.A @ x + scenario.B @ u
+        o_next = scenario.T @ o + scenario.S @ v
+        achieved = float(np.min(scenario.g - scenario.F @ x_next - scenario.G @ o_next))
+        # independent worst case: min over viable v of the smallest margin, one LP per row
+        W = episode_set(scenario, horizon - t, o, t0=t)
+        worst = np.inf
+        for r in range(scenario.n_rows):
+            d = np.zeros(W.dim)
+            d[:2] = scenario.G[r] @ scenario.S
+            res = linprog(-d, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+            margin_r = scenario.g[r] - scenario.F[r] @ x_next - scenario.G[r] @ (scenario.T @ o) + res.fun
+            worst = min(worst, margin_r)
+        assert achieved == pytest.approx(worst, abs=1e-4), t
+        o, x = o_next, x_next
+
+
+# ----------------------------------------------------------------------------- construction and randomness
+def test_make_driver_errors():
+    with pytest.raises(ValidationError) as excinfo:
+        make_driver("human")
+    assert excinfo.value.field == "driver"
+    with pytest.raises(ConfigError) as excinfo:
+        make_driver("uniform", burnin=3)
+    assert excinfo.value.field == "driver_options.burnin"
+    with pytest.raises(ConfigError) as excinfo:
+        make_driver("vertex", margin=0.1)
+    assert excinfo.value.field == "driver_options.margin"
+    with pytest.raises(ValidationError):
+        make_driver("uniform", burn_in=-1)
+    with pytest.raises(ValidationError):
+        make_driver("idm", leader_target_speed=0.0)
+    assert make_driver("uniform", burn_in=10).options.burn_in == 10
+
+
+@pytest.mark.parametrize("name", ["uniform", "vertex"])
+def test_randomness_comes_from_the_generator_only(scenario, horizon, name):
+    plans = []
+    for global_seed in (0, 1):
+        np.random.seed(global_seed)  # the global generator must not matter
+        driver = make_driver(name)
+        driver.reset(np.random.default_rng(42), scenario, scenario.o0, horizon)
+        plans.append(driver.plan.copy())
+    assert np.array_equal(plans[0], plans[1])
+    driver.reset(np.random.default_rng(43), scenario, scenario.o0, horizon)
+    assert not np.array_equal(driver.plan, plans[0])
+
+
+def test_empty_admissible_set_is_reported(scenario, horizon):
+    o = np.array([0.0, 12.0, -20.0, 12.0])  # in O(0), but the follower cannot stop before -13 m
+    W = episode_set(scenario, horizon, o)
+    assert Polytope(W.P, W.q).is_empty()
+    for name in ("uniform", "vertex", "idm"):
+        with pytest.raises(ValidationError) as excinfo:
+            make_driver(name).reset(np.random.default_rng(0), scenario, o, horizon)
+        assert excinfo.value.field == "o0"

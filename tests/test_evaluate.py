@@ -1,0 +1,153 @@
+"""``dfmpc evaluate``: violation rates, pairing, parallel determinism, resume, Wilson intervals."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from dfmpc.agents.evaluate import evaluate, parse_controller, read_records, wilson_interval
+from dfmpc.cli import main
+from dfmpc.core.errors import ValidationError
+
+CONTROLLERS = ["dfmpc", "random", "random+shield"]
+DRIVERS = ["uniform", "adversarial"]
+STEPS = 12
+
+
+def test_wilson_interval_against_hand_computed_values():
+    # p = 0.5, n = 10, z = 1.96: centre 0.5, half-width 1.96 sqrt(0.025 + 0.009604) / 1.38416 = 0.26341
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.23659, abs=1e-4) and hi == pytest.approx(0.76341, abs=1e-4)
+    # k = 0: (0, 2 * 0.19208 / 1.38416) = (0, 0.27754)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.27754, abs=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert lo == pytest.approx(0.72246, abs=1e-4) and hi == 1.0
+    # k = 1, n = 100: p = 0.01 -> (0.00177, 0.05449)
+    lo, hi = wilson_interval(1, 100)
+    assert lo == pytest.approx(0.001767, abs=2e-5) and hi == pytest.approx(0.054486, abs=2e-5)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValidationError):
+        wilson_interval(11, 10)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval1")
+    rows = evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=out, jobs=1, steps=STEPS, progress=False)
+    return out, rows
+
+
+def _row(rows, c, d):
+    return next(r for r in rows if r["controller"] == c and r["driver"] == d)
+
+
+def test_dfmpc_rows_are_safe_and_random_is_not(serial):
+    out, rows = serial
+    assert len(rows) == len(CONTROLLERS) * len(DRIVERS)
+    for d in DRIVERS:
+        for c in ("dfmpc", "random+shield"):
+            r = _row(rows, c, d)
+            assert r["episodes"] == 2 and r["steps"] == 2 * STEPS
+            assert r["violation_rate_steps"] == 0.0 and r["failure_rate_episodes"] == 0.0
+            assert r["candidate_feasible_rate"] == 1.0
+            assert r["violation_rate_steps_ci_high"] > 0  # an interval, not a point
+    assert sum(_row(rows, "random", d)["violation_rate_steps"] for d in DRIVERS) > 0
+    assert _row(rows, "random+shield", "uniform")["intervention_rate"] > 0
+    for name in ("results.csv", "results.json", "results.md", "episodes.jsonl", "failure_rates.png", "costs.png",
+                 "solve_times.png"):
+        assert (out / name).is_file(), name
+    assert "| controller |" in (out / "results.md").read_text()
+
+
+def test_episodes_are_paired_across_controllers(serial):
+    out, _ = serial
+    recs = read_records(out / "episodes.jsonl")
+    seeds = {(r["driver"], r["episode"]): set() for r in recs}
+    for r in recs:
+        seeds[(r["driver"], r["episode"])].add(r["seed"])
+    assert all(len(s) == 1 for s in seeds.values())
+
+
+def _strip(records):
+    return sorted(({k: v for k, v in r.items() if k != "solve_times"} for r in records),
+                  key=lambda r: (r["controller"], r["driver"], r["episode"]))
+
+
+def assert_same_records(a, b):
+    """Same episodes and counts; floats equal up to summation-order round-off (BLAS threads differ
+    between a Ray worker and this process)."""
+    a, b = _strip(a), _strip(b)
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b):
+        assert set(ra) == set(rb)
+        for key in ra:
+            if isinstance(ra[key], float):
+                assert ra[key] == pytest.approx(rb[key], rel=1e-9, abs=1e-12), key
+            else:
+                assert ra[key] == rb[key], key
+
+
+def test_two_jobs_give_the_same_numbers(serial, tmp_path):
+    out1, rows1 = serial
+    rows2 = evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=2, steps=STEPS, progress=False)
+    assert_same_records(read_records(out1 / "episodes.jsonl"), read_records(tmp_path / "episodes.jsonl"))
+    timing = {"solve_time_p50_ms", "solve_time_p95_ms"}
+    for a, b in zip(rows1, rows2):
+        assert {k: v for k, v in a.items() if k not in timing} == pytest.approx(
+            {k: v for k, v in b.items() if k not in timing}, nan_ok=True)
+
+
+def test_resume_after_an_interruption_gives_the_same_results(serial, tmp_path):
+    out1, rows1 = serial
+    lines = (out1 / "episodes.jsonl").read_text().splitlines()
+    # an interrupted run: 5 finished episodes and a torn sixth line
+    (tmp_path / "episodes.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][: len(lines[5]) // 2])
+    rows2 = evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=1, steps=STEPS, resume=True,
+                     progress=False)
+    recs = read_records(tmp_path / "episodes.jsonl")
+    keys = [(r["controller"], r["driver"], r["episode"]) for r in recs]
+    assert len(set(keys)) == len(CONTROLLERS) * len(DRIVERS) * 2  # nothing lost
+    timing = {"solve_time_p50_ms", "solve_time_p95_ms"}
+    for a, b in zip(rows1, rows2):  # nothing counted twice
+        assert {k: v for k, v in a.items() if k not in timing} == pytest.approx(
+            {k: v for k, v in b.items() if k not in timing}, nan_ok=True)
+
+
+def test_clairvoyant_is_not_applicable_to_reactive_drivers(tmp_path):
+    rows = evaluate(["clairvoyant"], ["adversarial", "paper-B"], episodes=1, seed=0, out=tmp_path, steps=STEPS,
+                    progress=False)
+    reactive, planned = rows
+    assert reactive["episodes"] == 0 and "not applicable" in reactive["note"]
+    assert planned["episodes"] == 1 and planned["cost_ratio_to_clairvoyant"] == pytest.approx(1.0)
+
+
+def test_ray_backend_local_mode(tmp_path, serial):
+    pytest.importorskip("ray", reason="Ray is an optional extra (pip install -e '.[ray]'); backend not tested")
+    out1, rows1 = serial
+    evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=2, backend="ray", steps=STEPS,
+             progress=False)
+    assert_same_records(read_records(out1 / "episodes.jsonl"), read_records(tmp_path / "episodes.jsonl"))
+
+
+def test_bad_controller_specs_name_the_field(tmp_path):
+    with pytest.raises(ValidationError, match="--controllers.*model"):
+        parse_controller(f"ppo:{tmp_path / 'missing.zip'}")
+    with pytest.raises(ValidationError, match="--controllers"):
+        parse_controller("lqr")
+    assert parse_controller("nominal-mpc+shield").shield
+    code = main(["evaluate", "--controllers", f"ppo:{tmp_path}/nope.zip", "--out", str(tmp_path / "o")])
+    assert code == 2
+    with pytest.raises(ValidationError, match="--drivers"):
+        evaluate(["random"], ["reckless"], episodes=1, seed=0, out=tmp_path)
+
+
+def test_cli_writes_results(tmp_path, capsys):
+    code = main(["evaluate", "--controllers", "nominal-mpc,brake", "--drivers", "paper-A", "--episodes", "1",
+                 "--steps", "8", "--out", str(tmp_path)])
+    assert code == 0
+    rows = json.loads((tmp_path / "results.json").read_text())
+    assert {r["controller"] for r in rows} == {"nominal-mpc", "brake"}
+    assert "results" in capsys.readouterr().out

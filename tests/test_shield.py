@@ -1,0 +1,163 @@
+"""The DFMPC as full controller and as safety shield on dfmpc/Platoon-v0."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dfmpc  # noqa: F401  (registers the environment)
+from dfmpc.agents.policy import DFMPCPolicy
+from dfmpc.agents.shield import DFMPCShield
+
+
+def run(env, policy, seed, steps=None):
+    obs, info = env.reset(seed=seed)
+    total = {"violations": 0, "max": 0.0, "infos": []}
+    done = False
+    while not done:
+        action = policy(obs, env)
+        obs, r, term, trunc, info = env.step(action)
+        total["violations"] += int(info["cost"] > 0)
+        total["max"] = max(total["max"], info["constraint_violation"])
+        total["infos"].append(info)
+        done = term or trunc
+    return total
+
+
+@pytest.mark.parametrize("driver", ["uniform", "adversarial", "paper-B"])
+def test_dfmpc_policy_through_the_env_has_no_violation(driver):
+    env = gym.make("dfmpc/Platoon-v0", driver=driver)
+    policy = DFMPCPolicy(env.unwrapped.scenario)
+    res = run(env, lambda obs, e: policy.act(e), seed=3)
+    assert res["violations"] == 0 and res["max"] == 0.0
+    x_final = res["infos"][-1]["x"]
+    assert np.linalg.norm(x_final) < 0.05
+    # predict() on the float32 observation gives the same first action as act() on the exact state
+    env.reset(seed=3)
+    p2 = DFMPCPolicy(env.unwrapped.scenario)
+    a_obs, _ = p2.predict(env.unwrapped._observation())
+    p3 = DFMPCPolicy(env.unwrapped.scenario)
+    assert np.allclose(a_obs, p3.act(env), atol=1e-4)
+
+
+def test_action_convention_matches_the_env():
+    env = gym.make("dfmpc/Platoon-v0")
+    policy = DFMPCPolicy(env.unwrapped.scenario)
+    base = env.unwrapped
+    for u in (-6.0, -1.0, 0.0, 2.5, 4.0):
+        a = base.physical_to_action(np.array([u]))
+        lo, hi = policy._bounds()
+        assert np.allclose(2 * (u - lo) / (hi - lo) - 1, a, atol=1e-6)
+
+
+@pytest.mark.parametrize("driver", ["uniform", "adversarial"])
+def test_random_policy_behind_the_shield_is_safe(driver):
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver))
+    rng = np.random.default_rng(0)
+    for seed in range(2):
+        res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed)
+        assert res["violations"] == 0 and res["max"] == 0.0
+        shield = [i["shield"] for i in res["infos"]]
+        assert all(set(s) >= {"intervened", "correction", "proposed", "applied", "status", "fallback",
+                              "candidate_feasible", "solve_time"} for s in shield)
+        assert all(s["candidate_feasible"] for s in shield)
+        assert sum(s["intervened"] for s in shield) > 0  # random actions are often unsafe
+        last = res["infos"][-1]
+        ep = last["shield_episode"]
+        assert ep["steps"] == len(shield) and ep["violations"] == 0 and ep["candidate_feasible_all"]
+        assert ep["interventions"] == sum(s["intervened"] for s in shield)
+        assert ep["mean_correction"] == pytest.approx(np.mean([s["correction"] for s in shield]))
+
+
+def test_the_same_policy_without_shield_violates():
+    """The metric is live: random and always-brake policies violate constraints unshielded."""
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform")
+    rng = np.random.default_rng(0)
+    random_viol = sum(run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=s)["violations"]
+                      for s in range(2))
+    brake_viol = run(env, lambda o, e: -np.ones(1, np.float32), seed=0)["violations"]
+    assert random_viol > 0 and brake_viol > 0
+
+
+def test_safe_action_passes_unchanged_and_unsafe_is_corrected():
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="paper-B"))
+    env.reset(seed=0)
+    base = env.unwrapped
+    # the safe first inputs form an interval (Pi_k is convex): its ends are the filtered full brake
+    # and full throttle; a proposal strictly inside passes through unchanged
+    lo, info_lo = env.filter(-np.ones(1))
+    hi, info_hi = env.filter(np.ones(1))
+    assert info_lo["intervened"] or lo[0] == pytest.approx(-6.0)
+    assert info_hi["intervened"] and hi[0] < 4.0
+    u_mid = 0.5 * (lo + hi)
+    applied, info = env.filter(base.physical_to_action(u_mid))
+    assert not info["intervened"] and info["correction"] <= 1e-6
+    assert np.allclose(applied, info["proposed"], atol=1e-12)
+    # the DFMPC's own optimal input is inside [lo, hi] too
+    sol = dfmpc.DFMPC(base.scenario).solve(*base.state)
+    assert lo[0] - 1e-6 <= sol.u0[0] <= hi[0] + 1e-6
+    # full throttle behind a braking leader is corrected, and the corrected closed loop stays safe
+    env.reset(seed=0)
+    viol = 0
+    corrected = 0
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.ones(1, np.float32))
+        corrected += int(info["shield"]["intervened"])
+        viol += int(info["cost"] > 0)
+        done = term or trunc
+    assert corrected > 0 and viol == 0
+    # the same full-throttle policy alone crashes into the leader
+    raw = gym.make("dfmpc/Platoon-v0", driver="paper-B")
+    assert run(raw, lambda o, e: np.ones(1, np.float32), seed=0)["violations"] > 0
+
+
+def test_reward_shaping_penalises_corrections():
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), beta=0.5)
+    plain = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
+    env.reset(seed=1)
+    plain.reset(seed=1)
+    a = np.ones(1, np.float32)
+    _, r1, *_, info1 = env.step(a)
+    _, r0, *_, info0 = plain.step(a)
+    assert info1["shield"]["intervened"]
+    assert r1 == pytest.approx(r0 - 0.5 * info1["shield"]["correction"])
+    assert info1["reward_terms"]["shield_penalty"] == pytest.approx(-0.5 * info1["shield"]["correction"])
+
+
+def test_nan_action_raises():
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0"))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.nan], np.float32))
+
+
+def test_shield_fallback_on_solver_failure_keeps_safety():
+    """Every solve fails after the first step: the chain of candidates keeps the loop safe."""
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), fault_rate=1.0, fault_after=1)
+    rng = np.random.default_rng(5)
+    res = run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=4)
+    shield = [i["shield"] for i in res["infos"]]
+    assert shield[0]["status"] == "optimal" and not shield[0]["fallback"]
+    assert all(s["fallback"] and s["status"] == "injected_fault" for s in shield[1:])
+    assert all(s["candidate_feasible"] for s in shield)
+    assert res["violations"] == 0
+    assert res["infos"][-1]["shield_episode"]["fallbacks"] == len(shield) - 1
+
+
+def test_shield_works_in_sb3_vec_envs():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from dfmpc.agents.train import EnvSection, ShieldSection, build_env, make_env_fn  # noqa: F401
+    import functools
+
+    fn = functools.partial(build_env, EnvSection(driver="uniform"), ShieldSection(enabled=True))
+    for cls in (DummyVecEnv, SubprocVecEnv):
+        venv = make_vec_env(fn, n_envs=2, seed=0, vec_env_cls=cls)
+        venv.reset()
+        for _ in range(3):
+            obs, rew, done, infos = venv.step(np.zeros((2, 1), np.float32))
+            assert all("shield" in i for i in infos)
+        venv.close()

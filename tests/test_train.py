@@ -1,0 +1,79 @@
+"""SB3 agents trained behind the shield: the per-episode safety log is read back from disk."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import pytest
+
+from dfmpc.agents.train import load_train_config, train
+from dfmpc.cli import main
+from dfmpc.core.errors import ConfigError, ValidationError
+
+STEPS = 150  # five 30-step episodes
+
+
+def small(cfg):
+    """Rollouts of 30 steps for PPO, so that a run of a few hundred steps is a few episodes."""
+    if cfg.algo == "ppo":
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.hyperparameters(), n_steps=30, batch_size=30))
+    return cfg
+
+
+def read_episodes(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("algo,driver", [("ppo", "uniform"), ("sac", "adversarial")])
+def test_shielded_training_has_no_violation(tmp_path, algo, driver):
+    cfg = small(load_train_config(algo, timesteps=STEPS, seed=1, shield=True, driver=driver))
+    summary = train(cfg, tmp_path, progress_bar=False)
+    rows = read_episodes(tmp_path / "episodes.csv")
+    assert len(rows) == STEPS // 30
+    assert list(rows[0]) == ["episode", "return", "length", "violations", "max_violation", "interventions",
+                             "mean_correction", "fallbacks", "solver_failures", "candidate_feasible_all", "timesteps"]
+    assert all(int(r["violations"]) == 0 and float(r["max_violation"]) == 0.0 for r in rows)
+    assert all(r["candidate_feasible_all"] == "True" for r in rows)
+    assert sum(int(r["interventions"]) for r in rows) > 0  # the shield did work
+    assert all(int(r["length"]) == 30 for r in rows)
+    assert (tmp_path / "model.zip").is_file() and (tmp_path / "config.yaml").is_file()
+    assert (tmp_path / "checkpoints" / "last.zip").is_file() or STEPS < cfg.checkpoint_every
+    assert any((tmp_path / "tb").rglob("events.out.tfevents*"))
+    assert summary["violations"] == 0
+
+
+def test_unshielded_training_violates(tmp_path):
+    """Same setup without the shield: an untrained agent crashes, so the metric is live."""
+    code = main(["train", "--algo", "ppo", "--no-shield", "--timesteps", "256", "--seed", "1",
+                 "--out", str(tmp_path)])
+    assert code == 0
+    rows = read_episodes(tmp_path / "episodes.csv")
+    assert sum(int(r["violations"]) for r in rows) > 0
+    assert all(int(r["interventions"]) == 0 for r in rows)
+
+
+def test_tensorboard_has_safety_scalars(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = small(load_train_config("ppo", timesteps=90, seed=0, shield=True))
+    train(cfg, tmp_path, progress_bar=False)
+    events = next((tmp_path / "tb").rglob("events.out.tfevents*"))
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert any(t.startswith("safety/") for t in tags), tags
+    assert "safety/episode_violations" in tags and "safety/intervention" in tags
+
+
+def test_config_errors_name_the_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("algo: ppo\nppo:\n  learning_rat: 0.1\n")
+    with pytest.raises(ConfigError, match=r"ppo\.learning_rat"):
+        load_train_config("ppo", str(bad))
+    bad.write_text("algo: ppo\nppo:\n  n_steps: many\n")
+    with pytest.raises(ConfigError, match=r"ppo\.n_steps: expected an integer"):
+        load_train_config("ppo", str(bad))
+    with pytest.raises(ValidationError, match="--algo"):
+        load_train_config("a2c")
