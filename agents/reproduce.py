@@ -196,7 +196,7 @@ def fig_positions(data: dict[str, Any], path: Path, which: str = "B") -> None:
 
 def fig_feasible(region: dict[str, Any], path: Path) -> None:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
     ps, vs = region["p"], region["v"]
     P, V = np.meshgrid(ps, vs)
     markers = {"multistage": ("s", 34), "dfmpc": ("o", 16), "open_loop_rmpc": ("x", 22)}
@@ -213,7 +213,8 @@ def fig_feasible(region: dict[str, Any], path: Path) -> None:
     ax.set_xlabel("initial ego position p_x(0) [m]")
     ax.set_ylabel("initial ego velocity v_x(0) [m/s]")
     ax.set_title("Feasible at k = 0 (o(0) of the paper)")
-    ax.legend(fontsize=7, loc="lower left")
+    # below the axes: inside, it would cover grid points
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -228,6 +229,9 @@ def fig_sizes(sizes: dict[str, Any], path: Path) -> None:
         ax.plot(Ns, y, style, ms=3, label=f"{key} (fitted exponent {sizes['fits'][key]['exponent']:.2f})")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ticks = [n for n in (4, 6, 8, 12, 16, 20, 30) if Ns.min() <= n <= Ns.max()]
+    ax.set_xticks(ticks, [str(n) for n in ticks])
+    ax.minorticks_off()
     ax.set_xlabel("horizon N [steps]")
     ax.set_ylabel("count")
     ax.set_title("Size of the fully dualized OCP")

@@ -32,6 +32,8 @@ log = logging.getLogger("dfmpc.controllers")
 Policy = Literal["state", "disturbance"]
 Method = Literal["rowgen", "dualized"]
 POLICIES = ("state", "disturbance")
+#: Solver statuses worth retrying (a fault of the solver, not a verdict on the problem).
+RETRYABLE = ("injected_fault", "solver_error", "max_iterations", "numerical_check_failed")
 #: A filtered input this close to the proposal (relative) triggers the exact "is the proposal safe?" check.
 PASS_BAND = 1e-2
 METHODS = ("rowgen", "dualized")
@@ -84,6 +86,9 @@ class DFMPC:
         ``False`` gives the open-loop robust MPC (``K = 0``).
     fault_rate, fault_seed, fault_after:
         Fault injection for tests (see :class:`FaultInjector`).
+    strict:
+        Check the paper's assumptions first and raise :class:`~dfmpc.core.errors.AssumptionError`
+        naming the first one that fails (``dfmpc check`` prints the full report).
     """
 
     def __init__(
@@ -97,6 +102,7 @@ class DFMPC:
         fault_rate: float = 0.0,
         fault_seed: int | None = None,
         fault_after: int = 0,
+        strict: bool = False,
     ) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -111,6 +117,10 @@ class DFMPC:
         if policy == "state" and np.linalg.matrix_rank(scenario.S) < scenario.S.shape[1]:
             raise ValidationError("policy", "'disturbance' when S has no full column rank", policy,
                                   "the state-feedback form cannot express every disturbance feedback then")
+        if strict:
+            from ..core.checks import require_assumptions
+
+            require_assumptions(scenario)
         self.scenario = scenario
         self.policy = policy
         self.method = method
@@ -231,11 +241,16 @@ class DFMPCController:
         input to :meth:`act`).
     check_candidate:
         Check the shifted candidate at every step (default ``True``).
+    first_step_retries:
+        Without a candidate (the first step of an episode) there is no certified fallback, so a
+        solver failure (not an infeasible problem) is retried this many times before the
+        emergency input is applied.
     """
 
     def __init__(self, scenario: Scenario | str = "paper", policy: Policy = "disturbance", solver: str = "PIQP",
                  method: Method = "rowgen", objective: Literal["mpc", "filter"] = "mpc", check_candidate: bool = True,
-                 feedback: bool = True, **kwargs: Any) -> None:
+                 feedback: bool = True, first_step_retries: int = 5, **kwargs: Any) -> None:
+        self.first_step_retries = int(first_step_retries)
         self.dfmpc = kwargs.pop("dfmpc", None) or DFMPC(scenario, policy=policy, solver=solver, method=method,
                                                        feedback=feedback, **kwargs)
         if objective not in ("mpc", "filter"):
@@ -281,27 +296,40 @@ class DFMPCController:
             if not cand_ok:
                 log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
                             k, chk.max_violation)
-        if self.objective == "filter":
-            if proposal is None:
-                raise ValidationError("proposal", "the proposed input for the safety filter", None)
-            a = np.atleast_1d(np.asarray(proposal, float))
-            if a.shape != (st.m,) or not np.all(np.isfinite(a)):
-                raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
-            # 1. the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
-            #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
-            #    moved by the regularizer's pull only (about 1e-4 here), so
-            sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
-                                   anchor=anchor)
-            if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
-                # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
-                #    If so, a passes through unchanged.
-                pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
-                                          anchor=anchor, fixed_u0=a)
-                if pinned.feasible:
-                    sol = Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
-                                      "info": {**pinned.info, "filter": "passed"}})
-        else:
-            sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor)
+
+        def solve_once() -> Solution:
+            if self.objective == "filter":
+                if proposal is None:
+                    raise ValidationError("proposal", "the proposed input for the safety filter", None)
+                a = np.atleast_1d(np.asarray(proposal, float))
+                if a.shape != (st.m,) or not np.all(np.isfinite(a)):
+                    raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
+                # 1. the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
+                #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
+                #    moved by the regularizer's pull only (about 1e-4 here), so
+                sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
+                                       anchor=anchor)
+                if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
+                    # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
+                    #    If so, a passes through unchanged.
+                    pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
+                                              anchor=anchor, fixed_u0=a)
+                    if pinned.feasible:
+                        sol = Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
+                                          "info": {**pinned.info, "filter": "passed"}})
+            else:
+                sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor)
+            return sol
+
+        sol = solve_once()
+        retries = 0
+        while (not sol.feasible and candidate is None and sol.status in RETRYABLE
+               and retries < self.first_step_retries):
+            # no certified fallback exists yet (first step of an episode): try the solve again
+            retries += 1
+            log.warning("k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)", k, sol.status,
+                        retries, self.first_step_retries)
+            sol = solve_once()
         if sol.feasible:
             assert sol.mu is not None and sol.M is not None
             self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
@@ -320,7 +348,7 @@ class DFMPCController:
             log.warning("k=%d: solver status %s and no candidate: applying the emergency input %s", k, sol.status, u)
         return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=bool(cand_ok), solution=sol,
                           fallback_kind=kind, candidate_checked=cand_checked, candidate_violation=cand_violation,
-                          solve_time=time.perf_counter() - t0, k=k)
+                          solve_time=time.perf_counter() - t0, k=k, info={"retries": retries} if retries else {})
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:

@@ -8,6 +8,7 @@ Subcommands (each imports its layer lazily)::
     dfmpc reproduce --out DIR              the paper's simulation and claims
     dfmpc train --algo ppo ...             SB3 training behind the shield
     dfmpc evaluate --controllers ...       constraint-violation rates across controllers and drivers
+    dfmpc soak --episodes 10000 ...        soak run of the shield with a random policy
 """
 
 from __future__ import annotations
@@ -92,6 +93,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return evaluate_from_cli(args)
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from .agents.soak import soak
+
+    out = _out_dir(args.out)
+    s = soak(episodes=args.episodes, drivers=args.drivers.split(","), fault_rate=args.fault_rate, seed=args.seed,
+             jobs=args.jobs, controller=args.controller, out=out)
+    print(f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s: {s['violations']} violating steps, "
+          f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
+          f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}")
+    return 0 if s["violations"] == 0 else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dfmpc", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=_version())
@@ -149,6 +162,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--config", default="paper")
     p.set_defaults(func=cmd_evaluate)
+    p = sub.add_parser("soak", help="many shielded random-policy episodes; violations, fallbacks, failures")
+    p.add_argument("--episodes", type=int, default=10_000)
+    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex")
+    p.add_argument("--controller", choices=["shield", "dfmpc", "both"], default="shield")
+    p.add_argument("--fault-rate", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_soak)
     return parser
 
 

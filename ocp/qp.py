@@ -127,6 +127,10 @@ def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-
     return QPResult(status, x, iters, time.perf_counter() - t0, name)
 
 
+#: Seconds the HiGHS feasibility LP may take to confirm an "infeasible" verdict.
+CONFIRM_TIME_LIMIT = 2.0
+
+
 def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-def]
     """Decide feasibility of the constraints exactly with a HiGHS LP (simplex, no objective).
 
@@ -141,8 +145,10 @@ def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-d
         [None if (hi is None or not np.isfinite(v)) else float(v) for v in (hi if hi is not None else np.full(n, np.inf))],
     ))
     res = linprog(np.zeros(n), A_ub=None if G is None else sp.csr_matrix(G), b_ub=h,
-                  A_eq=None if A is None else sp.csr_matrix(A), b_eq=b, bounds=bounds, method="highs")
-    return bool(res.status == 2)
+                  A_eq=None if A is None else sp.csr_matrix(A), b_eq=b, bounds=bounds, method="highs",
+                  options={"time_limit": CONFIRM_TIME_LIMIT})
+    # status 1 (time limit): undecided -> keep the QP solver's verdict
+    return bool(res.status in (1, 2))
 
 
 def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: QPSettings | None = None) -> QPResult:  # type: ignore[no-untyped-def]

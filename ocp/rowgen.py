@@ -61,6 +61,9 @@ class RowGenSettings:
         Rows whose certified margin is below this value stay in the warm working set.
     candidate_band:
         Rows whose margin under the shifted candidate is below this value join the working set.
+    degenerate_radius, inflation:
+        A failed solve on an admissible set with Chebyshev radius below ``degenerate_radius`` is
+        retried on the set inflated by ``inflation`` [m, m/s, m/s^2], see :meth:`RowGenerationOCP.solve`.
     filter_regularization:
         Weight ``eps`` of the safety filter's regularizer ``eps ||theta_rest - theta_candidate||^2``
         (every policy entry except ``u_0``): the rest of the plan becomes unique and the QP strongly
@@ -77,6 +80,8 @@ class RowGenSettings:
     max_rounds: int = 12
     near_active: float = 1e-3
     candidate_band: float = 0.5
+    degenerate_radius: float = 1e-6
+    inflation: float = 1e-7
     filter_regularization: float = 1e-4
     anchor: float = 1e-8
     qp: QPSettings = field(default_factory=QPSettings)
@@ -216,6 +221,48 @@ class RowGenerationOCP:
         anchor: np.ndarray | None = None,
         fixed_u0: np.ndarray | None = None,
     ) -> MasterOutcome:
+        """Solve the OCP at ``(x(k), o(k), k)`` (see :meth:`_solve_with` for the arguments).
+
+        **Degenerate admissible sets.**  Extreme environment trajectories can leave ``W_k`` without
+        an interior (Chebyshev radius about 0, implicit equalities); interior-point solvers may
+        then fail on a feasible problem.  When a solve fails numerically on such a set, it is
+        retried once robustly against the slightly inflated set ``{w : P w <= q + eps}``, which
+        contains ``W_k``: the answer is a valid (eps-conservative) robust policy, certified over
+        the inflated set.  If that fails too, the caller falls back to the candidate.
+        """
+        if W is None:
+            W = self.scenario.admissible.build(k, o)
+        if w_hat is None:
+            w_hat = self.scenario.nominal_chooser(W)
+        out = self._solve_with(x, o, k, objective, proposal, extra_rows, W, w_hat, points, anchor, fixed_u0)
+        if out.status in ("solver_error", "max_iterations", "numerical_check_failed") and fixed_u0 is None:
+            _, radius = W.chebyshev()
+            out.info["chebyshev_radius"] = radius
+            if radius <= self.settings.degenerate_radius:
+                eps = self.settings.inflation
+                inflated = dataclasses.replace(W, q=W.q + eps)
+                log.info("k=%d: %s on a degenerate admissible set (radius %.1e); retrying on W + %.0e",
+                         k, out.status, radius, eps)
+                retry = self._solve_with(x, o, k, objective, proposal, extra_rows, inflated, w_hat, points, anchor,
+                                         fixed_u0)
+                retry.info.update(degenerate=True, first_status=out.status, inflation=eps, chebyshev_radius=radius)
+                return retry
+        return out
+
+    def _solve_with(
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        objective: Objective = "mpc",
+        proposal: np.ndarray | None = None,
+        extra_rows: set[Hashable] | None = None,
+        W: AdmissibleSet | None = None,
+        w_hat: np.ndarray | None = None,
+        points: dict[Hashable, np.ndarray] | None = None,
+        anchor: np.ndarray | None = None,
+        fixed_u0: np.ndarray | None = None,
+    ) -> MasterOutcome:
         """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
 
         ``objective="filter"`` solves the predictive safety filter
@@ -226,13 +273,9 @@ class RowGenerationOCP:
         ``fixed_u0`` pins the first input (status ``"infeasible"`` when no policy in Pi_k starts with it).
         """
         st = self.structure
-        sc = self.scenario
         t0 = time.perf_counter()
         info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
-        if W is None:
-            W = sc.admissible.build(k, o)
-        if w_hat is None:
-            w_hat = sc.nominal_chooser(W)
+        assert W is not None and w_hat is not None
         H, f, c0 = st.cost(x, w_hat)
         scale = 1.0 / max(1.0, c0)
         if objective == "filter":

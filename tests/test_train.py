@@ -77,3 +77,35 @@ def test_config_errors_name_the_key(tmp_path):
         load_train_config("ppo", str(bad))
     with pytest.raises(ValidationError, match="--algo"):
         load_train_config("a2c")
+
+
+def test_same_seed_gives_the_same_training_log(tmp_path):
+    """CPU, one torch thread: SB3 PPO is deterministic for a fixed seed (docs/reliability.md)."""
+    logs = []
+    for name in ("a", "b"):
+        cfg = small(load_train_config("ppo", timesteps=90, seed=3, shield=False))
+        train(cfg, tmp_path / name, progress_bar=False)
+        rows = read_episodes(tmp_path / name / "episodes.csv")
+        logs.append([(r["return"], r["violations"], r["max_violation"]) for r in rows])
+    assert logs[0] == logs[1] and len(logs[0]) == 3
+
+
+def test_interrupted_training_keeps_its_last_checkpoint(tmp_path, monkeypatch):
+    from dfmpc.agents import callbacks
+
+    real = callbacks.SafetyLogCallback._on_step
+
+    def interrupt(self):
+        if self.num_timesteps >= 45:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(callbacks.SafetyLogCallback, "_on_step", interrupt)
+    cfg = small(load_train_config("ppo", timesteps=300, seed=0, shield=False))
+    summary = train(cfg, tmp_path, progress_bar=False)
+    assert summary["interrupted"] and summary["timesteps"] < 300
+    assert (tmp_path / "checkpoints" / "last.zip").is_file() and (tmp_path / "model.zip").is_file()
+    assert len(read_episodes(tmp_path / "episodes.csv")) == 1  # the finished episode is on disk
+    from stable_baselines3 import PPO
+
+    PPO.load(tmp_path / "checkpoints" / "last.zip")  # a valid model

@@ -1,0 +1,151 @@
+"""Soak run: many episodes of a random policy behind the DFMPC shield (and/or the DFMPC itself).
+
+``dfmpc soak --episodes 10000 --jobs 2 --out DIR`` spreads the episodes round-robin over the
+drivers ``uniform, idm, adversarial, vertex`` and records, in ``DIR/soak.json``: violations
+(the goal is 0), fallbacks (and how many were logged), solver failures, the candidate-feasible
+rate and the wall time.  ``--fault-rate`` injects seeded solver failures (issue 8's fault test).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DRIVERS = ("uniform", "idm", "adversarial", "vertex")
+
+
+class _Counter(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.fallbacks = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if "applying the shifted candidate" in msg or "emergency input" in msg:
+            self.fallbacks += 1
+
+
+_CACHE: dict[tuple, Any] = {}
+
+
+def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
+    """One episode; returns its totals.  Workers keep their environments between tasks."""
+    import gymnasium as gym
+
+    import dfmpc  # noqa: F401
+
+    from ..controllers.dfmpc import DFMPCController
+    from .shield import DFMPCShield
+
+    mode, driver, seed, fault_rate, steps = task
+    key = (mode, driver, fault_rate, steps)
+    if key not in _CACHE:
+        kwargs: dict[str, Any] = {"driver": driver}
+        if steps is not None:
+            kwargs["episode_steps"] = steps
+        base = gym.make("dfmpc/Platoon-v0", **kwargs)
+        handler = _Counter()
+        logging.getLogger("dfmpc.controllers").addHandler(handler)
+        logging.getLogger("dfmpc.controllers").setLevel(logging.INFO)
+        if mode == "shield":
+            env: Any = DFMPCShield(base, fault_rate=fault_rate, fault_seed=seed)
+            ctrl = None
+        else:
+            env = base
+            ctrl = DFMPCController(base.unwrapped.scenario, fault_rate=fault_rate, fault_seed=seed)
+        _CACHE[key] = (env, ctrl, handler)
+    env, ctrl, handler = _CACHE[key]
+    logged_before = handler.fallbacks
+    if ctrl is not None:
+        ctrl.dfmpc.faults.rng = np.random.default_rng(seed)
+        ctrl.reset()
+    else:
+        env.controller.dfmpc.faults.rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    out = {"mode": mode, "driver": driver, "seed": seed, "steps": 0, "violations": 0, "max_violation": 0.0,
+           "fallbacks": 0, "solver_failures": 0, "candidate_checked": 0, "candidate_feasible": 0}
+    done = False
+    while not done:
+        base = env.unwrapped
+        if ctrl is None:
+            action = rng.uniform(-1.0, 1.0, size=1)
+        else:
+            x, o, k = base.state
+            res = ctrl.act(x, o, k)
+            action = (np.asarray(res.u) - base.action_to_physical(np.zeros(1))) / (
+                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1)))
+        _, _, term, trunc, info = env.step(action)
+        out["steps"] += 1
+        out["violations"] += int(info["cost"] > 0)
+        out["max_violation"] = max(out["max_violation"], float(info["constraint_violation"]))
+        if ctrl is None:
+            sh = info["shield"]
+            status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
+        else:
+            status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
+        out["fallbacks"] += int(fallback)
+        out["solver_failures"] += int(status != "optimal")
+        out["candidate_checked"] += int(checked)
+        out["candidate_feasible"] += int(checked and cand)
+        done = term or trunc
+    out["logged_fallbacks"] = handler.fallbacks - logged_before
+    return out
+
+
+def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: float = 0.0, seed: int = 0,
+         jobs: int = 1, controller: str = "shield", steps: int | None = None, progress: bool = True,
+         out: Path | None = None) -> dict[str, Any]:
+    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield), ``"dfmpc"`` or ``"both"``."""
+    from tqdm.auto import tqdm
+
+    drivers = list(drivers or DRIVERS)
+    modes = ["shield", "dfmpc"] if controller == "both" else [controller]
+    tasks = [(modes[i % len(modes)], drivers[(i // len(modes)) % len(drivers)], seed * 1_000_003 + i, fault_rate, steps)
+             for i in range(episodes)]
+    t0 = time.perf_counter()
+    records: list[dict[str, Any]] = []
+    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
+    if jobs == 1:
+        for t in tasks:
+            records.append(_episode(t))
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            for rec in pool.map(_episode, tasks, chunksize=8):
+                records.append(rec)
+                bar.update(1)
+    bar.close()
+    wall = time.perf_counter() - t0
+    checked = sum(r["candidate_checked"] for r in records)
+    summary: dict[str, Any] = {
+        "episodes": len(records), "steps": sum(r["steps"] for r in records),
+        "violations": sum(r["violations"] for r in records),
+        "episodes_with_violation": sum(r["violations"] > 0 for r in records),
+        "max_violation": max((r["max_violation"] for r in records), default=0.0),
+        "fallbacks": sum(r["fallbacks"] for r in records),
+        "logged_fallbacks": sum(r["logged_fallbacks"] for r in records),
+        "solver_failures": sum(r["solver_failures"] for r in records),
+        "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked) if checked else float("nan"),
+        "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
+        "fault_rate": fault_rate, "drivers": drivers, "modes": modes, "jobs": jobs, "wall_time_s": wall,
+        "by_driver": {d: {"episodes": sum(r["driver"] == d for r in records),
+                          "violations": sum(r["violations"] for r in records if r["driver"] == d),
+                          "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d)} for d in drivers},
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / "soak.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=2, default=float))
+        os.replace(tmp, out / "soak.json")
+    return summary
