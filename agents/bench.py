@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers.dfmpc import DFMPC, DFMPCController
+from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
 from ..core.trajectories import episode_set, random_trajectory
 from ..ocp.dualized import DualizedOCP
@@ -73,7 +74,7 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
     ctrl = DFMPCController(scenario)
     compile_time = time.perf_counter() - t0
     states, step_times, solve_times, first_times, lp_calls, rounds = [], [], [], [], [], []
-    fallbacks = 0
+    fallbacks = unsolved = 0
     for ep in range(episodes):
         o_traj = W.states(random_trajectory(scenario, rng, steps=H))
         ctrl.reset()
@@ -87,6 +88,7 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
             lp_calls.append(res.solution.info.get("lp_calls", 0))
             rounds.append(res.solution.info.get("rounds", 0))
             fallbacks += res.fallback
+            unsolved += not res.solution.feasible
             x = scenario.A @ x + scenario.B @ res.u
     return states, {
         "construct_s": compile_time,
@@ -96,8 +98,15 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
         "mean_lp_calls": float(np.mean(lp_calls)),
         "mean_rounds": float(np.mean(rounds)),
         "fallbacks": fallbacks,
+        "unsolved_steps": unsolved,
         "steps": len(states),
     }
+
+
+#: Objectives are compared relatively; below this (states at the origin, J ~ 1e-14) absolutely.
+OBJECTIVE_FLOOR = 1e-3
+#: PIQP settings of the reference solves (passed through cvxpy).
+REFERENCE_TOLERANCES = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
 
 
 def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
@@ -106,9 +115,13 @@ def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, A
     ref = DualizedOCP(scenario, policy="disturbance")
     build = time.perf_counter() - t0
     fast = DFMPC(scenario)
-    times_ref, times_fast, rel, iters, verdict_mismatch = [], [], [], [], 0
+    times_ref, times_fast, rel, absd, iters, verdict_mismatch = [], [], [], [], [], 0
     for x, o, k in states[:limit]:
-        out = ref.solve(x, o, k)
+        # PIQP's default tolerances leave up to ~4e-5 absolute error on objectives of ~0.05 (states near
+        # the origin); the reference is solved tightly, and with the defaults only if that fails
+        out = ref.solve(x, o, k, **REFERENCE_TOLERANCES)
+        if out["status"] not in ("optimal", "infeasible"):
+            out = ref.solve(x, o, k)
         fast.ocp.forget()  # cold: no warm start from the closed loop
         sol = fast.solve(x, o, k)
         times_ref.append(out["solve_time"])
@@ -118,7 +131,8 @@ def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, A
         if ok_ref != sol.feasible:
             verdict_mismatch += 1
         if ok_ref and sol.feasible:
-            rel.append(abs(sol.objective - out["objective"]) / max(1.0, abs(out["objective"])))
+            rel.append(abs(sol.objective - out["objective"]) / max(abs(out["objective"]), OBJECTIVE_FLOOR))
+            absd.append(abs(sol.objective - out["objective"]))
     return {
         "build_s": build,
         "first_solve_s": ref.compile_time,
@@ -126,6 +140,8 @@ def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, A
         "optimized_cold_solve": percentiles(times_fast),
         "iterations_mean": float(np.mean(iters)) if iters else float("nan"),
         "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
+        "objective_abs_diff_max": float(max(absd)) if absd else float("nan"),
+        "reference_tolerances": REFERENCE_TOLERANCES,
         "verdict_mismatches": verdict_mismatch,
         "states": min(limit, len(states)),
         "size": ref.size(),
@@ -134,15 +150,21 @@ def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, A
 
 def bench_scaling(horizons: list[int], seed: int, episodes: int = 1, steps: int = 8) -> dict[str, Any]:
     """Closed-loop solve time against the horizon; fit time ~ N^p by least squares in log-log."""
-    rows = []
+    rows, skipped = [], []
     for N in horizons:
         sc = load_scenario("paper", horizon=N)
-        _, stats = closed_loop_states(sc, episodes, steps, seed)
-        rows.append({"N": N, **stats["step"]})
-    Ns = np.array([r["N"] for r in rows], float)
-    t = np.array([r["p50_ms"] for r in rows], float)
-    slope = float(np.polyfit(np.log(Ns), np.log(t), 1)[0]) if len(rows) >= 2 else float("nan")
-    return {"rows": rows, "fitted_exponent": slope}
+        try:
+            _, stats = closed_loop_states(sc, episodes, steps, seed)
+        except ValidationError as exc:  # e.g. N = 6: the human-driven cars cannot reach the target region O(N)
+            skipped.append({"N": N, "reason": str(exc)})
+            continue
+        rows.append({"N": N, **stats["step"], "unsolved_steps": stats["unsolved_steps"]})
+    # fit only horizons whose closed loop solved every step: an infeasible step times a verdict, not a solve
+    fit = [r for r in rows if r["unsolved_steps"] == 0]
+    Ns = np.array([r["N"] for r in fit], float)
+    t = np.array([r["p50_ms"] for r in fit], float)
+    slope = float(np.polyfit(np.log(Ns), np.log(t), 1)[0]) if len(fit) >= 2 else float("nan")
+    return {"rows": rows, "skipped": skipped, "fitted_horizons": [r["N"] for r in fit], "fitted_exponent": slope}
 
 
 def bench_shield(steps: int, seed: int) -> dict[str, Any]:
@@ -176,23 +198,24 @@ def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]
     ocp = CasadiOCP(scenario)
     times, rel, iters = [], [], []
     ref = DualizedOCP(scenario)
+    statuses: dict[str, int] = {}
     for x, o, k in states[:limit]:
         out = ocp.solve(x, o, k)
+        statuses[out["return_status"]] = statuses.get(out["return_status"], 0) + 1
         times.append(out["solve_time"])
         iters.append(out.get("iterations", 0))
-        r = ref.solve(x, o, k)
+        r = ref.solve(x, o, k, **REFERENCE_TOLERANCES)
         if out["status"] == "optimal" and r["status"] == "optimal":
-            rel.append(abs(out["objective"] - r["objective"]) / max(1.0, abs(r["objective"])))
+            rel.append(abs(out["objective"] - r["objective"]) / max(abs(r["objective"]), OBJECTIVE_FLOOR))
     return {"solve": percentiles(times), "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
-            "iterations_mean": float(np.mean(iters)) if iters else float("nan"), "states": len(times)}
+            "iterations_mean": float(np.mean(iters)) if iters else float("nan"), "states": len(times),
+            "ipopt_statuses": statuses}
 
 
 def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, include: str = "all") -> dict[str, Any]:
     parts = set(PARTS) if include == "all" else {p.strip() for p in include.split(",")}
     unknown = parts - set(PARTS)
     if unknown:
-        from ..core.errors import ValidationError
-
         raise ValidationError("--include", f"parts among {list(PARTS)}", sorted(unknown))
     sc = load_scenario(scenario)
     episodes, steps = (3, 20) if quick else (10, 30)
@@ -201,11 +224,14 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     print(f"dfmpc bench ({'quick' if quick else 'full'}) on {result['machine'].get('cpu', '?')}, "
           f"{result['machine']['cpus']} cores")
     states, stats = closed_loop_states(sc, episodes, steps, seed)
+    # the process's peak RSS here covers the DFMPC alone (the reference, CasADi and N = 30 come later)
+    stats["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result["dfmpc"] = stats
     _print_row("optimized DFMPC step", stats["step"])
     _print_row("optimized DFMPC solve", stats["solve"])
     print(f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
-          f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}")
+          f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
+          f"peak RSS {stats['peak_rss_mb']:.0f} MB")
     rng = np.random.default_rng(seed + 1)
     sample = [states[i] for i in rng.permutation(len(states))]
     if "reference" in parts:
@@ -213,7 +239,8 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         result["reference"] = ref
         _print_row("reference (all rows dualized)", ref["solve"])
         _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
-        print(f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e}; "
+        print(f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
+              f"(abs {ref['objective_abs_diff_max']:.2e}); "
               f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}")
         sp = ref["solve"]["p50_ms"] / stats["step"]["p50_ms"]
         result["speedup_p50_vs_reference"] = sp
@@ -227,11 +254,15 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         else:
             print(f"  casadi: {cas['skipped']}")
     if "scaling" in parts:
-        horizons = [6, 12, 18] if quick else [6, 9, 12, 15, 18, 24, 30]
+        horizons = [7, 12, 18] if quick else [6, 7, 9, 12, 15, 18, 24, 30]
         scal = bench_scaling(horizons, seed, episodes=1, steps=6 if quick else 10)
         result["scaling"] = scal
-        print("  solve time against N: " + ", ".join(f"N={r['N']}: {r['p50_ms']:.1f} ms" for r in scal["rows"])
-              + f"; fitted exponent {scal['fitted_exponent']:.2f}")
+        print("  solve time against N: "
+              + ", ".join(f"N={r['N']}: {r['p50_ms']:.1f} ms" + (f" ({r['unsolved_steps']} unsolved steps)"
+                                                                if r["unsolved_steps"] else "") for r in scal["rows"])
+              + f"; fitted exponent {scal['fitted_exponent']:.2f} over N in {scal['fitted_horizons']}")
+        for sk in scal["skipped"]:
+            print(f"  N={sk['N']} skipped: {sk['reason']}")
     if "shield" in parts:
         try:
             sh = bench_shield(60 if quick else 600, seed)
@@ -242,7 +273,7 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     if "memory" in parts:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         result["memory"] = {"peak_rss_mb": peak_mb}
-        print(f"  peak memory (RSS) {peak_mb:.0f} MB")
+        print(f"  peak memory (RSS) of the whole run {peak_mb:.0f} MB")
     result["wall_time_s"] = time.perf_counter() - t_start
     path = Path(out) / "bench.json"
     tmp = path.with_suffix(".json.tmp")

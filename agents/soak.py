@@ -44,6 +44,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
     from .shield import DFMPCShield
 
     mode, driver, seed, fault_rate, steps = task
+    t_start = time.perf_counter()
     key = (mode, driver, fault_rate, steps)
     if key not in _CACHE:
         kwargs: dict[str, Any] = {"driver": driver}
@@ -96,13 +97,19 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         out["candidate_feasible"] += int(checked and cand)
         done = term or trunc
     out["logged_fallbacks"] = handler.fallbacks - logged_before
+    out["seconds"] = time.perf_counter() - t_start
     return out
 
 
 def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: float = 0.0, seed: int = 0,
          jobs: int = 1, controller: str = "shield", steps: int | None = None, progress: bool = True,
-         out: Path | None = None) -> dict[str, Any]:
-    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield), ``"dfmpc"`` or ``"both"``."""
+         out: Path | None = None, resume: bool = False) -> dict[str, Any]:
+    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield), ``"dfmpc"`` or ``"both"``.
+
+    With ``out``, every finished episode is appended to ``out/episodes.jsonl`` and the summary is
+    written to ``out/soak.json``; ``resume=True`` skips the episodes already in ``episodes.jsonl``.
+    ``wall_time_s`` is the wall time of this call plus the episode time of resumed records.
+    """
     from tqdm.auto import tqdm
 
     drivers = list(drivers or DRIVERS)
@@ -111,22 +118,52 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
              for i in range(episodes)]
     t0 = time.perf_counter()
     records: list[dict[str, Any]] = []
-    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
-    if jobs == 1:
-        for t in tasks:
-            records.append(_episode(t))
-            bar.update(1)
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+    log = None
+    resumed = 0
+    if out is not None:
+        # one line per finished episode (flush + fsync): an interrupted soak keeps its episodes and
+        # continues with resume=True (a torn last line is dropped)
+        from .evaluate import read_records, write_atomic
 
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            for rec in pool.map(_episode, tasks, chunksize=8):
-                records.append(rec)
-                bar.update(1)
-    bar.close()
-    wall = time.perf_counter() - t0
+        out.mkdir(parents=True, exist_ok=True)
+        log_path = out / "episodes.jsonl"
+        if resume:
+            records = [r for r in read_records(log_path) if "seed" in r]
+            write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
+        elif log_path.exists():
+            log_path.unlink()
+        done = {(r["mode"], r["driver"], r["seed"]) for r in records}
+        tasks = [t for t in tasks if (t[0], t[1], t[2]) not in done]
+        resumed = len(records)
+        log = open(log_path, "a")
+    prior = sum(float(r.get("seconds", 0.0)) for r in records)
+    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
+
+    def keep(rec: dict[str, Any]) -> None:
+        records.append(rec)
+        if log is not None:
+            log.write(json.dumps(rec, default=float) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+        bar.update(1)
+
+    try:
+        if jobs == 1:
+            for t in tasks:
+                keep(_episode(t))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+                for rec in pool.map(_episode, tasks, chunksize=8):
+                    keep(rec)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    wall = time.perf_counter() - t0 + prior
     checked = sum(r["candidate_checked"] for r in records)
     summary: dict[str, Any] = {
         "episodes": len(records), "steps": sum(r["steps"] for r in records),
@@ -139,13 +176,11 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked) if checked else float("nan"),
         "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
         "fault_rate": fault_rate, "drivers": drivers, "modes": modes, "jobs": jobs, "wall_time_s": wall,
+        "resumed_episodes": resumed,
         "by_driver": {d: {"episodes": sum(r["driver"] == d for r in records),
                           "violations": sum(r["violations"] for r in records if r["driver"] == d),
                           "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d)} for d in drivers},
     }
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / "soak.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=float))
-        os.replace(tmp, out / "soak.json")
+        write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))
     return summary

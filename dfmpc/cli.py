@@ -98,7 +98,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
     out = _out_dir(args.out)
     s = soak(episodes=args.episodes, drivers=args.drivers.split(","), fault_rate=args.fault_rate, seed=args.seed,
-             jobs=args.jobs, controller=args.controller, out=out)
+             jobs=args.jobs, controller=args.controller, out=out, resume=args.resume)
     print(f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s: {s['violations']} violating steps, "
           f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
           f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}")
@@ -169,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault-rate", type=float, default=0.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_soak)
     return parser

@@ -43,7 +43,7 @@ IPOPT_OPTIONS: dict[str, Any] = {"print_level": 0, "sb": "yes", "tol": 1e-10, "b
 #: IPOPT return statuses (``opti.stats()["return_status"]``) mapped to the benchmark's verdicts.
 _STATUS = {
     "Solve_Succeeded": "optimal",
-    "Solved_To_Acceptable_Level": "optimal",
+    "Solved_To_Acceptable_Level": "optimal_inaccurate",
     "Infeasible_Problem_Detected": "infeasible",
 }
 
@@ -112,8 +112,9 @@ class CasadiOCP:
         u_hat = mu + ca.mtimes(M, self.w_hat)
         x_hat = ca.mtimes(ca.DM(st.Abar), self.x) + ca.mtimes(ca.DM(st.Bbar), u_hat)
         J = ca.mtimes([x_hat.T, ca.DM(st.Qbar), x_hat]) + ca.mtimes([u_hat.T, ca.DM(st.Rbar), u_hat])
-        ax = st.Abar @ scenario.x0
-        self.cost_scale = 1.0 / max(1.0, float(ax @ st.Qbar @ ax))
+        # the cost is scaled per solve to about 1 (a parameter): a fixed scale from x0 (J ~ 1e4) would leave
+        # IPOPT's tolerance far above the objective near the origin (J ~ 0.05)
+        self.cost_scale = opti.parameter()
         self.J = J
         opti.minimize(self.cost_scale * J)
         self.ipopt_options = {**IPOPT_OPTIONS, **(ipopt_options or {})}
@@ -141,6 +142,9 @@ class CasadiOCP:
         opti.set_value(self.P, P)
         opti.set_value(self.q, q)
         opti.set_value(self.w_hat, w_hat)
+        st = self.structure
+        ax = st.Abar @ x
+        opti.set_value(self.cost_scale, 1.0 / max(1.0, float(ax @ st.Qbar @ ax)))
         try:
             sol: Any = opti.solve()
             failed = False
@@ -155,8 +159,7 @@ class CasadiOCP:
             status = "solver_error"
         out: dict[str, Any] = {"status": status, "return_status": return_status, "solve_time": elapsed,
                                "iterations": int(stats.get("iter_count", 0)), "W": W, "w_hat": w_hat}
-        if status == "optimal":
-            st = self.structure
+        if status in ("optimal", "optimal_inaccurate"):
             mu = np.asarray(sol.value(self.mu), float).ravel()
             M = np.zeros(st.mask.shape)
             if st.n_M:

@@ -165,6 +165,14 @@ class DualizedOCP:
         """Solve at ``(x, o, k)``; returns status, objective, policy and solver statistics."""
         W = self.bind(x, o, k, w_hat)
         t0 = time.perf_counter()
+        sc = self.scenario
+        margin0 = sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)
+        if np.min(margin0) < 0:
+            # the i = 0 rows of Pi_k (F x(k) + G o(k) <= g) do not depend on the policy, so they are not
+            # in the compiled problem; when they fail, Pi_k is empty
+            return {"status": "infeasible", "solve_time": time.perf_counter() - t0, "W": W, "objective": float("nan"),
+                    "w_hat": np.asarray(self.w_hat.value), "iterations": 0, "solver_time": 0.0,
+                    "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}"}
         try:
             self.problem.solve(solver=self.solver, **solver_opts)
             status = _STATUS.get(self.problem.status, "solver_error")

@@ -179,3 +179,47 @@ def test_state_outside_constraints_is_a_status_not_an_exception(paper_dfmpc, pap
     x_bad = np.array([-47.0, 8.0])  # ahead of the leader: violates the leader gap
     sol = paper_dfmpc.solve(x_bad, paper.o0, 0)
     assert sol.status == "invalid_state" and not sol.feasible
+
+
+@pytest.mark.slow
+def test_fast_and_reference_agree_on_thirty_states_including_infeasible(paper):
+    """Issue 7: the optimized solver and the straightforward exact formulation (every robust row
+    dualized against the whole admissible set, cvxpy + PIQP with tight tolerances) agree on the
+    verdict and on the objective (1e-6 relative) on 30 states, some of them infeasible; every
+    optimized solution passes the independent LP check of every robust row."""
+    from dfmpc.controllers.dfmpc import DFMPCController
+    from dfmpc.core.trajectories import episode_set, random_trajectory
+
+    rng = np.random.default_rng(7)
+    H = 16 + paper.N
+    W = episode_set(paper, H)
+    states = []
+    ctrl = DFMPCController(paper)
+    for _ in range(2):  # closed loops along random admissible environments: feasible states at many k
+        o_traj = W.states(random_trajectory(paper, rng, steps=H))
+        ctrl.reset()
+        x = np.array(paper.x0, float)
+        for k in range(16):
+            states.append((x.copy(), o_traj[k].copy(), k))
+            x = paper.A @ x + paper.B @ ctrl.act(x, o_traj[k], k).u
+    picked = [states[i] for i in rng.choice(len(states), size=20, replace=False)]
+    for x, o, k in [states[i] for i in rng.choice(len(states), size=10, replace=False)]:
+        picked.append((x + rng.normal(0.0, [8.0, 3.0]), o, k))  # pushed around: often infeasible
+    ref = DualizedOCP(paper, policy="disturbance")
+    fast = DFMPC(paper)
+    tight = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
+    verdicts, genuine = [], 0
+    for x, o, k in picked:
+        out = ref.solve(x, o, k, **tight)
+        assert out["status"] in ("optimal", "infeasible"), out["status"]
+        fast.ocp.forget()
+        sol = fast.solve(x, o, k)
+        assert sol.feasible == (out["status"] == "optimal"), (x, o, k, sol.status, out["status"])
+        verdicts.append(sol.feasible)
+        genuine += out["status"] == "infeasible" and "reason" not in out  # the QP itself, not x(k) outside X(k)
+        if sol.feasible:
+            assert abs(sol.objective - out["objective"]) <= 1e-6 * abs(out["objective"]), (sol.objective, out)
+            c, K = disturbance_to_state(paper, sol.mu, sol.M)
+            worst = worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)
+            assert np.max(worst) <= 1e-6
+    assert 3 <= sum(not v for v in verdicts) and sum(verdicts) >= 20 and genuine >= 1, (verdicts, genuine)

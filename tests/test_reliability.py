@@ -187,3 +187,26 @@ def test_two_hundred_episodes_with_twenty_percent_faults():
     assert summary["episodes"] == 200
     assert summary["violations"] == 0
     assert summary["fallbacks"] > 0 and summary["fallbacks"] == summary["logged_fallbacks"]
+
+
+def test_interrupted_soak_resumes_without_losing_or_repeating_episodes(tmp_path):
+    """The soak appends one line per finished episode; a resumed run (after a torn last line)
+    ends with the same episodes and totals as one uninterrupted run."""
+    import json
+
+    from dfmpc.agents.soak import soak
+
+    kw = dict(drivers=["uniform", "vertex"], seed=3, steps=4, progress=False)
+    full = soak(episodes=6, out=tmp_path / "full", **kw)
+    part = tmp_path / "part"
+    soak(episodes=3, out=part, **kw)  # the first three tasks are the same as in the full run
+    with open(part / "episodes.jsonl", "a") as fh:
+        fh.write('{"mode": "shield", "driv')  # killed in the middle of a write
+    resumed = soak(episodes=6, out=part, resume=True, **kw)
+    assert resumed["resumed_episodes"] == 3
+    lines = [json.loads(s) for s in (part / "episodes.jsonl").read_text().splitlines()]
+    key = lambda r: (r["mode"], r["driver"], r["seed"])  # noqa: E731
+    assert sorted(map(key, lines)) == sorted(map(key, (json.loads(s) for s in (tmp_path / "full" / "episodes.jsonl").read_text().splitlines())))
+    for field in ("episodes", "steps", "violations", "fallbacks", "solver_failures"):
+        assert resumed[field] == full[field], field
+    assert json.loads((part / "soak.json").read_text())["episodes"] == 6
