@@ -50,6 +50,9 @@ class _SequenceMPC:
     """Shared machinery of the MPCs that optimise one input sequence along given trajectories."""
 
     name = "sequence-mpc"
+    #: Every row is tightened by this margin [constraint units], as in the DFMPC (``RowGenSettings.backoff``):
+    #: otherwise the QP solver's tolerance (about 1e-8) shows up as "violations" on active rows.
+    backoff = 1e-6
 
     def __init__(self, scenario: Scenario | str = "paper", solver: str = "PIQP") -> None:
         self.scenario = _scenario(scenario)
@@ -66,7 +69,7 @@ class _SequenceMPC:
         d = st.d(x, o)
         # rows along w: d + Gam u + Sw w <= 0 with u = mu
         G = st.Gam
-        h = -d - st.Sw @ w
+        h = -d - st.Sw @ w - self.backoff
         res = solve_qp(2 * scale * H, 2 * scale * f, None, None, G, h, None, None, self.qp)
         elapsed = time.perf_counter() - t0
         if not res.ok:
