@@ -419,8 +419,8 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
             hi.append(r["failure_rate_episodes_ci_high"] - r["failure_rate_episodes"])
         ax.bar(xs, ys, width=width, yerr=[lo, hi], capsize=2, color=colors(j), label=d)
     ax.set_xticks(range(len(controllers)))
-    ax.set_xticklabels(controllers, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("episodes with a violation (95% Wilson CI)")
+    ax.set_xticklabels([_label(c) for c in controllers], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("failing episodes\n(95 % Wilson CI)")
     ax.set_ylim(0, 1.05)
     ax.legend(title="driver", fontsize=7)
     fig.tight_layout()
@@ -431,7 +431,7 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     data = [[r["cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "cost" in r] for c in controllers]
     ax.boxplot([d if d else [np.nan] for d in data], showfliers=False)
     ax.set_xticks(range(1, len(controllers) + 1))
-    ax.set_xticklabels(controllers, rotation=30, ha="right", fontsize=8)
+    ax.set_xticklabels([_label(c) for c in controllers], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("closed-loop cost  sum l(x, u)")
     ax.set_yscale("log")
     fig.tight_layout()
@@ -442,7 +442,7 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     for i, c in enumerate(controllers):
         t = np.concatenate([np.asarray(r.get("solve_times", []), float) for r in records if r["controller"] == c] or [np.zeros(0)])
         if t.size:
-            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60), histtype="step", color=colors(i % 10), label=c)
+            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60), histtype="step", color=colors(i % 10), label=_label(c))
     ax.set_xscale("log")
     ax.set_xlabel("solve time per step [ms]")
     ax.set_ylabel("steps")
@@ -452,9 +452,20 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     plt.close(fig)
 
 
+def _label(controller: str) -> str:
+    """A short plot label: ``ppo:runs/ppo_shield/model.zip+shield`` -> ``ppo:ppo_shield+shield``."""
+    head, sep, rest = controller.partition(":")
+    if not sep:
+        return controller
+    path, plus, shield = rest.partition("+")
+    p = Path(path)
+    name = p.parent.name if p.stem == "model" and p.parent.name else p.stem
+    return f"{head}:{name}{plus}{shield}"
+
+
 def _save(fig: Any, path: Path) -> None:
     tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=130)
+    fig.savefig(tmp, dpi=130, bbox_inches="tight")
     os.replace(tmp, path)
 
 
