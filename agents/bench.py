@@ -73,7 +73,12 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
     t0 = time.perf_counter()
     ctrl = DFMPCController(scenario)
     compile_time = time.perf_counter() - t0
-    states, step_times, solve_times, first_times, lp_calls, rounds = [], [], [], [], [], []
+    states: list[tuple[np.ndarray, np.ndarray, int]] = []
+    step_times: list[float] = []
+    solve_times: list[float] = []
+    first_times: list[float] = []
+    lp_calls: list[int] = []
+    rounds: list[int] = []
     fallbacks = unsolved = 0
     for ep in range(episodes):
         o_traj = W.states(random_trajectory(scenario, rng, steps=H))
@@ -106,7 +111,7 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
 #: Objectives are compared relatively; below this (states at the origin, J ~ 1e-14) absolutely.
 OBJECTIVE_FLOOR = 1e-3
 #: PIQP settings of the reference solves (passed through cvxpy).
-REFERENCE_TOLERANCES = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
+REFERENCE_TOLERANCES: dict[str, Any] = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
 
 
 def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:

@@ -244,7 +244,7 @@ class _LearnedPolicy:
     def __init__(self, spec: ControllerSpec) -> None:
         from stable_baselines3 import PPO, SAC, TD3
 
-        algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.base]
+        algo: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.base]
         assert spec.path is not None
         self.model = algo.load(spec.path, device="cpu")
         self.scale = None
@@ -442,7 +442,7 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     for i, c in enumerate(controllers):
         t = np.concatenate([np.asarray(r.get("solve_times", []), float) for r in records if r["controller"] == c] or [np.zeros(0)])
         if t.size:
-            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60), histtype="step", color=colors(i % 10), label=_label(c))
+            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60).tolist(), histtype="step", color=colors(i % 10), label=_label(c))
     ax.set_xscale("log")
     ax.set_xlabel("solve time per step [ms]")
     ax.set_ylabel("steps")

@@ -86,7 +86,7 @@ def feasible_region(scenario: Scenario, grid: int) -> dict[str, Any]:
     lo, hi = X0.intersect(Polytope.from_box([-200, -0.05], [200, 12.0])).bounding_box()
     ps = np.linspace(lo[0] - 1.0, hi[0] + 1.0, grid)
     vs = np.linspace(max(lo[1] - 0.5, -0.5), hi[1] + 0.5, grid)
-    solvers = {"dfmpc": DFMPC(scenario), "open_loop_rmpc": OpenLoopRobustMPC(scenario),
+    solvers: dict[str, Any] = {"dfmpc": DFMPC(scenario), "open_loop_rmpc": OpenLoopRobustMPC(scenario),
                "multistage": MultistageMPC(scenario, n_robust=1)}
     feas = {name: np.zeros((grid, grid), dtype=bool) for name in solvers}
     for i, v in enumerate(vs):

@@ -30,7 +30,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from ..controllers.dfmpc import DFMPCController
+from ..controllers.dfmpc import DFMPCController, Policy
 from ..core.errors import ValidationError
 
 log = logging.getLogger("dfmpc.shield")
@@ -58,10 +58,10 @@ class DFMPCShield(gym.Wrapper):
         Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController`.
     """
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", policy: str = "disturbance",
+    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", policy: Policy = "disturbance",
                  fault_rate: float = 0.0, fault_seed: int | None = None, fault_after: int = 0) -> None:
         super().__init__(env)
-        base = env.unwrapped
+        base: Any = env.unwrapped
         for attr in ("scenario", "state", "action_to_physical", "physical_to_action"):
             if not hasattr(base, attr):
                 raise ValidationError("env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__)
@@ -88,8 +88,8 @@ class DFMPCShield(gym.Wrapper):
         a = np.asarray(action, dtype=float).reshape(-1)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action: expected finite values, received {a}")
-        base = self.env.unwrapped
-        proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), float).reshape(-1)
+        base: Any = self.env.unwrapped
+        proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), dtype=float).reshape(-1)
         x, o, k = base.state
         res = self.controller.act(x, o, k, proposal=proposed)
         applied = np.asarray(res.u, float).reshape(-1)

@@ -59,7 +59,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
             ctrl = None
         else:
             env = base
-            ctrl = DFMPCController(base.unwrapped.scenario, fault_rate=fault_rate, fault_seed=seed)
+            ctrl = DFMPCController(getattr(base.unwrapped, "scenario"), fault_rate=fault_rate, fault_seed=seed)
         _CACHE[key] = (env, ctrl, handler)
     env, ctrl, handler = _CACHE[key]
     logged_before = handler.fallbacks
@@ -70,7 +70,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         env.controller.dfmpc.faults.rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed + 1)
-    out = {"mode": mode, "driver": driver, "seed": seed, "steps": 0, "violations": 0, "max_violation": 0.0,
+    out: dict[str, Any] = {"mode": mode, "driver": driver, "seed": seed, "steps": 0, "violations": 0, "max_violation": 0.0,
            "fallbacks": 0, "solver_failures": 0, "candidate_checked": 0, "candidate_feasible": 0}
     done = False
     while not done:

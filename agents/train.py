@@ -163,6 +163,7 @@ class ScaledObservation(gym.ObservationWrapper):
         super().__init__(env)
         self.scale = np.asarray(scale, dtype=np.float32)
         space = env.observation_space
+        assert isinstance(space, gym.spaces.Box)
         if self.scale.shape != space.shape:
             raise ValidationError("env.observation_scale", f"{space.shape[0]} entries", list(scale))
         self.observation_space = gym.spaces.Box(space.low / self.scale, space.high / self.scale, dtype=np.float32)
@@ -193,6 +194,7 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     """Train one agent; returns a summary (also printed by the CLI)."""
     import torch
     from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -202,16 +204,18 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     _write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
     venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls)
-    hp = dataclasses.asdict(cfg.hyperparameters())
+    hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
     net_arch = list(hp.pop("net_arch"))
-    common = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=str(out / "tb"),
+    common: dict[str, Any] = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=str(out / "tb"),
                   policy_kwargs={"net_arch": net_arch})
+    model: BaseAlgorithm
     if cfg.algo == "ppo":
         model = PPO(cfg.policy, venv, **hp, **common)
     elif cfg.algo == "sac":
         model = SAC(cfg.policy, venv, **hp, **common)
     else:
         sigma = hp.pop("action_noise_sigma")
+        assert venv.action_space.shape is not None
         n_act = venv.action_space.shape[0]
         noise = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
         model = TD3(cfg.policy, venv, action_noise=noise, **hp, **common)

@@ -206,9 +206,10 @@ class MultistageMPC:
             seq = [self.vertices[b[min(t, len(b) - 1)]] if b else np.zeros(m_o) for t in range(N)]
             w = np.concatenate(seq)
             if self.project:
-                w = _l1_projection(W, w)
-                if w is None:
+                projected = _l1_projection(W, w)
+                if projected is None:
                     return []
+                w = projected
             out.append(w)
         return out
 

@@ -152,12 +152,12 @@ def check_assumption_3(scenario: Scenario, k_max: int | None = None) -> Assumpti
     target = scenario.target_region
     F, G, g = scenario.F, scenario.G, scenario.g
     # O_f ⊆ {o : F x + G o <= g for all x in X_f}: per row, max_x F_r x + max_o G_r o <= g_r
-    row_excess = []
+    excess = []
     for r in range(F.shape[0]):
         fx = X_f.support(F[r]) if np.any(F[r]) else 0.0
         go = target.support(G[r]) if np.any(G[r]) else 0.0
-        row_excess.append(fx + go - g[r])
-    row_excess = np.asarray(row_excess)
+        excess.append(fx + go - g[r])
+    row_excess = np.asarray(excess)
     # O_{N|k} ⊆ O_f for k = 0..k_max
     N = scenario.N
     k_max = 2 * N if k_max is None else k_max

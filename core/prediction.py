@@ -20,7 +20,7 @@ set is full-dimensional whenever it has an interior at all, which is why the Che
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from scipy.optimize import nnls
@@ -324,7 +324,7 @@ class AdmissibleSetBuilder:
         self.N = sets.N
         self.n_o, self.m_o = self.S.shape
         self.Tbar, self.Sbar = environment_matrices(self.T, self.S, self.N)
-        self._cache: dict[object, tuple[np.ndarray, ...]] = {}
+        self._cache: dict[object, tuple[Any, ...]] = {}
         self._boxes: dict[object, tuple[np.ndarray, np.ndarray]] = {}
 
     def _box(self, E: np.ndarray, e: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -340,7 +340,7 @@ class AdmissibleSetBuilder:
         pattern = getattr(self.sets, "pattern", None)
         return pattern(k) if callable(pattern) else k
 
-    def _matrices(self, k: int, o: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _matrices(self, k: int, o: np.ndarray) -> tuple[Any, ...]:
         cacheable = not getattr(self.sets, "depends_on_state", True)
         key = self._key(k)
         if cacheable and key in self._cache:

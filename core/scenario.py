@@ -427,15 +427,17 @@ def _linear_matrices(c: LinearConfig):  # type: ignore[no-untyped-def]
     F = as_matrix(c.F, "linear.F", (None, n))
     G = as_matrix(c.G, "linear.G", (F.shape[0], n_o))
     g = as_vector(c.g, "linear.g", F.shape[0])
-    U = Polytope(as_matrix(c.input_set.H, "linear.input_set.H", (None, B.shape[1])), c.input_set.h, name="linear.input_set")
+    U = Polytope(as_matrix(c.input_set.H, "linear.input_set.H", (None, B.shape[1])), as_vector(c.input_set.h, "linear.input_set.h"),
+                 name="linear.input_set")
     V = Polytope(
         as_matrix(c.environment_input_set.H, "linear.environment_input_set.H", (None, S.shape[1])),
-        c.environment_input_set.h, name="linear.environment_input_set",
+        as_vector(c.environment_input_set.h, "linear.environment_input_set.h"), name="linear.environment_input_set",
     )
     windows = []
     for i, w in enumerate(c.state_sets):
         H = as_matrix(w.H, f"linear.state_sets[{i}].H", (None, n_o))
-        windows.append(TimeWindow(w.start, w.stop, Polytope(H, w.h, name=f"linear.state_sets[{i}]")))
+        windows.append(TimeWindow(w.start, w.stop, Polytope(H, as_vector(w.h, f"linear.state_sets[{i}].h"),
+                                                           name=f"linear.state_sets[{i}]")))
     target_time = max(w.start for w in windows)
     return A, B, T, S, F, G, g, U, V, windows, 1.0, 0.0, target_time
 

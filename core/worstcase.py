@@ -156,10 +156,11 @@ class WorstCaseOracle:
         ok[settled] = box[settled] <= self.tol
         value[settled] = box[settled]
         is_exact[zero] = True
-        for j in np.flatnonzero(settled):
-            method[j] = "box"
+        for jb in np.flatnonzero(settled):
+            method[jb] = "box"
 
-        for j in np.flatnonzero(~settled):
+        for j_ in np.flatnonzero(~settled):
+            j = int(j_)
             a, bj = A[j], b[j]
             key = labels[j] if labels is not None else None
             if self.use_cache and key is not None and key in self._cache and not exact:

@@ -326,7 +326,7 @@ class RowGenerationOCP:
             for key, w in points.items():
                 j = lab_index.get(key)
                 if j is not None:
-                    known[j] = w
+                    known[int(j)] = w
         qp_settings = self.settings.qp
         if fixed_u0 is not None:
             # a wrong "infeasible" only sends the shield to its projection, which is safe anyway
