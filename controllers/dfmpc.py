@@ -206,6 +206,19 @@ class DFMPC:
             objective_value = res.objective
         return self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
 
+    def certify(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> bool:
+        """Is the policy ``u = mu + M w`` in ``Pi_k``?  Exact: every robust row is certified over ``W_k``
+        (box bound, LP-duality certificate or HiGHS LP, see :mod:`dfmpc.core.worstcase`), every
+        deterministic row is evaluated, both to ``settings.tol``."""
+        st = self.structure
+        A, b = st.rows_at(st.join(mu, M), x, o)
+        if np.max(-b[st.deterministic], initial=-np.inf) > self.settings.tol:
+            return False
+        W = self.scenario.admissible.build(k, o)
+        robust = np.flatnonzero(st.robust)
+        labels = self.ocp.labels(k)
+        return self.ocp.oracle.check(W, A[robust], b[robust], [labels[j] for j in robust]).all_ok
+
     def _solution(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray,
                   objective_value: float, elapsed: float, info: dict[str, Any]) -> Solution:
         st = self.structure
@@ -306,12 +319,17 @@ class DFMPCController:
                     raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
                 # 1. the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
                 #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
-                #    moved by the regularizer's pull only (about 1e-4 here), so
+                #    moved by the regularizer's pull only (about eps, 1e-7 by default), so
                 sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
                                        anchor=anchor)
                 if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
                     # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
-                    #    If so, a passes through unchanged.
+                    #    If so, a passes through unchanged.  First the filtered policy with u_0 := a
+                    #    (certified by the LP oracle: no QP), which holds whenever u_0 - a is within
+                    #    the master's row back-off; else a QP with u_0 pinned to a.
+                    passed = self._pass_through(sol, a, x, o, k)
+                    if passed is not None:
+                        return passed
                     pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
                                               anchor=anchor, fixed_u0=a)
                     if pinned.feasible:
@@ -349,6 +367,21 @@ class DFMPCController:
         return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=bool(cand_ok), solution=sol,
                           fallback_kind=kind, candidate_checked=cand_checked, candidate_violation=cand_violation,
                           solve_time=time.perf_counter() - t0, k=k, info={"retries": retries} if retries else {})
+
+    def _pass_through(self, sol: Solution, a: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+        """The filtered policy with its first input replaced by the proposal ``a``, if it is in ``Pi_k``."""
+        assert sol.mu is not None and sol.M is not None and sol.w_hat is not None
+        t0 = time.perf_counter()
+        mu = np.array(sol.mu, float)
+        mu[: self.structure.m] = a
+        if not self.dfmpc.certify(mu, sol.M, x, o, k):
+            return None
+        st = self.structure
+        theta = st.join(mu, sol.M)
+        H, f, c0 = st.cost(x, sol.w_hat)
+        info = {**sol.info, "filter": "passed", "pass_check": "certified"}
+        return self.dfmpc._solution(theta, x, o, k, sol.w_hat, float(theta @ H @ theta + 2 * f @ theta + c0),
+                                    sol.solve_time + time.perf_counter() - t0, info)
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:

@@ -67,7 +67,10 @@ class RowGenSettings:
     filter_regularization:
         Weight ``eps`` of the safety filter's regularizer ``eps ||theta_rest - theta_candidate||^2``
         (every policy entry except ``u_0``): the rest of the plan becomes unique and the QP strongly
-        convex, while a safe proposal still comes back exactly.
+        convex.  The regularizer pulls the filtered ``u_0`` of a safe proposal away from it by about
+        ``eps`` (1e-5..3e-4 with ``eps = 1e-4`` on the paper scenario, 1e-8..3e-7 with ``1e-7``): small
+        enough for the proposal itself to be certified without a second QP (see
+        :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`), which saves a fifth of the shield's time.
     anchor:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
@@ -82,7 +85,7 @@ class RowGenSettings:
     candidate_band: float = 0.5
     degenerate_radius: float = 1e-6
     inflation: float = 1e-7
-    filter_regularization: float = 1e-4
+    filter_regularization: float = 1e-7
     anchor: float = 1e-8
     qp: QPSettings = field(default_factory=QPSettings)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import dfmpc  # noqa: F401  (registers the environment)
+from independent import disturbance_to_state, worst_case_rows
 from dfmpc.agents.policy import DFMPCPolicy
 from dfmpc.agents.shield import DFMPCShield
 
@@ -112,6 +113,47 @@ def test_safe_action_passes_unchanged_and_unsafe_is_corrected():
     raw = gym.make("dfmpc/Platoon-v0", driver="paper-B")
     assert run(raw, lambda o, e: np.ones(1, np.float32), seed=0)["violations"] > 0
 
+
+
+@pytest.mark.parametrize("regularization", [None, 1e-4])
+def test_passed_proposals_are_exact_and_their_plans_are_robustly_feasible(regularization):
+    """A proposal that passes is applied bit for bit, and the plan behind it (u_0 = the proposal,
+    certified without a second QP when the filter lands within the row back-off, else from the QP
+    with u_0 pinned) is in Pi_k: every row maximised over the lifted admissible set by its own LP
+    (tests/independent.py).  With the default regularization nearly every pass is certified; with
+    1e-4 the filter lands ~1e-4 away and most passes need the pinned QP."""
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
+    ctrl = env.controller
+    if regularization is not None:
+        ctrl.dfmpc.settings.filter_regularization = regularization
+    certified = []
+    real = ctrl._pass_through
+
+    def counting(*args, **kwargs):  # the real method, counted
+        out = real(*args, **kwargs)
+        certified.append(out is not None)
+        return out
+
+    ctrl._pass_through = counting
+    sc = env.unwrapped.scenario
+    rng = np.random.default_rng(7)
+    env.reset(seed=11)
+    checked = exact = 0
+    for _ in range(12):
+        x, o, k = env.unwrapped.state
+        _, _, _, _, info = env.step(rng.uniform(-1.0, 1.0, size=1))
+        sh = info["shield"]
+        mu, M = ctrl.plan
+        assert mu[0] == sh["applied"][0]  # the plan behind the applied input
+        if not sh["intervened"]:
+            assert np.max(np.abs(sh["applied"] - sh["proposed"])) <= 1e-6
+            exact += int(np.array_equal(sh["applied"], sh["proposed"]))
+            c, K = disturbance_to_state(sc, mu, M)
+            assert np.max(worst_case_rows(sc, sc.terminal.X_f, c, K, x, o, k)) <= 1e-6
+            checked += 1
+    assert checked >= 3 and exact >= 3 and any(certified)
+    if regularization is None:
+        assert np.mean(certified) >= 0.8 and exact == checked
 
 def test_reward_shaping_penalises_corrections():
     env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), beta=0.5)
