@@ -106,7 +106,11 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dfmpc", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="dfmpc",
+        description="dfmpc: disturbance-feedback MPC in uncertain environments (robust OCP, platoon env, shield, "
+                    "evaluation).",
+    )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -163,14 +167,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="paper")
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("soak", help="many shielded random-policy episodes; violations, fallbacks, failures")
-    p.add_argument("--episodes", type=int, default=10_000)
-    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex")
-    p.add_argument("--controller", choices=["shield", "dfmpc", "both"], default="shield")
-    p.add_argument("--fault-rate", type=float, default=0.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--episodes", type=int, default=10_000, help="number of episodes (default 10000)")
+    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex",
+                   help="comma-separated drivers, used round-robin (default uniform,idm,adversarial,vertex)")
+    p.add_argument("--controller", choices=["shield", "dfmpc", "both"], default="shield",
+                   help="a random policy behind the shield, the DFMPC itself, or both alternately")
+    p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/episodes.jsonl and DIR/soak.json")
     p.set_defaults(func=cmd_soak)
     return parser
 
