@@ -3,9 +3,12 @@
 For a proposed input ``a`` the shield solves, over the same robust policy set ``Pi_k`` as the
 DFMPC (same compiled constraint structure, no rebuild per step)::
 
-    min  ||u_0 - a||^2 + eps J(c, K)        s.t.  (c, K) in Pi_k(x(k))
+    min  ||u_0 - a||^2 + eps ||theta_rest - theta_candidate||^2     s.t.  theta in Pi_k(x(k))
 
-and applies ``u_0``.  The candidate argument of Proposition 2 does not depend on the cost, so the
+(``theta`` the policy, ``theta_rest`` all of it but ``u_0``, ``eps = 1e-7``, pulling the rest of
+the plan towards the shifted candidate so that the solution is unique) and applies ``u_0``.  A
+proposal that is already safe passes through unchanged: the filtered plan with ``u_0 := a`` is
+certified row by row over the admissible set, or else a QP with ``u_0`` pinned to ``a`` decides.  The candidate argument of Proposition 2 does not depend on the cost, so the
 filter inherits recursive feasibility: with the assumptions satisfied the shielded closed loop
 never violates a constraint, whatever the policy proposes.  When the solver fails the first
 input of the shifted candidate from the last solved step is applied and logged.
