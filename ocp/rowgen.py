@@ -68,9 +68,9 @@ class RowGenSettings:
         Weight ``eps`` of the safety filter's regularizer ``eps ||theta_rest - theta_candidate||^2``
         (every policy entry except ``u_0``): the rest of the plan becomes unique and the QP strongly
         convex.  The regularizer pulls the filtered ``u_0`` of a safe proposal away from it by about
-        ``eps`` (1e-5..3e-4 with ``eps = 1e-4`` on the paper scenario, 1e-8..3e-7 with ``1e-7``): small
+        ``eps`` (1e-5..3e-4 with ``eps = 1e-4`` on the paper scenario, up to 6e-7 with ``1e-7``): small
         enough for the proposal itself to be certified without a second QP (see
-        :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`), which saves a fifth of the shield's time.
+        :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`), which saves about 15 % of the shield's time.
     anchor:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
