@@ -187,12 +187,10 @@ class DFMPC:
                 return Solution.failure(out["status"], m, time.perf_counter() - t0, k, self.policy)
             theta = out["theta"]
             # numerical honesty: the independent LP check must confirm the robust rows
-            A, b = self.structure.rows_at(theta, x, o)
-            robust = self.structure.robust
-            chk = self.ocp.oracle.check(W, A[robust], b[robust], None)
-            if not chk.all_ok or np.max(-b[~robust], initial=-np.inf) > self.settings.tol:
+            ok, max_violation = self._row_check(theta, x, o, W, None)
+            if not ok:
                 return Solution.failure("numerical_check_failed", m, time.perf_counter() - t0, k, self.policy,
-                                        max_violation=chk.max_violation)
+                                        max_violation=max_violation)
             objective_value = out["objective"]
             info: dict[str, Any] = {"method": "dualized", "iterations": out["iterations"]}
         else:
@@ -210,14 +208,19 @@ class DFMPC:
         """Is the policy ``u = mu + M w`` in ``Pi_k``?  Exact: every robust row is certified over ``W_k``
         (box bound, LP-duality certificate or HiGHS LP, see :mod:`dfmpc.core.worstcase`), every
         deterministic row is evaluated, both to ``settings.tol``."""
-        st = self.structure
-        A, b = st.rows_at(st.join(mu, M), x, o)
-        if np.max(-b[st.deterministic], initial=-np.inf) > self.settings.tol:
-            return False
         W = self.scenario.admissible.build(k, o)
+        return self._row_check(self.structure.join(mu, M), x, o, W, self.ocp.labels(k))[0]
+
+    def _row_check(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, W: Any,
+                   labels: list[Hashable] | None) -> tuple[bool, float]:
+        """(every robust row certified over ``W`` and every deterministic row within ``settings.tol``,
+        the largest robust row value); ``labels`` key the oracle's certificate cache."""
+        st = self.structure
+        A, b = st.rows_at(theta, x, o)
         robust = np.flatnonzero(st.robust)
-        labels = self.ocp.labels(k)
-        return self.ocp.oracle.check(W, A[robust], b[robust], [labels[j] for j in robust]).all_ok
+        chk = self.ocp.oracle.check(W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust])
+        ok = chk.all_ok and np.max(-b[st.deterministic], initial=-np.inf) <= self.settings.tol
+        return bool(ok), chk.max_violation
 
     def _solution(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray,
                   objective_value: float, elapsed: float, info: dict[str, Any]) -> Solution:
