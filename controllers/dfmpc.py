@@ -12,6 +12,7 @@ certificates; the candidate argument does not depend on the cost).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from typing import Any, Hashable, Literal
@@ -127,8 +128,7 @@ class DFMPC:
         self.feedback = feedback
         settings = settings or RowGenSettings()
         fallbacks = tuple(s for s in ("CLARABEL",) if s != solver.upper())
-        settings.qp = QPSettings(solver=solver.upper(), fallbacks=fallbacks, eps_abs=settings.qp.eps_abs,
-                                 eps_rel=settings.qp.eps_rel, max_iter=settings.qp.max_iter)
+        settings.qp = dataclasses.replace(settings.qp, solver=solver.upper(), fallbacks=fallbacks)
         self.settings = settings
         self.solver = solver.upper()
         self.ocp = RowGenerationOCP(scenario, feedback=feedback, settings=settings)

@@ -19,6 +19,8 @@ from typing import Sequence
 import numpy as np
 import scipy.sparse as sp
 
+from ..core.errors import ValidationError
+
 log = logging.getLogger("dfmpc.qp")
 
 try:  # PIQP is a hard dependency, but keep the import error readable
@@ -52,11 +54,23 @@ class QPSettings:
     eps_abs: float = 1e-8
     eps_rel: float = 1e-9
     max_iter: int = 300
+    #: PIQP's KKT backend (a ``piqp.KKTSolver`` name).  ``sparse_ldlt`` is by far the fastest here
+    #: (``benchmarks/bench_bound.py --kkt``, 2026-12-15, full masters of closed-loop states):
+    #: 0.48 s for 3 masters, against 16-66 s for the ``sparse_ldlt_*cond`` variants (up to 300
+    #: iterations, some unsolved); ``sparse_multistage`` did not finish them in about 10 minutes.
+    kkt_solver: str = "sparse_ldlt"
     #: confirm an "infeasible" verdict with an exact HiGHS feasibility LP (and try the fallbacks)
     confirm_infeasible: bool = True
     #: test hook: a callable () -> bool that, when True, makes the next solve fail
     fault: object | None = None
 
+    def __post_init__(self) -> None:
+        if self.kkt_solver not in KKT_SOLVERS:
+            raise ValidationError("qp.kkt_solver", f"one of {list(KKT_SOLVERS)}", self.kkt_solver)
+
+
+#: KKT backends of PIQP's sparse solver.
+KKT_SOLVERS = tuple(name for name in dir(piqp.KKTSolver) if name.startswith("sparse"))
 
 _PIQP_STATUS = {
     piqp.PIQP_SOLVED: "optimal",
@@ -76,6 +90,7 @@ def _piqp(P, c, A, b, G, h, lo, hi, settings: QPSettings) -> QPResult:  # type: 
     s.eps_rel = settings.eps_rel
     s.max_iter = settings.max_iter
     s.compute_timings = True
+    s.kkt_solver = getattr(piqp.KKTSolver, settings.kkt_solver)
     solver.setup(
         sp.csc_matrix(P), np.asarray(c, float),
         None if A is None else sp.csc_matrix(A), None if b is None else np.asarray(b, float),

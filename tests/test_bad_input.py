@@ -75,6 +75,7 @@ CASES = [
     ("unknown training hyperparameter", lambda t: _bad_train(t), ConfigError, r"^ppo\.learning_rat:"),
     ("negative shield penalty", lambda t: __import__("dfmpc.agents.shield", fromlist=["x"]).DFMPCShield(gym.make("dfmpc/Platoon-v0"), beta=-1.0), ValidationError, r"^beta:"),
     ("fault rate outside [0, 1]", lambda t: dfmpc.DFMPC("paper", fault_rate=1.5), ValidationError, r"^fault_rate:"),
+    ("unknown PIQP KKT backend", lambda t: __import__("dfmpc.ocp.qp", fromlist=["x"]).QPSettings(kkt_solver="fastest"), ValidationError, r"^qp\.kkt_solver:.*sparse_ldlt"),
 ]
 
 
