@@ -21,10 +21,11 @@ import platform
 import resource
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
+from ..controllers.base import StepResult
 from ..controllers.dfmpc import DFMPC, DFMPCController
 from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
@@ -64,12 +65,28 @@ def percentiles(times: list[float]) -> dict[str, float]:
             "mean_ms": float(a.mean()), "max_ms": float(a.max()), "n": int(a.size)}
 
 
+def closed_loop(scenario: Scenario, ctrl: DFMPCController, episodes: int, steps: int,
+                rng: np.random.Generator) -> Iterator[tuple[int, int, np.ndarray, np.ndarray, StepResult]]:
+    """Yield ``(episode, k, x, o, step)`` along closed loops of ``ctrl`` on random admissible
+    environments (the ``uniform`` driver's distribution), each from the scenario's initial state."""
+    H = steps + scenario.N
+    W = episode_set(scenario, H)
+    for ep in range(episodes):
+        o_traj = W.states(random_trajectory(scenario, rng, steps=H))
+        ctrl.reset()
+        x = np.array(scenario.x0)
+        for k in range(steps):
+            o = o_traj[k]
+            res = ctrl.act(x, o, k)
+            yield ep, k, x, o, res
+            x = scenario.A @ x + scenario.B @ res.u
+
+
 def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int) -> tuple[list, dict[str, Any]]:
     """Run DFMPC closed loops on random admissible environments; return the visited states and
     the per-step timings of the optimized controller."""
     rng = np.random.default_rng(seed)
-    H = steps + scenario.N
-    W = episode_set(scenario, H)
+    episode_set(scenario, steps + scenario.N)  # cached: built before the controller is timed
     t0 = time.perf_counter()
     ctrl = DFMPCController(scenario)
     compile_time = time.perf_counter() - t0
@@ -80,21 +97,14 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
     lp_calls: list[int] = []
     rounds: list[int] = []
     fallbacks = unsolved = 0
-    for ep in range(episodes):
-        o_traj = W.states(random_trajectory(scenario, rng, steps=H))
-        ctrl.reset()
-        x = np.array(scenario.x0)
-        for k in range(steps):
-            o = o_traj[k]
-            res = ctrl.act(x, o, k)
-            states.append((x.copy(), o.copy(), k))
-            (first_times if (ep == 0 and k == 0) else step_times).append(res.solve_time)
-            solve_times.append(res.solution.solve_time)
-            lp_calls.append(res.solution.info.get("lp_calls", 0))
-            rounds.append(res.solution.info.get("rounds", 0))
-            fallbacks += res.fallback
-            unsolved += not res.solution.feasible
-            x = scenario.A @ x + scenario.B @ res.u
+    for ep, k, x, o, res in closed_loop(scenario, ctrl, episodes, steps, rng):
+        states.append((x.copy(), o.copy(), k))
+        (first_times if (ep == 0 and k == 0) else step_times).append(res.solve_time)
+        solve_times.append(res.solution.solve_time)
+        lp_calls.append(res.solution.info.get("lp_calls", 0))
+        rounds.append(res.solution.info.get("rounds", 0))
+        fallbacks += res.fallback
+        unsolved += not res.solution.feasible
     return states, {
         "construct_s": compile_time,
         "first_step_s": first_times[0] if first_times else float("nan"),

@@ -152,6 +152,14 @@ class RowGenerationOCP:
         return lab
 
     # ------------------------------------------------------------------ master QP
+    @staticmethod
+    def multiplier_rows(W: AdmissibleSet) -> np.ndarray:
+        """Rows of ``W`` that get a multiplier: a row whose bound over ``W``'s box is below its
+        right-hand side can never be active (it is implied by the box rows), so it is left out."""
+        box = np.maximum(W.P * W.lower, W.P * W.upper).sum(axis=1)
+        Wrows = np.flatnonzero(box > W.q - 1e-12)
+        return Wrows if Wrows.size else np.arange(W.P.shape[0])
+
     def _master(
         self, R: np.ndarray, W: AdmissibleSet, Wrows: np.ndarray, d: np.ndarray, H: np.ndarray, f: np.ndarray,
         scale: float, cuts: list[tuple[int, np.ndarray]] | None = None, fixed_u0: np.ndarray | None = None,
@@ -311,11 +319,7 @@ class RowGenerationOCP:
         d = st.d(x, o)
         labels = self.labels(k)
         robust = self._robust_idx
-        # rows of W that cannot be active: their box bound is below the right-hand side
-        box = np.maximum(W.P * W.lower, W.P * W.upper).sum(axis=1)
-        Wrows = np.flatnonzero(box > W.q - 1e-12)
-        if Wrows.size == 0:
-            Wrows = np.arange(W.P.shape[0])
+        Wrows = self.multiplier_rows(W)
         # working set
         wanted = set(self._warm) | self._by_time.get(k, set()) | (extra_rows or set())
         if wanted:
