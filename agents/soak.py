@@ -108,7 +108,11 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
 
     With ``out``, every finished episode is appended to ``out/episodes.jsonl`` and the summary is
     written to ``out/soak.json``; ``resume=True`` skips the episodes already in ``episodes.jsonl``.
-    ``wall_time_s`` is the wall time of this call plus the episode time of resumed records.
+    ``invocations`` lists every call that wrote to ``out`` (start time, wall time, episodes, jobs),
+    carried over from the previous ``soak.json`` on resume; ``wall_time_s`` is their sum.  Resumed
+    episodes from a run that left no invocation record (an older ``soak.json``, or a run killed
+    before writing it) are counted in ``unrecorded_episodes``, their per-worker seconds in
+    ``unrecorded_episode_seconds``.
     """
     from tqdm.auto import tqdm
 
@@ -117,6 +121,8 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
     tasks = [(modes[i % len(modes)], drivers[(i // len(modes)) % len(drivers)], seed * 1_000_003 + i, fault_rate, steps)
              for i in range(episodes)]
     t0 = time.perf_counter()
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    invocations: list[dict[str, Any]] = []
     records: list[dict[str, Any]] = []
     log = None
     resumed = 0
@@ -129,6 +135,10 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         log_path = out / "episodes.jsonl"
         if resume:
             records = [r for r in read_records(log_path) if "seed" in r]
+            try:
+                invocations = list(json.loads((out / "soak.json").read_text()).get("invocations", []))
+            except (OSError, ValueError):
+                invocations = []
             write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
         elif log_path.exists():
             log_path.unlink()
@@ -136,7 +146,8 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         tasks = [t for t in tasks if (t[0], t[1], t[2]) not in done]
         resumed = len(records)
         log = open(log_path, "a")
-    prior = sum(float(r.get("seconds", 0.0)) for r in records)
+    recorded = sum(int(inv.get("episodes", 0)) for inv in invocations)
+    unrecorded = records[: max(0, len(records) - recorded)]
     bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
 
     def keep(rec: dict[str, Any]) -> None:
@@ -163,7 +174,9 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         bar.close()
         if log is not None:
             log.close()
-    wall = time.perf_counter() - t0 + prior
+    invocations.append({"started": started, "wall_time_s": time.perf_counter() - t0,
+                        "episodes": len(records) - resumed, "jobs": jobs})
+    wall = sum(float(inv["wall_time_s"]) for inv in invocations)
     checked = sum(r["candidate_checked"] for r in records)
     summary: dict[str, Any] = {
         "episodes": len(records), "steps": sum(r["steps"] for r in records),
@@ -176,7 +189,9 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked) if checked else float("nan"),
         "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
         "fault_rate": fault_rate, "drivers": drivers, "modes": modes, "jobs": jobs, "wall_time_s": wall,
-        "resumed_episodes": resumed,
+        "resumed_episodes": resumed, "invocations": invocations,
+        "unrecorded_episodes": len(unrecorded),
+        "unrecorded_episode_seconds": sum(float(r.get("seconds", 0.0)) for r in unrecorded),
         "by_driver": {d: {"episodes": sum(r["driver"] == d for r in records),
                           "violations": sum(r["violations"] for r in records if r["driver"] == d),
                           "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d)} for d in drivers},

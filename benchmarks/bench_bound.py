@@ -143,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--active-tol", type=float, default=1e-6, help="a row is active when its worst margin is at most this")
+    ap.add_argument("--active-tol", type=float, default=1e-5,
+                    help="a row is active when its worst margin is at most this (the master backs every row off by 1e-6)")
     ap.add_argument("--repeat", type=int, default=3, help="timed solves of each lower-bound master (the best counts)")
     ap.add_argument("--kkt", action="store_true", help="also compare PIQP's sparse KKT backends on full masters")
     ap.add_argument("--kkt-sample", type=int, default=8, help="full masters for --kkt")

@@ -159,11 +159,14 @@ class DFMPC:
         points: dict[Hashable, np.ndarray] | None = None,
         anchor: np.ndarray | None = None,
         fixed_u0: Any = None,
+        anchor_margins: np.ndarray | None = None,
     ) -> Solution:
         """Solve the OCP at ``(x(k), o(k), k)``.  Failures are statuses, never exceptions.
 
         ``extra_rows`` and ``points`` are warm-start hints (rows to dualize, known points of W_k);
-        they change the work done, never the result.
+        they change the work done, never the result.  ``anchor_margins`` are certified lower bounds
+        on the margin of every row under the feasible policy ``anchor`` (the checked candidate); with
+        them, the unconstrained optimum is tried first (see :meth:`_unconstrained`).
         """
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
@@ -181,6 +184,11 @@ class DFMPC:
         except Exception:
             return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy,
                                     reason="no admissible environment trajectory from o(k)")
+        if (anchor is not None and anchor_margins is not None and fixed_u0 is None and self._reference is None
+                and self.settings.unconstrained_shortcut):
+            shortcut = self._unconstrained(x, o, k, w_hat, objective, proposal, anchor, anchor_margins, t0)
+            if shortcut is not None:
+                return shortcut
         if self._reference is not None and objective == "mpc":
             out = self._reference.solve(x, o, k, w_hat=w_hat)
             if out["status"] not in ("optimal", "optimal_inaccurate"):
@@ -203,6 +211,38 @@ class DFMPC:
             theta = res.theta
             objective_value = res.objective
         return self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
+
+    def _unconstrained(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray, objective: str, proposal: Any,
+                       anchor: np.ndarray, anchor_margins: np.ndarray, t0: float) -> Solution | None:
+        """The optimum when no robust row is active, certified without a QP, or ``None``.
+
+        The cost depends on the policy only through the nominal inputs ``u_hat = mu + M w_hat``, and
+        ``mu`` alone can produce any ``u_hat``.  So ``theta_0 = (mu_0, M_anchor)``, with ``mu_0`` the
+        unconstrained minimiser of ``J`` for the anchor's gains, minimises the master's objective
+        (``J`` plus the proximal term on the gains, which is 0 there) with no constraint at all; for
+        the filter, ``theta_0`` is the anchor with ``u_0 := proposal`` (objective 0).  Every row is
+        affine in ``mu`` with the same ``w``-coefficients for ``theta_0`` and the anchor, so its worst
+        case moves by exactly ``Gam_j (mu_0 - mu_anchor)``: the anchor's certified margins give
+        certified margins of ``theta_0`` by one matrix-vector product.  When every row keeps the
+        master's back-off, ``theta_0`` is feasible, hence the exact optimum of the OCP.
+        """
+        st = self.structure
+        n_mu = st.n_mu
+        anchor = np.asarray(anchor, float)
+        H, f, c0 = st.cost(x, w_hat)
+        if objective == "filter":
+            mu = anchor[:n_mu].copy()
+            mu[: st.m] = np.atleast_1d(np.asarray(proposal, float))
+        else:
+            mu = np.linalg.solve(H[:n_mu, :n_mu], -(f[:n_mu] + H[:n_mu, n_mu:] @ anchor[n_mu:]))
+        margins = np.asarray(anchor_margins, float) - st.Gam @ (mu - anchor[:n_mu])
+        if not np.all(np.isfinite(margins)) or np.min(margins) < self.settings.backoff:
+            return None
+        theta = np.concatenate([mu, anchor[n_mu:]])
+        info: dict[str, Any] = {"method": "unconstrained", "rounds": 0, "lp_calls": 0, "qp_iterations": 0,
+                                "qp_time": 0.0, "working_rows": 0, "min_margin": float(np.min(margins))}
+        return self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0),
+                              time.perf_counter() - t0, info)
 
     def certify(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> bool:
         """Is the policy ``u = mu + M w`` in ``Pi_k``?  Exact: every robust row is certified over ``W_k``
@@ -301,6 +341,7 @@ class DFMPCController:
         extra: set[Hashable] = set()
         points: dict[Hashable, np.ndarray] = {}
         anchor = None if candidate is None else st.join(*candidate)
+        anchor_margins = None
         if candidate is not None and self.check_candidate:
             W = self.scenario.admissible.build(k, o)
             labels = self.dfmpc.ocp.labels(k)
@@ -309,6 +350,8 @@ class DFMPCController:
             near = np.flatnonzero(chk.margins <= self.dfmpc.settings.candidate_band)
             extra = {labels[j] for j in near if st.robust[j]}
             points = {labels[j]: w for j, w in chk.points.items()}
+            if cand_ok:
+                anchor_margins = chk.margins
             if not cand_ok:
                 log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
                             k, chk.max_violation)
@@ -324,7 +367,9 @@ class DFMPCController:
                 #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
                 #    moved by the regularizer's pull only (about eps, 1e-7 by default), so
                 sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
-                                       anchor=anchor)
+                                       anchor=anchor, anchor_margins=anchor_margins)
+                if sol.info.get("method") == "unconstrained":
+                    return Solution(**{**sol.__dict__, "info": {**sol.info, "filter": "passed"}})
                 if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
                     # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
                     #    If so, a passes through unchanged.  First the filtered policy with u_0 := a
@@ -339,7 +384,8 @@ class DFMPCController:
                         sol = Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
                                           "info": {**pinned.info, "filter": "passed"}})
             else:
-                sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor)
+                sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor,
+                                       anchor_margins=anchor_margins)
             return sol
 
         sol = solve_once()

@@ -71,6 +71,10 @@ class RowGenSettings:
         ``eps`` (1e-5..3e-4 with ``eps = 1e-4`` on the paper scenario, up to 6e-7 with ``1e-7``): small
         enough for the proposal itself to be certified without a second QP (see
         :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`), which saves about 15 % of the shield's time.
+    unconstrained_shortcut:
+        Before any QP, try the unconstrained optimum built from the checked candidate's gains
+        (:meth:`~dfmpc.controllers.dfmpc.DFMPC._unconstrained`): when it keeps every row's back-off it
+        is the exact optimum, certified by one matrix-vector product.
     anchor:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
@@ -86,6 +90,7 @@ class RowGenSettings:
     degenerate_radius: float = 1e-6
     inflation: float = 1e-7
     filter_regularization: float = 1e-7
+    unconstrained_shortcut: bool = True
     anchor: float = 1e-8
     qp: QPSettings = field(default_factory=QPSettings)
 

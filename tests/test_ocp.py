@@ -7,7 +7,7 @@ import pytest
 from independent import disturbance_to_state, random_admissible_lifted, worst_case_rows
 
 from dfmpc.controllers.baselines import OpenLoopRobustMPC
-from dfmpc.controllers.dfmpc import DFMPC
+from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
 from dfmpc.ocp.candidate import check_candidate, paper_candidate, realized_input, shift_disturbance_policy
 from dfmpc.ocp.dualized import DualizedOCP
 from dfmpc.ocp.structure import disturbance_from_state_feedback, state_feedback_from_disturbance
@@ -223,3 +223,40 @@ def test_fast_and_reference_agree_on_thirty_states_including_infeasible(paper):
             worst = worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)
             assert np.max(worst) <= 1e-6
     assert 3 <= sum(not v for v in verdicts) and sum(verdicts) >= 20 and genuine >= 1, (verdicts, genuine)
+
+
+def test_unconstrained_shortcut_is_the_exact_optimum(paper):
+    """Steps answered without a QP (no robust row active; see DFMPC._unconstrained) are checked
+    independently: every row by its own LP over the lifted admissible set, and the objective
+    against the straightforward dualized formulation at the same state.  The same step solved
+    with the shortcut turned off (same previous plan, same state) gives the same input."""
+    from dfmpc.core.trajectories import episode_set, random_trajectory
+
+    ref = DualizedOCP(paper, policy="disturbance")
+    ctrl = DFMPCController(paper)
+    plain = DFMPCController(paper)
+    plain.dfmpc.settings.unconstrained_shortcut = False
+    rng = np.random.default_rng(11)
+    steps = 16
+    o_traj = episode_set(paper, steps + paper.N).states(random_trajectory(paper, rng, steps=steps + paper.N))
+    x = np.array(paper.x0)
+    taken = 0
+    for k in range(steps):
+        o = o_traj[k]
+        plain._plan = ctrl._plan if k else None
+        res = ctrl.act(x, o, k)
+        sol = res.solution
+        if sol.info.get("method") == "unconstrained" and taken < 4:
+            taken += 1
+            c, K = disturbance_to_state(paper, sol.mu, sol.M)
+            assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
+            out = ref.solve(x, o, k, eps_abs=1e-11, eps_rel=1e-12, eps_duality_gap_abs=1e-11,
+                            eps_duality_gap_rel=1e-12)
+            assert out["status"] == "optimal"
+            assert abs(sol.objective - out["objective"]) <= 1e-6 * max(abs(out["objective"]), 1e-3)
+            again = plain.act(x, o, k)
+            assert again.solution.info.get("method") == "rowgen"
+            assert abs(again.solution.objective - sol.objective) <= 1e-6 * max(abs(sol.objective), 1e-3)
+            assert np.allclose(again.u, res.u, atol=1e-5)
+        x = paper.A @ x + paper.B @ res.u
+    assert taken == 4  # the shortcut is the common case once the ego has converged

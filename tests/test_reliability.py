@@ -209,4 +209,14 @@ def test_interrupted_soak_resumes_without_losing_or_repeating_episodes(tmp_path)
     assert sorted(map(key, lines)) == sorted(map(key, (json.loads(s) for s in (tmp_path / "full" / "episodes.jsonl").read_text().splitlines())))
     for field in ("episodes", "steps", "violations", "fallbacks", "solver_failures"):
         assert resumed[field] == full[field], field
-    assert json.loads((part / "soak.json").read_text())["episodes"] == 6
+    written = json.loads((part / "soak.json").read_text())
+    assert written["episodes"] == 6
+    # the wall time is that of the two calls, each recorded once (not the episodes' per-worker time)
+    assert [inv["episodes"] for inv in written["invocations"]] == [3, 3]
+    assert written["wall_time_s"] == pytest.approx(sum(inv["wall_time_s"] for inv in written["invocations"]))
+    assert written["unrecorded_episodes"] == 0
+    # a soak.json without invocation records (an older version): its episodes are reported as unrecorded
+    (part / "soak.json").write_text(json.dumps({"episodes": 6}))
+    again = soak(episodes=6, out=part, resume=True, **kw)
+    assert again["unrecorded_episodes"] == 6 and again["unrecorded_episode_seconds"] > 0
+    assert [inv["episodes"] for inv in again["invocations"]] == [0]
