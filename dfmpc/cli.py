@@ -99,7 +99,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     s = soak(episodes=args.episodes, drivers=args.drivers.split(","), fault_rate=args.fault_rate, seed=args.seed,
              jobs=args.jobs, controller=args.controller, out=out, resume=args.resume)
-    print(f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s: {s['violations']} violating steps, "
+    untimed = f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)" if s["unrecorded_episodes"] else ""
+    print(f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s{untimed}: {s['violations']} violating steps, "
           f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
           f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}")
     return 0 if s["violations"] == 0 else 1
