@@ -185,7 +185,7 @@ class DFMPC:
             return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy,
                                     reason="no admissible environment trajectory from o(k)")
         if (anchor is not None and anchor_margins is not None and fixed_u0 is None and self._reference is None
-                and self.settings.unconstrained_shortcut):
+                and self.settings.unconstrained_shortcut and (proposal is not None or objective != "filter")):
             shortcut = self._unconstrained(x, o, k, w_hat, objective, proposal, anchor, anchor_margins, t0)
             if shortcut is not None:
                 return shortcut
