@@ -22,7 +22,6 @@ import numpy as np
 from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
 from ..ocp.candidate import check_candidate, realized_input, shift_disturbance_policy
-from ..ocp.qp import QPSettings
 from ..ocp.rowgen import RowGenerationOCP, RowGenSettings
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure, state_feedback_from_disturbance
@@ -351,8 +350,8 @@ class DFMPCController:
             extra = {labels[j] for j in near if st.robust[j]}
             points = {labels[j]: w for j, w in chk.points.items()}
             if cand_ok:
-                anchor_margins = chk.margins
-            if not cand_ok:
+                anchor_margins = chk.margins  # certified lower bounds (every row was certified)
+            else:
                 log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
                             k, chk.max_violation)
 
