@@ -240,6 +240,8 @@ class DFMPC:
         theta = np.concatenate([mu, anchor[n_mu:]])
         info: dict[str, Any] = {"method": "unconstrained", "rounds": 0, "lp_calls": 0, "qp_iterations": 0,
                                 "qp_time": 0.0, "working_rows": 0, "min_margin": float(np.min(margins))}
+        if objective == "filter":
+            info["filter"] = "passed"  # u_0 is the proposal itself
         return self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0),
                               time.perf_counter() - t0, info)
 
@@ -368,7 +370,7 @@ class DFMPCController:
                 sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
                                        anchor=anchor, anchor_margins=anchor_margins)
                 if sol.info.get("method") == "unconstrained":
-                    return Solution(**{**sol.__dict__, "info": {**sol.info, "filter": "passed"}})
+                    return sol  # the proposal with the candidate's continuation: certified, no QP
                 if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
                     # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
                     #    If so, a passes through unchanged.  First the filtered policy with u_0 := a
