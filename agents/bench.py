@@ -20,8 +20,9 @@ import os
 import platform
 import resource
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -97,9 +98,11 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
     lp_calls: list[int] = []
     rounds: list[int] = []
     fallbacks = unsolved = 0
+    per_k: dict[int, list[float]] = {}
     for ep, k, x, o, res in closed_loop(scenario, ctrl, episodes, steps, rng):
         states.append((x.copy(), o.copy(), k))
         (first_times if (ep == 0 and k == 0) else step_times).append(res.solve_time)
+        per_k.setdefault(k, []).append(res.solve_time)
         solve_times.append(res.solution.solve_time)
         lp_calls.append(res.solution.info.get("lp_calls", 0))
         rounds.append(res.solution.info.get("rounds", 0))
@@ -115,6 +118,8 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
         "fallbacks": fallbacks,
         "unsolved_steps": unsolved,
         "steps": len(states),
+        "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())},
+        "mean_ms_all_steps": 1e3 * float(np.mean(first_times + step_times)),
     }
 
 
@@ -182,27 +187,57 @@ def bench_scaling(horizons: list[int], seed: int, episodes: int = 1, steps: int 
     return {"rows": rows, "skipped": skipped, "fitted_horizons": [r["N"] for r in fit], "fitted_exponent": slope}
 
 
-def bench_shield(steps: int, seed: int) -> dict[str, Any]:
-    """Shielded environment steps per second with a random policy."""
+SHIELD_CASES = (("random", False), ("random", True), ("safe", False), ("safe", True))
+
+
+def bench_shield(episodes: int, seed: int, proposals: str = "random", randomize: bool = False,
+                 fast: bool = True) -> dict[str, Any]:
+    """Shielded ``dfmpc/Platoon-v0`` steps per second over whole episodes (k = 0 included).
+
+    ``proposals="random"`` draws uniform actions; ``"safe"`` proposes the DFMPC's own input (computed
+    by a separate controller, whose time is not counted).  ``randomize`` sets the env's
+    ``randomize_initial_state``; ``fast=False`` turns the shield's slice and first-step cache off (the
+    QP-only shield).  Also reported: the p50 step time per time index ``k`` and how each step was
+    answered (``slice``, ``cached_interval``, ``rowgen``, ``unconstrained``).
+    """
     import gymnasium as gym
 
     from .shield import DFMPCShield
 
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
-    obs, _ = env.reset(seed=seed)
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=randomize),
+                      slice_filter=fast, cache_size=64 if fast else 0)
+    base: Any = env.unwrapped
+    mpc = DFMPCController(base.scenario) if proposals == "safe" else None
     rng = np.random.default_rng(seed)
-    t0 = time.perf_counter()
-    n = 0
-    interventions = 0
-    while n < steps:
-        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
-        interventions += bool(info["shield"]["intervened"])
-        n += 1
-        if term or trunc:
-            obs, _ = env.reset()
-    el = time.perf_counter() - t0
+    per_k: dict[int, list[float]] = {}
+    methods: dict[str, int] = {}
+    elapsed = 0.0
+    n = interventions = 0
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        if mpc is not None:
+            mpc.reset()
+        done = False
+        while not done:
+            x, o, k = base.state
+            if mpc is None:
+                action = rng.uniform(-1, 1, size=1)
+            else:
+                action = base.physical_to_action(mpc.act(x, o, k).u)
+            t0 = time.perf_counter()
+            _, _, term, trunc, info = env.step(action)
+            dt = time.perf_counter() - t0
+            elapsed += dt
+            per_k.setdefault(int(k), []).append(dt)
+            step = env.controller.last_method
+            methods[step] = methods.get(step, 0) + 1
+            interventions += bool(info["shield"]["intervened"])
+            n += 1
+            done = term or trunc
     env.close()
-    return {"steps": n, "seconds": el, "steps_per_s": n / el, "intervention_rate": interventions / n}
+    return {"proposals": proposals, "randomize_initial_state": randomize, "fast_paths": fast, "episodes": episodes,
+            "steps": n, "seconds": elapsed, "steps_per_s": n / elapsed, "intervention_rate": interventions / n,
+            "methods": methods, "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())}}
 
 
 def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
@@ -247,6 +282,7 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     print(f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
           f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
           f"peak RSS {stats['peak_rss_mb']:.0f} MB")
+    print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in stats["p50_ms_by_k"].items()))
     rng = np.random.default_rng(seed + 1)
     sample = [states[i] for i in rng.permutation(len(states))]
     if "reference" in parts:
@@ -279,12 +315,19 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         for sk in scal["skipped"]:
             print(f"  N={sk['N']} skipped: {sk['reason']}")
     if "shield" in parts:
-        try:
-            sh = bench_shield(60 if quick else 600, seed)
-            result["shield"] = sh
-            print(f"  shielded env: {sh['steps_per_s']:.1f} steps/s ({sh['steps']} steps)")
-        except ImportError as exc:  # shield not available
-            result["shield"] = {"skipped": str(exc)}
+        rows = []
+        eps = 2 if quick else 10
+        for proposals, randomize in SHIELD_CASES:
+            for fast in (True, False):
+                if not fast and (quick or randomize):
+                    continue  # the QP-only shield once per proposal kind, fixed start (it is slow)
+                sh = bench_shield(eps, seed, proposals, randomize, fast)
+                rows.append(sh)
+                print(f"  shielded env, {proposals} proposals, {'random' if randomize else 'fixed'} start"
+                      f"{'' if fast else ', QP only'}: {sh['steps_per_s']:.1f} steps/s over {sh['steps']} steps, "
+                      f"intervened {100 * sh['intervention_rate']:.0f} %, answered by {sh['methods']}")
+                print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in sh["p50_ms_by_k"].items()))
+        result["shield"] = rows
     if "memory" in parts:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         result["memory"] = {"peak_rss_mb": peak_mb}

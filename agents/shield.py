@@ -5,10 +5,13 @@ DFMPC (same compiled constraint structure, no rebuild per step)::
 
     min  ||u_0 - a||^2 + eps ||theta_rest - theta_candidate||^2     s.t.  theta in Pi_k(x(k))
 
-(``theta`` the policy, ``theta_rest`` all of it but ``u_0``, ``eps = 1e-7``, pulling the rest of
-the plan towards the shifted candidate so that the solution is unique) and applies ``u_0``.  A
-proposal that is already safe passes through unchanged: the filtered plan with ``u_0 := a`` is
-certified row by row over the admissible set, or else a QP with ``u_0`` pinned to ``a`` decides.  The candidate argument of Proposition 2 does not depend on the cost, so the
+(``theta`` the policy, ``theta_rest`` all of it but ``u_0``, ``eps`` small, pulling the rest of
+the plan towards the shifted candidate so that the solution is unique) and applies ``u_0``: the
+projection of ``a`` onto the interval of safe first inputs.  Most steps need no QP: the checked
+candidate's slice of ``Pi_k`` gives the answer whenever it can prove it exact
+(:mod:`dfmpc.ocp.slice`: a proposal inside the slice passes, an end point with a KKT certificate
+is the projection), and a first step seen before is answered from its cached exact interval.  A
+proposal that is already safe passes through unchanged.  The candidate argument of Proposition 2 does not depend on the cost, so the
 filter inherits recursive feasibility: with the assumptions satisfied the shielded closed loop
 never violates a constraint, whatever the policy proposes.  When the solver fails the first
 input of the shifted candidate from the last solved step is applied and logged.
@@ -57,12 +60,14 @@ class DFMPCShield(gym.Wrapper):
         The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
     beta:
         Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
-    solver, policy, fault_rate, fault_seed, fault_after:
-        Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController`.
+    solver, policy, slice_filter, cache_size, fault_rate, fault_seed, fault_after:
+        Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController` (``slice_filter`` and
+        ``cache_size`` choose how often the exact answer is found without a QP; they never change it).
     """
 
     def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", policy: Policy = "disturbance",
-                 fault_rate: float = 0.0, fault_seed: int | None = None, fault_after: int = 0) -> None:
+                 slice_filter: bool = True, cache_size: int = 64, fault_rate: float = 0.0,
+                 fault_seed: int | None = None, fault_after: int = 0) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
         for attr in ("scenario", "state", "action_to_physical", "physical_to_action"):
@@ -72,7 +77,8 @@ class DFMPCShield(gym.Wrapper):
             raise ValidationError("beta", "a finite number >= 0", beta)
         self.beta = float(beta)
         self.controller = DFMPCController(base.scenario, policy=policy, solver=solver, objective="filter",
-                                          fault_rate=fault_rate, fault_seed=fault_seed, fault_after=fault_after)
+                                          slice_filter=slice_filter, cache_size=cache_size, fault_rate=fault_rate,
+                                          fault_seed=fault_seed, fault_after=fault_after)
         self._totals = self._new_totals()
 
     @staticmethod

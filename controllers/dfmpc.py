@@ -15,14 +15,16 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from typing import Any, Hashable, Literal
+from collections.abc import Hashable
+from typing import Any, Literal
 
 import numpy as np
 
 from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
-from ..ocp.candidate import check_candidate, realized_input, shift_disturbance_policy
+from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shift_disturbance_policy
 from ..ocp.rowgen import RowGenerationOCP, RowGenSettings
+from ..ocp.slice import CandidateSlice
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure, state_feedback_from_disturbance
 from .base import StepResult, emergency_input, validate_measurement
@@ -277,6 +279,14 @@ class DFMPC:
             info=info,
         )
 
+    def wrap(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, info: dict[str, Any],
+             elapsed: float) -> Solution:
+        """A :class:`Solution` for a policy certified in ``Pi_k`` by the caller (nominal trajectories
+        along the nominal environment trajectory of ``W``, cost ``J`` of eq. nomCost)."""
+        w_hat = self.scenario.nominal_chooser(W)
+        H, f, c0 = self.structure.cost(x, w_hat)
+        return self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0), elapsed, info)
+
     def policy_solution(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int,
                         status: str = "candidate") -> Solution:
         """Wrap a given policy (e.g. a candidate) as a :class:`Solution` with nominal trajectories."""
@@ -286,6 +296,21 @@ class DFMPC:
         H, f, c0 = self.structure.cost(x, w_hat)
         sol = self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0), 0.0, {})
         return Solution(**{**sol.__dict__, "status": status})
+
+
+@dataclasses.dataclass
+class _Hints:
+    """What the candidate check of one step found (warm-start hints, certified margins)."""
+
+    checked: bool = False
+    feasible: bool = True
+    violation: float = float("nan")
+    check: CandidateCheck | None = None
+    W: Any = None
+    anchor: np.ndarray | None = None
+    anchor_margins: np.ndarray | None = None
+    extra: set[Hashable] = dataclasses.field(default_factory=set)
+    points: dict[Hashable, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 class DFMPCController:
@@ -302,12 +327,27 @@ class DFMPCController:
         Without a candidate (the first step of an episode) there is no certified fallback, so a
         solver failure (not an infeasible problem) is retried this many times before the
         emergency input is applied.
+    slice_filter:
+        For the filter with a single input: answer from the checked candidate's slice when its
+        exactness is proved (:mod:`dfmpc.ocp.slice`), else by the QP.  Same inputs either way.
+    cache_size:
+        First steps (no candidate) remembered by their exact inputs ``(x, o, k)``; 0 turns the
+        cache off.  With a fixed initial state every episode after the first starts from it.
     """
 
     def __init__(self, scenario: Scenario | str = "paper", policy: Policy = "disturbance", solver: str = "PIQP",
                  method: Method = "rowgen", objective: Literal["mpc", "filter"] = "mpc", check_candidate: bool = True,
-                 feedback: bool = True, first_step_retries: int = 5, **kwargs: Any) -> None:
+                 feedback: bool = True, first_step_retries: int = 5, slice_filter: bool = True, cache_size: int = 64,
+                 **kwargs: Any) -> None:
+        if isinstance(cache_size, bool) or not isinstance(cache_size, int) or cache_size < 0:
+            raise ValidationError("cache_size", "an integer >= 0", cache_size)
         self.first_step_retries = int(first_step_retries)
+        self.cache_size = cache_size
+        self._cache: dict[Hashable, Any] = {}
+        self._seen: dict[Hashable, None] = {}
+        #: How the last step was answered: "slice", "cached_interval", "rowgen", "unconstrained", ... or
+        #: the failed solve's status.
+        self.last_method = ""
         self.dfmpc = kwargs.pop("dfmpc", None) or DFMPC(scenario, policy=policy, solver=solver, method=method,
                                                        feedback=feedback, **kwargs)
         if objective not in ("mpc", "filter"):
@@ -316,6 +356,10 @@ class DFMPCController:
         self.scenario = self.dfmpc.scenario
         self.structure = self.dfmpc.structure
         self.check_candidate = check_candidate
+        self._slice = None
+        if (slice_filter and objective == "filter" and self.structure.m == 1 and check_candidate
+                and self.dfmpc.method == "rowgen"):
+            self._slice = CandidateSlice(self.structure, self.dfmpc.settings.backoff)
         self.reset()
 
     def reset(self) -> None:
@@ -337,67 +381,29 @@ class DFMPCController:
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
         st = self.structure
+        a = None
+        if self.objective == "filter":
+            if proposal is None:
+                raise ValidationError("proposal", "the proposed input for the safety filter", None)
+            a = np.atleast_1d(np.asarray(proposal, float))
+            if a.shape != (st.m,) or not np.all(np.isfinite(a)):
+                raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
         candidate = self._candidate(o, k)
-        cand_ok, cand_checked, cand_violation = True, False, float("nan")
-        extra: set[Hashable] = set()
-        points: dict[Hashable, np.ndarray] = {}
-        anchor = None if candidate is None else st.join(*candidate)
-        anchor_margins = None
-        if candidate is not None and self.check_candidate:
-            W = self.scenario.admissible.build(k, o)
-            labels = self.dfmpc.ocp.labels(k)
-            chk = check_candidate(st, candidate[0], candidate[1], x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels)
-            cand_ok, cand_checked, cand_violation = chk.feasible, True, chk.max_violation
-            near = np.flatnonzero(chk.margins <= self.dfmpc.settings.candidate_band)
-            extra = {labels[j] for j in near if st.robust[j]}
-            points = {labels[j]: w for j, w in chk.points.items()}
-            if cand_ok:
-                anchor_margins = chk.margins  # certified lower bounds (every row was certified)
-            else:
-                log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
-                            k, chk.max_violation)
-
-        def solve_once() -> Solution:
-            if self.objective == "filter":
-                if proposal is None:
-                    raise ValidationError("proposal", "the proposed input for the safety filter", None)
-                a = np.atleast_1d(np.asarray(proposal, float))
-                if a.shape != (st.m,) or not np.all(np.isfinite(a)):
-                    raise ValidationError("proposal", f"a finite input of shape ({st.m},)", a)
-                # 1. the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
-                #    A row that limits u_0 gives (essentially) the projection of a; a safe a comes back
-                #    moved by the regularizer's pull only (about eps, 1e-7 by default), so
-                sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
-                                       anchor=anchor, anchor_margins=anchor_margins)
-                if sol.info.get("method") == "unconstrained":
-                    return sol  # the proposal with the candidate's continuation: certified, no QP
-                if sol.feasible and np.max(np.abs(np.asarray(sol.u0) - a)) <= PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
-                    # 2. ... a close answer is checked exactly: is there a policy in Pi_k that starts with a?
-                    #    If so, a passes through unchanged.  First the filtered policy with u_0 := a
-                    #    (certified by the LP oracle: no QP), which holds whenever u_0 - a is within
-                    #    the master's row back-off; else a QP with u_0 pinned to a.
-                    passed = self._pass_through(sol, a, x, o, k)
-                    if passed is not None:
-                        return passed
-                    pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, extra_rows=extra, points=points,
-                                              anchor=anchor, fixed_u0=a)
-                    if pinned.feasible:
-                        sol = Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
-                                          "info": {**pinned.info, "filter": "passed"}})
-            else:
-                sol = self.dfmpc.solve(x, o, k, extra_rows=extra, points=points, anchor=anchor,
-                                       anchor_margins=anchor_margins)
-            return sol
-
-        sol = solve_once()
+        hints = self._check(candidate, x, o, k)
+        sol = self._fast(a, candidate, hints, x, o, k)
         retries = 0
-        while (not sol.feasible and candidate is None and sol.status in RETRYABLE
-               and retries < self.first_step_retries):
-            # no certified fallback exists yet (first step of an episode): try the solve again
-            retries += 1
-            log.warning("k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)", k, sol.status,
-                        retries, self.first_step_retries)
-            sol = solve_once()
+        if sol is None:
+            sol = self._solve(a, hints, x, o, k)
+            while (not sol.feasible and candidate is None and sol.status in RETRYABLE
+                   and retries < self.first_step_retries):
+                # no certified fallback exists yet (first step of an episode): try the solve again
+                retries += 1
+                log.warning("k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)", k, sol.status,
+                            retries, self.first_step_retries)
+                sol = self._solve(a, hints, x, o, k)
+            if sol.feasible and candidate is None:
+                self._remember(x, o, k, a, sol)
+        self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
         if sol.feasible:
             assert sol.mu is not None and sol.M is not None
             self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
@@ -414,9 +420,205 @@ class DFMPCController:
             self._plan = None
             fallback, kind = True, "emergency"
             log.warning("k=%d: solver status %s and no candidate: applying the emergency input %s", k, sol.status, u)
-        return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=bool(cand_ok), solution=sol,
-                          fallback_kind=kind, candidate_checked=cand_checked, candidate_violation=cand_violation,
-                          solve_time=time.perf_counter() - t0, k=k, info={"retries": retries} if retries else {})
+        return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=hints.feasible,
+                          solution=sol, fallback_kind=kind, candidate_checked=hints.checked,
+                          candidate_violation=hints.violation, solve_time=time.perf_counter() - t0, k=k,
+                          info={"retries": retries} if retries else {})
+
+    def _check(self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray,
+               k: int) -> _Hints:
+        """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm-start hints."""
+        hints = _Hints()
+        if candidate is None or not self.check_candidate:
+            return hints
+        st = self.structure
+        hints.W = W = self.scenario.admissible.build(k, o)
+        labels = self.dfmpc.ocp.labels(k)
+        chk = check_candidate(st, candidate[0], candidate[1], x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels)
+        hints.check = chk
+        hints.feasible, hints.checked, hints.violation = chk.feasible, True, chk.max_violation
+        near = np.flatnonzero(chk.margins <= self.dfmpc.settings.candidate_band)
+        hints.extra = {labels[j] for j in near if st.robust[j]}
+        hints.points = {labels[j]: w for j, w in chk.points.items()}
+        hints.anchor = st.join(*candidate)
+        if chk.feasible:
+            hints.anchor_margins = chk.margins  # certified lower bounds (every row was certified)
+        else:
+            log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
+                        k, chk.max_violation)
+        return hints
+
+    def _fast(self, a: np.ndarray | None, candidate: tuple[np.ndarray, np.ndarray] | None, hints: _Hints,
+              x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+        """An exact answer without a QP, or ``None``: a repeated first step (the exact-input cache) or,
+        for the filter, the candidate's slice (:mod:`dfmpc.ocp.slice`)."""
+        t0 = time.perf_counter()
+        if candidate is None:
+            return self._recall(x, o, k, a)
+        if a is None or self._slice is None or hints.anchor_margins is None or hints.check is None:
+            return None
+        if self.dfmpc.faults():  # the fault injector covers this path too (tests of the fallback)
+            return Solution.failure("injected_fault", self.structure.m, time.perf_counter() - t0, k, self.dfmpc.policy)
+        mu_c, M_c = candidate
+        return self._on_slice(a, mu_c, M_c, hints.check, hints.W, x, o, k, t0, prove=True)
+
+    def _on_slice(self, a: np.ndarray, mu_c: np.ndarray, M_c: np.ndarray, chk: CandidateCheck, W: Any,
+                  x: np.ndarray, o: np.ndarray, k: int, t0: float, prove: bool) -> Solution | None:
+        """The filter's answer on the slice of the certified policy ``(mu_c, M_c)`` (see
+        :meth:`~dfmpc.ocp.slice.CandidateSlice.filter`), as a :class:`Solution`."""
+        assert self._slice is not None and chk.exact is not None
+        st = self.structure
+        rows: list[tuple[np.ndarray, np.ndarray]] = []
+
+        def exact_row(j: int) -> tuple[float, np.ndarray] | None:
+            if not rows:
+                rows.append(st.rows_at(st.join(mu_c, M_c), x, o))
+            A, b = rows[0]
+            status, value, w = W.support(A[j])
+            return None if status != "optimal" or w is None else (float(b[j] - value), w)
+
+        res = self._slice.filter(float(a[0]), mu_c, M_c, chk.margins.copy(), chk.exact.copy(), dict(chk.points),
+                                 exact_row, prove=prove)
+        if res is None:
+            return None
+        info: dict[str, Any] = {"method": "slice", "filter": res.kind, "lp_calls": res.lp_calls, "rounds": 0,
+                                "qp_iterations": 0, "qp_time": 0.0, "min_margin": res.min_margin, **res.info}
+        return self.dfmpc.wrap(st.join(res.mu, M_c), x, o, k, W, info, time.perf_counter() - t0)
+
+    def _polish(self, sol: Solution, a: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
+        """Push a projected QP answer to the end of the safe interval along its own slice.
+
+        The filter QP's ``(u_0 - a)^2`` is flat near its optimum, so its ``u_0`` can stop short of the
+        end point by about the square root of the solver's tolerance.  The slice through the QP's
+        (certified) policy reaches the end for the QP's gains exactly, and the KKT test says whether
+        those gains are optimal; either way the result is a certified policy at least as close to
+        ``a`` as the QP's.
+        """
+        if self._slice is None or sol.mu is None or sol.M is None:
+            return sol
+        t0 = time.perf_counter()
+        W = self.scenario.admissible.build(k, o)
+        chk = check_candidate(self.structure, sol.mu, sol.M, x, o, W, oracle=self.dfmpc.ocp.oracle,
+                              labels=self.dfmpc.ocp.labels(k))
+        if not chk.feasible:
+            return sol
+        out = self._on_slice(a, np.asarray(sol.mu), np.asarray(sol.M), chk, W, x, o, k, t0, prove=False)
+        if out is None or abs(float(out.u0[0]) - float(a[0])) > abs(float(sol.u0[0]) - float(a[0])):
+            return sol
+        info = {**sol.info, "filter": out.info["filter"], "polished": True,
+                "kkt_residual": out.info.get("kkt_residual"), "proved": out.info.get("proved", True)}
+        return Solution(**{**out.__dict__, "solve_time": sol.solve_time + out.solve_time, "info": info})
+
+    def _solve(self, a: np.ndarray | None, hints: _Hints, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
+        """The exact QP path (row generation): the OCP, or the filter's projection of ``a``."""
+        kw = {"extra_rows": hints.extra, "points": hints.points, "anchor": hints.anchor}
+        if a is None:
+            return self.dfmpc.solve(x, o, k, anchor_margins=hints.anchor_margins, **kw)
+        # the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
+        # A row that limits u_0 gives (essentially) the projection of a; a safe a comes back moved by
+        # the regularizer's pull only (about eps), so a close answer is checked exactly: is there a
+        # policy in Pi_k that starts with a?  First the filtered policy with u_0 := a (certified by
+        # the LP oracle: no QP), else a QP with u_0 pinned to a.
+        if self._slice is not None and hints.anchor_margins is not None and hints.anchor is not None:
+            return self._solve_end(a, hints, x, o, k, kw)
+        sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, anchor_margins=hints.anchor_margins, **kw)
+        if sol.info.get("method") == "unconstrained" or not sol.feasible:
+            return sol
+        if np.max(np.abs(np.asarray(sol.u0) - a)) > PASS_BAND * max(1.0, float(np.max(np.abs(a)))):
+            return self._polish(sol, a, x, o, k)
+        passed = self._pass_through(sol, a, x, o, k)
+        if passed is not None:
+            return passed
+        pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, fixed_u0=a, **kw)
+        if pinned.feasible:
+            return Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
+                               "info": {**pinned.info, "filter": "passed"}})
+        return self._polish(sol, a, x, o, k)
+
+    def _solve_end(self, a: np.ndarray, hints: _Hints, x: np.ndarray, o: np.ndarray, k: int,
+                   kw: dict[str, Any]) -> Solution:
+        """The filter by the QP when the slice could not prove its answer (a single input, a checked
+        candidate): the end ``e`` of the safe interval on the proposal's side is the filter's answer
+        for a proposal far beyond ``U`` on that side (where ``(u_0 - a')^2`` is steep, so the QP's
+        ``u_0`` is accurate), then polished along its slice.  A proposal between the candidate's
+        ``u_0`` and ``e`` is safe: it starts the policy on the segment between the two certified
+        policies (``Pi_k`` is convex).  Otherwise ``e`` is the projection."""
+        st = self.structure
+        assert hints.anchor is not None
+        box = self.scenario.U.bounding_box()
+        c0 = float(hints.anchor[0])
+        up = float(a[0]) > c0
+        far = np.array([float(box[1][0]) + 1.0 if up else float(box[0][0]) - 1.0])
+        end = self.dfmpc.solve(x, o, k, objective="filter", proposal=far, anchor_margins=hints.anchor_margins, **kw)
+        if not end.feasible:
+            return end
+        end = self._polish(end, far, x, o, k)
+        assert end.mu is not None and end.M is not None
+        e = float(end.u0[0])
+        if (float(a[0]) - e) * (1.0 if up else -1.0) > 0 or e == c0:
+            return Solution(**{**end.__dict__, "info": {**end.info, "filter": "projected"}})
+        t = (float(a[0]) - c0) / (e - c0)
+        theta = (1 - t) * hints.anchor + t * st.join(end.mu, end.M)
+        theta[0] = float(a[0])
+        W = hints.W if hints.W is not None else self.scenario.admissible.build(k, o)
+        info = {**end.info, "filter": "passed", "pass_check": "segment"}
+        return self.dfmpc.wrap(theta, x, o, k, W, info, end.solve_time)
+
+    # ------------------------------------------------------------------ exact-input cache
+    def _key(self, x: np.ndarray, o: np.ndarray, k: int) -> Hashable:
+        return (k, x.tobytes(), o.tobytes())
+
+    def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
+        """Cache a first step (no candidate) by its exact inputs.
+
+        The MPC's solution is a function of ``(x, o, k)``.  For the filter, a state seen for the second
+        time gets its exact safe interval: the filter solved for proposals beyond either end of ``U``
+        gives the end points ``lo``, ``hi`` with policies ``theta_lo``, ``theta_hi`` in ``Pi_k``, and
+        every ``u in [lo, hi]`` starts the policy on the segment between them (``Pi_k`` is convex).
+        """
+        if self.cache_size <= 0:
+            return
+        key = self._key(x, o, k)
+        cache = self._cache
+        if a is None:
+            cache[key] = sol
+        elif self.structure.m == 1 and key in self._seen and key not in cache:
+            ends = []
+            box = self.scenario.U.bounding_box()
+            for far in (float(box[0][0]) - 1.0, float(box[1][0]) + 1.0):
+                end = self._solve(np.array([far]), _Hints(), x, o, k)
+                if not end.feasible:
+                    return
+                ends.append(end)
+            cache[key] = (ends[0], ends[1])
+        else:
+            self._seen[key] = None
+            while len(self._seen) > self.cache_size:
+                self._seen.pop(next(iter(self._seen)))
+        while len(cache) > self.cache_size:
+            cache.pop(next(iter(cache)))
+
+    def _recall(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None) -> Solution | None:
+        hit = self._cache.get(self._key(x, o, k)) if self.cache_size > 0 else None
+        if hit is None:
+            return None
+        if isinstance(hit, Solution):
+            return hit if a is None else None
+        if a is None:
+            return None
+        t0 = time.perf_counter()
+        lo, hi = hit
+        u_lo, u_hi = float(lo.u0[0]), float(hi.u0[0])
+        u = min(max(float(a[0]), u_lo), u_hi)
+        t = 0.0 if u_hi <= u_lo else (u - u_lo) / (u_hi - u_lo)
+        st = self.structure
+        theta = (1 - t) * st.join(lo.mu, lo.M) + t * st.join(hi.mu, hi.M)
+        theta[0] = u
+        kind = "passed" if u == float(a[0]) else "projected"
+        W = self.scenario.admissible.build(k, o)
+        info = {"method": "cached_interval", "filter": kind, "lp_calls": 0, "rounds": 0, "qp_iterations": 0,
+                "qp_time": 0.0}
+        return self.dfmpc.wrap(theta, x, o, k, W, info, time.perf_counter() - t0)
 
     def _pass_through(self, sol: Solution, a: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
         """The filtered policy with its first input replaced by the proposal ``a``, if it is in ``Pi_k``."""
@@ -426,12 +628,18 @@ class DFMPCController:
         mu[: self.structure.m] = a
         if not self.dfmpc.certify(mu, sol.M, x, o, k):
             return None
-        st = self.structure
-        theta = st.join(mu, sol.M)
-        H, f, c0 = st.cost(x, sol.w_hat)
+        theta = self.structure.join(mu, sol.M)
         info = {**sol.info, "filter": "passed", "pass_check": "certified"}
-        return self.dfmpc._solution(theta, x, o, k, sol.w_hat, float(theta @ H @ theta + 2 * f @ theta + c0),
-                                    sol.solve_time + time.perf_counter() - t0, info)
+        W = self.scenario.admissible.build(k, o)
+        return self.dfmpc.wrap(theta, x, o, k, W, info, sol.solve_time + time.perf_counter() - t0)
+
+    def episode_state(self) -> Any:
+        """The state the next step builds on (the last plan); see :meth:`restore`."""
+        return self._plan
+
+    def restore(self, state: Any) -> None:
+        """Go back to an :meth:`episode_state` (e.g. to ask several questions at one step)."""
+        self._plan = state
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:

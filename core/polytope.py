@@ -6,8 +6,9 @@ module is the bottom of the set math (layer 1): numpy and scipy only.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
@@ -19,9 +20,9 @@ TOL = 1e-9
 
 
 try:  # scipy's own HiGHS binding, called without linprog's per-call option validation (2-3x faster)
+    import scipy.sparse as _sp
     from scipy.optimize._highspy import _core as _highs_core
     from scipy.optimize._highspy._highs_wrapper import _highs_wrapper
-    import scipy.sparse as _sp
 
     _FAST_LP = True
 except Exception:  # pragma: no cover - other scipy layouts: use linprog
@@ -68,6 +69,82 @@ def lp_max(c: np.ndarray, H: np.ndarray, h: np.ndarray) -> tuple[str, float, np.
     return "error", np.nan, None
 
 
+_HIGHS_STARTED = False
+
+
+def quiet_highs() -> Any:
+    """A ``highspy.Highs`` model with logging off.  HiGHS prints its banner to the C-level stdout
+    when the first model of a process is made; that one construction runs with stdout closed."""
+    global _HIGHS_STARTED
+    import os
+    import sys
+
+    import highspy
+
+    if not _HIGHS_STARTED:
+        _HIGHS_STARTED = True
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                model = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+    else:
+        model = highspy.Highs()
+    model.setOptionValue("output_flag", False)
+    return model
+
+
+class SupportLP:
+    """``max c @ x`` over one fixed ``{H x <= h}`` for many ``c``: one HiGHS model, only the cost changes.
+
+    Each solve starts from the previous optimal basis, so a cost close to the last one takes a
+    few simplex iterations, and the per-call set-up of :func:`lp_max` is paid once.  Any status
+    other than optimal is handed to :func:`lp_max`, which classifies it carefully.
+    """
+
+    def __init__(self, H: np.ndarray, h: np.ndarray) -> None:
+        import highspy
+
+        self.H = np.asarray(H, float)
+        self.h = np.asarray(h, float)
+        self._highspy = highspy
+        model = quiet_highs()
+        inf = highspy.kHighsInf
+        n = self.H.shape[1]
+        lp = highspy.HighsLp()
+        lp.num_col_ = n
+        lp.num_row_ = self.H.shape[0]
+        lp.col_cost_ = np.zeros(n)
+        lp.col_lower_ = np.full(n, -inf)
+        lp.col_upper_ = np.full(n, inf)
+        lp.row_lower_ = np.full(self.H.shape[0], -inf)
+        lp.row_upper_ = self.h
+        A = _sp.csc_matrix(self.H)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = A.indptr.astype(np.int32)
+        lp.a_matrix_.index_ = A.indices.astype(np.int32)
+        lp.a_matrix_.value_ = A.data
+        lp.sense_ = highspy.ObjSense.kMaximize
+        model.passModel(lp)
+        self._model = model
+        self._cols = np.arange(n, dtype=np.int32)
+
+    def maximize(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
+        """``(status, value, argmax)`` as :func:`lp_max` returns them."""
+        c = np.asarray(c, float)
+        model = self._model
+        model.changeColsCost(c.size, self._cols, c)
+        model.run()
+        if model.getModelStatus() == self._highspy.HighsModelStatus.kOptimal:
+            x = np.asarray(model.getSolution().col_value, float)
+            return "optimal", float(c @ x), x
+        return lp_max(c, self.H, self.h)
+
+
 @dataclass(frozen=True, eq=False)
 class Polytope:
     """The polyhedron ``{x : H x <= h}`` (bounded or not; the name follows common use).
@@ -109,7 +186,7 @@ class Polytope:
         return int(self.H.shape[0])
 
     @classmethod
-    def from_box(cls, lower: Iterable[float], upper: Iterable[float], name: str = "box") -> "Polytope":
+    def from_box(cls, lower: Iterable[float], upper: Iterable[float], name: str = "box") -> Polytope:
         lo = np.asarray(list(lower), float)
         hi = np.asarray(list(upper), float)
         if lo.shape != hi.shape:
@@ -201,23 +278,23 @@ class Polytope:
                 keep[i] = False
         return np.flatnonzero(keep)
 
-    def remove_redundant(self, tol: float = TOL) -> "Polytope":
+    def remove_redundant(self, tol: float = TOL) -> Polytope:
         """The same set described by its irredundant half-spaces only."""
         idx = self.irredundant_rows(tol)
         return Polytope(self.H[idx], self.h[idx], name=self.name)
 
-    def intersect(self, other: "Polytope") -> "Polytope":
+    def intersect(self, other: Polytope) -> Polytope:
         if other.dim != self.dim:
             raise ValidationError(f"{other.name}", f"a set of dimension {self.dim}", f"dimension {other.dim}")
         return Polytope(np.vstack([self.H, other.H]), np.concatenate([self.h, other.h]), name=self.name)
 
-    def preimage(self, M: np.ndarray, offset: np.ndarray | None = None) -> "Polytope":
+    def preimage(self, M: np.ndarray, offset: np.ndarray | None = None) -> Polytope:
         """``{x : M x + offset in self}``."""
         M = np.asarray(M, float)
         off = np.zeros(M.shape[0]) if offset is None else np.asarray(offset, float)
         return Polytope(self.H @ M, self.h - self.H @ off, name=self.name)
 
-    def containment_excess(self, inner: "Polytope") -> float:
+    def containment_excess(self, inner: Polytope) -> float:
         """``max_i (max_{x in inner} H_i x - h_i)``: at most 0 (up to tolerance) iff ``inner ⊆ self``.
 
         Returns ``-inf`` for an empty ``inner`` and ``inf`` when ``inner`` is unbounded in a
@@ -229,7 +306,7 @@ class Polytope:
             worst = max(worst, value - hi)
         return float(worst)
 
-    def contains_set(self, inner: "Polytope", tol: float = 1e-7) -> bool:
+    def contains_set(self, inner: Polytope, tol: float = 1e-7) -> bool:
         return self.containment_excess(inner) <= tol
 
     def vertices_2d(self) -> np.ndarray:

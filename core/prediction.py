@@ -19,14 +19,15 @@ set is full-dimensional whenever it has an interior at all, which is why the Che
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.optimize import nnls
 
 from .errors import EmptySetError, ValidationError
-from .polytope import Polytope, lp_max
+from .polytope import Polytope, SupportLP, lp_max
 
 HalfSpaces = tuple[np.ndarray, np.ndarray]
 
@@ -188,6 +189,7 @@ class AdmissibleSet:
     m_o: int
     group_index: np.ndarray | None = None
     _lookup: dict | None = None
+    _lp: list = field(default_factory=list, init=False, repr=False)
 
     def row_keys(self, rows: np.ndarray) -> tuple[tuple[int, int, int], ...]:
         """Stable identity of rows across time steps: (absolute time, kind, index in its group)."""
@@ -232,8 +234,10 @@ class AdmissibleSet:
         return self.polytope().chebyshev()
 
     def support(self, a: np.ndarray) -> tuple[str, float, np.ndarray | None]:
-        """``max_{w in W_k} a @ w`` with its maximiser (HiGHS)."""
-        return lp_max(a, self.P, self.q)
+        """``max_{w in W_k} a @ w`` with its maximiser (HiGHS; one model per set, warm-started)."""
+        if not self._lp:
+            self._lp.append(SupportLP(self.P, self.q))
+        return self._lp[0].maximize(a)
 
     def min_norm_point(self) -> np.ndarray:
         """The admissible input sequence with the smallest Euclidean norm.

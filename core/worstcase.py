@@ -20,14 +20,17 @@ steps.
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import Hashable
 
 import numpy as np
 from scipy.optimize import nnls
 
 from .polytope import lp_max
 from .prediction import AdmissibleSet
+
+#: A certified bound counts as the exact worst value when an admissible point attains it to this.
+EXACT_TOL = 1e-10
 
 
 @dataclass
@@ -171,8 +174,10 @@ class WorstCaseOracle:
                         witness[j] = pt
                     if verdict == "ok":
                         ok[j], value[j], method[j] = True, val, "cert"
+                        # the bound is the exact maximum when the face point attains it
+                        is_exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
                         continue
-            status, vmax, w = lp_max(a, W.P, W.q)
+            status, vmax, w = W.support(a)
             lp_calls += 1
             method[j] = "lp"
             if status == "optimal" and w is not None:

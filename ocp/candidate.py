@@ -114,6 +114,7 @@ class CandidateCheck:
     lp_calls: int
     u0: np.ndarray
     points: dict = None  # type: ignore[assignment]  # row index -> worst-case point of W
+    exact: np.ndarray | None = None  # per row: the margin is the exact one, attained at points[j]
 
 
 #: The candidate is feasible in exact arithmetic (Proposition 2); this only absorbs round-off.
@@ -144,6 +145,7 @@ def check_candidate(
     state_margin = sc.g - sc.F @ x - sc.G @ o
     tol = CANDIDATE_TOL
     points: dict[int, np.ndarray] = {}
+    is_exact = np.ones(A.shape[0], dtype=bool)
     if oracle is None or exact:
         values = exact_row_maxima(W, A, b)
         lp_calls = A.shape[0]
@@ -153,9 +155,10 @@ def check_candidate(
         chk = oracle.check(W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust],
                            want_points=True)
         values[robust] = chk.value
+        is_exact[robust] = chk.exact
         lp_calls = chk.lp_calls
         points = {int(robust[i]): w for i, w in chk.witness.items()}
     worst = float(max(np.max(values), np.max(-state_margin)))
     feasible = bool(worst <= tol)
     u0 = np.asarray(mu[: st.m], float).copy()
-    return CandidateCheck(feasible, worst, -values, lp_calls, u0, points)
+    return CandidateCheck(feasible, worst, -values, lp_calls, u0, points, is_exact)

@@ -29,6 +29,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from ..core.errors import ValidationError
 from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario
 from .structure import OCPStructure
@@ -136,6 +137,8 @@ class DualizedOCP:
         ax = st.Abar @ x0
         self.cost_scale = 1.0 / max(1.0, float(ax @ st.Qbar @ ax))
         self.problem = cp.Problem(cp.Minimize(self.cost_scale * cost), constraints)
+        self._constraints = constraints
+        self._u0_problems: dict[float, cp.Problem] = {}
         self.is_dpp = self.problem.is_dpp()
         self.build_time = time.perf_counter() - t0
         self.compile_time = float("nan")
@@ -201,6 +204,30 @@ class DualizedOCP:
         else:
             out["objective"] = float("nan")
         return out
+
+    def u0_interval(self, x: np.ndarray, o: np.ndarray, k: int, **solver_opts: Any) -> tuple[float, float] | None:
+        """The exact safe interval ``[min u_0, max u_0]`` over ``Pi_k`` (two LPs over the same dualized
+        rows; a single input only).  ``None`` when ``Pi_k`` is empty."""
+        if self.structure.m != 1:
+            raise ValidationError("m", "a single input for u0_interval", self.structure.m)
+        self.bind(x, o, k)
+        sc = self.scenario
+        if np.min(sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)) < 0:
+            return None
+        ends = []
+        for sign in (-1.0, 1.0):
+            prob = self._u0_problems.get(sign)
+            if prob is None:
+                prob = cp.Problem(cp.Maximize(sign * self._mu_expr[0]), self._constraints)
+                self._u0_problems[sign] = prob
+            try:
+                prob.solve(solver=self.solver, **solver_opts)
+            except cp.SolverError:
+                return None
+            if _STATUS.get(prob.status) != "optimal":
+                return None
+            ends.append(float(np.asarray(self._mu_expr.value).ravel()[0]))
+        return ends[0], ends[1]
 
     def size(self) -> dict[str, int]:
         """Scalar variables and constraint rows of the compiled problem."""

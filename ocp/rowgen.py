@@ -53,8 +53,10 @@ class RowGenSettings:
         noise only) [constraint units: m, m/s, m/s^2].
     backoff:
         The master tightens every row by this amount, so that the QP solver's own tolerance
-        cannot turn into a violation: accepted policies keep a margin of about ``backoff``.  The
-        optimal cost moves by (multiplier x backoff), about 1e-7 relative on the paper scenario.
+        (``QPSettings.eps_abs``) cannot turn into a violation: accepted policies keep a margin of
+        about ``backoff``.  The optimal cost moves by (multiplier x backoff), and an end of the
+        shield's safe interval by (backoff / its sensitivity to the limiting row); keep it small
+        against the 1e-5 to which the shield must match the exact projection.
     max_rounds:
         Master solves per OCP before giving up with ``"max_iterations"``.
     near_active:
@@ -68,9 +70,8 @@ class RowGenSettings:
         Weight ``eps`` of the safety filter's regularizer ``eps ||theta_rest - theta_candidate||^2``
         (every policy entry except ``u_0``): the rest of the plan becomes unique and the QP strongly
         convex.  The regularizer pulls the filtered ``u_0`` of a safe proposal away from it by about
-        ``eps`` (1e-5..3e-4 with ``eps = 1e-4`` on the paper scenario, up to 6e-7 with ``1e-7``): small
-        enough for the proposal itself to be certified without a second QP (see
-        :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`), which saves about 15 % of the shield's time.
+        ``eps``; it must stay well inside ``backoff`` so that the proposal itself can be certified
+        without a second QP (see :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`).
     unconstrained_shortcut:
         Before any QP, try the unconstrained optimum built from the checked candidate's gains
         (:meth:`~dfmpc.controllers.dfmpc.DFMPC._unconstrained`): when it keeps every row's back-off it
@@ -83,13 +84,13 @@ class RowGenSettings:
     """
 
     tol: float = 1e-9
-    backoff: float = 1e-6
+    backoff: float = 1e-7
     max_rounds: int = 12
     near_active: float = 1e-3
     candidate_band: float = 0.5
     degenerate_radius: float = 1e-6
     inflation: float = 1e-7
-    filter_regularization: float = 1e-7
+    filter_regularization: float = 1e-9
     unconstrained_shortcut: bool = True
     anchor: float = 1e-8
     qp: QPSettings = field(default_factory=QPSettings)

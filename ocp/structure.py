@@ -166,6 +166,16 @@ class OCPStructure:
             D[:, self.midx[:, 1], np.arange(self.n_M)] = self._Gam_t[rows]
         return D
 
+    def gain_gradient(self, j: int, w: np.ndarray) -> np.ndarray:
+        """Gradient of row ``j``'s value ``a_j(theta)' w`` with respect to the free gain entries, at ``w``.
+
+        ``a_j = Sw_j + Gam_j M`` gives ``d/dM[t, l] = Gam[j, t] w[l]``; at a worst case ``w`` of the row
+        over ``W_k`` this is a subgradient of the row's worst value (Danskin).
+        """
+        if not self.n_M:
+            return np.zeros(0)
+        return self._Gam_t[j] * np.asarray(w, float)[self.midx[:, 1]]
+
     # ------------------------------------------------------------------ cost
     def input_map(self, w: np.ndarray) -> np.ndarray:
         """``U(w)`` with ``u(w) = U(w) @ theta`` (shape ``(N m, n_theta)``)."""

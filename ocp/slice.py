@@ -1,0 +1,199 @@
+"""The safety filter on the candidate's slice of the policy set, with an exactness certificate.
+
+For a single input (``m = 1``) the set of safe first inputs ``{u_0 : theta in Pi_k}`` is an
+interval ``[lo, hi]`` (the projection of a convex set), so the exact safety filter is
+``clip(a, lo, hi)``.  This module answers it without a QP whenever it can prove the answer:
+
+* **The slice.**  Fix the feedback gains at the checked candidate's, ``M = M_c``, and move only
+  the open-loop part ``mu``.  Every robust row ``d_j + Gam_j mu + max_W (Sw_j + Gam_j M) w`` then
+  moves by exactly ``Gam_j (mu - mu_c)``, so the candidate's certified margins ``m_j`` describe the
+  slice exactly as the polytope ``{mu : Gam (mu - mu_c) <= m - backoff}`` in ``N m`` variables.
+  It contains the candidate and lies inside ``Pi_k``: its ``u_0`` interval ``[lo_s, hi_s]`` is an
+  inner approximation of ``[lo, hi]``.
+* **Pass.**  A proposal inside ``[lo_s, hi_s]`` is safe; the policy on the segment between the
+  candidate and the slice's end point starts with it, and its margins are the same affine
+  combination of certified margins (no LP).
+* **Project.**  A proposal beyond ``hi_s`` is projected onto ``hi_s`` only when ``hi_s = hi`` is
+  proved: the KKT conditions of ``max mu_0 s.t. theta in Pi_k`` hold at ``(mu_s, M_c)``.  The
+  subgradient of row ``j`` with respect to ``M`` is ``Gam_j[t] w*_j[l]`` at an exact worst case
+  ``w*_j`` of the row (which the slice shares with the candidate), so non-negative least squares
+  over the active rows either finds multipliers with ``sum_j y_j grad_j = e_0`` (the end point is
+  the exact one) or not (the caller solves the exact QP).
+
+Every answer is exact; the slice only decides how often the QP can be skipped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import highspy
+import numpy as np
+from scipy.optimize import nnls
+
+from ..core.polytope import quiet_highs
+from .structure import OCPStructure
+
+#: A row whose slice margin is within this of the back-off counts as active [constraint units].
+ACTIVE_TOL = 1e-7
+#: KKT residual (2-norm, the objective gradient has norm 1) below which an end point is exact.
+KKT_TOL = 1e-8
+
+
+@dataclass
+class SliceResult:
+    """Outcome of :meth:`CandidateSlice.filter`.
+
+    ``kind`` is ``"passed"`` (the proposal is safe, ``u0 = a``) or ``"projected"`` (``u0`` is the
+    exact end point of the safe interval on the proposal's side).  ``mu`` is the open-loop part of
+    a policy in ``Pi_k`` that starts with ``u0`` (its gains are the candidate's); ``min_margin`` is
+    a certified lower bound on its smallest row margin.
+    """
+
+    kind: str
+    u0: np.ndarray
+    mu: np.ndarray
+    min_margin: float
+    lp_calls: int = 0
+    info: dict = field(default_factory=dict)
+
+
+class CandidateSlice:
+    """The slice LP ``max +-mu_0 s.t. Gam dmu <= m - backoff`` kept as one HiGHS model.
+
+    ``Gam`` is constant for a scenario, so only the row bounds and the objective's sign change
+    between solves (a warm-started dual simplex).
+    """
+
+    def __init__(self, structure: OCPStructure, backoff: float) -> None:
+        if structure.m != 1:
+            raise ValueError(f"m: expected a single input for the interval filter, received {structure.m}")
+        self.structure = structure
+        self.backoff = float(backoff)
+        G = np.asarray(structure.Gam, float)
+        keep = np.any(G != 0, axis=1)  # rows that do not involve mu are fixed by the candidate's check
+        self._rows = np.flatnonzero(keep)
+        Gk = G[self._rows]
+        n_rows, n_mu = Gk.shape
+        h = quiet_highs()
+        inf = highspy.kHighsInf
+        lp = highspy.HighsLp()
+        lp.num_col_ = n_mu
+        lp.num_row_ = n_rows
+        lp.col_cost_ = np.zeros(n_mu)
+        lp.col_lower_ = np.full(n_mu, -inf)
+        lp.col_upper_ = np.full(n_mu, inf)
+        lp.row_lower_ = np.full(n_rows, -inf)
+        lp.row_upper_ = np.ones(n_rows)
+        csc = _csc(Gk)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = csc[0]
+        lp.a_matrix_.index_ = csc[1]
+        lp.a_matrix_.value_ = csc[2]
+        lp.sense_ = highspy.ObjSense.kMaximize
+        h.passModel(lp)
+        self._h = h
+        self._Gk = Gk
+        self._row_idx = np.arange(n_rows, dtype=np.int32)
+        self._lower = np.full(n_rows, -inf)
+        self._sign = 0.0
+
+    def _end(self, slack: np.ndarray, sign: float) -> np.ndarray | None:
+        """``dmu`` maximising ``sign * dmu_0`` over ``Gam dmu <= slack`` (``None`` if HiGHS fails)."""
+        h = self._h
+        if sign != self._sign:
+            h.changeColCost(0, float(sign))
+            self._sign = sign
+        h.changeRowsBounds(self._row_idx.size, self._row_idx, self._lower, slack[self._rows])
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return None
+        return np.asarray(h.getSolution().col_value, float)
+
+    def filter(self, a: float, mu_c: np.ndarray, M_c: np.ndarray, margins: np.ndarray, exact: np.ndarray,
+               points: dict[int, np.ndarray], exact_row: Callable[[int], tuple[float, np.ndarray] | None],
+               prove: bool = True) -> SliceResult | None:
+        """The exact filtered input for the proposal ``a``, or ``None`` when the slice cannot prove it.
+
+        ``margins`` are certified lower bounds on the candidate's row margins (``-`` worst row
+        value), ``exact`` marks those that are exact with their worst case in ``points``, and
+        ``exact_row(j)`` returns ``(exact margin, worst case)`` of robust row ``j`` by LP.  The
+        arrays are updated in place when a row is refined.  With ``prove=False`` an end point whose
+        KKT certificate fails is returned all the same (``info["proved"] = False``): still a certified
+        policy in ``Pi_k``, the best one on this slice.
+        """
+        st = self.structure
+        mu_c = np.asarray(mu_c, float)
+        s = float(a - mu_c[0])
+        slack = margins - self.backoff
+        if np.min(slack[self._rows], initial=np.inf) < 0 or np.min(margins) < 0:
+            return None  # the candidate itself does not keep the back-off: leave it to the QP
+        G0 = st.Gam[:, 0]
+        # the proposal with the candidate's continuation
+        direct = slack - G0 * s
+        if np.min(direct) >= 0:
+            mu = mu_c.copy()
+            mu[0] = a
+            return SliceResult("passed", np.array([a]), mu, float(np.min(direct)) + self.backoff)
+        sign = 1.0 if s > 0 else -1.0
+        lp_calls = 0
+        for _ in range(3):
+            dmu = self._end(slack, sign)
+            if dmu is None:
+                return None
+            if sign * (s - dmu[0]) <= 0:  # the proposal lies between the candidate and the end point
+                t = s / dmu[0]
+                mu = mu_c + t * dmu
+                mu[0] = a
+                left = slack - st.Gam @ (mu - mu_c)
+                if np.min(left) + self.backoff < 0:
+                    return None
+                return SliceResult("passed", np.array([a]), mu, float(np.min(left)) + self.backoff, lp_calls)
+            left = slack - st.Gam @ dmu
+            active = np.flatnonzero(left <= ACTIVE_TOL)
+            refine = [int(j) for j in active if st.robust[j] and not exact[j]]
+            if not refine:
+                break
+            moved = False
+            for j in refine:
+                got = exact_row(j)
+                lp_calls += 1
+                if got is None:
+                    return None
+                margin, w = got
+                moved |= margin > margins[j] + ACTIVE_TOL
+                margins[j], exact[j], points[j] = margin, True, w
+            slack = margins - self.backoff
+            if not moved:
+                break
+        else:
+            return None
+        # KKT of  max sign*mu_0  over Pi_k  at (mu_c + dmu, M_c)
+        cols = []
+        for j in active:
+            grad_M = np.zeros(st.n_M)
+            if st.robust[j]:
+                if not exact[j] or j not in points:
+                    cols = []
+                    break
+                grad_M = st.gain_gradient(int(j), points[j])
+            cols.append(np.concatenate([st.Gam[j], grad_M]))
+        target = np.zeros(st.n_theta)
+        target[0] = sign
+        residual = np.inf
+        if cols:
+            _, residual = nnls(np.array(cols).T, target)
+        if np.min(left) + self.backoff < 0 or (prove and residual > KKT_TOL):
+            return None
+        mu = mu_c + dmu
+        return SliceResult("projected", mu[:1].copy(), mu, float(np.min(left)) + self.backoff, lp_calls,
+                           {"kkt_residual": float(residual), "active_rows": int(active.size),
+                            "proved": bool(residual <= KKT_TOL)})
+
+
+def _csc(G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    import scipy.sparse as sp
+
+    A = sp.csc_matrix(G)
+    return A.indptr.astype(np.int32), A.indices.astype(np.int32), A.data

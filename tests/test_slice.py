@@ -1,0 +1,174 @@
+"""The shield's exact answers without a QP: the candidate's slice, its KKT certificate, the
+first-step cache, and HiGHS's persistent support LP.
+
+The safe first inputs at a state form an interval ``[lo, hi]`` (the projection of the convex set
+``Pi_k``); the reference interval comes from the straightforward formulation (every robust row
+dualized, cvxpy + PIQP, two LPs), and the shield must apply ``clip(a, lo, hi)`` to 1e-5 whichever
+path answered.  Every plan the slice accepts is checked row by row with independent LPs over the
+lifted admissible set (tests/independent.py).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.core.polytope import SupportLP
+from dfmpc.ocp.dualized import DualizedOCP
+from independent import disturbance_to_state, worst_case_rows
+from scipy.optimize import linprog
+
+import dfmpc  # noqa: F401  (registers the environment)
+
+TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-11, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-11}
+
+
+@pytest.fixture(scope="module")
+def reference(paper):
+    return DualizedOCP(paper)
+
+
+def _states(driver: str, seed: int, episodes: int, steps: int):
+    """Closed loops of the shield (fast paths on) under random proposals; yields the controller
+    just before each step, with the state and the proposal."""
+    env = gym.make("dfmpc/Platoon-v0", driver=driver).unwrapped
+    ctrl = DFMPCController(env.scenario, objective="filter")
+    rng = np.random.default_rng(seed)
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        ctrl.reset()
+        for _ in range(steps):
+            x, o, k = env.state
+            a = float(rng.uniform(-6.0, 4.0))
+            yield ctrl, x, o, k, a
+            res = ctrl.act(x, o, k, proposal=[a])
+            env.step(env.physical_to_action(res.u))
+
+
+def test_shield_applies_the_exact_projection_at_sampled_and_boundary_proposals(paper, reference):
+    """>= 30 states, uniform and adversarial drivers: the random proposal and proposals at, just
+    inside and just outside both reference ends.  The fast paths must answer a good share."""
+    methods: collections.Counter = collections.Counter()
+    checked = 0
+    for driver, seed in (("uniform", 3), ("adversarial", 4)):
+        for n, (ctrl, x, o, k, a) in enumerate(_states(driver, seed, episodes=2, steps=12)):
+            if n % 3 == 2:
+                continue  # two states in three keep the test short; the loop itself uses every step
+            ends = reference.u0_interval(x, o, k, **TIGHT)
+            assert ends is not None
+            lo, hi = ends
+            state = ctrl.episode_state()
+            for prop in (a, lo, hi, (lo + 1e-3) if n % 2 else (hi - 1e-3), lo - 0.3, hi + 0.3):
+                ctrl.restore(state)
+                res = ctrl.act(x, o, k, proposal=[prop])
+                assert res.status == "optimal" and not res.fallback
+                assert res.u[0] == pytest.approx(min(max(prop, lo), hi), abs=1e-5), (prop, lo, hi, res.solution.info)
+                methods[res.solution.info.get("method")] += 1
+            ctrl.restore(state)
+            checked += 1
+    assert checked >= 30
+    assert methods["slice"] >= 0.4 * sum(methods.values()), methods
+    assert methods["rowgen"] > 0  # the QP path still answers where the slice cannot prove it
+
+
+def test_slice_plans_are_in_the_policy_set(paper):
+    """Every plan accepted by the slice (passed or projected) keeps every robust row, maximised by
+    its own LP over the independently lifted admissible set; projected ends are KKT points."""
+    kinds: collections.Counter = collections.Counter()
+    for ctrl, x, o, k, a in _states("uniform", 8, episodes=1, steps=20):
+        state = ctrl.episode_state()
+        res = ctrl.act(x, o, k, proposal=[a])
+        ctrl.restore(state)
+        info = res.solution.info
+        if info.get("method") != "slice":
+            continue
+        kinds[info["filter"]] += 1
+        if info["filter"] == "projected":
+            assert info["kkt_residual"] <= 1e-8
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
+        assert res.solution.mu[0] == res.u[0]
+    assert kinds["passed"] > 0 and kinds["projected"] > 0, kinds
+
+
+def test_a_wrong_gain_certificate_is_refused(paper, reference):
+    """Mutation check of the KKT test: with the gain gradients dropped (as if the gains could not
+    move), the slice would 'prove' ends that the reference shows too narrow; with the real
+    gradients those same states go to the QP and the answer is the reference's."""
+    seen_wrong = 0
+    for ctrl, x, o, k, a in _states("uniform", 5, episodes=1, steps=20):
+        if ctrl._slice is None:
+            break
+        state = ctrl.episode_state()
+        real = ctrl.structure.gain_gradient
+        n_M = ctrl.structure.n_M
+        ctrl.structure.gain_gradient = lambda j, w, n=n_M: np.zeros(n)  # type: ignore[method-assign]
+        try:
+            wrong = ctrl.act(x, o, k, proposal=[a])
+        finally:
+            del ctrl.structure.gain_gradient
+        assert ctrl.structure.gain_gradient == real
+        ctrl.restore(state)
+        if wrong.solution.info.get("filter") != "projected":
+            continue
+        ends = reference.u0_interval(x, o, k, **TIGHT)
+        assert ends is not None
+        exact = min(max(a, ends[0]), ends[1])
+        if abs(wrong.u[0] - exact) > 1e-4:
+            seen_wrong += 1
+            right = ctrl.act(x, o, k, proposal=[a])
+            ctrl.restore(state)
+            assert right.u[0] == pytest.approx(exact, abs=1e-5)
+    assert seen_wrong > 0
+
+
+def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference):
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
+    ctrl = DFMPCController(paper, objective="filter")
+    x, o = np.array(paper.x0), np.array(paper.o0)
+    lo, hi = reference.u0_interval(x, o, 0, **TIGHT)
+    methods = []
+    for prop in (hi + 1.0, 0.5 * (lo + hi), hi + 1.0, lo - 1.0, lo + 1e-4, hi):
+        ctrl.reset()
+        res = ctrl.act(x, o, 0, proposal=[prop])
+        methods.append(res.solution.info.get("method"))
+        assert res.u[0] == pytest.approx(min(max(prop, lo), hi), abs=1e-5)
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+    assert methods[0] != "cached_interval" and set(methods[2:]) == {"cached_interval"}
+    # the MPC's first step is cached as its solution; a different state is a miss
+    mpc = DFMPCController(paper)
+    first = mpc.act(x, o, 0)
+    again = mpc.act(x, o, 0)
+    assert again.solution is first.solution
+    other = mpc.act(x + np.array([0.5, 0.0]), o, 0)
+    assert other.solution is not first.solution
+    # off switch
+    off = DFMPCController(paper, cache_size=0)
+    assert off.act(x, o, 0).solution is not off.act(x, o, 0).solution
+    del env
+
+
+def test_cache_size_is_validated(paper):
+    from dfmpc.core.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="cache_size"):
+        DFMPCController(paper, cache_size=-1)
+
+
+def test_support_lp_matches_linprog(paper, rng):
+    """The persistent HiGHS model (cost changes only, warm basis) against a fresh scipy LP."""
+    W = paper.admissible.build(0, paper.o0)
+    lp = SupportLP(W.P, W.q)
+    for _ in range(25):
+        c = rng.standard_normal(W.P.shape[1])
+        status, value, w = lp.maximize(c)
+        ref = linprog(-c, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        assert status == "optimal" and value == pytest.approx(-ref.fun, abs=1e-8)
+        assert np.all(W.P @ w <= W.q + 1e-7)
+    # an unbounded direction falls through to the careful classification
+    free = SupportLP(np.array([[1.0, 0.0]]), np.array([1.0]))
+    assert free.maximize(np.array([0.0, 1.0]))[0] == "unbounded"
