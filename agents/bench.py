@@ -55,7 +55,24 @@ def machine() -> dict[str, Any]:
     import cvxpy
 
     info["cvxpy"] = cvxpy.__version__
+    info["commit"] = _commit()
     return info
+
+
+def _commit() -> str:
+    """The git commit of the working tree the bench runs from (``"unknown"`` outside a checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    if out.returncode != 0:
+        return "unknown"
+    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def percentiles(times: list[float]) -> dict[str, float]:

@@ -115,7 +115,6 @@ class _Runner:
     def _env(self, spec: ControllerSpec, driver: str) -> Any:
         import gymnasium as gym
 
-        import dfmpc  # noqa: F401
 
         kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": driver}
         if self.steps is not None:
@@ -570,8 +569,13 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
 
     controllers = [c for c in args.controllers.split(",") if c.strip()]
     drivers = [d for d in args.drivers.split(",") if d.strip()]
+    from ..envs.drivers import DRIVERS
+
     for c in controllers:  # validate before any work (missing model files, typos)
         parse_controller(c)
+    for d in drivers:
+        if d not in DRIVERS:
+            raise ValidationError("--drivers", f"names among {sorted(DRIVERS)}", d)
     out = _out_dir(args.out)
     t0 = time.perf_counter()
     rows = evaluate(controllers, drivers, args.episodes, args.seed, out, jobs=args.jobs, backend=args.backend,

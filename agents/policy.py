@@ -20,6 +20,7 @@ import numpy as np
 
 from ..controllers.base import StepResult
 from ..controllers.dfmpc import DFMPCController
+from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
 
 
@@ -70,6 +71,8 @@ class DFMPCPolicy:
         """SB3-style ``predict`` from the observation ``(x, o, k)`` (single, unbatched)."""
         obs = np.asarray(observation, float).reshape(-1)
         n, n_o = self.scenario.n_x, self.scenario.n_o
+        if obs.size != n + n_o + 1 or not np.all(np.isfinite(obs)):
+            raise ValidationError("observation", f"a finite (x, o, k) of {n + n_o + 1} entries", observation)
         x, o, k = obs[:n], obs[n : n + n_o], int(round(obs[n + n_o]))
         if episode_start is not None and bool(np.any(episode_start)):
             self.reset()

@@ -96,7 +96,7 @@ class DFMPCShield(gym.Wrapper):
         """The safe input for a proposed (normalised) action, without stepping the environment."""
         a = np.asarray(action, dtype=float).reshape(-1)
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: expected finite values, received {a}")
+            raise ValidationError("action", "finite values", a)
         base: Any = self.env.unwrapped
         proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), dtype=float).reshape(-1)
         x, o, k = base.state

@@ -38,7 +38,6 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
     """One episode; returns its totals.  Workers keep their environments between tasks."""
     import gymnasium as gym
 
-    import dfmpc  # noqa: F401
 
     from ..controllers.dfmpc import DFMPCController
     from .shield import DFMPCShield

@@ -148,6 +148,10 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
         cfg = dataclasses.replace(cfg, shield=dataclasses.replace(cfg.shield, enabled=bool(overrides["shield"])))
     if overrides.get("driver") is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, driver=str(overrides["driver"])))
+    from ..envs.drivers import DRIVERS
+
+    if cfg.env.driver not in DRIVERS:  # checked here, before any file is written
+        raise ValidationError("driver", f"one of {sorted(DRIVERS)}", cfg.env.driver)
     if cfg.total_timesteps < 1:
         raise ValidationError("total_timesteps", "an integer >= 1", cfg.total_timesteps)
     if cfg.n_envs < 1:
@@ -174,8 +178,7 @@ class ScaledObservation(gym.ObservationWrapper):
 
 def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
     """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial)."""
-    import dfmpc  # noqa: F401  (registers the environment)
-
+    # (importing any dfmpc module imports the package, which registers the environment)
     env = gym.make("dfmpc/Platoon-v0", scenario=env_cfg.scenario, driver=env_cfg.driver, render_mode=render_mode,
                    **dict(env_cfg.options))
     if shield.enabled:
@@ -270,8 +273,14 @@ def train_from_cli(args: argparse.Namespace) -> int:
     cfg = load_train_config(args.algo, args.config, timesteps=args.timesteps, seed=args.seed, shield=args.shield,
                             driver=args.driver, n_envs=args.n_envs)
     out = _out_dir(args.out)
+    steps = f"{cfg.total_timesteps} steps"
+    if cfg.algo == "ppo":  # PPO learns from whole rollouts: SB3 rounds the budget up to them
+        rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
+        runs = -(-cfg.total_timesteps // rollout) * rollout
+        if runs != cfg.total_timesteps:
+            steps = f"{cfg.total_timesteps} steps asked, {runs} run (whole PPO rollouts of {rollout})"
     print(f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
-          f"{cfg.total_timesteps} steps, driver {cfg.env.driver}, seed {cfg.seed} -> {out}")
+          f"{steps}, driver {cfg.env.driver}, seed {cfg.seed} -> {out}")
     summary = train(cfg, out)
     print(f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
           f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "

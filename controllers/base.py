@@ -70,6 +70,13 @@ class StepResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+    def __repr__(self) -> str:
+        return (f"StepResult(k={self.k}, u={np.asarray(self.u).tolist()}, status={self.status!r}, "
+                f"fallback={self.fallback}, fallback_kind={self.fallback_kind!r}, "
+                f"candidate_checked={self.candidate_checked}, candidate_feasible={self.candidate_feasible}, "
+                f"solve_time={self.solve_time:.4f})")
+
+
 def validate_measurement(scenario: Scenario, x: Any, o: Any, k: Any) -> tuple[np.ndarray, np.ndarray, int]:
     """Check the shapes and values of ``(x, o, k)``; errors name the field."""
     x = as_vector(x, "x", scenario.n_x)

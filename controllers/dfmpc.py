@@ -12,6 +12,7 @@ certificates; the candidate argument does not depend on the cost).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import time
@@ -20,7 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..core.errors import ValidationError
+from ..core.errors import EmptySetError, ValidationError
 from ..core.scenario import Scenario, load_scenario
 from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shift_disturbance_policy
 from ..ocp.rowgen import RowGenerationOCP, RowGenSettings
@@ -127,7 +128,8 @@ class DFMPC:
         self.policy = policy
         self.method = method
         self.feedback = feedback
-        settings = settings or RowGenSettings()
+        # a copy: the caller's settings (and a solver shared through them) stay untouched
+        settings = copy.deepcopy(settings) if settings is not None else RowGenSettings()
         fallbacks = tuple(s for s in ("CLARABEL",) if s != solver.upper())
         settings.qp = dataclasses.replace(settings.qp, solver=solver.upper(), fallbacks=fallbacks)
         self.settings = settings
@@ -182,7 +184,7 @@ class DFMPC:
         W = sc.admissible.build(k, o)
         try:
             w_hat = sc.nominal_chooser(W)
-        except Exception:
+        except EmptySetError:
             return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy,
                                     reason="no admissible environment trajectory from o(k)")
         if (anchor is not None and anchor_margins is not None and fixed_u0 is None and self._reference is None

@@ -17,7 +17,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
@@ -106,6 +106,30 @@ def cmd_soak(args: argparse.Namespace) -> int:
     return 0 if s["violations"] == 0 else 1
 
 
+EVALUATE_HELP = """\
+Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, multistage,
+random (uniform actions), brake (full deceleration), ppo:PATH, sac:PATH, td3:PATH (a saved SB3
+model.zip); append +shield to any of them to run it behind the DFMPC shield, e.g.
+random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
+paper-A, paper-B.  Episode i of a driver has the same seed for every controller."""
+
+
+def _sub(sub: Any, name: str, help_text: str, description: str | None = None) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help_text, description=description or help_text[0].upper() + help_text[1:] + ".",
+                          formatter_class=_Formatter)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions kept as written; an option's default shown unless it is None, False or already said."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        hidden = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        if not hidden and "default" not in text and not action.required:
+            text += " (default: %(default)s)"
+        return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dfmpc",
@@ -115,62 +139,73 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("check", help="check the paper's assumptions for a scenario")
+    p = _sub(sub, "check", "check the paper's assumptions for a scenario")
     _scenario_arg(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("solve", help="solve the OCP once from the scenario's initial state")
+    p = _sub(sub, "solve", "solve the OCP once from the scenario's initial state")
     _scenario_arg(p)
-    p.add_argument("--k", type=int, default=0)
-    p.add_argument("--policy", choices=["disturbance", "state"], default="disturbance")
-    p.add_argument("--method", choices=["rowgen", "dualized"], default="rowgen")
+    p.add_argument("--k", type=int, default=0, help="time index of the solve")
+    p.add_argument("--policy", choices=["disturbance", "state"], default="disturbance",
+                   help="u = mu + M v (disturbance) or u = c + K o (state feedback)")
+    p.add_argument("--method", choices=["rowgen", "dualized"], default="rowgen",
+                   help="the fast exact solver or the straightforward dualized reference")
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("bench", help="speed benchmark; writes DIR/bench.json")
+    p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
     _scenario_arg(p)
-    p.add_argument("--quick", action="store_true", help="small run (under 2 minutes)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/bench.json")
+    p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument("--include", default="all",
-                   help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory (default all)")
+                   help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("reproduce", help="reproduce the paper's simulation and claims")
-    p.add_argument("--out", required=True)
-    p.add_argument("--config", default="paper")
+    p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
+    p.add_argument("--out", required=True, metavar="DIR", help="figures, summary.json and claims.json")
+    p.add_argument("--scenario", "--config", dest="config", default="paper", metavar="SCENARIO",
+                   help="built-in scenario name or scenario YAML path")
     p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("train", help="train an SB3 agent (behind the DFMPC shield by default)")
-    p.add_argument("--algo", choices=["ppo", "sac", "td3"], required=True)
-    p.add_argument("--shield", dest="shield", action="store_true", default=None)
-    p.add_argument("--no-shield", dest="shield", action="store_false")
-    p.add_argument("--timesteps", type=int, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--config", default=None, help="training YAML (default: configs/train/<algo>.yaml)")
-    p.add_argument("--driver", default=None)
-    p.add_argument("--n-envs", type=int, default=None)
-    p.add_argument("--out", required=True)
+    p = _sub(sub, "train", "train an SB3 agent (behind the DFMPC shield by default)",
+             "Train an SB3 agent on dfmpc/Platoon-v0, behind the DFMPC shield unless --no-shield.\n"
+             "Options left out come from the training YAML (configs/train/<algo>.yaml by default).\n"
+             "PPO collects whole rollouts (n_steps x n_envs), so --timesteps is rounded up to them.")
+    p.add_argument("--algo", choices=["ppo", "sac", "td3"], required=True, help="SB3 algorithm")
+    p.add_argument("--shield", dest="shield", action="store_true", default=None,
+                   help="train behind the shield (default: the YAML's shield.enabled)")
+    p.add_argument("--no-shield", dest="shield", action="store_false", help="train without the shield")
+    p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
+    p.add_argument("--config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)")
+    p.add_argument("--driver", default=None, help="human driver: uniform, idm, adversarial, vertex, paper-A, "
+                                                   "paper-B (default: the YAML's)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: the YAML's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("evaluate", help="constraint-violation rates across controllers and drivers")
-    p.add_argument("--controllers", required=True)
-    p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B")
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
-    p.add_argument("--ray-address", default=None)
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: scenario)")
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--out", required=True)
-    p.add_argument("--config", default="paper")
+    p = _sub(sub, "evaluate", "constraint-violation rates across controllers and drivers",
+             "Constraint-violation rates across controllers and drivers (Wilson intervals, paired seeds).\n\n"
+             + EVALUATE_HELP)
+    p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
+    p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
+    p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the paired episodes")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (same numbers for any value)")
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
+    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
+    p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
+    p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
+    p.add_argument("--scenario", "--config", dest="config", default="paper", metavar="SCENARIO",
+                   help="built-in scenario name or scenario YAML path")
     p.set_defaults(func=cmd_evaluate)
-    p = sub.add_parser("soak", help="many shielded random-policy episodes; violations, fallbacks, failures")
-    p.add_argument("--episodes", type=int, default=10_000, help="number of episodes (default 10000)")
-    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex",
-                   help="comma-separated drivers, used round-robin (default uniform,idm,adversarial,vertex)")
+
+    p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
+    p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
+    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin")
     p.add_argument("--controller", choices=["shield", "dfmpc", "both"], default="shield",
                    help="a random policy behind the shield, the DFMPC itself, or both alternately")
     p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
@@ -192,7 +227,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .core.errors import DFMPCError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # an unknown option of a subcommand: let that subcommand's parser say so (with its usage)
+        subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        subparsers.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args) or 0)
     except DFMPCError as exc:

@@ -60,9 +60,8 @@ __all__ = [
 # ----------------------------------------------------------------------------- set math (from the core)
 #: ``W_rem(t0, o)`` of the module docstring: the core's episode set (builders cached per scenario).
 admissible_set = episode_set
-#: The core's per-scenario cache; the environment keeps its set boxes there too (it imports
-#: ``_cache`` and ``chebyshev_center`` from this module).
-_cache = scenario_cache
+# The core's per-scenario cache (``scenario_cache``, imported above) also keeps the environment's set
+# boxes; the environment imports it and ``chebyshev_center`` from this module.
 
 
 def _box_of(scenario: Scenario) -> tuple[np.ndarray, np.ndarray] | None:
@@ -80,7 +79,7 @@ def _box_of(scenario: Scenario) -> tuple[np.ndarray, np.ndarray] | None:
             return lower, upper
         return None
 
-    return _cache(scenario).memo(("V-box",), compute, per_state=False)  # type: ignore[no-any-return]
+    return scenario_cache(scenario).memo(("V-box",), compute, per_state=False)  # type: ignore[no-any-return]
 
 
 # ----------------------------------------------------------------------------- base classes
@@ -256,7 +255,7 @@ class _PaperDriver(PlannedDriver):
             return w
 
         key = ("paper", self.which, steps, options.at, options.margin, state_key(o0))
-        return _cache(scenario).memo(key, compute)  # type: ignore[no-any-return]
+        return scenario_cache(scenario).memo(key, compute)  # type: ignore[no-any-return]
 
 
 class PaperADriver(_PaperDriver):

@@ -26,7 +26,7 @@ from dfmpc.core.scenario import Scenario, ScenarioConfig, load_scenario
 from dfmpc.core.trajectories import planning_steps
 from gymnasium import spaces
 
-from .drivers import DRIVERS, Driver, _cache, chebyshev_center, make_driver
+from .drivers import DRIVERS, Driver, scenario_cache, chebyshev_center, make_driver
 
 __all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
 
@@ -581,7 +581,7 @@ def _set_boxes(scenario: Scenario) -> dict[str, Any]:
             "O": [w.set.bounding_box() for w in scenario.prediction.windows],
         }
 
-    return _cache(scenario).memo(("boxes",), compute, per_state=False)  # type: ignore[no-any-return]
+    return scenario_cache(scenario).memo(("boxes",), compute, per_state=False)  # type: ignore[no-any-return]
 
 
 _SCENARIOS: OrderedDict[ScenarioConfig, Scenario] = OrderedDict()

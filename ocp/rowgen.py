@@ -179,7 +179,7 @@ class RowGenerationOCP:
         n_z = n_th + nR * nW
         # equalities  P' lambda_j - Dm_j m = Sw_j
         if n_M:
-            Gt = st._Gam_t[R]  # (nR, n_M)
+            Gt = st.Gam_t[R]  # (nR, n_M)
             rows = (np.arange(nR)[:, None] * nw + st.midx[None, :, 1]).ravel()
             cols = np.tile(n_mu + np.arange(n_M), nR)
             vals = -Gt.ravel()
@@ -210,7 +210,7 @@ class RowGenerationOCP:
             C = np.zeros((js.size, n_z))
             C[:, :n_mu] = st.Gam[js, :n_mu]
             if n_M:
-                C[:, n_mu:n_th] = st._Gam_t[js] * ws[:, st.midx[:, 1]]
+                C[:, n_mu:n_th] = st.Gam_t[js] * ws[:, st.midx[:, 1]]
             Gin = sp.vstack([Gin, sp.csr_matrix(C)], format="csc")
             hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - backoff])
         Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((nR * nW, nR * nW))], format="csc")

@@ -65,6 +65,11 @@ class Solution:
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
 
+    def __repr__(self) -> str:
+        return (f"Solution(status={self.status!r}, feasible={self.feasible}, u0={np.asarray(self.u0).tolist()}, "
+                f"objective={self.objective:.6g}, k={self.k}, solve_time={self.solve_time:.4f}, "
+                f"method={self.info.get('method')!r})")
+
     @property
     def solved(self) -> bool:
         return self.feasible

@@ -110,7 +110,9 @@ class OCPStructure:
         self.n_theta = self.n_mu + self.n_M
         # a_j(theta) = Sw_j + Dm[j] @ m   with   Dm[j][l, e] = Gam[j, t_e] if l == l_e
         G_t = self.Gam[:, self.midx[:, 0]] if self.n_M else np.zeros((self.n_rows, 0))
-        self._Gam_t = G_t
+        #: ``Gam`` at the input index of every free gain entry: ``a_j = Sw_j + Dm_j m`` with
+        #: ``Dm_j[l_e, e] = Gam_t[j, e]`` (see :meth:`coefficient_tensor`).
+        self.Gam_t = G_t
         # rows whose worst case does not depend on w (a_j == 0 for every policy): u_0 rows etc.
         dep = np.any(self.Sw != 0, axis=1)
         if self.n_M:
@@ -163,7 +165,7 @@ class OCPStructure:
         """``Dm`` for the given rows: shape ``(len(rows), N m_o, n_M)`` with ``a_j = Sw_j + Dm_j m``."""
         D = np.zeros((rows.size, self.N * self.m_o, self.n_M))
         if self.n_M:
-            D[:, self.midx[:, 1], np.arange(self.n_M)] = self._Gam_t[rows]
+            D[:, self.midx[:, 1], np.arange(self.n_M)] = self.Gam_t[rows]
         return D
 
     def gain_gradient(self, j: int, w: np.ndarray) -> np.ndarray:
@@ -174,7 +176,7 @@ class OCPStructure:
         """
         if not self.n_M:
             return np.zeros(0)
-        return self._Gam_t[j] * np.asarray(w, float)[self.midx[:, 1]]
+        return self.Gam_t[j] * np.asarray(w, float)[self.midx[:, 1]]
 
     # ------------------------------------------------------------------ cost
     def input_map(self, w: np.ndarray) -> np.ndarray:

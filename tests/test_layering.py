@@ -41,3 +41,63 @@ def test_generic_top_level_names_are_not_installed():
     for name in ("envs", "agents", "controllers", "configs", "core", "ocp"):
         spec = importlib.util.find_spec(name)
         assert spec is None or "site-packages" not in str(spec.origin or spec.submodule_search_locations), name
+
+
+# ----------------------------------------------------------------------------- static import graph
+import ast  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: folder -> (import name, the layers it may import); STYLE.md's house, drawn in the README's Layout
+LAYERS = {
+    "core": ("dfmpc.core", {"dfmpc.core"}),
+    "ocp": ("dfmpc.ocp", {"dfmpc.core", "dfmpc.ocp"}),
+    "controllers": ("dfmpc.controllers", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers"}),
+    "envs": ("dfmpc.envs", {"dfmpc.core", "dfmpc.envs"}),
+    "agents": ("dfmpc.agents", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers", "dfmpc.envs", "dfmpc.agents"}),
+    "experiments": ("dfmpc.experiments", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers", "dfmpc.envs",
+                                          "dfmpc.agents", "dfmpc.experiments", "dfmpc.configs"}),
+}
+
+
+def _imports(path: Path, package: str) -> list[tuple[str, list[str], int]]:
+    """(absolute module, imported names, line) of every import in a file whose package is ``package``."""
+    tree = ast.parse(path.read_text())
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(alias.name, [], node.lineno) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = parts[: len(parts) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            out.append((module, [a.name for a in node.names], node.lineno))
+    return out
+
+
+def _layer(module: str) -> str | None:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "dfmpc" and len(parts) > 1 else ("dfmpc" if module == "dfmpc" else None)
+
+
+@pytest.mark.parametrize("folder", sorted(LAYERS))
+def test_every_layer_imports_only_the_layers_below_it(folder):
+    package, allowed = LAYERS[folder]
+    files = sorted((ROOT / folder).rglob("*.py"))
+    assert files, folder
+    bad = []
+    for path in files:
+        sub = path.relative_to(ROOT / folder).with_suffix("").parts
+        own = ".".join((package, *sub)).removesuffix(".__init__")
+        context = own if sub[-1] == "__init__" else own.rsplit(".", 1)[0]
+        for module, names, line in _imports(path, context):
+            layer = _layer(module)
+            if layer is not None and layer not in allowed:
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+            private = [n for n in names if n.startswith("_") and not n.startswith("__")]
+            if layer is not None and private and module != own:
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports the private {private} of {module}")
+    assert not bad, "\n".join(bad)

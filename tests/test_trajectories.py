@@ -362,5 +362,5 @@ def test_paper_environment_from_another_initial_state(paper, horizon):
 def test_scenario_cache_is_the_drivers_cache(paper):
     from dfmpc.envs import drivers
 
-    assert drivers._cache(paper) is scenario_cache(paper)
+    assert drivers.scenario_cache(paper) is scenario_cache(paper)
     assert drivers.chebyshev_center is chebyshev_center

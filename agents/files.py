@@ -1,0 +1,59 @@
+"""The one writer of result files: output folders and atomic writes.
+
+Every command writes its results through :func:`write_atomic` (a temporary file next to the
+target, then an atomic rename), so an interrupted run never leaves a half-written file, and
+creates its output folder with :func:`out_dir` only after its inputs were validated.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable
+
+from ..core.errors import ValidationError
+
+
+def out_dir(path: str | Path, field: str = "--out") -> Path:
+    """Create the output folder; an unwritable one is a :class:`ValidationError` naming ``field``."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ValidationError(field, "a writable directory", str(out), exc.strerror or str(exc)) from None
+    return out
+
+
+def write_atomic(path: str | Path, content: str | bytes | Callable[[Path], Any]) -> Path:
+    """Write ``content`` to ``path`` atomically.
+
+    ``content`` is text, bytes, or a callable that writes the temporary path it is given (a figure's
+    ``savefig``, an SB3 model's ``save``); the temporary file keeps the target's suffix, which such
+    writers use to pick the format.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    if callable(content):
+        content(tmp)
+    elif isinstance(content, bytes):
+        tmp.write_bytes(content)
+    else:
+        tmp.write_text(content)
+    os.replace(tmp, path)
+    return path
+
+
+def write_json(path: str | Path, data: Any) -> Path:
+    """``write_atomic`` of indented JSON (numpy scalars as floats)."""
+    return write_atomic(path, json.dumps(data, indent=2, default=_plain))
+
+
+def _plain(value: Any) -> Any:
+    """numpy arrays and scalars as plain lists and numbers (booleans stay booleans)."""
+    if hasattr(value, "tolist"):  # ndarray, np.floating, np.integer, np.bool_
+        return value.tolist()
+    return float(value)
