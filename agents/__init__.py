@@ -1,4 +1,5 @@
-"""Layer 5 - RL agents behind the shield, evaluation, benchmarks and the CLI's jobs.
+"""Layer 5 - what a user imports to put a learner behind the controller: the shield, the policy
+wrapper, SB3 training and its callbacks (the experiments the CLI runs are in :mod:`dfmpc.experiments`).
 
 ``DFMPCShield`` and ``DFMPCPolicy`` are imported lazily so that ``import dfmpc.agents`` stays cheap.
 """

@@ -15,9 +15,20 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from .files import write_atomic
+
 EPISODE_FIELDS = [
-    "episode", "return", "length", "violations", "max_violation", "interventions", "mean_correction",
-    "fallbacks", "solver_failures", "candidate_feasible_all", "timesteps",
+    "episode",
+    "return",
+    "length",
+    "violations",
+    "max_violation",
+    "interventions",
+    "mean_correction",
+    "fallbacks",
+    "solver_failures",
+    "candidate_feasible_all",
+    "timesteps",
 ]
 
 
@@ -81,8 +92,14 @@ class SafetyLogCallback(BaseCallback):
             self.episodes += 1
             self._returns[i] = 0.0
             self._lengths[i] = 0
-            for key in ("violations", "max_violation", "interventions", "mean_correction", "fallbacks",
-                        "solver_failures"):
+            for key in (
+                "violations",
+                "max_violation",
+                "interventions",
+                "mean_correction",
+                "fallbacks",
+                "solver_failures",
+            ):
                 self.logger.record(f"safety/episode_{key}", float(row[key]))
             if row["candidate_feasible_all"] != "":
                 self.logger.record("safety/episode_candidate_feasible_all", float(bool(row["candidate_feasible_all"])))
@@ -110,6 +127,4 @@ class AtomicCheckpointCallback(BaseCallback):
 
 def save_atomic(model: Any, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
+    write_atomic(path, model.save)

@@ -39,10 +39,11 @@ def write_atomic(path: str | Path, content: str | bytes | Callable[[Path], Any])
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     if callable(content):
         content(tmp)
-    elif isinstance(content, bytes):
-        tmp.write_bytes(content)
     else:
-        tmp.write_text(content)
+        with open(tmp, "wb") as fh:
+            fh.write(content if isinstance(content, bytes) else content.encode())
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
     return path
 

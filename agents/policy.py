@@ -66,8 +66,9 @@ class DFMPCPolicy:
         x, o, k = env.unwrapped.state
         return self._action(np.asarray(x, float), np.asarray(o, float), int(k))
 
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
         """SB3-style ``predict`` from the observation ``(x, o, k)`` (single, unbatched)."""
         obs = np.asarray(observation, float).reshape(-1)
         n, n_o = self.scenario.n_x, self.scenario.n_o

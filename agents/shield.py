@@ -11,7 +11,8 @@ projection of ``a`` onto the interval of safe first inputs.  Most steps need no 
 candidate's slice of ``Pi_k`` gives the answer whenever it can prove it exact
 (:mod:`dfmpc.ocp.slice`: a proposal inside the slice passes, an end point with a KKT certificate
 is the projection), and a first step seen before is answered from its cached exact interval.  A
-proposal that is already safe passes through unchanged.  The candidate argument of Proposition 2 does not depend on the cost, so the
+proposal that is already safe passes through unchanged.  The candidate argument of Proposition 2
+does not depend on the cost, so the
 filter inherits recursive feasibility: with the assumptions satisfied the shielded closed loop
 never violates a constraint, whatever the policy proposes.  When the solver fails the first
 input of the shifted candidate from the last solved step is applied and logged.
@@ -65,26 +66,53 @@ class DFMPCShield(gym.Wrapper):
         ``cache_size`` choose how often the exact answer is found without a QP; they never change it).
     """
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", policy: Policy = "disturbance",
-                 slice_filter: bool = True, cache_size: int = 64, fault_rate: float = 0.0,
-                 fault_seed: int | None = None, fault_after: int = 0) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        beta: float = 0.0,
+        solver: str = "PIQP",
+        policy: Policy = "disturbance",
+        slice_filter: bool = True,
+        cache_size: int = 64,
+        fault_rate: float = 0.0,
+        fault_seed: int | None = None,
+        fault_after: int = 0,
+    ) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
         for attr in ("scenario", "state", "action_to_physical", "physical_to_action"):
             if not hasattr(base, attr):
-                raise ValidationError("env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__)
+                raise ValidationError(
+                    "env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__
+                )
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
             raise ValidationError("beta", "a finite number >= 0", beta)
         self.beta = float(beta)
-        self.controller = DFMPCController(base.scenario, policy=policy, solver=solver, objective="filter",
-                                          slice_filter=slice_filter, cache_size=cache_size, fault_rate=fault_rate,
-                                          fault_seed=fault_seed, fault_after=fault_after)
+        self.controller = DFMPCController(
+            base.scenario,
+            policy=policy,
+            solver=solver,
+            objective="filter",
+            slice_filter=slice_filter,
+            cache_size=cache_size,
+            fault_rate=fault_rate,
+            fault_seed=fault_seed,
+            fault_after=fault_after,
+        )
         self._totals = self._new_totals()
 
     @staticmethod
     def _new_totals() -> dict[str, Any]:
-        return {"steps": 0, "interventions": 0, "correction_sum": 0.0, "fallbacks": 0, "solver_failures": 0,
-                "candidate_feasible_all": True, "violations": 0, "max_violation": 0.0}
+        return {
+            "steps": 0,
+            "interventions": 0,
+            "correction_sum": 0.0,
+            "fallbacks": 0,
+            "solver_failures": 0,
+            "candidate_feasible_all": True,
+            "violations": 0,
+            "max_violation": 0.0,
+        }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)

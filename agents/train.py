@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
-import os
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -34,6 +33,7 @@ import yaml
 from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
 from .callbacks import AtomicCheckpointCallback, SafetyLogCallback, save_atomic
+from .files import write_atomic
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -179,8 +179,13 @@ class ScaledObservation(gym.ObservationWrapper):
 def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
     """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial)."""
     # (importing any dfmpc module imports the package, which registers the environment)
-    env = gym.make("dfmpc/Platoon-v0", scenario=env_cfg.scenario, driver=env_cfg.driver, render_mode=render_mode,
-                   **dict(env_cfg.options))
+    env = gym.make(
+        "dfmpc/Platoon-v0",
+        scenario=env_cfg.scenario,
+        driver=env_cfg.driver,
+        render_mode=render_mode,
+        **dict(env_cfg.options),
+    )
     if shield.enabled:
         from .shield import DFMPCShield
 
@@ -204,13 +209,18 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
 
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
     venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls)
     hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
     net_arch = list(hp.pop("net_arch"))
-    common: dict[str, Any] = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=str(out / "tb"),
-                  policy_kwargs={"net_arch": net_arch})
+    common: dict[str, Any] = dict(
+        seed=cfg.seed,
+        device=cfg.device,
+        verbose=0,
+        tensorboard_log=str(out / "tb"),
+        policy_kwargs={"net_arch": net_arch},
+    )
     model: BaseAlgorithm
     if cfg.algo == "ppo":
         model = PPO(cfg.policy, venv, **hp, **common)
@@ -229,8 +239,12 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     t0 = time.perf_counter()
     interrupted = False
     try:
-        model.learn(total_timesteps=cfg.total_timesteps, callback=callbacks, progress_bar=progress_bar,
-                    tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}")
+        model.learn(
+            total_timesteps=cfg.total_timesteps,
+            callback=callbacks,
+            progress_bar=progress_bar,
+            tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
+        )
     except KeyboardInterrupt:
         interrupted = True
         save_atomic(model, out / "checkpoints" / "last.zip")
@@ -238,8 +252,15 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     save_atomic(model, out / "model.zip")
     venv.close()
     summary = summarize(csv_path)
-    summary.update({"wall_time_s": wall, "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
-                    "timesteps": int(model.num_timesteps), "interrupted": interrupted, "out": str(out)})
+    summary.update(
+        {
+            "wall_time_s": wall,
+            "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
+            "timesteps": int(model.num_timesteps),
+            "interrupted": interrupted,
+            "out": str(out),
+        }
+    )
     return summary
 
 
@@ -261,17 +282,18 @@ def summarize(csv_path: Path) -> dict[str, Any]:
     }
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def train_from_cli(args: argparse.Namespace) -> int:
-    from ..cli import _out_dir
+    from .files import out_dir as _out_dir
 
-    cfg = load_train_config(args.algo, args.config, timesteps=args.timesteps, seed=args.seed, shield=args.shield,
-                            driver=args.driver, n_envs=args.n_envs)
+    cfg = load_train_config(
+        args.algo,
+        args.config,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        shield=args.shield,
+        driver=args.driver,
+        n_envs=args.n_envs,
+    )
     out = _out_dir(args.out)
     steps = f"{cfg.total_timesteps} steps"
     if cfg.algo == "ppo":  # PPO learns from whole rollouts: SB3 rounds the budget up to them
@@ -279,11 +301,15 @@ def train_from_cli(args: argparse.Namespace) -> int:
         runs = -(-cfg.total_timesteps // rollout) * rollout
         if runs != cfg.total_timesteps:
             steps = f"{cfg.total_timesteps} steps asked, {runs} run (whole PPO rollouts of {rollout})"
-    print(f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
-          f"{steps}, driver {cfg.env.driver}, seed {cfg.seed} -> {out}")
+    print(
+        f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
+        f"{steps}, driver {cfg.env.driver}, seed {cfg.seed} -> {out}"
+    )
     summary = train(cfg, out)
-    print(f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
-          f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "
-          f"{summary.get('interventions', 0)} interventions, {summary.get('fallbacks', 0)} fallbacks")
+    print(
+        f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
+        f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "
+        f"{summary.get('interventions', 0)} interventions, {summary.get('fallbacks', 0)} fallbacks"
+    )
     print(f"model: {out / 'model.zip'}   log: {out / 'episodes.csv'}   tensorboard --logdir {out / 'tb'}")
     return 0

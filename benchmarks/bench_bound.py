@@ -33,25 +33,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from dfmpc.agents.files import write_json
+from dfmpc.experiments.bench import percentiles
 
 
-def percentiles(a: list[float]) -> dict[str, float]:
-    v = np.asarray(a, float) * 1e3
-    return {"p50_ms": float(np.percentile(v, 50)), "p95_ms": float(np.percentile(v, 95)),
-            "max_ms": float(v.max()), "n": int(v.size)}
-
-
-def run(episodes: int, steps: int, seed: int, active_tol: float, repeat: int, kkt: bool, kkt_sample: int) -> dict[str, Any]:
-    from dfmpc.agents.bench import closed_loop, machine
+def run(
+    episodes: int, steps: int, seed: int, active_tol: float, repeat: int, kkt: bool, kkt_sample: int
+) -> dict[str, Any]:
     from dfmpc.controllers.dfmpc import DFMPCController
     from dfmpc.core.scenario import load_scenario
     from dfmpc.core.worstcase import exact_row_maxima
+    from dfmpc.experiments.bench import closed_loop, machine
     from dfmpc.ocp.qp import KKT_SOLVERS
     from dfmpc.ocp.rowgen import RowGenerationOCP
 
@@ -88,21 +85,34 @@ def run(episodes: int, steps: int, seed: int, active_tol: float, repeat: int, kk
                 assert qp.x is not None
                 th = qp.x[: st.n_theta]
                 J_bound = float(th @ Hc @ th + 2 * fc @ th + c0)
-            rows.append({
-                "k": k, "step_s": res.solve_time, "step_qp_s": float(sol.info.get("qp_time", np.nan)),
-                "working_rows": int(sol.info.get("working_rows", -1)), "active_rows": int(active.size),
-                "multipliers": int(active.size * Wrows.size), "bound_s": best, "bound_qp_s": qp.solver_time,
-                "bound_iterations": qp.iterations, "bound_status": qp.status,
-                "objective_rel_gap": (J_star - J_bound) / max(abs(J_star), 1e-3),
-            })
+            rows.append(
+                {
+                    "k": k,
+                    "step_s": res.solve_time,
+                    "step_qp_s": float(sol.info.get("qp_time", np.nan)),
+                    "working_rows": int(sol.info.get("working_rows", -1)),
+                    "active_rows": int(active.size),
+                    "multipliers": int(active.size * Wrows.size),
+                    "bound_s": best,
+                    "bound_qp_s": qp.solver_time,
+                    "bound_iterations": qp.iterations,
+                    "bound_status": qp.status,
+                    "objective_rel_gap": (J_star - J_bound) / max(abs(J_star), 1e-3),
+                }
+            )
             if kkt and len(full_masters) < kkt_sample:
                 full_masters.append((robust, W, Wrows, d, Hc, fc, scale))
     ok = [r for r in rows if r["bound_status"] == "optimal"]
     early = [r for r in ok if r["k"] < 5]
     late = [r for r in ok if r["k"] >= 5]
     out: dict[str, Any] = {
-        "machine": machine(), "episodes": episodes, "steps": steps, "seed": seed, "active_tol": active_tol,
-        "states": len(rows), "bound_unsolved": len(rows) - len(ok),
+        "machine": machine(),
+        "episodes": episodes,
+        "steps": steps,
+        "seed": seed,
+        "active_tol": active_tol,
+        "states": len(rows),
+        "bound_unsolved": len(rows) - len(ok),
         "controller_step": percentiles([r["step_s"] for r in rows]),
         "controller_step_qp": percentiles([r["step_qp_s"] for r in rows]),
         "bound": percentiles([r["bound_s"] for r in ok]),
@@ -130,10 +140,18 @@ def run(episodes: int, steps: int, seed: int, active_tol: float, repeat: int, kk
                 times.append(time.perf_counter() - t0)
                 its.append(qp.iterations)
                 solved += qp.ok
-            table[name] = {**percentiles(times), "total_s": time.perf_counter() - t_all,
-                           "iterations_mean": float(np.mean(its)), "solved": solved, "problems": len(full_masters)}
-            print(f"  KKT {name:<22s} total {table[name]['total_s']:7.2f} s  p50 {table[name]['p50_ms']:7.1f} ms  "
-                  f"iterations {table[name]['iterations_mean']:5.1f}  solved {solved}/{len(full_masters)}", flush=True)
+            table[name] = {
+                **percentiles(times),
+                "total_s": time.perf_counter() - t_all,
+                "iterations_mean": float(np.mean(its)),
+                "solved": solved,
+                "problems": len(full_masters),
+            }
+            print(
+                f"  KKT {name:<22s} total {table[name]['total_s']:7.2f} s  p50 {table[name]['p50_ms']:7.1f} ms  "
+                f"iterations {table[name]['iterations_mean']:5.1f}  solved {solved}/{len(full_masters)}",
+                flush=True,
+            )
         out["kkt_full_masters"] = table
     return out
 
@@ -143,8 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--active-tol", type=float, default=1e-5,
-                    help="a row is active when its worst margin is at most this (the master backs every row off by 1e-6)")
+    ap.add_argument(
+        "--active-tol",
+        type=float,
+        default=1e-5,
+        help="a row is active when its worst margin is at most this (the master backs every row off by 1e-6)",
+    )
     ap.add_argument("--repeat", type=int, default=3, help="timed solves of each lower-bound master (the best counts)")
     ap.add_argument("--kkt", action="store_true", help="also compare PIQP's sparse KKT backends on full masters")
     ap.add_argument("--kkt-sample", type=int, default=8, help="full masters for --kkt")
@@ -159,21 +181,22 @@ def main(argv: list[str] | None = None) -> int:
         if p:
             print(f"  {name:<58s} p50 {p['p50_ms']:7.1f} ms  p95 {p['p95_ms']:7.1f} ms  (n={p['n']})")
 
-    print(f"bench_bound on {res['machine'].get('cpu', '?')}, {res['machine']['cpus']} cores; paper scenario, "
-          f"{res['states']} closed-loop states")
+    print(
+        f"bench_bound on {res['machine'].get('cpu', '?')}, {res['machine']['cpus']} cores; paper scenario, "
+        f"{res['states']} closed-loop states"
+    )
     line("controller step, end to end", res["controller_step"])
     line("controller step, PIQP time (all rounds)", res["controller_step_qp"])
     line("lower bound: master with only the active rows (wall)", res["bound"])
     line("lower bound: PIQP time", res["bound_qp"])
     line("lower bound, steps k < 5", res["bound_early_k_lt_5"])
     line("lower bound, steps k >= 5", res["bound_late_k_ge_5"])
-    print(f"  active rows {res['active_rows_mean']:.1f} per state (working set {res['working_rows_mean']:.1f}); "
-          f"lower-bound PIQP iterations {res['bound_iterations_mean']:.1f}; unsolved {res['bound_unsolved']}; "
-          f"max relative objective gap {res['objective_rel_gap_max']:.1e}")
-    path = a.out / "bench_bound.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=2, default=float))
-    tmp.replace(path)
+    print(
+        f"  active rows {res['active_rows_mean']:.1f} per state (working set {res['working_rows_mean']:.1f}); "
+        f"lower-bound PIQP iterations {res['bound_iterations_mean']:.1f}; unsolved {res['bound_unsolved']}; "
+        f"max relative objective gap {res['objective_rel_gap_max']:.1e}"
+    )
+    path = write_json(a.out / "bench_bound.json", res)
     print(f"wrote {path} ({res['wall_time_s']:.0f} s)")
     return 0
 

@@ -37,8 +37,11 @@ def measure(driver: str, steps: int, resets: int, wrapped: bool, randomize: bool
     import dfmpc  # noqa: F401  (registers the env)
 
     t0 = time.perf_counter()
-    env: Any = (gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=randomize) if wrapped
-                else PlatoonEnv(driver=driver, randomize_initial_state=randomize))
+    env: Any = (
+        gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=randomize)
+        if wrapped
+        else PlatoonEnv(driver=driver, randomize_initial_state=randomize)
+    )
     construct = time.perf_counter() - t0
     t0 = time.perf_counter()
     env.reset(seed=0)
@@ -101,15 +104,19 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(measure(driver, steps, resets, wrapped))
     rows.append(measure("uniform", args.steps, args.resets, wrapped=False, randomize=True))
 
-    header = (f"{'driver':12s} {'env':10s} {'steps/s':>9s} {'step us':>8s} {'ep steps/s':>10s} "
-              f"{'reset ms':>9s} {'p95 ms':>7s} {'1st ms':>8s}")
+    header = (
+        f"{'driver':12s} {'env':10s} {'steps/s':>9s} {'step us':>8s} {'ep steps/s':>10s} "
+        f"{'reset ms':>9s} {'p95 ms':>7s} {'1st ms':>8s}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:
         kind = ("gym.make" if r["wrapped"] else "raw") + ("+rand" if r["randomize_initial_state"] else "")
-        print(f"{r['driver']:12s} {kind:10s} {r['steps_per_s']:9.0f} {r['step_us_mean']:8.1f} "
-              f"{r['episode_steps_per_s']:10.0f} {r['reset_ms_median']:9.2f} {r['reset_ms_p95']:7.2f} "
-              f"{r['first_reset_ms']:8.1f}")
+        print(
+            f"{r['driver']:12s} {kind:10s} {r['steps_per_s']:9.0f} {r['step_us_mean']:8.1f} "
+            f"{r['episode_steps_per_s']:10.0f} {r['reset_ms_median']:9.2f} {r['reset_ms_p95']:7.2f} "
+            f"{r['first_reset_ms']:8.1f}"
+        )
     machine = {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
@@ -123,7 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     path = args.out / "bench_env.json"
     path.write_text(json.dumps({"machine": machine, "results": rows}, indent=2))
     print(f"\nwrote {path}")
-    uniform = next(r for r in rows if r["driver"] == "uniform" and not r["wrapped"] and not r["randomize_initial_state"])
+    uniform = next(
+        r for r in rows if r["driver"] == "uniform" and not r["wrapped"] and not r["randomize_initial_state"]
+    )
     ok = uniform["steps_per_s"] >= 5000 and uniform["reset_ms_median"] <= 50
     print(f"goals for uniform (>= 5000 steps/s, reset <= 50 ms): {'met' if ok else 'NOT met'}")
     return 0

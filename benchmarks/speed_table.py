@@ -19,25 +19,37 @@ def _k_row(by_k: dict[str, float]) -> str:
 
 def table(bench: dict) -> str:
     m = bench["machine"]
-    lines = [f"Commit `{m.get('commit', '?')}`, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores, Python {m.get('python')}, "
-             f"PIQP {m.get('piqp')}, {'quick' if bench.get('quick') else 'full'} run, seed {bench.get('seed')}.", "",
-             "| what | figure |", "|---|---|"]
+    lines = [
+        f"Commit `{m.get('commit', '?')}`, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores, Python {m.get('python')}, "
+        f"PIQP {m.get('piqp')}, {'quick' if bench.get('quick') else 'full'} run, seed {bench.get('seed')}.",
+        "",
+        "| what | figure |",
+        "|---|---|",
+    ]
     d = bench.get("dfmpc")
     if d:
-        lines.append(f"| DFMPC step p50 / p95 / mean over all steps [ms] | {d['step']['p50_ms']:.1f} / "
-                     f"{d['step']['p95_ms']:.1f} / {d.get('mean_ms_all_steps', float('nan')):.1f} |")
+        lines.append(
+            f"| DFMPC step p50 / p95 / mean over all steps [ms] | {d['step']['p50_ms']:.1f} / "
+            f"{d['step']['p95_ms']:.1f} / {d.get('mean_ms_all_steps', float('nan')):.1f} |"
+        )
         lines.append(f"| DFMPC first step, cold [ms] | {1e3 * d['first_step_s']:.0f} |")
         if "p50_ms_by_k" in d:
             lines.append(f"| DFMPC p50 per k [ms] | {_k_row(d['p50_ms_by_k'])} |")
     r = bench.get("reference")
     if r:
-        lines.append(f"| straightforward formulation (all rows dualized, cvxpy + PIQP) p50 [ms] | "
-                     f"{r['solve']['p50_ms']:.0f} (agreement {r['objective_rel_diff_max']:.1e} relative) |")
+        lines.append(
+            f"| straightforward formulation (all rows dualized, cvxpy + PIQP) p50 [ms] | "
+            f"{r['solve']['p50_ms']:.0f} (agreement {r['objective_rel_diff_max']:.1e} relative) |"
+        )
     for sh in bench.get("shield", []) if isinstance(bench.get("shield"), list) else []:
-        name = (f"shield, {sh['proposals']} proposals, {'random' if sh['randomize_initial_state'] else 'fixed'} start"
-                + ("" if sh["fast_paths"] else ", QP only"))
-        lines.append(f"| {name} [steps/s] | **{sh['steps_per_s']:.1f}** ({sh['steps']} steps; p50 per k: "
-                     f"{_k_row(sh['p50_ms_by_k'])} ms) |")
+        name = (
+            f"shield, {sh['proposals']} proposals, {'random' if sh['randomize_initial_state'] else 'fixed'} start"
+            + ("" if sh["fast_paths"] else ", QP only")
+        )
+        lines.append(
+            f"| {name} [steps/s] | **{sh['steps_per_s']:.1f}** ({sh['steps']} steps; p50 per k: "
+            f"{_k_row(sh['p50_ms_by_k'])} ms) |"
+        )
     return "\n".join(lines)
 
 
@@ -51,8 +63,12 @@ def main() -> None:
         print(text)
         return
     readme = args.readme.read_text()
-    new, n = re.subn(r"<!-- speed:begin -->.*?<!-- speed:end -->",
-                     lambda _: f"<!-- speed:begin -->\n{text}\n<!-- speed:end -->", readme, flags=re.S)
+    new, n = re.subn(
+        r"<!-- speed:begin -->.*?<!-- speed:end -->",
+        lambda _: f"<!-- speed:begin -->\n{text}\n<!-- speed:end -->",
+        readme,
+        flags=re.S,
+    )
     if n != 1:
         raise SystemExit(f"{args.readme}: expected one speed:begin/speed:end block, found {n}")
     args.readme.write_text(new)

@@ -19,6 +19,15 @@ from .baselines import (
 from .dfmpc import DFMPC, DFMPCController, FaultInjector
 
 __all__ = [
-    "CONTROLLERS", "DFMPC", "BaselineController", "ClairvoyantMPC", "DFMPCController", "FaultInjector",
-    "MultistageMPC", "NominalMPC", "OpenLoopRobustMPC", "StepResult", "make_controller",
+    "CONTROLLERS",
+    "DFMPC",
+    "BaselineController",
+    "ClairvoyantMPC",
+    "DFMPCController",
+    "FaultInjector",
+    "MultistageMPC",
+    "NominalMPC",
+    "OpenLoopRobustMPC",
+    "StepResult",
+    "make_controller",
 ]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -23,12 +23,6 @@ from ..core.scenario import Scenario
 from ..ocp.solution import Solution
 
 log = logging.getLogger("dfmpc.controllers")
-
-
-class SupportsSolve(Protocol):
-    scenario: Scenario
-
-    def solve(self, x: np.ndarray, o: np.ndarray, k: int) -> Solution: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,12 +63,13 @@ class StepResult:
     k: int = 0
     info: dict[str, Any] = field(default_factory=dict)
 
-
     def __repr__(self) -> str:
-        return (f"StepResult(k={self.k}, u={np.asarray(self.u).tolist()}, status={self.status!r}, "
-                f"fallback={self.fallback}, fallback_kind={self.fallback_kind!r}, "
-                f"candidate_checked={self.candidate_checked}, candidate_feasible={self.candidate_feasible}, "
-                f"solve_time={self.solve_time:.4f})")
+        return (
+            f"StepResult(k={self.k}, u={np.asarray(self.u).tolist()}, status={self.status!r}, "
+            f"fallback={self.fallback}, fallback_kind={self.fallback_kind!r}, "
+            f"candidate_checked={self.candidate_checked}, candidate_feasible={self.candidate_feasible}, "
+            f"solve_time={self.solve_time:.4f})"
+        )
 
 
 def validate_measurement(scenario: Scenario, x: Any, o: Any, k: Any) -> tuple[np.ndarray, np.ndarray, int]:

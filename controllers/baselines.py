@@ -59,8 +59,9 @@ class _SequenceMPC:
         self.structure = OCPStructure(self.scenario, feedback=False)
         self.qp = QPSettings(solver=solver.upper(), fallbacks=("CLARABEL",))
 
-    def _solve_along(self, x: np.ndarray, o: np.ndarray, k: int, w: np.ndarray, t0: float,
-                     info: dict[str, Any] | None = None) -> Solution:
+    def _solve_along(
+        self, x: np.ndarray, o: np.ndarray, k: int, w: np.ndarray, t0: float, info: dict[str, Any] | None = None
+    ) -> Solution:
         """min J along ``w`` s.t. every row holds along ``w`` (one trajectory)."""
         st = self.structure
         m = self.scenario.m
@@ -78,9 +79,21 @@ class _SequenceMPC:
         mu = res.x
         theta = mu
         x_hat, u_hat, o_hat = st.nominal_trajectories(theta, x, o, w)
-        return Solution("optimal", True, mu[:m].copy(), float(mu @ H @ mu + 2 * f @ mu + c0), elapsed, k,
-                        mu=mu, M=np.zeros(st.mask.shape), x_hat=x_hat, u_hat=u_hat, o_hat=o_hat, w_hat=w,
-                        info=dict(info or {}, iterations=res.iterations, solver=res.solver))
+        return Solution(
+            "optimal",
+            True,
+            mu[:m].copy(),
+            float(mu @ H @ mu + 2 * f @ mu + c0),
+            elapsed,
+            k,
+            mu=mu,
+            M=np.zeros(st.mask.shape),
+            x_hat=x_hat,
+            u_hat=u_hat,
+            o_hat=o_hat,
+            w_hat=w,
+            info=dict(info or {}, iterations=res.iterations, solver=res.solver),
+        )
 
 
 class NominalMPC(_SequenceMPC):
@@ -108,8 +121,12 @@ class ClairvoyantMPC(_SequenceMPC):
 
     name = "clairvoyant"
 
-    def __init__(self, scenario: Scenario | str = "paper", future: Callable[[int], np.ndarray] | None = None,
-                 solver: str = "PIQP") -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str = "paper",
+        future: Callable[[int], np.ndarray] | None = None,
+        solver: str = "PIQP",
+    ) -> None:
         super().__init__(scenario, solver)
         self.future = future
 
@@ -167,8 +184,9 @@ class MultistageMPC:
 
     name = "multistage"
 
-    def __init__(self, scenario: Scenario | str = "paper", n_robust: int = 1, project: bool = True,
-                 solver: str = "PIQP") -> None:
+    def __init__(
+        self, scenario: Scenario | str = "paper", n_robust: int = 1, project: bool = True, solver: str = "PIQP"
+    ) -> None:
         self.scenario = sc = _scenario(scenario)
         if isinstance(n_robust, bool) or not isinstance(n_robust, int) or not (0 <= n_robust <= sc.N):
             raise ValidationError("n_robust", f"an integer in [0, {sc.N}]", n_robust)
@@ -234,17 +252,31 @@ class MultistageMPC:
             Gs.append(st.Gam @ E)
             hs.append(-d - st.Sw @ w)
         scale = 1.0 / max(1.0, c_tot)
-        res = solve_qp(2 * scale * Hs, 2 * scale * fs, None, None, np.vstack(Gs), np.concatenate(hs), None, None, self.qp)
+        res = solve_qp(
+            2 * scale * Hs, 2 * scale * fs, None, None, np.vstack(Gs), np.concatenate(hs), None, None, self.qp
+        )
         elapsed = time.perf_counter() - t0
         if not res.ok:
             return Solution.failure(res.status, m, elapsed, k, branches=len(ws))
         assert res.x is not None
         z = res.x
-        u_first = (self._E[0] @ z)  # branch 0 as the reported nominal plan
+        u_first = self._E[0] @ z  # branch 0 as the reported nominal plan
         x_hat, u_hat, o_hat = st.nominal_trajectories(u_first, x, o, ws[0])
-        return Solution("optimal", True, z[:m].copy(), float(z @ Hs @ z + 2 * fs @ z + c_tot), elapsed, k,
-                        mu=u_first, M=np.zeros(st.mask.shape), x_hat=x_hat, u_hat=u_hat, o_hat=o_hat, w_hat=ws[0],
-                        info={"branches": len(ws), "iterations": res.iterations, "solver": res.solver})
+        return Solution(
+            "optimal",
+            True,
+            z[:m].copy(),
+            float(z @ Hs @ z + 2 * fs @ z + c_tot),
+            elapsed,
+            k,
+            mu=u_first,
+            M=np.zeros(st.mask.shape),
+            x_hat=x_hat,
+            u_hat=u_hat,
+            o_hat=o_hat,
+            w_hat=ws[0],
+            info={"branches": len(ws), "iterations": res.iterations, "solver": res.solver},
+        )
 
 
 def _l1_projection(W: AdmissibleSet, target: np.ndarray) -> np.ndarray | None:
@@ -295,8 +327,17 @@ class BaselineController:
         else:
             self._plan = None
             u, fallback, kind = emergency_input(self.scenario), True, "emergency"
-        return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=True, solution=sol,
-                          fallback_kind=kind, candidate_checked=False, solve_time=time.perf_counter() - t0, k=k)
+        return StepResult(
+            u=u,
+            status=sol.status,
+            fallback=fallback,
+            candidate_feasible=True,
+            solution=sol,
+            fallback_kind=kind,
+            candidate_checked=False,
+            solve_time=time.perf_counter() - t0,
+            k=k,
+        )
 
 
 def make_controller(name: str, scenario: Scenario | str = "paper", **kwargs: Any) -> Any:
@@ -313,7 +354,8 @@ def make_controller(name: str, scenario: Scenario | str = "paper", **kwargs: Any
         return BaselineController(ClairvoyantMPC(sc, **kwargs))
     if name == "multistage":
         return BaselineController(MultistageMPC(sc, **kwargs))
-    raise ValidationError("controller", "one of ['dfmpc', 'open-loop-rmpc', 'nominal-mpc', 'clairvoyant', 'multistage']", name)
+    raise ValidationError("controller", f"one of {list(CONTROLLERS)}", name)
 
 
+#: The closed-loop controllers by name (:func:`make_controller`); the one list the experiments use.
 CONTROLLERS = ("dfmpc", "open-loop-rmpc", "nominal-mpc", "clairvoyant", "multistage")

@@ -118,8 +118,12 @@ class DFMPC:
         if not isinstance(solver, str) or solver.upper() not in SOLVERS:
             raise ValidationError("solver", f"one of {list(SOLVERS)}", solver)
         if policy == "state" and np.linalg.matrix_rank(scenario.S) < scenario.S.shape[1]:
-            raise ValidationError("policy", "'disturbance' when S has no full column rank", policy,
-                                  "the state-feedback form cannot express every disturbance feedback then")
+            raise ValidationError(
+                "policy",
+                "'disturbance' when S has no full column rank",
+                policy,
+                "the state-feedback form cannot express every disturbance feedback then",
+            )
         if strict:
             from ..core.checks import require_assumptions
 
@@ -179,16 +183,34 @@ class DFMPC:
         sc = self.scenario
         margins = sc.g - sc.F @ x - sc.G @ o
         if np.min(margins) < -self.settings.tol:
-            return Solution.failure("invalid_state", m, time.perf_counter() - t0, k, self.policy,
-                                    reason=f"x(k) violates constraint row {int(np.argmin(margins))} by {-np.min(margins):.3g}")
+            return Solution.failure(
+                "invalid_state",
+                m,
+                time.perf_counter() - t0,
+                k,
+                self.policy,
+                reason=f"x(k) violates constraint row {int(np.argmin(margins))} by {-np.min(margins):.3g}",
+            )
         W = sc.admissible.build(k, o)
         try:
             w_hat = sc.nominal_chooser(W)
         except EmptySetError:
-            return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy,
-                                    reason="no admissible environment trajectory from o(k)")
-        if (anchor is not None and anchor_margins is not None and fixed_u0 is None and self._reference is None
-                and self.settings.unconstrained_shortcut and (proposal is not None or objective != "filter")):
+            return Solution.failure(
+                "empty_admissible_set",
+                m,
+                time.perf_counter() - t0,
+                k,
+                self.policy,
+                reason="no admissible environment trajectory from o(k)",
+            )
+        if (
+            anchor is not None
+            and anchor_margins is not None
+            and fixed_u0 is None
+            and self._reference is None
+            and self.settings.unconstrained_shortcut
+            and (proposal is not None or objective != "filter")
+        ):
             shortcut = self._unconstrained(x, o, k, w_hat, objective, proposal, anchor, anchor_margins, t0)
             if shortcut is not None:
                 return shortcut
@@ -200,13 +222,25 @@ class DFMPC:
             # numerical honesty: the independent LP check must confirm the robust rows
             ok, max_violation = self._row_check(theta, x, o, W, None)
             if not ok:
-                return Solution.failure("numerical_check_failed", m, time.perf_counter() - t0, k, self.policy,
-                                        max_violation=max_violation)
+                return Solution.failure(
+                    "numerical_check_failed", m, time.perf_counter() - t0, k, self.policy, max_violation=max_violation
+                )
             objective_value = out["objective"]
             info: dict[str, Any] = {"method": "dualized", "iterations": out["iterations"]}
         else:
-            res = self.ocp.solve(x, o, k, objective=objective, proposal=proposal, extra_rows=extra_rows,
-                                 W=W, w_hat=w_hat, points=points, anchor=anchor, fixed_u0=fixed_u0)
+            res = self.ocp.solve(
+                x,
+                o,
+                k,
+                objective=objective,
+                proposal=proposal,
+                extra_rows=extra_rows,
+                W=W,
+                w_hat=w_hat,
+                points=points,
+                anchor=anchor,
+                fixed_u0=fixed_u0,
+            )
             info = dict(res.info)
             info["method"] = "rowgen"
             if res.status != "optimal" or res.theta is None:
@@ -215,8 +249,18 @@ class DFMPC:
             objective_value = res.objective
         return self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
 
-    def _unconstrained(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray, objective: str, proposal: Any,
-                       anchor: np.ndarray, anchor_margins: np.ndarray, t0: float) -> Solution | None:
+    def _unconstrained(
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        w_hat: np.ndarray,
+        objective: str,
+        proposal: Any,
+        anchor: np.ndarray,
+        anchor_margins: np.ndarray,
+        t0: float,
+    ) -> Solution | None:
         """The optimum when no robust row is active, certified without a QP, or ``None``.
 
         The cost depends on the policy only through the nominal inputs ``u_hat = mu + M w_hat``, and
@@ -242,12 +286,18 @@ class DFMPC:
         if not np.all(np.isfinite(margins)) or np.min(margins) < self.settings.backoff:
             return None
         theta = np.concatenate([mu, anchor[n_mu:]])
-        info: dict[str, Any] = {"method": "unconstrained", "rounds": 0, "lp_calls": 0, "qp_iterations": 0,
-                                "qp_time": 0.0, "working_rows": 0, "min_margin": float(np.min(margins))}
+        info: dict[str, Any] = {
+            "method": "unconstrained",
+            "rounds": 0,
+            "lp_calls": 0,
+            "qp_iterations": 0,
+            "qp_time": 0.0,
+            "working_rows": 0,
+            "min_margin": float(np.min(margins)),
+        }
         if objective == "filter":
             info["filter"] = "passed"  # u_0 is the proposal itself
-        return self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0),
-                              time.perf_counter() - t0, info)
+        return self._solution(theta, x, o, k, w_hat, st.cost_value(theta, H, f, c0), time.perf_counter() - t0, info)
 
     def certify(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> bool:
         """Is the policy ``u = mu + M w`` in ``Pi_k``?  Exact: every robust row is certified over ``W_k``
@@ -256,8 +306,9 @@ class DFMPC:
         W = self.scenario.admissible.build(k, o)
         return self._row_check(self.structure.join(mu, M), x, o, W, self.ocp.labels(k))[0]
 
-    def _row_check(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, W: Any,
-                   labels: list[Hashable] | None) -> tuple[bool, float]:
+    def _row_check(
+        self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, W: Any, labels: list[Hashable] | None
+    ) -> tuple[bool, float]:
         """(every robust row certified over ``W`` and every deterministic row within ``settings.tol``,
         the largest robust row value); ``labels`` key the oracle's certificate cache."""
         st = self.structure
@@ -267,8 +318,17 @@ class DFMPC:
         ok = chk.all_ok and np.max(-b[st.deterministic], initial=-np.inf) <= self.settings.tol
         return bool(ok), chk.max_violation
 
-    def _solution(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray,
-                  objective_value: float, elapsed: float, info: dict[str, Any]) -> Solution:
+    def _solution(
+        self,
+        theta: np.ndarray,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        w_hat: np.ndarray,
+        objective_value: float,
+        elapsed: float,
+        info: dict[str, Any],
+    ) -> Solution:
         st = self.structure
         mu, M = st.split(theta)
         x_hat, u_hat, o_hat = st.nominal_trajectories(theta, x, o, w_hat)
@@ -276,28 +336,32 @@ class DFMPC:
         if self.policy == "state":
             c, K = state_feedback_from_disturbance(st, mu, M)
         return Solution(
-            status="optimal", feasible=True, u0=mu[: st.m].copy(), objective=objective_value, solve_time=elapsed,
-            k=k, policy=self.policy, mu=mu, M=M, c=c, K=K, x_hat=x_hat, u_hat=u_hat, o_hat=o_hat, w_hat=w_hat,
+            status="optimal",
+            feasible=True,
+            u0=mu[: st.m].copy(),
+            objective=objective_value,
+            solve_time=elapsed,
+            k=k,
+            policy=self.policy,
+            mu=mu,
+            M=M,
+            c=c,
+            K=K,
+            x_hat=x_hat,
+            u_hat=u_hat,
+            o_hat=o_hat,
+            w_hat=w_hat,
             info=info,
         )
 
-    def wrap(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, info: dict[str, Any],
-             elapsed: float) -> Solution:
+    def wrap(
+        self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, info: dict[str, Any], elapsed: float
+    ) -> Solution:
         """A :class:`Solution` for a policy certified in ``Pi_k`` by the caller (nominal trajectories
         along the nominal environment trajectory of ``W``, cost ``J`` of eq. nomCost)."""
         w_hat = self.scenario.nominal_chooser(W)
         H, f, c0 = self.structure.cost(x, w_hat)
-        return self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0), elapsed, info)
-
-    def policy_solution(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int,
-                        status: str = "candidate") -> Solution:
-        """Wrap a given policy (e.g. a candidate) as a :class:`Solution` with nominal trajectories."""
-        W = self.scenario.admissible.build(k, o)
-        w_hat = self.scenario.nominal_chooser(W)
-        theta = self.structure.join(mu, M)
-        H, f, c0 = self.structure.cost(x, w_hat)
-        sol = self._solution(theta, x, o, k, w_hat, float(theta @ H @ theta + 2 * f @ theta + c0), 0.0, {})
-        return Solution(**{**sol.__dict__, "status": status})
+        return self._solution(theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
 
 
 @dataclasses.dataclass
@@ -337,10 +401,20 @@ class DFMPCController:
         cache off.  With a fixed initial state every episode after the first starts from it.
     """
 
-    def __init__(self, scenario: Scenario | str = "paper", policy: Policy = "disturbance", solver: str = "PIQP",
-                 method: Method = "rowgen", objective: Literal["mpc", "filter"] = "mpc", check_candidate: bool = True,
-                 feedback: bool = True, first_step_retries: int = 5, slice_filter: bool = True, cache_size: int = 64,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str = "paper",
+        policy: Policy = "disturbance",
+        solver: str = "PIQP",
+        method: Method = "rowgen",
+        objective: Literal["mpc", "filter"] = "mpc",
+        check_candidate: bool = True,
+        feedback: bool = True,
+        first_step_retries: int = 5,
+        slice_filter: bool = True,
+        cache_size: int = 64,
+        **kwargs: Any,
+    ) -> None:
         if isinstance(cache_size, bool) or not isinstance(cache_size, int) or cache_size < 0:
             raise ValidationError("cache_size", "an integer >= 0", cache_size)
         self.first_step_retries = int(first_step_retries)
@@ -350,8 +424,9 @@ class DFMPCController:
         #: How the last step was answered: "slice", "cached_interval", "rowgen", "unconstrained", ... or
         #: the failed solve's status.
         self.last_method = ""
-        self.dfmpc = kwargs.pop("dfmpc", None) or DFMPC(scenario, policy=policy, solver=solver, method=method,
-                                                       feedback=feedback, **kwargs)
+        self.dfmpc = kwargs.pop("dfmpc", None) or DFMPC(
+            scenario, policy=policy, solver=solver, method=method, feedback=feedback, **kwargs
+        )
         if objective not in ("mpc", "filter"):
             raise ValidationError("objective", "one of ['mpc', 'filter']", objective)
         self.objective = objective
@@ -359,8 +434,13 @@ class DFMPCController:
         self.structure = self.dfmpc.structure
         self.check_candidate = check_candidate
         self._slice = None
-        if (slice_filter and objective == "filter" and self.structure.m == 1 and check_candidate
-                and self.dfmpc.method == "rowgen"):
+        if (
+            slice_filter
+            and objective == "filter"
+            and self.structure.m == 1
+            and check_candidate
+            and self.dfmpc.method == "rowgen"
+        ):
             self._slice = CandidateSlice(self.structure, self.dfmpc.settings.backoff)
         self.reset()
 
@@ -396,12 +476,18 @@ class DFMPCController:
         retries = 0
         if sol is None:
             sol = self._solve(a, hints, x, o, k)
-            while (not sol.feasible and candidate is None and sol.status in RETRYABLE
-                   and retries < self.first_step_retries):
+            while (
+                not sol.feasible and candidate is None and sol.status in RETRYABLE and retries < self.first_step_retries
+            ):
                 # no certified fallback exists yet (first step of an episode): try the solve again
                 retries += 1
-                log.warning("k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)", k, sol.status,
-                            retries, self.first_step_retries)
+                log.warning(
+                    "k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)",
+                    k,
+                    sol.status,
+                    retries,
+                    self.first_step_retries,
+                )
                 sol = self._solve(a, hints, x, o, k)
             if sol.feasible and candidate is None:
                 self._remember(x, o, k, a, sol)
@@ -422,13 +508,21 @@ class DFMPCController:
             self._plan = None
             fallback, kind = True, "emergency"
             log.warning("k=%d: solver status %s and no candidate: applying the emergency input %s", k, sol.status, u)
-        return StepResult(u=u, status=sol.status, fallback=fallback, candidate_feasible=hints.feasible,
-                          solution=sol, fallback_kind=kind, candidate_checked=hints.checked,
-                          candidate_violation=hints.violation, solve_time=time.perf_counter() - t0, k=k,
-                          info={"retries": retries} if retries else {})
+        return StepResult(
+            u=u,
+            status=sol.status,
+            fallback=fallback,
+            candidate_feasible=hints.feasible,
+            solution=sol,
+            fallback_kind=kind,
+            candidate_checked=hints.checked,
+            candidate_violation=hints.violation,
+            solve_time=time.perf_counter() - t0,
+            k=k,
+            info={"retries": retries} if retries else {},
+        )
 
-    def _check(self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray,
-               k: int) -> _Hints:
+    def _check(self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int) -> _Hints:
         """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm-start hints."""
         hints = _Hints()
         if candidate is None or not self.check_candidate:
@@ -446,12 +540,22 @@ class DFMPCController:
         if chk.feasible:
             hints.anchor_margins = chk.margins  # certified lower bounds (every row was certified)
         else:
-            log.warning("k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
-                        k, chk.max_violation)
+            log.warning(
+                "k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
+                k,
+                chk.max_violation,
+            )
         return hints
 
-    def _fast(self, a: np.ndarray | None, candidate: tuple[np.ndarray, np.ndarray] | None, hints: _Hints,
-              x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+    def _fast(
+        self,
+        a: np.ndarray | None,
+        candidate: tuple[np.ndarray, np.ndarray] | None,
+        hints: _Hints,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+    ) -> Solution | None:
         """An exact answer without a QP, or ``None``: a repeated first step (the exact-input cache) or,
         for the filter, the candidate's slice (:mod:`dfmpc.ocp.slice`)."""
         t0 = time.perf_counter()
@@ -464,8 +568,19 @@ class DFMPCController:
         mu_c, M_c = candidate
         return self._on_slice(a, mu_c, M_c, hints.check, hints.W, x, o, k, t0, prove=True)
 
-    def _on_slice(self, a: np.ndarray, mu_c: np.ndarray, M_c: np.ndarray, chk: CandidateCheck, W: Any,
-                  x: np.ndarray, o: np.ndarray, k: int, t0: float, prove: bool) -> Solution | None:
+    def _on_slice(
+        self,
+        a: np.ndarray,
+        mu_c: np.ndarray,
+        M_c: np.ndarray,
+        chk: CandidateCheck,
+        W: Any,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        t0: float,
+        prove: bool,
+    ) -> Solution | None:
         """The filter's answer on the slice of the certified policy ``(mu_c, M_c)`` (see
         :meth:`~dfmpc.ocp.slice.CandidateSlice.filter`), as a :class:`Solution`."""
         assert self._slice is not None and chk.exact is not None
@@ -479,12 +594,21 @@ class DFMPCController:
             status, value, w = W.support(A[j])
             return None if status != "optimal" or w is None else (float(b[j] - value), w)
 
-        res = self._slice.filter(float(a[0]), mu_c, M_c, chk.margins.copy(), chk.exact.copy(), dict(chk.points),
-                                 exact_row, prove=prove)
+        res = self._slice.filter(
+            float(a[0]), mu_c, M_c, chk.margins.copy(), chk.exact.copy(), dict(chk.points), exact_row, prove=prove
+        )
         if res is None:
             return None
-        info: dict[str, Any] = {"method": "slice", "filter": res.kind, "lp_calls": res.lp_calls, "rounds": 0,
-                                "qp_iterations": 0, "qp_time": 0.0, "min_margin": res.min_margin, **res.info}
+        info: dict[str, Any] = {
+            "method": "slice",
+            "filter": res.kind,
+            "lp_calls": res.lp_calls,
+            "rounds": 0,
+            "qp_iterations": 0,
+            "qp_time": 0.0,
+            "min_margin": res.min_margin,
+            **res.info,
+        }
         return self.dfmpc.wrap(st.join(res.mu, M_c), x, o, k, W, info, time.perf_counter() - t0)
 
     def _polish(self, sol: Solution, a: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
@@ -500,20 +624,26 @@ class DFMPCController:
             return sol
         t0 = time.perf_counter()
         W = self.scenario.admissible.build(k, o)
-        chk = check_candidate(self.structure, sol.mu, sol.M, x, o, W, oracle=self.dfmpc.ocp.oracle,
-                              labels=self.dfmpc.ocp.labels(k))
+        chk = check_candidate(
+            self.structure, sol.mu, sol.M, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=self.dfmpc.ocp.labels(k)
+        )
         if not chk.feasible:
             return sol
         out = self._on_slice(a, np.asarray(sol.mu), np.asarray(sol.M), chk, W, x, o, k, t0, prove=False)
         if out is None or abs(float(out.u0[0]) - float(a[0])) > abs(float(sol.u0[0]) - float(a[0])):
             return sol
-        info = {**sol.info, "filter": out.info["filter"], "polished": True,
-                "kkt_residual": out.info.get("kkt_residual"), "proved": out.info.get("proved", True)}
+        info = {
+            **sol.info,
+            "filter": out.info["filter"],
+            "polished": True,
+            "kkt_residual": out.info.get("kkt_residual"),
+            "proved": out.info.get("proved", True),
+        }
         return Solution(**{**out.__dict__, "solve_time": sol.solve_time + out.solve_time, "info": info})
 
     def _solve(self, a: np.ndarray | None, hints: _Hints, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
         """The exact QP path (row generation): the OCP, or the filter's projection of ``a``."""
-        kw = {"extra_rows": hints.extra, "points": hints.points, "anchor": hints.anchor}
+        kw: dict[str, Any] = {"extra_rows": hints.extra, "points": hints.points, "anchor": hints.anchor}
         if a is None:
             return self.dfmpc.solve(x, o, k, anchor_margins=hints.anchor_margins, **kw)
         # the predictive safety filter  min ||u_0 - a||^2 + eps ||rest - candidate||^2  over Pi_k.
@@ -533,12 +663,18 @@ class DFMPCController:
             return passed
         pinned = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, fixed_u0=a, **kw)
         if pinned.feasible:
-            return Solution(**{**pinned.__dict__, "solve_time": pinned.solve_time + sol.solve_time,
-                               "info": {**pinned.info, "filter": "passed"}})
+            return Solution(
+                **{
+                    **pinned.__dict__,
+                    "solve_time": pinned.solve_time + sol.solve_time,
+                    "info": {**pinned.info, "filter": "passed"},
+                }
+            )
         return self._polish(sol, a, x, o, k)
 
-    def _solve_end(self, a: np.ndarray, hints: _Hints, x: np.ndarray, o: np.ndarray, k: int,
-                   kw: dict[str, Any]) -> Solution:
+    def _solve_end(
+        self, a: np.ndarray, hints: _Hints, x: np.ndarray, o: np.ndarray, k: int, kw: dict[str, Any]
+    ) -> Solution:
         """The filter by the QP when the slice could not prove its answer (a single input, a checked
         candidate): the end ``e`` of the safe interval on the proposal's side is the filter's answer
         for a proposal far beyond ``U`` on that side (where ``(u_0 - a')^2`` is steep, so the QP's
@@ -618,8 +754,14 @@ class DFMPCController:
         theta[0] = u
         kind = "passed" if u == float(a[0]) else "projected"
         W = self.scenario.admissible.build(k, o)
-        info = {"method": "cached_interval", "filter": kind, "lp_calls": 0, "rounds": 0, "qp_iterations": 0,
-                "qp_time": 0.0}
+        info = {
+            "method": "cached_interval",
+            "filter": kind,
+            "lp_calls": 0,
+            "rounds": 0,
+            "qp_iterations": 0,
+            "qp_time": 0.0,
+        }
         return self.dfmpc.wrap(theta, x, o, k, W, info, time.perf_counter() - t0)
 
     def _pass_through(self, sol: Solution, a: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:

@@ -82,8 +82,10 @@ def _jsonable(value: Any) -> Any:
 
 def _excess(outer: tuple[np.ndarray, np.ndarray], inner: tuple[np.ndarray, np.ndarray]) -> float:
     """Containment excess of ``inner`` in ``outer``; identical descriptions need no LP."""
-    if outer[0] is inner[0] and outer[1] is inner[1] or (
-        np.array_equal(outer[0], inner[0]) and np.array_equal(outer[1], inner[1])
+    if (
+        outer[0] is inner[0]
+        and outer[1] is inner[1]
+        or (np.array_equal(outer[0], inner[0]) and np.array_equal(outer[1], inner[1]))
     ):
         return 0.0
     return Polytope(*outer).containment_excess(Polytope(*inner))
@@ -114,10 +116,15 @@ def check_assumption_1(scenario: Scenario, k_max: int | None = None) -> Assumpti
     holds = worst_v <= TOL and worst_o <= TOL
     summary = (
         f"V_(i-1|k+1) ⊆ V_(i|k) and O_(i-1|k+1) ⊆ O_(i|k) for k < {k_max} (largest excess {max(worst_v, worst_o):.2e})"
-        if holds else f"containment fails at {where[0]}, k = {where[1]}, i = {where[2]} (excess {max(worst_v, worst_o):.3g})"  # type: ignore[index]
+        if holds
+        else f"containment fails at {where[0]}, k = {where[1]}, i = {where[2]} (excess {max(worst_v, worst_o):.3g})"  # type: ignore[index]
     )
-    return AssumptionReport("Assumption 1 (shrinking predictions)", bool(holds), summary,
-                            {"k_checked": k_max, "max_excess_V": worst_v, "max_excess_O": worst_o})
+    return AssumptionReport(
+        "Assumption 1 (shrinking predictions)",
+        bool(holds),
+        summary,
+        {"k_checked": k_max, "max_excess_V": worst_v, "max_excess_O": worst_o},
+    )
 
 
 def check_assumption_2(scenario: Scenario) -> AssumptionReport:
@@ -136,14 +143,27 @@ def check_assumption_2(scenario: Scenario) -> AssumptionReport:
     lo, hi = X_f.bounding_box()
     summary = (
         f"X_f has {X_f.n_rows} half-spaces, spans {np.round(lo, 3).tolist()} to {np.round(hi, 3).tolist()}; "
-        f"origin margin {origin_margin:.3g}, kappa X_f ⊆ U (excess {excess_u:.1e}), invariant (excess {excess_inv:.1e}), "
+        f"origin margin {origin_margin:.3g}, kappa X_f ⊆ U (excess {excess_u:.1e}), "
+        f"invariant (excess {excess_inv:.1e}), "
         f"spectral radius of A + B kappa {rho:.3f}"
     )
-    return AssumptionReport("Assumption 2 (terminal region)", bool(holds), summary, {
-        "halfspaces": X_f.n_rows, "bounded": bounded, "origin_margin": origin_margin, "input_excess": excess_u,
-        "invariance_excess": excess_inv, "spectral_radius": rho, "box_lower": lo, "box_upper": hi,
-        "kappa": kappa, "P": term.P,
-    })
+    return AssumptionReport(
+        "Assumption 2 (terminal region)",
+        bool(holds),
+        summary,
+        {
+            "halfspaces": X_f.n_rows,
+            "bounded": bounded,
+            "origin_margin": origin_margin,
+            "input_excess": excess_u,
+            "invariance_excess": excess_inv,
+            "spectral_radius": rho,
+            "box_lower": lo,
+            "box_upper": hi,
+            "kappa": kappa,
+            "P": term.P,
+        },
+    )
 
 
 def check_assumption_3(scenario: Scenario, k_max: int | None = None) -> AssumptionReport:
@@ -174,8 +194,12 @@ def check_assumption_3(scenario: Scenario, k_max: int | None = None) -> Assumpti
         f"every constraint row holds on X_f x O_f (largest row value - g {np.max(row_excess):.3g}); "
         f"O_(N|k) ⊆ O_f for k < {k_max} (excess {worst:.1e})"
     )
-    return AssumptionReport("Assumption 3 (target region)", holds, summary,
-                            {"row_excess": row_excess, "prediction_excess": worst, "k_checked": k_max})
+    return AssumptionReport(
+        "Assumption 3 (target region)",
+        holds,
+        summary,
+        {"row_excess": row_excess, "prediction_excess": worst, "k_checked": k_max},
+    )
 
 
 def check_assumption_6(scenario: Scenario) -> AssumptionReport:
@@ -187,7 +211,8 @@ def check_assumption_6(scenario: Scenario) -> AssumptionReport:
     pd = float(np.min(np.linalg.eigvalsh(term.P)))
     holds = lam <= 1e-8 and pd > 0
     return AssumptionReport(
-        "Assumption 6 (terminal cost decrease)", bool(holds),
+        "Assumption 6 (terminal cost decrease)",
+        bool(holds),
         f"largest eigenvalue of A_K'PA_K - P + Q + kappa'R kappa is {lam:.2e}; P positive definite (min eig {pd:.3g})",
         {"max_eigenvalue": lam, "min_eig_P": pd},
     )
@@ -205,7 +230,8 @@ def check_ball(scenario: Scenario, trajectory: np.ndarray | None = None, min_rad
     r_min = float(np.min(radii_arr))
     holds = bool(r_min > min_radius)
     return AssumptionReport(
-        "Assumption 7 (ball in the admissible set)", holds,
+        "Assumption 7 (ball in the admissible set)",
+        holds,
         f"smallest Chebyshev radius of W_k over {len(states)} step(s): {r_min:.4g} m/s^2 (input coordinates)",
         {"radii": radii_arr, "min_radius": r_min, "threshold": min_radius},
     )
@@ -215,12 +241,15 @@ def check_assumptions(scenario: Scenario, trajectory: np.ndarray | None = None) 
     """All checks for a scenario (Assumptions 1, 2, 3, 6 and the ball assumption)."""
     reports = [check_assumption_1(scenario)]
     try:
-        scenario.terminal
+        _ = scenario.terminal  # built lazily: the construction itself is the check
     except DFMPCError as exc:  # no terminal set at all: Assumption 2 fails, 3 and 6 cannot be checked
-        reports.append(AssumptionReport("Assumption 2 (terminal region)", False, f"no terminal set: {exc}",
-                                        {"error": str(exc)}))
+        reports.append(
+            AssumptionReport("Assumption 2 (terminal region)", False, f"no terminal set: {exc}", {"error": str(exc)})
+        )
         reports.append(AssumptionReport("Assumption 3 (target region)", False, "not checked: no terminal set", {}))
-        reports.append(AssumptionReport("Assumption 6 (terminal cost decrease)", False, "not checked: no terminal set", {}))
+        reports.append(
+            AssumptionReport("Assumption 6 (terminal cost decrease)", False, "not checked: no terminal set", {})
+        )
     else:
         reports += [check_assumption_2(scenario), check_assumption_3(scenario), check_assumption_6(scenario)]
     reports.append(check_ball(scenario, trajectory))

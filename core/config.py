@@ -128,7 +128,8 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
             raise ConfigError(dotted, f"one of the known keys ({known})", raw_key, "unknown key")
         kwargs[name] = _convert(value, hints[name], dotted)
     missing = [
-        n for n, f in fields.items()
+        n
+        for n, f in fields.items()
         if n not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     ]
     if missing:
@@ -141,7 +142,9 @@ def to_mapping(obj: Any) -> Any:
     """Inverse of :func:`from_mapping` for YAML dumps (tuples become lists)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         aliases = {v: k for k, v in getattr(type(obj), "_aliases", {}).items()}
-        return {aliases.get(f.name, f.name): to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+        return {
+            aliases.get(f.name, f.name): to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init
+        }
     if isinstance(obj, (list, tuple)):
         return [to_mapping(v) for v in obj]
     if isinstance(obj, dict):

@@ -88,8 +88,12 @@ def maximal_invariant_set(A_cl: np.ndarray, constraint: Polytope, max_iter: int 
         for Hi, hi in zip(Hn, h0):
             status, value, _ = lp_max(Hi, H, h)
             if status == "infeasible":
-                raise EmptySetError("terminal.X_f", "a non-empty invariant set", "an empty set",
-                                    "no state stays in the terminal constraints under A + B kappa")
+                raise EmptySetError(
+                    "terminal.X_f",
+                    "a non-empty invariant set",
+                    "an empty set",
+                    "no state stays in the terminal constraints under A + B kappa",
+                )
             if status != "optimal" or value > hi + tol * max(1.0, abs(hi)):
                 redundant = False
                 break
@@ -98,6 +102,8 @@ def maximal_invariant_set(A_cl: np.ndarray, constraint: Polytope, max_iter: int 
         H = np.vstack([H, Hn])
         h = np.concatenate([h, h0])
     raise ValidationError(
-        "terminal.X_f", f"a maximal invariant set found within {max_iter} iterations", "no convergence",
+        "terminal.X_f",
+        f"a maximal invariant set found within {max_iter} iterations",
+        "no convergence",
         "is A + B kappa Schur stable and the constraint set bounded?",
     )

@@ -32,9 +32,18 @@ except Exception:  # pragma: no cover - other scipy layouts: use linprog
 def _lp_max_fast(c: np.ndarray, H: np.ndarray, h: np.ndarray) -> tuple[str, float, np.ndarray | None] | None:
     A = _sp.csc_matrix(H)
     n = H.shape[1]
-    res = _highs_wrapper(-c, A.indptr, A.indices, A.data, np.full(h.size, -np.inf), np.asarray(h, float),
-                         np.full(n, -np.inf), np.full(n, np.inf), np.empty(0, dtype=np.uint8),
-                         {"output_flag": False})
+    res = _highs_wrapper(
+        -c,
+        A.indptr,
+        A.indices,
+        A.data,
+        np.full(h.size, -np.inf),
+        np.asarray(h, float),
+        np.full(n, -np.inf),
+        np.full(n, np.inf),
+        np.empty(0, dtype=np.uint8),
+        {"output_flag": False},
+    )
     status = res.get("status")
     if status == _highs_core.HighsModelStatus.kOptimal:
         return "optimal", float(-res["fun"]), np.asarray(res["x"])
@@ -305,9 +314,6 @@ class Polytope:
             value = inner.support(Hi)
             worst = max(worst, value - hi)
         return float(worst)
-
-    def contains_set(self, inner: Polytope, tol: float = 1e-7) -> bool:
-        return self.containment_excess(inner) <= tol
 
     def vertices_2d(self) -> np.ndarray:
         """Vertices of a bounded 2-D polytope in counter-clockwise order (for plotting)."""

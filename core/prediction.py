@@ -27,6 +27,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from .errors import EmptySetError, ValidationError
+from .linear import prediction_matrices
 from .polytope import Polytope, SupportLP, lp_max
 
 HalfSpaces = tuple[np.ndarray, np.ndarray]
@@ -90,14 +91,18 @@ class AbsoluteTimeSets:
             raise ValidationError("prediction.state_sets", "at least one time window", windows)
         ordered = sorted(windows, key=lambda w: w.start)
         if ordered[0].start != 0:
-            raise ValidationError("prediction.state_sets[0].from", "0 (the windows must start at t = 0)", ordered[0].start)
+            raise ValidationError(
+                "prediction.state_sets[0].from", "0 (the windows must start at t = 0)", ordered[0].start
+            )
         for a, b in zip(ordered, ordered[1:]):
             if a.stop is None or a.stop + 1 != b.start:
                 raise ValidationError(
                     "prediction.state_sets", "contiguous windows (stop + 1 == next start)", (a.start, a.stop, b.start)
                 )
         if ordered[-1].stop is not None:
-            raise ValidationError("prediction.state_sets[-1].to", "null (the last window lasts for ever)", ordered[-1].stop)
+            raise ValidationError(
+                "prediction.state_sets[-1].to", "null (the last window lasts for ever)", ordered[-1].stop
+            )
         n_o = ordered[0].set.dim
         for i, w in enumerate(ordered):
             if w.set.dim != n_o:
@@ -144,17 +149,9 @@ class AbsoluteTimeSets:
 
 
 def environment_matrices(T: np.ndarray, S: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked maps ``o_stack = bold T o + bold S w`` for ``o_stack = (o_0, ..., o_N)``."""
-    n_o, m_o = S.shape
-    powers = [np.eye(n_o)]
-    for _ in range(N):
-        powers.append(T @ powers[-1])
-    Tbar = np.vstack(powers)
-    Sbar = np.zeros(((N + 1) * n_o, N * m_o))
-    for i in range(1, N + 1):
-        for j in range(i):
-            Sbar[i * n_o : (i + 1) * n_o, j * m_o : (j + 1) * m_o] = powers[i - 1 - j] @ S
-    return Tbar, Sbar
+    """Stacked maps ``o_stack = bold T o + bold S w`` for ``o_stack = (o_0, ..., o_N)`` (the same
+    stacking as the ego's eq. (xVec), :func:`~dfmpc.core.linear.prediction_matrices`)."""
+    return prediction_matrices(T, S, N)
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,23 +244,6 @@ class AdmissibleSet:
         """
         return least_distance_point(self.P, self.q, field=f"W_{self.k}")
 
-    def implicit_equalities(self, tol: float = 1e-7) -> np.ndarray:
-        """Rows of ``P w <= q`` that hold with equality on the whole set (empty interior).
-
-        Found with one LP per candidate row: row ``i`` is an implicit equality when
-        ``min_{w in W} P_i w >= q_i - tol``.  Only rows whose Chebyshev test is tight are tested.
-        """
-        center, radius = self.chebyshev()
-        if center is None or radius > tol:
-            return np.zeros(0, dtype=int)
-        candidates = np.flatnonzero(self.q - self.P @ center <= 1e-6 * (1 + np.abs(self.q)))
-        equal = []
-        for i in candidates:
-            status, value, _ = lp_max(-self.P[i], self.P, self.q)
-            if status == "optimal" and -value >= self.q[i] - tol:
-                equal.append(i)
-        return np.asarray(equal, dtype=int)
-
 
 def least_distance_point(P: np.ndarray, q: np.ndarray, field: str = "set") -> np.ndarray:
     """``argmin ||w||`` subject to ``P w <= q`` (LDP via NNLS).  Raises EmptySetError if empty."""
@@ -286,7 +266,9 @@ def least_distance_point(P: np.ndarray, q: np.ndarray, field: str = "set") -> np
         # slightly relaxed set, pulled back inside.
         status, _, x = lp_max(np.zeros(n), P, q)
         if status != "optimal" or x is None:
-            raise EmptySetError(field, "a non-empty admissible set", "an empty set", "least-distance problem infeasible")
+            raise EmptySetError(
+                field, "a non-empty admissible set", "an empty set", "least-distance problem infeasible"
+            )
         relax = 1e-9 * (1.0 + np.abs(q))
         try:
             w = least_distance_point(P, q + relax, field)
@@ -410,8 +392,9 @@ class AdmissibleSetBuilder:
         o = np.asarray(o, float)
         P, q0, Qo, stage, kind, lo, hi, group, lookup = self._matrices(k, o)
         q = q0 - Qo @ o
-        return AdmissibleSet(P, q, self.Tbar, self.Sbar, o, stage, kind, lo, hi, int(k), self.n_o, self.m_o,
-                             group, lookup)
+        return AdmissibleSet(
+            P, q, self.Tbar, self.Sbar, o, stage, kind, lo, hi, int(k), self.n_o, self.m_o, group, lookup
+        )
 
     def stage_matrices(self, k: int, o: np.ndarray) -> tuple[list[HalfSpaces], list[HalfSpaces]]:
         """The raw (padded) prediction sets at time k."""

@@ -11,8 +11,7 @@ Both are turned into a validated, immutable :class:`Scenario` holding the matric
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -241,7 +240,9 @@ class Scenario:
         if not np.all(np.isfinite(bounds)):
             bad = int(np.flatnonzero(~np.isfinite(bounds))[0])
             raise ValidationError(
-                "terminal", "a target region on which every constraint row is bounded", f"row {bad} unbounded",
+                "terminal",
+                "a target region on which every constraint row is bounded",
+                f"row {bad} unbounded",
                 "Assumption 3 cannot hold",
             )
         # X_f must lie in the terminal box, keep kappa x in U and satisfy F x <= g - max G o on O_f
@@ -324,8 +325,26 @@ class Scenario:
         x0 = as_vector(config.initial.x, "initial.x", n)
         o0 = as_vector(config.initial.o, "initial.o", n_o)
         scenario = cls(
-            name=config.name, config=config, A=A, B=B, T=T, S=S, F=F, G=G, g=g, U=U, prediction=prediction,
-            Q=Q, R=R, N=N, x0=x0, o0=o0, terminal_box=terminal_box, target_time=target_time, dt=dt, tau=tau,
+            name=config.name,
+            config=config,
+            A=A,
+            B=B,
+            T=T,
+            S=S,
+            F=F,
+            G=G,
+            g=g,
+            U=U,
+            prediction=prediction,
+            Q=Q,
+            R=R,
+            N=N,
+            x0=x0,
+            o0=o0,
+            terminal_box=terminal_box,
+            target_time=target_time,
+            dt=dt,
+            tau=tau,
             is_platoon=is_platoon,
         )
         for a in (A, B, T, S, F, G, g, Q, R, x0, o0):
@@ -339,13 +358,18 @@ class Scenario:
         if not O0.contains(o, tol=1e-9):
             worst = int(np.argmin(O0.margins(o)))
             raise ValidationError(
-                f"{field}.o", "a state inside O(0)", np.asarray(o), f"row {worst} of O(0) violated by {-O0.margins(o)[worst]:.4g}"
+                f"{field}.o",
+                "a state inside O(0)",
+                np.asarray(o),
+                f"row {worst} of O(0) violated by {-O0.margins(o)[worst]:.4g}",
             )
         margins = self.g - self.F @ x - self.G @ o
         if np.any(margins < -1e-9):
             worst = int(np.argmin(margins))
             raise ValidationError(
-                f"{field}.x", "an ego state inside X(0) = {x : F x + G o(0) <= g}", np.asarray(x),
+                f"{field}.x",
+                "an ego state inside X(0) = {x : F x + G o(0) <= g}",
+                np.asarray(x),
                 f"constraint row {worst} violated by {-margins[worst]:.4g}",
             )
 
@@ -372,9 +396,7 @@ def _platoon_matrices(p: PlatoonConfig, N: int):  # type: ignore[no-untyped-def]
     T = np.kron(np.eye(2), A)
     S = np.kron(np.eye(2), B)
     F = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, tau], [-1, -tau]], float)
-    G = np.array(
-        [[-1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0], [0, 0, 0, 0], [-1, -tau, 0, 0], [0, 0, 1, tau]], float
-    )
+    G = np.array([[-1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0], [0, 0, 0, 0], [-1, -tau, 0, 0], [0, 0, 1, tau]], float)
     g = np.array([-p.min_gap, -p.min_gap, p.max_speed, -p.min_speed, -p.min_ttc_gap, -p.min_ttc_gap])
     a_lo, a_hi = p.accel
     if a_lo > a_hi:
@@ -389,10 +411,14 @@ def _platoon_matrices(p: PlatoonConfig, N: int):  # type: ignore[no-untyped-def]
     c = d.ttc_factor * tau
     Hd = np.array(
         [
-            [0, 1, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1], [0, 0, 0, -1],  # speeds
+            [0, 1, 0, 0],
+            [0, -1, 0, 0],
+            [0, 0, 0, 1],
+            [0, 0, 0, -1],  # speeds
             [-1, 0, 1, 0],  # p1 - p2 >= gap
             [-1, -c, 1, c],  # (p1 - p2) + c (v1 - v2) >= gap
-            [0, 1, 0, -1], [0, -1, 0, 1],  # |v1 - v2| <= max difference
+            [0, 1, 0, -1],
+            [0, -1, 0, 1],  # |v1 - v2| <= max difference
         ],
         float,
     )
@@ -400,8 +426,14 @@ def _platoon_matrices(p: PlatoonConfig, N: int):  # type: ignore[no-untyped-def]
     t = p.target
     Ht = np.array([[-1, 0, 0, 0], [0, 1, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, -1]], float)
     ht = np.array(
-        [-t.leader_position_min, t.leader_speed[1], -t.leader_speed[0], t.follower_position_max,
-         t.follower_speed[1], -t.follower_speed[0]]
+        [
+            -t.leader_position_min,
+            t.leader_speed[1],
+            -t.leader_speed[0],
+            t.follower_position_max,
+            t.follower_speed[1],
+            -t.follower_speed[0],
+        ]
     )
     target_time = N if p.target_time is None else p.target_time
     if target_time < 1:
@@ -427,17 +459,26 @@ def _linear_matrices(c: LinearConfig):  # type: ignore[no-untyped-def]
     F = as_matrix(c.F, "linear.F", (None, n))
     G = as_matrix(c.G, "linear.G", (F.shape[0], n_o))
     g = as_vector(c.g, "linear.g", F.shape[0])
-    U = Polytope(as_matrix(c.input_set.H, "linear.input_set.H", (None, B.shape[1])), as_vector(c.input_set.h, "linear.input_set.h"),
-                 name="linear.input_set")
+    U = Polytope(
+        as_matrix(c.input_set.H, "linear.input_set.H", (None, B.shape[1])),
+        as_vector(c.input_set.h, "linear.input_set.h"),
+        name="linear.input_set",
+    )
     V = Polytope(
         as_matrix(c.environment_input_set.H, "linear.environment_input_set.H", (None, S.shape[1])),
-        as_vector(c.environment_input_set.h, "linear.environment_input_set.h"), name="linear.environment_input_set",
+        as_vector(c.environment_input_set.h, "linear.environment_input_set.h"),
+        name="linear.environment_input_set",
     )
     windows = []
     for i, w in enumerate(c.state_sets):
         H = as_matrix(w.H, f"linear.state_sets[{i}].H", (None, n_o))
-        windows.append(TimeWindow(w.start, w.stop, Polytope(H, as_vector(w.h, f"linear.state_sets[{i}].h"),
-                                                           name=f"linear.state_sets[{i}]")))
+        windows.append(
+            TimeWindow(
+                w.start,
+                w.stop,
+                Polytope(H, as_vector(w.h, f"linear.state_sets[{i}].h"), name=f"linear.state_sets[{i}]"),
+            )
+        )
     target_time = max(w.start for w in windows)
     return A, B, T, S, F, G, g, U, V, windows, 1.0, 0.0, target_time
 
@@ -475,7 +516,3 @@ def load_scenario(source: "str | Path | Mapping[str, Any] | ScenarioConfig" = "p
     for key, value in overrides.items():
         config = replace_path(config, key.replace("__", "."), value)
     return Scenario.from_config(config)
-
-
-def replace_config(config: ScenarioConfig, **changes: Any) -> ScenarioConfig:
-    return dataclasses.replace(config, **changes)

@@ -129,11 +129,6 @@ def episode_set(scenario: Scenario, steps: int, o0: np.ndarray | None = None, t0
     return builder.build(int(t0), o0)
 
 
-def states_of(W: AdmissibleSet, w: np.ndarray) -> np.ndarray:
-    """Environment states ``(o_0, ..., o_H)`` of the input sequence ``w``."""
-    return W.states(w)
-
-
 def state_functional(W: AdmissibleSet, step: int, index: int) -> np.ndarray:
     """Row vector ``c`` with ``c @ w = o_step[index] - (constant)`` (the input-dependent part)."""
     n_o = W.n_o
@@ -157,8 +152,9 @@ def _chebyshev(W: AdmissibleSet) -> tuple[np.ndarray | None, float]:
     return np.asarray(res.x[:-1]), float(res.x[-1])
 
 
-def chebyshev_center(scenario: Scenario, steps: int, o0: np.ndarray | None = None,
-                     t0: int = 0) -> tuple[np.ndarray | None, float]:
+def chebyshev_center(
+    scenario: Scenario, steps: int, o0: np.ndarray | None = None, t0: int = 0
+) -> tuple[np.ndarray | None, float]:
     """Chebyshev centre and radius [m/s^2] of :func:`episode_set` ``(scenario, steps, o0, t0)``.
 
     The largest Euclidean ball in ``W`` (the LP of :meth:`dfmpc.core.polytope.Polytope.chebyshev`,
@@ -226,9 +222,15 @@ def pull_inside(P: np.ndarray, q: np.ndarray, w: np.ndarray, anchor: np.ndarray,
     return np.array(anchor, float)  # a copy: anchors are often cached, read-only arrays
 
 
-def lp_over(W: AdmissibleSet, c: np.ndarray, shrink: float = 0.0, extra_columns: int = 0,
-            extra_A: np.ndarray | None = None, extra_b: np.ndarray | None = None,
-            extra_bounds: tuple[float | None, float | None] = (None, None)) -> tuple[str, float, np.ndarray | None]:
+def lp_over(
+    W: AdmissibleSet,
+    c: np.ndarray,
+    shrink: float = 0.0,
+    extra_columns: int = 0,
+    extra_A: np.ndarray | None = None,
+    extra_b: np.ndarray | None = None,
+    extra_bounds: tuple[float | None, float | None] = (None, None),
+) -> tuple[str, float, np.ndarray | None]:
     """Maximise ``c @ z`` over ``z = (w, extra)`` with ``w in W`` (state rows tightened by ``shrink``).
 
     The same LP as :func:`dfmpc.core.polytope.lp_max` on ``(W.P, W.q)``, written for speed: ``W``
@@ -266,8 +268,11 @@ def _interior(scenario: Scenario, steps: int, o0: np.ndarray, full: bool = False
     (``full``: when its Chebyshev radius is at most :data:`MIN_RADIUS`, no interior)."""
     center, radius = chebyshev_center(scenario, steps, o0)
     if center is None or not np.isfinite(radius) or radius < 0 or (full and radius <= MIN_RADIUS):
-        expected = ("an environment state whose admissible set W_ep has an interior (uniform sampling)" if full
-                    else "an environment state from which an admissible trajectory exists (non-empty W_ep)")
+        expected = (
+            "an environment state whose admissible set W_ep has an interior (uniform sampling)"
+            if full
+            else "an environment state from which an admissible trajectory exists (non-empty W_ep)"
+        )
         raise ValidationError("o0", expected, o0, f"Chebyshev radius {radius}")
     return center
 
@@ -328,14 +333,17 @@ def _rounding(scenario: Scenario, steps: int) -> dict[str, np.ndarray]:
     respect to ``o0`` (``q`` is affine in ``o0``), for other initial states.  Depending on the
     nominal set only, none of it depends on the episode history.
     """
+
     def compute() -> dict[str, np.ndarray]:
         o0 = np.asarray(scenario.o0, float)
         W = episode_set(scenario, steps, o0)
         center, radius = chebyshev_center(scenario, steps, o0)
         if center is None or not np.isfinite(radius) or radius <= MIN_RADIUS:
             raise ValidationError(
-                "initial.o", "an environment state whose admissible set W_ep has an interior (uniform sampling)",
-                o0, f"Chebyshev radius {radius}",
+                "initial.o",
+                "an environment state whose admissible set W_ep has an interior (uniform sampling)",
+                o0,
+                f"Chebyshev radius {radius}",
             )
         a = analytic_center(W.P, W.q, center)
         slack = W.q - W.P @ a
@@ -367,8 +375,13 @@ def _anchor(scenario: Scenario, steps: int, o0: np.ndarray, W: AdmissibleSet) ->
     return pull_inside(W.P, W.q, predicted, center, slack=target)
 
 
-def sample_admissible(scenario: Scenario, steps: int, rng: np.random.Generator, o0: np.ndarray | None = None,
-                      burn_in: int = UNIFORM_BURN_IN) -> np.ndarray:
+def sample_admissible(
+    scenario: Scenario,
+    steps: int,
+    rng: np.random.Generator,
+    o0: np.ndarray | None = None,
+    burn_in: int = UNIFORM_BURN_IN,
+) -> np.ndarray:
     """A random point of ``W_ep = episode_set(scenario, steps, o0)``, approximately uniform.
 
     The distribution (every draw from ``rng``, in this order):
@@ -410,8 +423,13 @@ def sample_admissible(scenario: Scenario, steps: int, rng: np.random.Generator, 
     return pull_inside(W.P, W.q, w, a, slack=1e-12)
 
 
-def random_trajectory(scenario: Scenario, rng: np.random.Generator, steps: int | None = None,
-                      o0: np.ndarray | None = None, burn_in: int = UNIFORM_BURN_IN) -> np.ndarray:
+def random_trajectory(
+    scenario: Scenario,
+    rng: np.random.Generator,
+    steps: int | None = None,
+    o0: np.ndarray | None = None,
+    burn_in: int = UNIFORM_BURN_IN,
+) -> np.ndarray:
     """A random admissible input sequence over ``steps`` (default: episode + N) from ``o0``.
 
     Approximately uniform on the episode set: the distribution of :func:`sample_admissible`
@@ -422,8 +440,9 @@ def random_trajectory(scenario: Scenario, rng: np.random.Generator, steps: int |
     return sample_admissible(scenario, steps, rng, o0, burn_in=burn_in)
 
 
-def vertex_trajectory(scenario: Scenario, rng: np.random.Generator, steps: int | None = None,
-                      o0: np.ndarray | None = None) -> np.ndarray:
+def vertex_trajectory(
+    scenario: Scenario, rng: np.random.Generator, steps: int | None = None, o0: np.ndarray | None = None
+) -> np.ndarray:
     """An extreme admissible trajectory: the LP maximiser of a standard Gaussian direction (a vertex of W_ep).
 
     Such trajectories can make later admissible sets lower-dimensional (SCENARIO.md); they are the
@@ -444,8 +463,7 @@ def vertex_trajectory(scenario: Scenario, rng: np.random.Generator, steps: int |
     return w
 
 
-def extreme_point(W: AdmissibleSet, c: np.ndarray, margin: float = 0.0,
-                  anchor: np.ndarray | None = None) -> np.ndarray:
+def extreme_point(W: AdmissibleSet, c: np.ndarray, margin: float = 0.0, anchor: np.ndarray | None = None) -> np.ndarray:
     """Maximise ``c @ w`` over ``W``; among the maximisers (up to ``margin``) take the least-norm one.
 
     The second stage makes the answer unique and keeps the rest of the trajectory away from
@@ -471,8 +489,14 @@ def extreme_point(W: AdmissibleSet, c: np.ndarray, margin: float = 0.0,
     return w
 
 
-def paper_environment(scenario: Scenario, which: str, steps: int | None = None, at: int = 5,
-                      margin: float = 0.0, o0: np.ndarray | None = None) -> np.ndarray:
+def paper_environment(
+    scenario: Scenario,
+    which: str,
+    steps: int | None = None,
+    at: int = 5,
+    margin: float = 0.0,
+    o0: np.ndarray | None = None,
+) -> np.ndarray:
     """Input sequence of SCENARIO.md's environment ``"A"`` or ``"B"`` from ``o0`` (default: the scenario's).
 
     * A: the follower (vehicle 2) as far ahead as admissible at ``k = at`` (default 5);

@@ -92,8 +92,9 @@ class WorstCaseOracle:
     def clear(self) -> None:
         self._cache.clear()
 
-    def _certificate(self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray,
-                     want_point: bool) -> tuple[str, float, np.ndarray | None]:
+    def _certificate(
+        self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray, want_point: bool
+    ) -> tuple[str, float, np.ndarray | None]:
         """Try the cached support.
 
         Returns ``("ok", bound, point)`` when weak duality proves the row, ``("violated", value, point)``

@@ -25,18 +25,9 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _out_dir(path: str) -> Path:
-    """Create the output directory; an unwritable one is a clear error."""
-    from .core.errors import ValidationError
+    from .agents.files import out_dir
 
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ValidationError("--out", "a writable directory", str(out), exc.strerror or str(exc)) from None
-    return out
+    return out_dir(path)
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -60,22 +51,26 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.config)
     sol = DFMPC(scenario, policy=args.policy, method=args.method).solve(scenario.x0, scenario.o0, args.k)
-    out = {"status": sol.status, "feasible": sol.feasible, "objective": sol.objective,
-           "u0": np.asarray(sol.u0).tolist(), "solve_time_s": sol.solve_time}
+    out = {
+        "status": sol.status,
+        "feasible": sol.feasible,
+        "objective": sol.objective,
+        "u0": np.asarray(sol.u0).tolist(),
+        "solve_time_s": sol.solve_time,
+    }
     print(json.dumps(out, indent=2))
     return 0 if sol.feasible else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .agents.bench import run_bench
+    from .experiments.bench import run_bench
 
-    run_bench(quick=args.quick, out=_out_dir(args.out), scenario=args.config, seed=args.seed,
-              include=args.include)
+    run_bench(quick=args.quick, out=_out_dir(args.out), scenario=args.config, seed=args.seed, include=args.include)
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .agents.reproduce import reproduce
+    from .experiments.reproduce import reproduce
 
     summary = reproduce(out=_out_dir(args.out), scenario=args.config, grid=args.grid)
     return 0 if summary.get("all_claims_hold", False) else 1
@@ -88,21 +83,36 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .agents.evaluate import evaluate_from_cli
+    from .experiments.evaluate import evaluate_from_cli
 
     return evaluate_from_cli(args)
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
-    from .agents.soak import soak
+    from .experiments.soak import soak
 
     out = _out_dir(args.out)
-    s = soak(episodes=args.episodes, drivers=args.drivers.split(","), fault_rate=args.fault_rate, seed=args.seed,
-             jobs=args.jobs, controller=args.controller, out=out, resume=args.resume)
-    untimed = f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)" if s["unrecorded_episodes"] else ""
-    print(f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s{untimed}: {s['violations']} violating steps, "
-          f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
-          f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}")
+    s = soak(
+        episodes=args.episodes,
+        drivers=args.drivers.split(","),
+        fault_rate=args.fault_rate,
+        seed=args.seed,
+        jobs=args.jobs,
+        controller=args.controller,
+        out=out,
+        resume=args.resume,
+    )
+    untimed = (
+        f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)"
+        if s["unrecorded_episodes"]
+        else ""
+    )
+    print(
+        f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s{untimed}: "
+        f"{s['violations']} violating steps, "
+        f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
+        f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}"
+    )
     return 0 if s["violations"] == 0 else 1
 
 
@@ -115,8 +125,12 @@ paper-A, paper-B.  Episode i of a driver has the same seed for every controller.
 
 
 def _sub(sub: Any, name: str, help_text: str, description: str | None = None) -> argparse.ArgumentParser:
-    return sub.add_parser(name, help=help_text, description=description or help_text[0].upper() + help_text[1:] + ".",
-                          formatter_class=_Formatter)
+    return sub.add_parser(
+        name,
+        help=help_text,
+        description=description or help_text[0].upper() + help_text[1:] + ".",
+        formatter_class=_Formatter,
+    )
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
@@ -134,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dfmpc",
         description="dfmpc: disturbance-feedback MPC in uncertain environments (robust OCP, platoon env, shield, "
-                    "evaluation).",
+        "evaluation).",
     )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
@@ -147,10 +161,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = _sub(sub, "solve", "solve the OCP once from the scenario's initial state")
     _scenario_arg(p)
     p.add_argument("--k", type=int, default=0, help="time index of the solve")
-    p.add_argument("--policy", choices=["disturbance", "state"], default="disturbance",
-                   help="u = mu + M v (disturbance) or u = c + K o (state feedback)")
-    p.add_argument("--method", choices=["rowgen", "dualized"], default="rowgen",
-                   help="the fast exact solver or the straightforward dualized reference")
+    p.add_argument(
+        "--policy",
+        choices=["disturbance", "state"],
+        default="disturbance",
+        help="u = mu + M v (disturbance) or u = c + K o (state feedback)",
+    )
+    p.add_argument(
+        "--method",
+        choices=["rowgen", "dualized"],
+        default="rowgen",
+        help="the fast exact solver or the straightforward dualized reference",
+    )
     p.set_defaults(func=cmd_solve)
 
     p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
@@ -158,37 +180,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/bench.json")
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
-    p.add_argument("--include", default="all",
-                   help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory")
+    p.add_argument(
+        "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
+    )
     p.set_defaults(func=cmd_bench)
 
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
     p.add_argument("--out", required=True, metavar="DIR", help="figures, summary.json and claims.json")
-    p.add_argument("--scenario", "--config", dest="config", default="paper", metavar="SCENARIO",
-                   help="built-in scenario name or scenario YAML path")
+    p.add_argument(
+        "--scenario",
+        "--config",
+        dest="config",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path",
+    )
     p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
     p.set_defaults(func=cmd_reproduce)
 
-    p = _sub(sub, "train", "train an SB3 agent (behind the DFMPC shield by default)",
-             "Train an SB3 agent on dfmpc/Platoon-v0, behind the DFMPC shield unless --no-shield.\n"
-             "Options left out come from the training YAML (configs/train/<algo>.yaml by default).\n"
-             "PPO collects whole rollouts (n_steps x n_envs), so --timesteps is rounded up to them.")
+    p = _sub(
+        sub,
+        "train",
+        "train an SB3 agent (behind the DFMPC shield by default)",
+        "Train an SB3 agent on dfmpc/Platoon-v0, behind the DFMPC shield unless --no-shield.\n"
+        "Options left out come from the training YAML (configs/train/<algo>.yaml by default).\n"
+        "PPO collects whole rollouts (n_steps x n_envs), so --timesteps is rounded up to them.",
+    )
     p.add_argument("--algo", choices=["ppo", "sac", "td3"], required=True, help="SB3 algorithm")
-    p.add_argument("--shield", dest="shield", action="store_true", default=None,
-                   help="train behind the shield (default: the YAML's shield.enabled)")
+    p.add_argument(
+        "--shield",
+        dest="shield",
+        action="store_true",
+        default=None,
+        help="train behind the shield (default: the YAML's shield.enabled)",
+    )
     p.add_argument("--no-shield", dest="shield", action="store_false", help="train without the shield")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
     p.add_argument("--config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)")
-    p.add_argument("--driver", default=None, help="human driver: uniform, idm, adversarial, vertex, paper-A, "
-                                                   "paper-B (default: the YAML's)")
+    p.add_argument(
+        "--driver",
+        default=None,
+        help="human driver: uniform, idm, adversarial, vertex, paper-A, paper-B (default: the YAML's)",
+    )
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: the YAML's)")
     p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
     p.set_defaults(func=cmd_train)
 
-    p = _sub(sub, "evaluate", "constraint-violation rates across controllers and drivers",
-             "Constraint-violation rates across controllers and drivers (Wilson intervals, paired seeds).\n\n"
-             + EVALUATE_HELP)
+    p = _sub(
+        sub,
+        "evaluate",
+        "constraint-violation rates across controllers and drivers",
+        "Constraint-violation rates across controllers and drivers (Wilson intervals, paired seeds).\n\n"
+        + EVALUATE_HELP,
+    )
     p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
     p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
     p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
@@ -199,15 +244,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
-    p.add_argument("--scenario", "--config", dest="config", default="paper", metavar="SCENARIO",
-                   help="built-in scenario name or scenario YAML path")
+    p.add_argument(
+        "--scenario",
+        "--config",
+        dest="config",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path",
+    )
     p.set_defaults(func=cmd_evaluate)
 
     p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
     p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
     p.add_argument("--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin")
-    p.add_argument("--controller", choices=["shield", "dfmpc", "both"], default="shield",
-                   help="a random policy behind the shield, the DFMPC itself, or both alternately")
+    p.add_argument(
+        "--controller",
+        choices=["shield", "dfmpc", "both"],
+        default="shield",
+        help="a random policy behind the shield, the DFMPC itself, or both alternately",
+    )
     p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")

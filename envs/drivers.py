@@ -7,7 +7,8 @@ this module decides what those humans do.  Every driver here produces inputs ins
 states inside ``O(t)`` for the whole episode, including the target region from ``t = N`` on.
 
 Viability is handled exactly with the admissible-set machinery of :mod:`dfmpc.core.prediction`
-and :mod:`dfmpc.core.trajectories` (the episode sets, their cache and the samplers): a driver must keep the *remaining* admissible set non-empty, so it works over the whole planning
+and :mod:`dfmpc.core.trajectories` (the episode sets, their cache and the samplers): a driver must
+keep the *remaining* admissible set non-empty, so it works over the whole planning
 horizon ``H = episode + N`` (:func:`dfmpc.core.trajectories.planning_steps`)::
 
     W_rem(t, o_t) = { (v_t, ..., v_{H-1}) : v_s in V, o_s in O(s) for s = t+1..H }.
@@ -66,6 +67,7 @@ admissible_set = episode_set
 
 def _box_of(scenario: Scenario) -> tuple[np.ndarray, np.ndarray] | None:
     """``(lower, upper)`` when ``V`` is an axis-aligned box (then inputs can be clipped exactly)."""
+
     def compute() -> tuple[np.ndarray, np.ndarray] | None:
         V = scenario.V
         if V.dim > 10:
@@ -132,7 +134,9 @@ class Driver:
         if plan is None:
             return None
         if not (0 <= k and k + N <= plan.shape[0]):
-            raise ValidationError("k", f"a time index in [0, {plan.shape[0] - N}] (the plan covers {plan.shape[0]} steps)", k)
+            raise ValidationError(
+                "k", f"a time index in [0, {plan.shape[0] - N}] (the plan covers {plan.shape[0]} steps)", k
+            )
         return plan[k : k + N].ravel().copy()
 
     def _check_time(self, t: int) -> None:
@@ -310,7 +314,9 @@ class ReactiveDriver(Driver):
         center, radius = chebyshev_center(scenario, self.steps, self.o0)
         if center is None or not np.isfinite(radius) or radius < 0:
             raise ValidationError(
-                "o0", "an environment state from which an admissible trajectory exists (non-empty W_ep)", self.o0,
+                "o0",
+                "an environment state from which an admissible trajectory exists (non-empty W_ep)",
+                self.o0,
                 f"Chebyshev radius {radius}",
             )
         self._tail = np.asarray(center, float).copy()
@@ -336,10 +342,12 @@ class ReactiveDriver(Driver):
         self._tail = np.asarray(w[m_o:], float).copy()
         return v
 
-    def _choose(self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray,
-                u: np.ndarray) -> np.ndarray | None:
+    def _choose(
+        self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray, u: np.ndarray
+    ) -> np.ndarray | None:
         """A point of ``W`` (state rows tightened by ``shrink``) whose first input is the choice, or ``None``."""
         raise NotImplementedError
+
 
 @dataclass(frozen=True)
 class IDMOptions:
@@ -394,10 +402,12 @@ class IDMDriver(ReactiveDriver):
         # highway-env's own generator is never drawn from here; it is seeded from the episode's anyway
         seed = 0 if rng is None else int(rng.integers(2**31))
         road = Road(network=network, np_random=np.random.RandomState(seed), record_history=False)
-        leader = IDMVehicle(road, [0.0, 0.0], speed=0.0, target_speed=self.options.leader_target_speed,
-                            enable_lane_change=False)
-        follower = IDMVehicle(road, [0.0, 0.0], speed=0.0, target_speed=self.options.follower_target_speed,
-                              enable_lane_change=False)
+        leader = IDMVehicle(
+            road, [0.0, 0.0], speed=0.0, target_speed=self.options.leader_target_speed, enable_lane_change=False
+        )
+        follower = IDMVehicle(
+            road, [0.0, 0.0], speed=0.0, target_speed=self.options.follower_target_speed, enable_lane_change=False
+        )
         ego = Vehicle(road, [0.0, 0.0], speed=0.0)
         road.vehicles = [follower, ego, leader]
         self._road = (road, leader, follower, ego)
@@ -417,8 +427,9 @@ class IDMDriver(ReactiveDriver):
         a = np.nan_to_num(np.array([a_leader, a_follower], float), nan=0.0, posinf=1e3, neginf=-1e3)
         return a
 
-    def _choose(self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray,
-                u: np.ndarray) -> np.ndarray | None:
+    def _choose(
+        self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray, u: np.ndarray
+    ) -> np.ndarray | None:
         target = self.idm_accelerations(o, x)
         self.last_idm_acceleration = target
         n, m = W.dim, W.m_o
@@ -429,8 +440,15 @@ class IDMDriver(ReactiveDriver):
         second = first.copy()
         second[:, :m] = -np.eye(m)
         c = np.concatenate([np.zeros(n), -np.ones(m)])
-        status, _, z = lp_over(W, c, shrink, extra_columns=m, extra_A=np.vstack([first, second]),
-                               extra_b=np.concatenate([target, -target]), extra_bounds=(0.0, None))
+        status, _, z = lp_over(
+            W,
+            c,
+            shrink,
+            extra_columns=m,
+            extra_A=np.vstack([first, second]),
+            extra_b=np.concatenate([target, -target]),
+            extra_bounds=(0.0, None),
+        )
         if status != "optimal" or z is None:
             return None
         return z[:n]
@@ -481,8 +499,9 @@ class AdversarialDriver(ReactiveDriver):
         self._norms = norms
         self.last_margins: np.ndarray | None = None
 
-    def _choose(self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray,
-                u: np.ndarray) -> np.ndarray | None:
+    def _choose(
+        self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray, u: np.ndarray
+    ) -> np.ndarray | None:
         s = self.scenario
         assert s is not None
         n, m = W.dim, W.m_o
@@ -526,8 +545,13 @@ class AdversarialDriver(ReactiveDriver):
             elif objective(self._directions[j]) @ chosen >= best[j] - tol:
                 value, candidate = best[j], chosen
             else:
-                status, value, solution = lp_over(W, objective(self._directions[j]), shrink,
-                                                  extra_A=-keep[None, :], extra_b=np.array([-(best[first] - tol)]))
+                status, value, solution = lp_over(
+                    W,
+                    objective(self._directions[j]),
+                    shrink,
+                    extra_A=-keep[None, :],
+                    extra_b=np.array([-(best[first] - tol)]),
+                )
                 if status != "optimal" or solution is None:
                     continue
                 candidate = solution
@@ -561,6 +585,10 @@ def make_driver(name: str, **options: Any) -> Driver:
     if not options:
         return cls()
     if not dataclasses.fields(cls.Options):
-        raise ConfigError(f"driver_options.{next(iter(options))}", f"no options (driver {name!r} takes none)",
-                          next(iter(options)), "unknown key")
+        raise ConfigError(
+            f"driver_options.{next(iter(options))}",
+            f"no options (driver {name!r} takes none)",
+            next(iter(options)),
+            "unknown key",
+        )
     return cls(from_mapping(cls.Options, options, prefix="driver_options"))

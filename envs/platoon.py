@@ -26,7 +26,7 @@ from dfmpc.core.scenario import Scenario, ScenarioConfig, load_scenario
 from dfmpc.core.trajectories import planning_steps
 from gymnasium import spaces
 
-from .drivers import DRIVERS, Driver, scenario_cache, chebyshev_center, make_driver
+from .drivers import DRIVERS, Driver, chebyshev_center, make_driver, scenario_cache
 
 __all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
 
@@ -81,8 +81,14 @@ class PlatoonEnvConfig:
             raise ValidationError("episode_steps", "an integer >= 1 (or null)", self.episode_steps)
         if self.driver not in DRIVERS:
             raise ValidationError("driver", f"one of {sorted(DRIVERS)}", self.driver)
-        for name in ("stage_cost_scale", "violation_weight", "unsafe_weight", "clip_weight",
-                     "initial_position_noise", "initial_speed_noise"):
+        for name in (
+            "stage_cost_scale",
+            "violation_weight",
+            "unsafe_weight",
+            "clip_weight",
+            "initial_position_noise",
+            "initial_speed_noise",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValidationError(name, "a finite number >= 0", value)
@@ -209,10 +215,15 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self.episode_steps = int(c.episode_steps if c.episode_steps is not None else s.config.episode_steps)
         self.planning_steps = planning_steps(s, self.episode_steps)
         self.driver: Driver = make_driver(c.driver, **c.driver_options)
-        needs_platoon = c.driver in ("idm", "paper-A", "paper-B") or render_mode is not None or c.randomize_initial_state
+        needs_platoon = (
+            c.driver in ("idm", "paper-A", "paper-B") or render_mode is not None or c.randomize_initial_state
+        )
         if needs_platoon and not s.is_platoon:
-            what = "rendering" if render_mode is not None else (
-                "randomize_initial_state" if c.randomize_initial_state else f"driver {c.driver!r}")
+            what = (
+                "rendering"
+                if render_mode is not None
+                else ("randomize_initial_state" if c.randomize_initial_state else f"driver {c.driver!r}")
+            )
             raise ValidationError("scenario", f"a platoon scenario ({what} needs one)", s.name)
 
         # matrices as plain float64 arrays (the step is a handful of small products)
@@ -260,7 +271,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             if key.startswith("scenario."):
                 continue
             if key not in fields:
-                known = ", ".join(sorted(fields | {"scenario", "scenario_overrides", "scenario.<key>", "render_mode", "config"}))
+                known = ", ".join(
+                    sorted(fields | {"scenario", "scenario_overrides", "scenario.<key>", "render_mode", "config"})
+                )
                 raise ConfigError(key, f"one of the known keys ({known})", key, "unknown key")
             changes[key] = overrides[key]
         if driver is not None:
@@ -272,9 +285,10 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         return base
 
     @staticmethod
-    def _make_scenario(scenario: Any, scenario_overrides: Mapping[str, Any] | None,
-                       overrides: dict[str, Any]) -> Scenario:
-        dotted = {k[len("scenario."):]: v for k, v in overrides.items() if k.startswith("scenario.")}
+    def _make_scenario(
+        scenario: Any, scenario_overrides: Mapping[str, Any] | None, overrides: dict[str, Any]
+    ) -> Scenario:
+        dotted = {k[len("scenario.") :]: v for k, v in overrides.items() if k.startswith("scenario.")}
         if scenario_overrides is not None:
             if not isinstance(scenario_overrides, Mapping):
                 raise ValidationError("scenario_overrides", "a mapping of dotted scenario keys", scenario_overrides)
@@ -322,8 +336,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         V_lo, V_hi = boxes["V"]
         O_boxes = boxes["O"]
 
-        def propagate(M: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, in_lo: np.ndarray,
-                      in_hi: np.ndarray, box: Any) -> tuple[np.ndarray, np.ndarray]:
+        def propagate(
+            M: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, in_lo: np.ndarray, in_hi: np.ndarray, box: Any
+        ) -> tuple[np.ndarray, np.ndarray]:
             overall_lo, overall_hi = lo.copy(), hi.copy()
             for t in range(self.episode_steps):
                 center, radius = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -393,7 +408,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         }
 
     # ------------------------------------------------------------------ gymnasium API
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         limit = getattr(self.spec, "max_episode_steps", None) if self.spec is not None else None
         if limit is not None and limit < self.episode_steps and not self._warned_limit:
@@ -411,8 +428,15 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._started, self._done = True, False
         self._reset_totals()
         margins = self._margins()
-        info = self._info(margins, np.zeros(self._m), np.zeros(self._m_o), np.zeros(self._m, np.float32), False, 0.0,
-                          dict.fromkeys(REWARD_TERMS, 0.0))
+        info = self._info(
+            margins,
+            np.zeros(self._m),
+            np.zeros(self._m_o),
+            np.zeros(self._m, np.float32),
+            False,
+            0.0,
+            dict.fromkeys(REWARD_TERMS, 0.0),
+        )
         info["driver"] = self.driver.name
         if self.render_mode == "human":
             self.render()
@@ -473,7 +497,10 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             from .render import PlatoonRenderer
 
             self._renderer = PlatoonRenderer(
-                self.scenario, self.render_mode, self.config.screen_width, self.config.screen_height,
+                self.scenario,
+                self.render_mode,
+                self.config.screen_width,
+                self.config.screen_height,
                 fps=self.metadata["render_fps"],
             )
         return self._renderer.render(self._x, self._o, self._k, self._margins(), self.driver.name)
@@ -494,11 +521,15 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             x = as_vector(options.get("x", s.x0), "options.x", self._n_x)
             o = as_vector(options.get("o", s.o0), "options.o", self._n_o)
             lo, hi = self._initial_low, self._initial_high
-            for name, value, l, h in (("options.x", x, lo[: self._n_x], hi[: self._n_x]),
-                                      ("options.o", o, lo[self._n_x:], hi[self._n_x:])):
+            for name, value, l, h in (
+                ("options.x", x, lo[: self._n_x], hi[: self._n_x]),
+                ("options.o", o, lo[self._n_x :], hi[self._n_x :]),
+            ):
                 if np.any(value < l - 1e-9) or np.any(value > h + 1e-9):
                     raise ValidationError(
-                        name, f"a state in the initial range [{np.round(l, 4).tolist()}, {np.round(h, 4).tolist()}]", value,
+                        name,
+                        f"a state in the initial range [{np.round(l, 4).tolist()}, {np.round(h, 4).tolist()}]",
+                        value,
                         "the observation bounds assume it; change initial_*_noise or the scenario's initial state",
                     )
             s.validate_initial_state(x, o, field="options")
@@ -510,22 +541,26 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         O0 = s.O(0)
         for _ in range(self.config.max_initial_attempts):
             z = lo + rng.random(lo.size) * (hi - lo)
-            x, o = z[: self._n_x], z[self._n_x:]
+            x, o = z[: self._n_x], z[self._n_x :]
             if not O0.contains(o) or np.any(self._g - self._F @ x - self._G @ o < 0):
                 continue
             _, radius = chebyshev_center(s, self.planning_steps, o)
             if np.isfinite(radius) and radius >= MIN_INITIAL_RADIUS:
                 return x, o
         raise ValidationError(
-            "randomize_initial_state", "an initial range that contains admissible states",
-            f"none in {self.config.max_initial_attempts} attempts", "reduce initial_position_noise / initial_speed_noise",
+            "randomize_initial_state",
+            "an initial range that contains admissible states",
+            f"none in {self.config.max_initial_attempts} attempts",
+            "reduce initial_position_noise / initial_speed_noise",
         )
 
     def _check_viable(self, o: np.ndarray, field_name: str) -> None:
         _, radius = chebyshev_center(self.scenario, self.planning_steps, o)
         if not (np.isfinite(radius) and radius >= 0):
             raise ValidationError(
-                field_name, "an environment state from which an admissible trajectory exists (non-empty W_ep)", o,
+                field_name,
+                "an environment state from which an admissible trajectory exists (non-empty W_ep)",
+                o,
             )
 
     def _margins(self) -> np.ndarray:
@@ -544,8 +579,16 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_violations = 0
         self._episode_max_violation = 0.0
 
-    def _info(self, margins: np.ndarray, u: np.ndarray, v: np.ndarray, action: np.ndarray, clipped: bool,
-              clip_amount: float, terms: dict[str, float]) -> dict[str, Any]:
+    def _info(
+        self,
+        margins: np.ndarray,
+        u: np.ndarray,
+        v: np.ndarray,
+        action: np.ndarray,
+        clipped: bool,
+        clip_amount: float,
+        terms: dict[str, float],
+    ) -> dict[str, Any]:
         violation = float(max(0.0, -float(np.min(margins))))
         return {
             "x": self._x.copy(),
@@ -574,6 +617,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
 def _set_boxes(scenario: Scenario) -> dict[str, Any]:
     """Bounding boxes of ``U``, ``V`` and every window of ``O(t)`` (LPs, once per scenario)."""
+
     def compute() -> dict[str, Any]:
         return {
             "U": scenario.U.bounding_box(),

@@ -62,9 +62,16 @@ def plot_positions(trajectory: Mapping[str, np.ndarray], ax: Any = None, min_gap
     return ax
 
 
-def plot_constraint_set(scenario: Scenario, o: np.ndarray, x: np.ndarray | None = None, ax: Any = None,
-                        box: tuple[float, float, float, float] | None = None, show_terminal: bool = True,
-                        label: str = "$\\mathcal{X}(k)$", color: str = "tab:blue") -> Any:
+def plot_constraint_set(
+    scenario: Scenario,
+    o: np.ndarray,
+    x: np.ndarray | None = None,
+    ax: Any = None,
+    box: tuple[float, float, float, float] | None = None,
+    show_terminal: bool = True,
+    label: str = "$\\mathcal{X}(k)$",
+    color: str = "tab:blue",
+) -> Any:
     """The (p, v) plane with ``X(k)`` for the environment state ``o`` [m, m/s], ``X_f`` and the ego ``x``.
 
     ``box = (p_min, p_max, v_min, v_max)`` clips the possibly unbounded ``X(k)``; by default it

@@ -33,8 +33,9 @@ TEXT_COLOR = (255, 255, 255)
 class PlatoonRenderer:
     """Draws ``(x, o, k)`` of a platoon scenario; returns ``H x W x 3`` uint8 frames (``rgb_array``)."""
 
-    def __init__(self, scenario: Scenario, render_mode: str, width: int = 800, height: int = 200,
-                 fps: float = 4.0) -> None:
+    def __init__(
+        self, scenario: Scenario, render_mode: str, width: int = 800, height: int = 200, fps: float = 4.0
+    ) -> None:
         if render_mode == "rgb_array":
             os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -60,8 +61,12 @@ class PlatoonRenderer:
             self._clock = pygame.time.Clock()
         self._surface = WorldSurface((self.width, self.height), 0, pygame.Surface((self.width, self.height)))
         network = RoadNetwork()
-        lane = StraightLane([-5000.0, 0.0], [5000.0, 0.0], line_types=(LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE),
-                            speed_limit=30.0)
+        lane = StraightLane(
+            [-5000.0, 0.0],
+            [5000.0, 0.0],
+            line_types=(LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE),
+            speed_limit=30.0,
+        )
         network.add_lane("a", "b", lane)
         self._lane_width = lane.width
         self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
@@ -101,8 +106,7 @@ class PlatoonRenderer:
         self._gap_bar(surface, p_x, p_1, -0.75 * lane_y, leader_margin)
         self._gap_bar(surface, p_2, p_x, 0.75 * lane_y, follower_margin)
         worst = float(np.min(margins))
-        header = (f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   "
-                  f"min margin = {worst:6.2f}   driver: {driver}")
+        header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
         self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
         if self._screen is not None:
             self._screen.blit(surface, (0, 0))

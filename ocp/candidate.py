@@ -39,7 +39,7 @@ def shift_disturbance_policy(
     """
     st = structure
     N, m, m_o = st.N, st.m, st.m_o
-    A, B, kappa = st.scenario.A, st.scenario.B, st.kappa
+    kappa = st.kappa
     mu = np.asarray(mu, float)
     M = np.asarray(M, float)
     v_k = np.asarray(v_k, float)
@@ -152,8 +152,9 @@ def check_candidate(
     else:
         robust = np.flatnonzero(st.robust)
         values = -b.copy()  # deterministic rows: a_j = 0, exact
-        chk = oracle.check(W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust],
-                           want_points=True)
+        chk = oracle.check(
+            W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust], want_points=True
+        )
         values[robust] = chk.value
         is_exact[robust] = chk.exact
         lp_calls = chk.lp_calls

@@ -63,8 +63,13 @@ class CasadiOCP:
         Options of CasADi's ``nlpsol`` plugin, merged over ``print_time False``.
     """
 
-    def __init__(self, scenario: Scenario, feedback: bool = True, ipopt_options: dict[str, Any] | None = None,
-                 casadi_options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        feedback: bool = True,
+        ipopt_options: dict[str, Any] | None = None,
+        casadi_options: dict[str, Any] | None = None,
+    ) -> None:
         t0 = time.perf_counter()
         self.scenario = scenario
         st = self.structure = OCPStructure(scenario, feedback=feedback)
@@ -92,8 +97,9 @@ class CasadiOCP:
             self.m_entries = opti.variable(st.n_M)
             rows, cols = st.midx[:, 0], st.midx[:, 1]
             # vec(M) (column-major, CasADi's reshape order) = E @ m_entries
-            E = ca.DM.triplet((cols * (N * m) + rows).tolist(), list(range(st.n_M)), ca.DM.ones(st.n_M),
-                              N * m * nw, st.n_M)
+            E = ca.DM.triplet(
+                (cols * (N * m) + rows).tolist(), list(range(st.n_M)), ca.DM.ones(st.n_M), N * m * nw, st.n_M
+            )
             M = ca.reshape(ca.mtimes(E, self.m_entries), N * m, nw)
         self._M = M
         mu = self.mu
@@ -157,8 +163,14 @@ class CasadiOCP:
         status = _STATUS.get(return_status, "solver_error")
         if failed and status == "optimal":  # should not happen; never report a failed solve as optimal
             status = "solver_error"
-        out: dict[str, Any] = {"status": status, "return_status": return_status, "solve_time": elapsed,
-                               "iterations": int(stats.get("iter_count", 0)), "W": W, "w_hat": w_hat}
+        out: dict[str, Any] = {
+            "status": status,
+            "return_status": return_status,
+            "solve_time": elapsed,
+            "iterations": int(stats.get("iter_count", 0)),
+            "W": W,
+            "w_hat": w_hat,
+        }
         if status in ("optimal", "optimal_inaccurate"):
             mu = np.asarray(sol.value(self.mu), float).ravel()
             M = np.zeros(st.mask.shape)
@@ -168,7 +180,7 @@ class CasadiOCP:
             theta = st.join(mu, M)
             out["theta"] = theta
             H, f, c0 = st.cost(x, w_hat)
-            out["objective"] = float(theta @ H @ theta + 2 * f @ theta + c0)
+            out["objective"] = st.cost_value(theta, H, f, c0)
         else:
             out["objective"] = float("nan")
         return out

@@ -78,8 +78,9 @@ class DualizedOCP:
         A cvxpy solver name; PIQP by default.
     """
 
-    def __init__(self, scenario: Scenario, policy: Policy = "disturbance", feedback: bool = True,
-                 solver: str = "PIQP") -> None:
+    def __init__(
+        self, scenario: Scenario, policy: Policy = "disturbance", feedback: bool = True, solver: str = "PIQP"
+    ) -> None:
         self.scenario = scenario
         self.policy = policy
         self.solver = solver
@@ -148,8 +149,9 @@ class DualizedOCP:
     def _embed(mask: np.ndarray, entries: Any) -> Any:
         """Matrix with ``entries`` at the ``True`` positions of ``mask`` (zero elsewhere)."""
         rows, cols = np.nonzero(mask)
-        E = sp.csc_matrix((np.ones(rows.size), (rows * mask.shape[1] + cols, np.arange(rows.size))),
-                          shape=(mask.size, rows.size))
+        E = sp.csc_matrix(
+            (np.ones(rows.size), (rows * mask.shape[1] + cols, np.arange(rows.size))), shape=(mask.size, rows.size)
+        )
         return cp.reshape(E @ entries, mask.shape, order="C")
 
     def bind(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None) -> AdmissibleSet:
@@ -164,7 +166,9 @@ class DualizedOCP:
         self.w_hat.value = np.asarray(w_hat, float)
         return W
 
-    def solve(self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None, **solver_opts: Any) -> dict[str, Any]:
+    def solve(
+        self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None, **solver_opts: Any
+    ) -> dict[str, Any]:
         """Solve at ``(x, o, k)``; returns status, objective, policy and solver statistics."""
         W = self.bind(x, o, k, w_hat)
         t0 = time.perf_counter()
@@ -173,9 +177,16 @@ class DualizedOCP:
         if np.min(margin0) < 0:
             # the i = 0 rows of Pi_k (F x(k) + G o(k) <= g) do not depend on the policy, so they are not
             # in the compiled problem; when they fail, Pi_k is empty
-            return {"status": "infeasible", "solve_time": time.perf_counter() - t0, "W": W, "objective": float("nan"),
-                    "w_hat": np.asarray(self.w_hat.value), "iterations": 0, "solver_time": 0.0,
-                    "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}"}
+            return {
+                "status": "infeasible",
+                "solve_time": time.perf_counter() - t0,
+                "W": W,
+                "objective": float("nan"),
+                "w_hat": np.asarray(self.w_hat.value),
+                "iterations": 0,
+                "solver_time": 0.0,
+                "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}",
+            }
         try:
             self.problem.solve(solver=self.solver, **solver_opts)
             status = _STATUS.get(self.problem.status, "solver_error")
@@ -184,8 +195,7 @@ class DualizedOCP:
         elapsed = time.perf_counter() - t0
         if np.isnan(self.compile_time):
             self.compile_time = elapsed
-        out: dict[str, Any] = {"status": status, "solve_time": elapsed, "W": W,
-                               "w_hat": np.asarray(self.w_hat.value)}
+        out: dict[str, Any] = {"status": status, "solve_time": elapsed, "W": W, "w_hat": np.asarray(self.w_hat.value)}
         stats = self.problem.solver_stats
         out["iterations"] = getattr(stats, "num_iters", None)
         out["solver_time"] = getattr(stats, "solve_time", None)
@@ -197,7 +207,7 @@ class DualizedOCP:
             H, f, c0 = st.cost(np.asarray(x, float), out["w_hat"])
             theta = st.join(mu, M)
             out["theta"] = theta
-            out["objective"] = float(theta @ H @ theta + 2 * f @ theta + c0)
+            out["objective"] = st.cost_value(theta, H, f, c0)
             if self.policy == "state":
                 out["c"] = np.asarray(self.c.value)
                 out["K"] = np.asarray(self.K.value)
@@ -234,5 +244,3 @@ class DualizedOCP:
         n_var = sum(int(np.prod(v.shape)) for v in self.problem.variables())
         n_con = sum(int(np.prod(c.shape)) if c.shape else 1 for c in self.problem.constraints)
         return {"variables": n_var, "constraints": n_con}
-
-

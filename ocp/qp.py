@@ -54,10 +54,8 @@ class QPSettings:
     eps_abs: float = 1e-8
     eps_rel: float = 1e-9
     max_iter: int = 300
-    #: PIQP's KKT backend (a ``piqp.KKTSolver`` name).  ``sparse_ldlt`` is by far the fastest here
-    #: (``benchmarks/bench_bound.py --kkt``, 2026-12-15, full masters of closed-loop states):
-    #: 0.48 s for 3 masters, against 16-66 s for the ``sparse_ldlt_*cond`` variants (up to 300
-    #: iterations, some unsolved); ``sparse_multistage`` did not finish them in about 10 minutes.
+    #: PIQP's KKT backend (a ``piqp.KKTSolver`` name).  ``sparse_ldlt`` was by far the fastest on the
+    #: masters of this OCP (``benchmarks/bench_bound.py --kkt``; the figures are in docs/records.md).
     kkt_solver: str = "sparse_ldlt"
     #: confirm an "infeasible" verdict with an exact HiGHS feasibility LP (and try the fallbacks)
     confirm_infeasible: bool = True
@@ -92,10 +90,15 @@ def _piqp(P, c, A, b, G, h, lo, hi, settings: QPSettings) -> QPResult:  # type: 
     s.compute_timings = True
     s.kkt_solver = getattr(piqp.KKTSolver, settings.kkt_solver)
     solver.setup(
-        sp.csc_matrix(P), np.asarray(c, float),
-        None if A is None else sp.csc_matrix(A), None if b is None else np.asarray(b, float),
-        None if G is None else sp.csc_matrix(G), None, None if h is None else np.asarray(h, float),
-        None if lo is None else np.asarray(lo, float), None if hi is None else np.asarray(hi, float),
+        sp.csc_matrix(P),
+        np.asarray(c, float),
+        None if A is None else sp.csc_matrix(A),
+        None if b is None else np.asarray(b, float),
+        None if G is None else sp.csc_matrix(G),
+        None,
+        None if h is None else np.asarray(h, float),
+        None if lo is None else np.asarray(lo, float),
+        None if hi is None else np.asarray(hi, float),
     )
     status = _PIQP_STATUS.get(solver.solve(), "solver_error")
     info = solver.result.info
@@ -134,8 +137,11 @@ def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-
     except Exception as exc:  # solver errors are statuses
         return QPResult("solver_error", None, 0, time.perf_counter() - t0, name, [f"{name}: {exc}"])
     status = {
-        cp.OPTIMAL: "optimal", cp.INFEASIBLE: "infeasible", cp.UNBOUNDED: "unbounded",
-        cp.OPTIMAL_INACCURATE: "solver_error", cp.INFEASIBLE_INACCURATE: "infeasible",
+        cp.OPTIMAL: "optimal",
+        cp.INFEASIBLE: "infeasible",
+        cp.UNBOUNDED: "unbounded",
+        cp.OPTIMAL_INACCURATE: "solver_error",
+        cp.INFEASIBLE_INACCURATE: "infeasible",
     }.get(prob.status, "solver_error")
     iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
     x = None if z.value is None or status != "optimal" else np.asarray(z.value)
@@ -154,14 +160,29 @@ def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-d
     """
     from scipy.optimize import linprog
 
-    n = (A.shape[1] if A is not None else G.shape[1])
-    bounds = list(zip(
-        [None if (lo is None or not np.isfinite(v)) else float(v) for v in (lo if lo is not None else np.full(n, -np.inf))],
-        [None if (hi is None or not np.isfinite(v)) else float(v) for v in (hi if hi is not None else np.full(n, np.inf))],
-    ))
-    res = linprog(np.zeros(n), A_ub=None if G is None else sp.csr_matrix(G), b_ub=h,
-                  A_eq=None if A is None else sp.csr_matrix(A), b_eq=b, bounds=bounds, method="highs",
-                  options={"time_limit": CONFIRM_TIME_LIMIT})
+    n = A.shape[1] if A is not None else G.shape[1]
+    bounds = list(
+        zip(
+            [
+                None if (lo is None or not np.isfinite(v)) else float(v)
+                for v in (lo if lo is not None else np.full(n, -np.inf))
+            ],
+            [
+                None if (hi is None or not np.isfinite(v)) else float(v)
+                for v in (hi if hi is not None else np.full(n, np.inf))
+            ],
+        )
+    )
+    res = linprog(
+        np.zeros(n),
+        A_ub=None if G is None else sp.csr_matrix(G),
+        b_ub=h,
+        A_eq=None if A is None else sp.csr_matrix(A),
+        b_eq=b,
+        bounds=bounds,
+        method="highs",
+        options={"time_limit": CONFIRM_TIME_LIMIT},
+    )
     # status 1 (time limit): undecided -> keep the QP solver's verdict
     return bool(res.status in (1, 2))
 

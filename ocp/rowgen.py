@@ -80,7 +80,7 @@ class RowGenSettings:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
         the working set are rarely violated.  It moves the optimal cost by at most about
-        ``anchor * ||M* - M_candidate||^2`` (< 1e-7 relative here).
+        ``anchor * ||M* - M_candidate||^2``.
     """
 
     tol: float = 1e-9
@@ -167,8 +167,16 @@ class RowGenerationOCP:
         return Wrows if Wrows.size else np.arange(W.P.shape[0])
 
     def _master(
-        self, R: np.ndarray, W: AdmissibleSet, Wrows: np.ndarray, d: np.ndarray, H: np.ndarray, f: np.ndarray,
-        scale: float, cuts: list[tuple[int, np.ndarray]] | None = None, fixed_u0: np.ndarray | None = None,
+        self,
+        R: np.ndarray,
+        W: AdmissibleSet,
+        Wrows: np.ndarray,
+        d: np.ndarray,
+        H: np.ndarray,
+        f: np.ndarray,
+        scale: float,
+        cuts: list[tuple[int, np.ndarray]] | None = None,
+        fixed_u0: np.ndarray | None = None,
         settings: QPSettings | None = None,
     ) -> QPResult:
         st = self.structure
@@ -196,8 +204,10 @@ class RowGenerationOCP:
         Gmu = np.vstack([st.Gam[R, :n_mu], st.Gam[det, :n_mu]])
         Gtop = sp.hstack([sp.csr_matrix(Gmu), sp.csr_matrix((nR + det.size, n_M))], format="csr")
         qblock = sp.vstack(
-            [sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(q[None, :]), format="csr"),
-             sp.csr_matrix((det.size, nR * nW))],
+            [
+                sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(q[None, :]), format="csr"),
+                sp.csr_matrix((det.size, nR * nW)),
+            ],
             format="csr",
         )
         Gin = sp.hstack([Gtop, qblock], format="csc")
@@ -238,7 +248,14 @@ class RowGenerationOCP:
         anchor: np.ndarray | None = None,
         fixed_u0: np.ndarray | None = None,
     ) -> MasterOutcome:
-        """Solve the OCP at ``(x(k), o(k), k)`` (see :meth:`_solve_with` for the arguments).
+        """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
+
+        ``objective="filter"`` solves the predictive safety filter ``min ||u_0 - proposal||^2 + eps J``
+        over the same policy set.  ``extra_rows`` and ``points`` are warm-start hints: rows to dualize
+        and known points of ``W_k`` by row label (rows outside the working set get a cutting plane at
+        them, which keeps the relaxation exact); they change the work, never the result.  ``anchor``
+        is a feasible policy (the candidate) for the proximal term of ``settings.anchor``.
+        ``fixed_u0`` pins the first input (status ``"infeasible"`` when no policy in Pi_k starts with it).
 
         **Degenerate admissible sets.**  Extreme environment trajectories can leave ``W_k`` without
         an interior (Chebyshev radius about 0, implicit equalities); interior-point solvers may
@@ -251,105 +268,90 @@ class RowGenerationOCP:
             W = self.scenario.admissible.build(k, o)
         if w_hat is None:
             w_hat = self.scenario.nominal_chooser(W)
-        out = self._solve_with(x, o, k, objective, proposal, extra_rows, W, w_hat, points, anchor, fixed_u0)
+        req = _Request(x, o, k, objective, proposal, extra_rows or set(), points or {}, anchor, fixed_u0)
+        out = self._solve_on(req, W, w_hat)
         if out.status in ("solver_error", "max_iterations", "numerical_check_failed") and fixed_u0 is None:
             _, radius = W.chebyshev()
             out.info["chebyshev_radius"] = radius
             if radius <= self.settings.degenerate_radius:
                 eps = self.settings.inflation
                 inflated = dataclasses.replace(W, q=W.q + eps)
-                log.info("k=%d: %s on a degenerate admissible set (radius %.1e); retrying on W + %.0e",
-                         k, out.status, radius, eps)
-                retry = self._solve_with(x, o, k, objective, proposal, extra_rows, inflated, w_hat, points, anchor,
-                                         fixed_u0)
+                log.info(
+                    "k=%d: %s on a degenerate admissible set (radius %.1e); retrying on W + %.0e",
+                    k,
+                    out.status,
+                    radius,
+                    eps,
+                )
+                retry = self._solve_on(req, inflated, w_hat)
                 retry.info.update(degenerate=True, first_status=out.status, inflation=eps, chebyshev_radius=radius)
                 return retry
         return out
 
-    def _solve_with(
-        self,
-        x: np.ndarray,
-        o: np.ndarray,
-        k: int,
-        objective: Objective = "mpc",
-        proposal: np.ndarray | None = None,
-        extra_rows: set[Hashable] | None = None,
-        W: AdmissibleSet | None = None,
-        w_hat: np.ndarray | None = None,
-        points: dict[Hashable, np.ndarray] | None = None,
-        anchor: np.ndarray | None = None,
-        fixed_u0: np.ndarray | None = None,
-    ) -> MasterOutcome:
-        """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
-
-        ``objective="filter"`` solves the predictive safety filter
-        ``min ||u_0 - proposal||^2 + eps J`` over the same policy set.
-        ``points`` maps row labels to known points of ``W_k`` (e.g. worst cases of the candidate);
-        rows outside the working set get a cutting plane at them, which keeps the relaxation exact.
-        ``anchor`` is a feasible policy (the candidate) for the proximal term of ``settings.anchor``.
-        ``fixed_u0`` pins the first input (status ``"infeasible"`` when no policy in Pi_k starts with it).
-        """
+    def _objective(self, req: _Request, H: np.ndarray, f: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """The master's objective ``theta' H_obj theta + 2 f_obj' theta`` (before scaling by ``scale``)."""
         st = self.structure
-        t0 = time.perf_counter()
-        info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
-        assert W is not None and w_hat is not None
-        H, f, c0 = st.cost(x, w_hat)
-        scale = 1.0 / max(1.0, c0)
-        if objective == "filter":
-            if proposal is None:
+        if req.objective == "filter":
+            if req.proposal is None:
                 raise ValueError("proposal: expected the proposed input for objective='filter', received None")
             # ||u_0 - a||^2 + eps ||theta_rest - anchor_rest||^2: the regularizer does not involve
             # u_0, so a safe proposal comes back exactly (u_0 = a) and an unsafe one is projected;
             # it makes the rest of the plan unique (the closest to the candidate) and the QP
             # strongly convex.  (Everything is divided by `scale` because the master multiplies by it.)
-            a = np.atleast_1d(np.asarray(proposal, float))
+            a = np.atleast_1d(np.asarray(req.proposal, float))
             m = st.m
             eps = self.settings.filter_regularization
-            center = np.zeros(st.n_theta) if anchor is None else np.asarray(anchor, float)
+            center = np.zeros(st.n_theta) if req.anchor is None else np.asarray(req.anchor, float)
             H_obj = np.diag(np.full(st.n_theta, eps / scale))
             f_obj = -(eps / scale) * center
             H_obj[:m, :m] = np.eye(m) / scale
             f_obj[:m] = -a / scale
-        else:
-            H_obj, f_obj = H, f
-        if anchor is not None and self.settings.anchor > 0 and st.n_M and objective != "filter":
-            # tiny proximal term on the feedback gains towards a feasible policy (the candidate):
-            # the cost does not depend on the gains in most directions, and without an anchor the
-            # relaxation may return gains that violate rows outside the working set
-            rho = self.settings.anchor / scale
-            H_obj = H_obj.copy()
-            f_obj = f_obj.copy()
-            idx = np.arange(st.n_mu, st.n_theta)
-            H_obj[idx, idx] += rho
-            f_obj[idx] -= rho * np.asarray(anchor)[idx]
+            return H_obj, f_obj
+        if req.anchor is None or self.settings.anchor <= 0 or not st.n_M:
+            return H, f
+        # tiny proximal term on the feedback gains towards a feasible policy (the candidate): the
+        # cost does not depend on the gains in most directions, and without an anchor the
+        # relaxation may return gains that violate rows outside the working set
+        rho = self.settings.anchor / scale
+        H_obj, f_obj = H.copy(), f.copy()
+        idx = np.arange(st.n_mu, st.n_theta)
+        H_obj[idx, idx] += rho
+        f_obj[idx] -= rho * np.asarray(req.anchor)[idx]
+        return H_obj, f_obj
+
+    def _working_set(self, req: _Request, labels: list[Hashable]) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        """The rows dualized in the first master (warm start) and the known points of the others."""
+        robust = self._robust_idx
+        wanted = set(self._warm) | self._by_time.get(req.k, set()) | req.extra_rows
+        R = np.array([j for j in robust if labels[j] in wanted], dtype=int) if wanted else robust.copy()
+        lab_index = {labels[j]: int(j) for j in robust}
+        known = {lab_index[key]: w for key, w in req.points.items() if key in lab_index}
+        return R, known
+
+    def _solve_on(self, req: _Request, W: AdmissibleSet, w_hat: np.ndarray) -> MasterOutcome:
+        """Row generation: master QP on the working set, certification of every row, repeat."""
+        st = self.structure
+        x, o, k = req.x, req.o, req.k
+        t0 = time.perf_counter()
+        info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
+        H, f, c0 = st.cost(x, w_hat)
+        scale = 1.0 / max(1.0, c0)
+        H_obj, f_obj = self._objective(req, H, f, scale)
         d = st.d(x, o)
         labels = self.labels(k)
         robust = self._robust_idx
         Wrows = self.multiplier_rows(W)
-        # working set
-        wanted = set(self._warm) | self._by_time.get(k, set()) | (extra_rows or set())
-        if wanted:
-            R = np.array([j for j in robust if labels[j] in wanted], dtype=int)
-        else:
-            R = robust.copy()
+        R, known = self._working_set(req, labels)
         info["warm_rows"] = int(R.size)
-        known: dict[int, np.ndarray] = {}
-        if points:
-            lab_index = {labels[j]: j for j in robust}
-            for key, w in points.items():
-                j = lab_index.get(key)
-                if j is not None:
-                    known[int(j)] = w
         qp_settings = self.settings.qp
+        fixed_u0 = req.fixed_u0
         if fixed_u0 is not None:
             # a wrong "infeasible" only sends the shield to its projection, which is safe anyway
             # (and a proposal on the boundary of the safe set makes the pinned problem degenerate:
             # give up early rather than iterate for long)
             qp_settings = dataclasses.replace(qp_settings, confirm_infeasible=False, fallbacks=(), max_iter=60)
             fixed_u0 = np.atleast_1d(np.asarray(fixed_u0, float))
-        outcome_status = "max_iterations"
-        theta = None
-        check = None
+        status, theta, check = "max_iterations", None, None
         retried_full = False
         for rnd in range(self.settings.max_rounds):
             info["rounds"] = rnd + 1
@@ -361,12 +363,8 @@ class RowGenerationOCP:
             info["solver"] = res.solver
             info["attempts"] = res.attempts
             if not res.ok:
-                if res.status == "infeasible":
-                    # a relaxation is infeasible: so is the OCP (no need to add rows)
-                    outcome_status = "infeasible"
-                else:
-                    outcome_status = res.status
-                theta = None
+                # an infeasible relaxation means an infeasible OCP (no need to add rows)
+                status, theta = res.status, None
                 break
             assert res.x is not None
             theta = res.x[: st.n_theta]
@@ -379,12 +377,10 @@ class RowGenerationOCP:
             if bad.size == 0:
                 # deterministic rows are exact in the master up to solver tolerance: verify them too
                 det = self._det_idx
-                det_val = -b_rows[det]
-                if det.size and np.max(det_val) > self.settings.tol:
-                    outcome_status = "numerical_check_failed"
-                    theta = None
-                    break
-                outcome_status = "optimal"
+                if det.size and np.max(-b_rows[det]) > self.settings.tol:
+                    status, theta = "numerical_check_failed", None
+                else:
+                    status = "optimal"
                 break
             new = np.setdiff1d(bad, R)
             if new.size == 0:
@@ -394,25 +390,42 @@ class RowGenerationOCP:
                     log.info("k=%d: dualized rows violated by %.2e after the master; retrying", k, check.max_violation)
                     R = robust.copy()
                     continue
-                outcome_status = "numerical_check_failed"
+                status, theta = "numerical_check_failed", None
                 info["max_violation"] = check.max_violation
-                theta = None
                 break
             R = np.union1d(R, new)
         info["working_rows"] = int(R.size)
         info["solve_time"] = time.perf_counter() - t0
-        if outcome_status != "optimal" or theta is None or check is None:
-            return MasterOutcome(outcome_status, None, float("nan"), check, W, w_hat, info)
-        # warm start for the next step: rows that are active or nearly so, under both their
-        # absolute-time label (the same constraint one step later) and their relative label (the
-        # same position in the horizon, e.g. the last steps before the terminal set)
-        margins = -check.value
-        near = robust[(margins <= self.settings.near_active) | np.isnan(margins)]
+        if status != "optimal" or theta is None or check is None:
+            return MasterOutcome(status, None, float("nan"), check, W, w_hat, info)
+        info["active_rows"] = self._remember(k, labels, -check.value)
+        return MasterOutcome("optimal", theta, st.cost_value(theta, H, f, c0), check, W, w_hat, info)
+
+    def _remember(self, k: int, labels: list[Hashable], margins: np.ndarray) -> int:
+        """Warm start for the next step: rows that are active or nearly so, under both their
+        absolute-time label (the same constraint one step later) and their relative label (the same
+        position in the horizon, e.g. the last steps before the terminal set).  Returns their count."""
+        robust = self._robust_idx
+        near_mask = (margins <= self.settings.near_active) | np.isnan(margins)
+        near = robust[near_mask]
         keep = {labels[j] for j in near}
         nxt = self.labels(k + 1)
         keep |= {nxt[j] for j in near}
         self._warm = keep
         self._by_time[k] = {labels[j] for j in near}
-        info["active_rows"] = int(np.count_nonzero(margins <= self.settings.near_active))
-        objective_value = float(theta @ H @ theta + 2 * f @ theta + c0)
-        return MasterOutcome("optimal", theta, objective_value, check, W, w_hat, info)
+        return int(np.count_nonzero(margins <= self.settings.near_active))
+
+
+@dataclass(frozen=True)
+class _Request:
+    """One solve's inputs besides the admissible set (see :meth:`RowGenerationOCP.solve`)."""
+
+    x: np.ndarray
+    o: np.ndarray
+    k: int
+    objective: Objective
+    proposal: np.ndarray | None
+    extra_rows: set[Hashable]
+    points: dict[Hashable, np.ndarray]
+    anchor: np.ndarray | None
+    fixed_u0: np.ndarray | None

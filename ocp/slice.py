@@ -111,9 +111,17 @@ class CandidateSlice:
             return None
         return np.asarray(h.getSolution().col_value, float)
 
-    def filter(self, a: float, mu_c: np.ndarray, M_c: np.ndarray, margins: np.ndarray, exact: np.ndarray,
-               points: dict[int, np.ndarray], exact_row: Callable[[int], tuple[float, np.ndarray] | None],
-               prove: bool = True) -> SliceResult | None:
+    def filter(
+        self,
+        a: float,
+        mu_c: np.ndarray,
+        M_c: np.ndarray,
+        margins: np.ndarray,
+        exact: np.ndarray,
+        points: dict[int, np.ndarray],
+        exact_row: Callable[[int], tuple[float, np.ndarray] | None],
+        prove: bool = True,
+    ) -> SliceResult | None:
         """The exact filtered input for the proposal ``a``, or ``None`` when the slice cannot prove it.
 
         ``margins`` are certified lower bounds on the candidate's row margins (``-`` worst row
@@ -170,15 +178,15 @@ class CandidateSlice:
         else:
             return None
         # KKT of  max sign*mu_0  over Pi_k  at (mu_c + dmu, M_c)
-        cols = []
-        for j in active:
+        cols: list[np.ndarray] = []
+        for row in (int(j) for j in active):
             grad_M = np.zeros(st.n_M)
-            if st.robust[j]:
-                if not exact[j] or j not in points:
+            if st.robust[row]:
+                if not exact[row] or row not in points:
                     cols = []
                     break
-                grad_M = st.gain_gradient(int(j), points[j])
-            cols.append(np.concatenate([st.Gam[j], grad_M]))
+                grad_M = st.gain_gradient(row, points[row])
+            cols.append(np.concatenate([st.Gam[row], grad_M]))
         target = np.zeros(st.n_theta)
         target[0] = sign
         residual = np.inf
@@ -187,9 +195,14 @@ class CandidateSlice:
         if np.min(left) + self.backoff < 0 or (prove and residual > KKT_TOL):
             return None
         mu = mu_c + dmu
-        return SliceResult("projected", mu[:1].copy(), mu, float(np.min(left)) + self.backoff, lp_calls,
-                           {"kkt_residual": float(residual), "active_rows": int(active.size),
-                            "proved": bool(residual <= KKT_TOL)})
+        return SliceResult(
+            "projected",
+            mu[:1].copy(),
+            mu,
+            float(np.min(left)) + self.backoff,
+            lp_calls,
+            {"kkt_residual": float(residual), "active_rows": int(active.size), "proved": bool(residual <= KKT_TOL)},
+        )
 
 
 def _csc(G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -66,20 +66,38 @@ class Solution:
                 value.setflags(write=False)
 
     def __repr__(self) -> str:
-        return (f"Solution(status={self.status!r}, feasible={self.feasible}, u0={np.asarray(self.u0).tolist()}, "
-                f"objective={self.objective:.6g}, k={self.k}, solve_time={self.solve_time:.4f}, "
-                f"method={self.info.get('method')!r})")
+        return (
+            f"Solution(status={self.status!r}, feasible={self.feasible}, u0={np.asarray(self.u0).tolist()}, "
+            f"objective={self.objective:.6g}, k={self.k}, solve_time={self.solve_time:.4f}, "
+            f"method={self.info.get('method')!r})"
+        )
 
     @property
     def solved(self) -> bool:
         return self.feasible
 
     @classmethod
-    def failure(cls, status: str, m: int, elapsed: float, k: int = 0, policy: str = "disturbance",
-                info: dict[str, Any] | None = None, **extra: Any) -> "Solution":
+    def failure(
+        cls,
+        status: str,
+        m: int,
+        elapsed: float,
+        k: int = 0,
+        policy: str = "disturbance",
+        info: dict[str, Any] | None = None,
+        **extra: Any,
+    ) -> "Solution":
         """A failed solve: ``feasible=False``, NaN input and objective."""
         details = dict(info or {})
         details.update(extra)
         details.pop("solve_time", None)
-        return cls(status=status, feasible=False, u0=np.full(m, np.nan), objective=float("nan"),
-                   solve_time=elapsed, k=k, policy=policy, info=details)
+        return cls(
+            status=status,
+            feasible=False,
+            u0=np.full(m, np.nan),
+            objective=float("nan"),
+            solve_time=elapsed,
+            k=k,
+            policy=policy,
+            info=details,
+        )

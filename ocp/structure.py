@@ -111,7 +111,7 @@ class OCPStructure:
         # a_j(theta) = Sw_j + Dm[j] @ m   with   Dm[j][l, e] = Gam[j, t_e] if l == l_e
         G_t = self.Gam[:, self.midx[:, 0]] if self.n_M else np.zeros((self.n_rows, 0))
         #: ``Gam`` at the input index of every free gain entry: ``a_j = Sw_j + Dm_j m`` with
-        #: ``Dm_j[l_e, e] = Gam_t[j, e]`` (see :meth:`coefficient_tensor`).
+        #: ``Dm_j[l_e, e] = Gam_t[j, e]``.
         self.Gam_t = G_t
         # rows whose worst case does not depend on w (a_j == 0 for every policy): u_0 rows etc.
         dep = np.any(self.Sw != 0, axis=1)
@@ -161,13 +161,6 @@ class OCPStructure:
         b = -(self.d(x, o) + self.Gam @ mu)
         return A, b
 
-    def coefficient_tensor(self, rows: np.ndarray) -> np.ndarray:
-        """``Dm`` for the given rows: shape ``(len(rows), N m_o, n_M)`` with ``a_j = Sw_j + Dm_j m``."""
-        D = np.zeros((rows.size, self.N * self.m_o, self.n_M))
-        if self.n_M:
-            D[:, self.midx[:, 1], np.arange(self.n_M)] = self.Gam_t[rows]
-        return D
-
     def gain_gradient(self, j: int, w: np.ndarray) -> np.ndarray:
         """Gradient of row ``j``'s value ``a_j(theta)' w`` with respect to the free gain entries, at ``w``.
 
@@ -194,6 +187,11 @@ class OCPStructure:
         fu = self.Bbar.T @ self.Qbar @ ax
         H = U.T @ self.Hu @ U
         return 0.5 * (H + H.T), U.T @ fu, float(ax @ self.Qbar @ ax)
+
+    @staticmethod
+    def cost_value(theta: np.ndarray, H: np.ndarray, f: np.ndarray, c: float) -> float:
+        """``J(theta) = theta' H theta + 2 f' theta + c`` for ``(H, f, c)`` from :meth:`cost`."""
+        return float(theta @ H @ theta + 2 * f @ theta + c)
 
     def nominal_trajectories(self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, w_hat: np.ndarray):  # type: ignore[no-untyped-def]
         """Nominal ``(x_hat, u_hat, o_hat)`` as arrays of shape ``(N+1, n)``, ``(N, m)``, ``(N+1, n_o)``."""

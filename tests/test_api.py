@@ -6,13 +6,13 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import dfmpc  # noqa: F401  (registers the environment)
 from dfmpc.agents.policy import DFMPCPolicy
 from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
 from dfmpc.core.errors import ValidationError
 from dfmpc.ocp.rowgen import RowGenSettings
+
+import dfmpc  # noqa: F401  (registers the environment)
 
 
 def test_controllers_do_not_share_or_change_the_callers_settings(paper):

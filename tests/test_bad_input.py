@@ -13,27 +13,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import dfmpc  # noqa: F401
 from dfmpc.core.errors import AssumptionError, ConfigError, EmptySetError, ValidationError
 from dfmpc.core.scenario import load_scenario
+from toy import toy_config
+
+import dfmpc  # noqa: F401
 
 
 def linear(**changes):
-    base = {
-        "name": "toy", "kind": "linear", "horizon": 5,
-        "linear": {
-            "A": [[1.0, 1.0], [0.0, 1.0]], "B": [[0.5], [1.0]], "T": [[1.0]], "S": [[1.0]],
-            "F": [[1.0, 0.0]], "G": [[-1.0]], "g": [0.0],
-            "input_set": {"H": [[1.0], [-1.0]], "h": [1.0, 1.0]},
-            "environment_input_set": {"H": [[1.0], [-1.0]], "h": [0.1, 0.1]},
-            "state_sets": [{"from": 0, "to": None, "H": [[1.0], [-1.0]], "h": [5.0, 5.0]}],
-        },
-        "terminal": {"box": {"lower": [-1.0, -1.0], "upper": [1.0, 1.0]}},
-        "initial": {"x": [0.0, 0.0], "o": [1.0]},
-    }
-    base["linear"].update(changes)
-    return base
+    """The toy scenario with entries of its ``linear`` section replaced."""
+    return toy_config(**{f"linear.{key}": value for key, value in changes.items()})
 
 
 def _paper_dfmpc():
@@ -50,32 +39,144 @@ def _unwritable(tmp_path: Path) -> str:
 # (kind, callable(tmp_path), error type, regex that must appear in the message: the field)
 CASES = [
     ("wrong matrix shape", lambda t: load_scenario(linear(B=[[0.5], [1.0], [2.0]])), ValidationError, r"^linear\.B:"),
-    ("NaN in a matrix", lambda t: load_scenario(linear(A=[[1.0, float("nan")], [0.0, 1.0]])), ValidationError, r"^linear\.A:.*finite"),
-    ("inf in a matrix", lambda t: load_scenario(linear(F=[[float("inf"), 0.0]])), ValidationError, r"^linear\.F:.*finite"),
-    ("NaN in x", lambda t: _paper_dfmpc().solve([np.nan, 8.0], [-45.5, 8, -75.5, 8], 0), ValidationError, r"^x:.*finite"),
-    ("inf in o", lambda t: _paper_dfmpc().solve([-60.0, 8.0], [-45.5, np.inf, -75.5, 8], 0), ValidationError, r"^o:.*finite"),
-    ("wrong length of o", lambda t: _paper_dfmpc().solve([-60.0, 8.0], [-45.5, 8.0], 0), ValidationError, r"^o:.*length 4"),
-    ("non-stabilizable (A, B)", lambda t: load_scenario(linear(A=[[1.0, 0.0], [0.0, 1.2]], B=[[1.0], [0.0]])), ValidationError, r"^system\.\(A, B\):.*stabilizable"),
-    ("empty V set", lambda t: load_scenario("paper", **{"platoon.human_accel": (1.0, -2.0)}), EmptySetError, r"^platoon\.human_accel"),
-    ("empty O set", lambda t: load_scenario("paper", **{"platoon.driving.speed": (5.0, 1.0)}), EmptySetError, r"^prediction\.state_sets\[0\]"),
-    ("empty U set", lambda t: load_scenario("paper", **{"platoon.accel": (2.0, -1.0)}), EmptySetError, r"^platoon\.accel"),
-    ("initial ego state outside X(0)", lambda t: load_scenario("paper", **{"initial.x": (-40.0, 8.0)}), ValidationError, r"^initial\.x:.*X\(0\)"),
-    ("initial environment state outside O(0)", lambda t: load_scenario("paper", **{"initial.o": (-45.5, 13.0, -75.5, 8.0)}), ValidationError, r"^initial\.o:.*O\(0\)"),
-    ("Assumption 3 violated, strict construction", lambda t: dfmpc.DFMPC(load_scenario("paper", **{"platoon.target_time": 14}), strict=True), AssumptionError, r"Assumption 3"),
-    ("unknown config key", lambda t: load_scenario("paper", **{"platoon.tua": 1.5}), ConfigError, r"^platoon\.tua:.*unknown key"),
-    ("wrongly typed config value", lambda t: load_scenario("paper", horizon="twelve"), ConfigError, r"^horizon: expected an integer"),
-    ("out-of-range horizon", lambda t: load_scenario("paper", horizon=1), ValidationError, r"^horizon: expected an integer in \[2, 60\]"),
+    (
+        "NaN in a matrix",
+        lambda t: load_scenario(linear(A=[[1.0, float("nan")], [0.0, 1.0]])),
+        ValidationError,
+        r"^linear\.A:.*finite",
+    ),
+    (
+        "inf in a matrix",
+        lambda t: load_scenario(linear(F=[[float("inf"), 0.0]])),
+        ValidationError,
+        r"^linear\.F:.*finite",
+    ),
+    (
+        "NaN in x",
+        lambda t: _paper_dfmpc().solve([np.nan, 8.0], [-45.5, 8, -75.5, 8], 0),
+        ValidationError,
+        r"^x:.*finite",
+    ),
+    (
+        "inf in o",
+        lambda t: _paper_dfmpc().solve([-60.0, 8.0], [-45.5, np.inf, -75.5, 8], 0),
+        ValidationError,
+        r"^o:.*finite",
+    ),
+    (
+        "wrong length of o",
+        lambda t: _paper_dfmpc().solve([-60.0, 8.0], [-45.5, 8.0], 0),
+        ValidationError,
+        r"^o:.*length 4",
+    ),
+    (
+        "non-stabilizable (A, B)",
+        lambda t: load_scenario(linear(A=[[1.0, 0.0], [0.0, 1.2]], B=[[1.0], [0.0]])),
+        ValidationError,
+        r"^system\.\(A, B\):.*stabilizable",
+    ),
+    (
+        "empty V set",
+        lambda t: load_scenario("paper", **{"platoon.human_accel": (1.0, -2.0)}),
+        EmptySetError,
+        r"^platoon\.human_accel",
+    ),
+    (
+        "empty O set",
+        lambda t: load_scenario("paper", **{"platoon.driving.speed": (5.0, 1.0)}),
+        EmptySetError,
+        r"^prediction\.state_sets\[0\]",
+    ),
+    (
+        "empty U set",
+        lambda t: load_scenario("paper", **{"platoon.accel": (2.0, -1.0)}),
+        EmptySetError,
+        r"^platoon\.accel",
+    ),
+    (
+        "initial ego state outside X(0)",
+        lambda t: load_scenario("paper", **{"initial.x": (-40.0, 8.0)}),
+        ValidationError,
+        r"^initial\.x:.*X\(0\)",
+    ),
+    (
+        "initial environment state outside O(0)",
+        lambda t: load_scenario("paper", **{"initial.o": (-45.5, 13.0, -75.5, 8.0)}),
+        ValidationError,
+        r"^initial\.o:.*O\(0\)",
+    ),
+    (
+        "Assumption 3 violated, strict construction",
+        lambda t: dfmpc.DFMPC(load_scenario("paper", **{"platoon.target_time": 14}), strict=True),
+        AssumptionError,
+        r"Assumption 3",
+    ),
+    (
+        "unknown config key",
+        lambda t: load_scenario("paper", **{"platoon.tua": 1.5}),
+        ConfigError,
+        r"^platoon\.tua:.*unknown key",
+    ),
+    (
+        "wrongly typed config value",
+        lambda t: load_scenario("paper", horizon="twelve"),
+        ConfigError,
+        r"^horizon: expected an integer",
+    ),
+    (
+        "out-of-range horizon",
+        lambda t: load_scenario("paper", horizon=1),
+        ValidationError,
+        r"^horizon: expected an integer in \[2, 60\]",
+    ),
     ("unknown driver", lambda t: gym.make("dfmpc/Platoon-v0", driver="reckless"), ValidationError, r"^driver:"),
-    ("unknown env keyword", lambda t: gym.make("dfmpc/Platoon-v0", stage_cost_scael=1.0), ConfigError, r"stage_cost_scael"),
-    ("unknown controller", lambda t: __import__("dfmpc.agents.evaluate", fromlist=["x"]).parse_controller("lqr"), ValidationError, r"^--controllers:"),
-    ("unknown policy parameterization", lambda t: dfmpc.DFMPC("paper", policy="feedback"), ValidationError, r"^policy:"),
+    (
+        "unknown env keyword",
+        lambda t: gym.make("dfmpc/Platoon-v0", stage_cost_scael=1.0),
+        ConfigError,
+        r"stage_cost_scael",
+    ),
+    (
+        "unknown controller",
+        lambda t: __import__("dfmpc.experiments.evaluate", fromlist=["x"]).parse_controller("lqr"),
+        ValidationError,
+        r"^--controllers:",
+    ),
+    (
+        "unknown policy parameterization",
+        lambda t: dfmpc.DFMPC("paper", policy="feedback"),
+        ValidationError,
+        r"^policy:",
+    ),
     ("unknown solver", lambda t: dfmpc.DFMPC("paper", solver="FASTEST"), ValidationError, r"^solver:"),
-    ("missing model file for evaluate", lambda t: __import__("dfmpc.agents.evaluate", fromlist=["x"]).parse_controller(f"ppo:{t}/none.zip"), ValidationError, r"^--controllers:.*model"),
-    ("unwritable output directory", lambda t: __import__("dfmpc.cli", fromlist=["x"])._out_dir(_unwritable(t)), ValidationError, r"^--out: expected a writable directory"),
+    (
+        "missing model file for evaluate",
+        lambda t: __import__("dfmpc.experiments.evaluate", fromlist=["x"]).parse_controller(f"ppo:{t}/none.zip"),
+        ValidationError,
+        r"^--controllers:.*model",
+    ),
+    (
+        "unwritable output directory",
+        lambda t: __import__("dfmpc.cli", fromlist=["x"])._out_dir(_unwritable(t)),
+        ValidationError,
+        r"^--out: expected a writable directory",
+    ),
     ("unknown training hyperparameter", lambda t: _bad_train(t), ConfigError, r"^ppo\.learning_rat:"),
-    ("negative shield penalty", lambda t: __import__("dfmpc.agents.shield", fromlist=["x"]).DFMPCShield(gym.make("dfmpc/Platoon-v0"), beta=-1.0), ValidationError, r"^beta:"),
+    (
+        "negative shield penalty",
+        lambda t: __import__("dfmpc.agents.shield", fromlist=["x"]).DFMPCShield(
+            gym.make("dfmpc/Platoon-v0"), beta=-1.0
+        ),
+        ValidationError,
+        r"^beta:",
+    ),
     ("fault rate outside [0, 1]", lambda t: dfmpc.DFMPC("paper", fault_rate=1.5), ValidationError, r"^fault_rate:"),
-    ("unknown PIQP KKT backend", lambda t: __import__("dfmpc.ocp.qp", fromlist=["x"]).QPSettings(kkt_solver="fastest"), ValidationError, r"^qp\.kkt_solver:.*sparse_ldlt"),
+    (
+        "unknown PIQP KKT backend",
+        lambda t: __import__("dfmpc.ocp.qp", fromlist=["x"]).QPSettings(kkt_solver="fastest"),
+        ValidationError,
+        r"^qp\.kkt_solver:.*sparse_ldlt",
+    ),
 ]
 
 
@@ -93,7 +194,7 @@ def test_bad_input(kind, call, error, field, tmp_path):
         pytest.skip("running as root: every directory is writable")
     with pytest.raises(error) as info:
         call(tmp_path)
-    assert type(info.value) is error or issubclass(type(info.value), error)
+    assert type(info.value) is error  # the documented class itself, not merely a subclass of it
     assert re.search(field, str(info.value)), str(info.value)
 
 
@@ -116,10 +217,10 @@ def test_unwritable_output_directory_as_root_uses_a_file_in_the_way(tmp_path):
 
 def test_check_command_names_the_failed_assumption(tmp_path, capsys):
     import yaml
+    from dfmpc.core.config import replace_path, to_mapping
+    from dfmpc.core.scenario import scenario_config
 
     from dfmpc.cli import main
-    from dfmpc.core.scenario import scenario_config
-    from dfmpc.core.config import to_mapping, replace_path
 
     cfg = replace_path(scenario_config("paper"), "platoon.target_time", 14)
     path = tmp_path / "late_target.yaml"
@@ -133,4 +234,3 @@ def test_the_docs_table_lists_every_case():
     doc = (Path(__file__).parent.parent / "docs" / "bad-input.md").read_text()
     missing = [kind for kind, *_ in CASES if kind not in doc]
     assert not missing, missing
-    assert len(CASES) >= 15

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from dfmpc.agents.bench import run_bench
+from dfmpc.experiments.bench import run_bench
 
 
 def test_quick_bench_writes_agreeing_figures(tmp_path):

@@ -12,11 +12,11 @@ import pytest
 pytest.importorskip("casadi", reason="casadi is an optional bench extra: pip install -e '.[bench]'")
 pytestmark = pytest.mark.slow  # about 15 s per IPOPT solve
 
-from dfmpc.controllers.dfmpc import DFMPC
-from dfmpc.core.scenario import load_scenario
-from dfmpc.core.worstcase import exact_row_maxima
-from dfmpc.ocp.casadi_ocp import CasadiOCP
-from dfmpc.ocp.dualized import DualizedOCP
+from dfmpc.controllers.dfmpc import DFMPC  # noqa: E402  (after the importorskip)
+from dfmpc.core.scenario import load_scenario  # noqa: E402
+from dfmpc.core.worstcase import exact_row_maxima  # noqa: E402
+from dfmpc.ocp.casadi_ocp import CasadiOCP  # noqa: E402
+from dfmpc.ocp.dualized import DualizedOCP  # noqa: E402
 
 REL_TOL = 1e-6
 FEAS_TOL = 1e-5

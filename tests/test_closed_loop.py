@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
+from dfmpc.controllers import rollout
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.core.trajectories import episode_set, paper_environment, random_trajectory
 
@@ -12,18 +12,15 @@ STEPS = 22
 
 
 def run_closed_loop(scenario, controller, o_traj, steps=STEPS):
-    x = np.array(scenario.x0)
+    loop = rollout.run(scenario, controller, o_traj, steps)
     log = []
-    for k in range(steps):
-        o = o_traj[k]
+    for step in loop.steps:
         # the environment stays in its sets (independent check with the set math)
-        assert scenario.O(k).contains(o, tol=1e-7)
-        res = controller.act(x, o, k)
-        margins = scenario.g - scenario.F @ x - scenario.G @ o
-        assert scenario.U.contains(res.u, tol=1e-7)
-        log.append((res, float(np.max(-margins, initial=0.0))))
-        x = scenario.A @ x + scenario.B @ res.u
-    return x, log
+        assert scenario.O(step.k).contains(step.o, tol=1e-7)
+        assert scenario.U.contains(step.result.u, tol=1e-7)
+        margins = scenario.g - scenario.F @ step.x - scenario.G @ step.o  # recomputed here, not read back
+        log.append((step.result, float(np.max(-margins, initial=0.0))))
+    return loop.x[-1], log
 
 
 def assert_run(scenario, x_final, log):

@@ -147,8 +147,10 @@ def test_paper_environments_are_the_extremes(scenario, horizon):
     W, w_a, states_a = paper_states(scenario, horizon, "paper-A")
     _, w_b, states_b = paper_states(scenario, horizon, "paper-B")
     # A: follower as far ahead as admissible at k = 5 ; B: leader as far back as admissible
-    for w, c, index, states in ((w_a, -state_functional(W, 5, 2), 2, states_a),
-                                (w_b, state_functional(W, 5, 0), 0, states_b)):
+    for _w, c, index, states in (
+        (w_a, -state_functional(W, 5, 2), 2, states_a),
+        (w_b, state_functional(W, 5, 0), 0, states_b),
+    ):
         res = linprog(c, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
         assert res.status == 0
         best = W.states(res.x)[5, index]
@@ -244,7 +246,9 @@ def test_idm_driver_calls_highway_env(scenario, horizon, monkeypatch):
 def test_idm_projection_of_wild_accelerations(scenario, horizon, monkeypatch):
     from highway_env.vehicle.behavior import IDMVehicle
 
-    monkeypatch.setattr(IDMVehicle, "acceleration", lambda self, ego_vehicle, front_vehicle=None, rear_vehicle=None: 50.0)
+    monkeypatch.setattr(
+        IDMVehicle, "acceleration", lambda self, ego_vehicle, front_vehicle=None, rear_vehicle=None: 50.0
+    )
     inputs, states = roll_driver(scenario, horizon, make_driver("idm"), seed=1, randomize=False)
     assert_admissible(scenario, inputs, states)
 

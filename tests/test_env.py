@@ -23,8 +23,22 @@ import dfmpc  # noqa: F401  (registers dfmpc/Platoon-v0)
 
 ENV_ID = "dfmpc/Platoon-v0"
 STEP_KEYS = {
-    "x", "o", "k", "u", "v", "action", "action_clipped", "action_clip_amount", "cost", "constraint_violation",
-    "margins", "reward_terms", "episode_cost", "episode_violations", "episode_max_violation", "episode_return",
+    "x",
+    "o",
+    "k",
+    "u",
+    "v",
+    "action",
+    "action_clipped",
+    "action_clip_amount",
+    "cost",
+    "constraint_violation",
+    "margins",
+    "reward_terms",
+    "episode_cost",
+    "episode_violations",
+    "episode_max_violation",
+    "episode_return",
 }
 
 
@@ -160,8 +174,7 @@ def test_class_docstring_has_gymnasium_sections():
 
 # ----------------------------------------------------------------------------- configuration
 def test_make_keywords_override_config(scenario):
-    env = gym.make(ENV_ID, episode_steps=10, stage_cost_scale=1.0, driver="vertex",
-                   **{"scenario.platoon.tau": 2.0})
+    env = gym.make(ENV_ID, episode_steps=10, stage_cost_scale=1.0, driver="vertex", **{"scenario.platoon.tau": 2.0})
     u = env.unwrapped
     assert u.scenario.tau == 2.0 and u.scenario.F[4, 1] == 2.0
     assert u.config.episode_steps == 10 and u.config.driver == "vertex" and u.driver.name == "vertex"

@@ -6,10 +6,10 @@ import json
 import math
 
 import pytest
-
-from dfmpc.agents.evaluate import evaluate, parse_controller, read_records, wilson_interval
-from dfmpc.cli import main
 from dfmpc.core.errors import ValidationError
+from dfmpc.experiments.evaluate import evaluate, parse_controller, read_records, wilson_interval
+
+from dfmpc.cli import main
 
 CONTROLLERS = ["dfmpc", "random", "random+shield"]
 DRIVERS = ["uniform", "adversarial"]
@@ -56,8 +56,15 @@ def test_dfmpc_rows_are_safe_and_random_is_not(serial):
             assert r["violation_rate_steps_ci_high"] > 0  # an interval, not a point
     assert sum(_row(rows, "random", d)["violation_rate_steps"] for d in DRIVERS) > 0
     assert _row(rows, "random+shield", "uniform")["intervention_rate"] > 0
-    for name in ("results.csv", "results.json", "results.md", "episodes.jsonl", "failure_rates.png", "costs.png",
-                 "solve_times.png"):
+    for name in (
+        "results.csv",
+        "results.json",
+        "results.md",
+        "episodes.jsonl",
+        "failure_rates.png",
+        "costs.png",
+        "solve_times.png",
+    ):
         assert (out / name).is_file(), name
     assert "| controller |" in (out / "results.md").read_text()
 
@@ -72,8 +79,10 @@ def test_episodes_are_paired_across_controllers(serial):
 
 
 def _strip(records):
-    return sorted(({k: v for k, v in r.items() if k != "solve_times"} for r in records),
-                  key=lambda r: (r["controller"], r["driver"], r["episode"]))
+    return sorted(
+        ({k: v for k, v in r.items() if k != "solve_times"} for r in records),
+        key=lambda r: (r["controller"], r["driver"], r["episode"]),
+    )
 
 
 def assert_same_records(a, b):
@@ -97,7 +106,8 @@ def test_two_jobs_give_the_same_numbers(serial, tmp_path):
     timing = {"solve_time_p50_ms", "solve_time_p95_ms"}
     for a, b in zip(rows1, rows2):
         assert {k: v for k, v in a.items() if k not in timing} == pytest.approx(
-            {k: v for k, v in b.items() if k not in timing}, nan_ok=True)
+            {k: v for k, v in b.items() if k not in timing}, nan_ok=True
+        )
 
 
 def test_resume_after_an_interruption_gives_the_same_results(serial, tmp_path):
@@ -105,20 +115,23 @@ def test_resume_after_an_interruption_gives_the_same_results(serial, tmp_path):
     lines = (out1 / "episodes.jsonl").read_text().splitlines()
     # an interrupted run: 5 finished episodes and a torn sixth line
     (tmp_path / "episodes.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][: len(lines[5]) // 2])
-    rows2 = evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=1, steps=STEPS, resume=True,
-                     progress=False)
+    rows2 = evaluate(
+        CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=1, steps=STEPS, resume=True, progress=False
+    )
     recs = read_records(tmp_path / "episodes.jsonl")
     keys = [(r["controller"], r["driver"], r["episode"]) for r in recs]
     assert len(set(keys)) == len(CONTROLLERS) * len(DRIVERS) * 2  # nothing lost
     timing = {"solve_time_p50_ms", "solve_time_p95_ms"}
     for a, b in zip(rows1, rows2):  # nothing counted twice
         assert {k: v for k, v in a.items() if k not in timing} == pytest.approx(
-            {k: v for k, v in b.items() if k not in timing}, nan_ok=True)
+            {k: v for k, v in b.items() if k not in timing}, nan_ok=True
+        )
 
 
 def test_clairvoyant_is_not_applicable_to_reactive_drivers(tmp_path):
-    rows = evaluate(["clairvoyant"], ["adversarial", "paper-B"], episodes=1, seed=0, out=tmp_path, steps=STEPS,
-                    progress=False)
+    rows = evaluate(
+        ["clairvoyant"], ["adversarial", "paper-B"], episodes=1, seed=0, out=tmp_path, steps=STEPS, progress=False
+    )
     reactive, planned = rows
     assert reactive["episodes"] == 0 and "not applicable" in reactive["note"]
     assert planned["episodes"] == 1 and planned["cost_ratio_to_clairvoyant"] == pytest.approx(1.0)
@@ -127,8 +140,7 @@ def test_clairvoyant_is_not_applicable_to_reactive_drivers(tmp_path):
 def test_ray_backend_local_mode(tmp_path, serial):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install -e '.[ray]'); backend not tested")
     out1, rows1 = serial
-    evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=2, backend="ray", steps=STEPS,
-             progress=False)
+    evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=2, backend="ray", steps=STEPS, progress=False)
     assert_same_records(read_records(out1 / "episodes.jsonl"), read_records(tmp_path / "episodes.jsonl"))
 
 
@@ -145,8 +157,21 @@ def test_bad_controller_specs_name_the_field(tmp_path):
 
 
 def test_cli_writes_results(tmp_path, capsys):
-    code = main(["evaluate", "--controllers", "nominal-mpc,brake", "--drivers", "paper-A", "--episodes", "1",
-                 "--steps", "8", "--out", str(tmp_path)])
+    code = main(
+        [
+            "evaluate",
+            "--controllers",
+            "nominal-mpc,brake",
+            "--drivers",
+            "paper-A",
+            "--episodes",
+            "1",
+            "--steps",
+            "8",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     rows = json.loads((tmp_path / "results.json").read_text())
     assert {r["controller"] for r in rows} == {"nominal-mpc", "brake"}

@@ -9,13 +9,27 @@ import pytest
 
 
 def imported_after(code: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-c", code + "\nimport sys\nprint(' '.join(sorted(sys.modules)))"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code + "\nimport sys\nprint(' '.join(sorted(sys.modules)))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return set(out.stdout.split())
 
 
-@pytest.mark.parametrize("module", ["dfmpc.core", "dfmpc.core.polytope", "dfmpc.core.prediction", "dfmpc.core.checks",
-                                    "dfmpc.core.trajectories", "dfmpc.core.worstcase", "dfmpc.core.scenario"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "dfmpc.core",
+        "dfmpc.core.polytope",
+        "dfmpc.core.prediction",
+        "dfmpc.core.checks",
+        "dfmpc.core.trajectories",
+        "dfmpc.core.worstcase",
+        "dfmpc.core.scenario",
+    ],
+)
 def test_set_math_imports_no_cvxpy_or_gymnasium(module):
     mods = imported_after(f"import {module}")
     assert "cvxpy" not in mods and "gymnasium" not in mods and "torch" not in mods
@@ -55,8 +69,18 @@ LAYERS = {
     "controllers": ("dfmpc.controllers", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers"}),
     "envs": ("dfmpc.envs", {"dfmpc.core", "dfmpc.envs"}),
     "agents": ("dfmpc.agents", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers", "dfmpc.envs", "dfmpc.agents"}),
-    "experiments": ("dfmpc.experiments", {"dfmpc.core", "dfmpc.ocp", "dfmpc.controllers", "dfmpc.envs",
-                                          "dfmpc.agents", "dfmpc.experiments", "dfmpc.configs"}),
+    "experiments": (
+        "dfmpc.experiments",
+        {
+            "dfmpc.core",
+            "dfmpc.ocp",
+            "dfmpc.controllers",
+            "dfmpc.envs",
+            "dfmpc.agents",
+            "dfmpc.experiments",
+            "dfmpc.configs",
+        },
+    ),
 }
 
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from independent import disturbance_to_state, random_admissible_lifted, worst_case_rows
-
 from dfmpc.controllers.baselines import OpenLoopRobustMPC
 from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
 from dfmpc.ocp.candidate import check_candidate, paper_candidate, realized_input, shift_disturbance_policy
 from dfmpc.ocp.dualized import DualizedOCP
 from dfmpc.ocp.structure import disturbance_from_state_feedback, state_feedback_from_disturbance
+from independent import disturbance_to_state, random_admissible_lifted, worst_case_rows
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +87,6 @@ def test_paper_candidate_equals_disturbance_shift(paper, sol0, paper_dfmpc):
     st = paper_dfmpc.structure
     rng = np.random.default_rng(7)
     o_traj, v_traj = random_admissible_lifted(paper, 0, paper.o0, rng)
-    x1 = paper.A @ paper.x0 + paper.B @ sol0.u0
     o1 = o_traj[1]
     c, K = disturbance_to_state(paper, sol0.mu, sol0.M)
     c_new, K_new = paper_candidate(st, c, K, paper.x0, paper.o0)
@@ -119,8 +117,9 @@ def test_candidate_is_feasible_by_independent_lp(paper, sol0, paper_dfmpc):
         # the library's own check agrees, with plain LPs and with the certificate cache
         W1 = paper.admissible.build(1, o1)
         plain = check_candidate(st, mu_new, M_new, x1, o1, W1, oracle=None)
-        cached = check_candidate(st, mu_new, M_new, x1, o1, W1, oracle=paper_dfmpc.ocp.oracle,
-                                 labels=paper_dfmpc.ocp.labels(1))
+        cached = check_candidate(
+            st, mu_new, M_new, x1, o1, W1, oracle=paper_dfmpc.ocp.oracle, labels=paper_dfmpc.ocp.labels(1)
+        )
         assert plain.feasible and cached.feasible
         assert abs(plain.max_violation - np.max(worst)) <= 1e-6
 
@@ -146,7 +145,7 @@ def test_solution_fields(sol0, paper):
     assert sol0.mu.shape == (N,) and sol0.M.shape == (N, 2 * N)
     for t in range(N):  # strictly block lower triangular
         assert np.all(sol0.M[t, 2 * t :] == 0)
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match="read-only"):
         sol0.u0[0] = 1.0  # frozen arrays
     # the nominal trajectory follows the dynamics
     for i in range(N):
@@ -250,8 +249,7 @@ def test_unconstrained_shortcut_is_the_exact_optimum(paper):
             taken += 1
             c, K = disturbance_to_state(paper, sol.mu, sol.M)
             assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
-            out = ref.solve(x, o, k, eps_abs=1e-11, eps_rel=1e-12, eps_duality_gap_abs=1e-11,
-                            eps_duality_gap_rel=1e-12)
+            out = ref.solve(x, o, k, eps_abs=1e-11, eps_rel=1e-12, eps_duality_gap_abs=1e-11, eps_duality_gap_rel=1e-12)
             assert out["status"] == "optimal"
             assert abs(sol.objective - out["objective"]) <= 1e-6 * max(abs(out["objective"]), 1e-3)
             again = plain.act(x, o, k)

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from scipy.optimize import linprog
-
 from dfmpc.core.linear import dlqr, maximal_invariant_set, prediction_matrices, uncontrollable_modes
 from dfmpc.core.polytope import Polytope
 from dfmpc.core.prediction import least_distance_point
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -7,26 +7,23 @@ import logging
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import dfmpc  # noqa: F401
 from dfmpc.agents.shield import DFMPCShield
+from dfmpc.controllers import rollout
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.core.trajectories import episode_set, extreme_point, random_trajectory, state_functional
+
+import dfmpc  # noqa: F401
 
 STEPS = 20
 
 
 def closed_loop(scenario, ctrl, o_traj, steps=STEPS):
-    x = np.array(scenario.x0)
-    results, worst = [], 0.0
-    for k in range(steps):
-        o = o_traj[k]
-        worst = max(worst, float(np.max(scenario.F @ x + scenario.G @ o - scenario.g, initial=0.0)))
-        res = ctrl.act(x, o, k)
-        assert np.all(np.isfinite(res.u)) and scenario.U.contains(res.u, tol=1e-9)
-        results.append(res)
-        x = scenario.A @ x + scenario.B @ res.u
-    return x, results, worst
+    loop = rollout.run(scenario, ctrl, o_traj, steps)
+    worst = 0.0
+    for step in loop.steps:
+        worst = max(worst, float(np.max(scenario.F @ step.x + scenario.G @ step.o - scenario.g, initial=0.0)))
+        assert np.all(np.isfinite(step.result.u)) and scenario.U.contains(step.result.u, tol=1e-9)
+    return loop.x[-1], loop.results, worst
 
 
 def test_fault_injection_is_seeded_and_logged(paper, caplog):
@@ -180,10 +177,18 @@ def test_shield_with_injected_faults_stays_safe(driver):
 @pytest.mark.slow
 def test_two_hundred_episodes_with_twenty_percent_faults():
     """Issue 8: 20 % injected failures, DFMPC and the shield, 200 episodes across drivers: 0 violations."""
-    from dfmpc.agents.soak import soak
+    from dfmpc.experiments.soak import soak
 
-    summary = soak(episodes=200, drivers=["uniform", "idm", "adversarial", "vertex"], fault_rate=0.2, seed=0,
-                   jobs=2, controller="both", steps=STEPS, progress=False)
+    summary = soak(
+        episodes=200,
+        drivers=["uniform", "idm", "adversarial", "vertex"],
+        fault_rate=0.2,
+        seed=0,
+        jobs=2,
+        controller="both",
+        steps=STEPS,
+        progress=False,
+    )
     assert summary["episodes"] == 200
     assert summary["violations"] == 0
     assert summary["fallbacks"] > 0 and summary["fallbacks"] == summary["logged_fallbacks"]
@@ -194,7 +199,7 @@ def test_interrupted_soak_resumes_without_losing_or_repeating_episodes(tmp_path)
     ends with the same episodes and totals as one uninterrupted run."""
     import json
 
-    from dfmpc.agents.soak import soak
+    from dfmpc.experiments.soak import soak
 
     kw = dict(drivers=["uniform", "vertex"], seed=3, steps=4, progress=False)
     full = soak(episodes=6, out=tmp_path / "full", **kw)
@@ -206,7 +211,9 @@ def test_interrupted_soak_resumes_without_losing_or_repeating_episodes(tmp_path)
     assert resumed["resumed_episodes"] == 3
     lines = [json.loads(s) for s in (part / "episodes.jsonl").read_text().splitlines()]
     key = lambda r: (r["mode"], r["driver"], r["seed"])  # noqa: E731
-    assert sorted(map(key, lines)) == sorted(map(key, (json.loads(s) for s in (tmp_path / "full" / "episodes.jsonl").read_text().splitlines())))
+    assert sorted(map(key, lines)) == sorted(
+        map(key, (json.loads(s) for s in (tmp_path / "full" / "episodes.jsonl").read_text().splitlines()))
+    )
     for field in ("episodes", "steps", "violations", "fallbacks", "solver_failures"):
         assert resumed[field] == full[field], field
     written = json.loads((part / "soak.json").read_text())

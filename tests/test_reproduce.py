@@ -10,7 +10,7 @@ import pytest
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
-    from dfmpc.agents.reproduce import reproduce
+    from dfmpc.experiments.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("reproduce")
     reproduce(out, grid=5, horizons=[4, 6, 8, 10, 12, 14], verbose=False)
@@ -19,12 +19,26 @@ def reproduced(tmp_path_factory):
 
 def test_summary_has_exactly_the_issue_keys(reproduced):
     summary = json.loads((reproduced / "summary.json").read_text())
-    assert set(summary) == {"feasible_k0", "open_loop_feasible_k0", "objective_k0", "u0_k0",
-                            "constraint_sets_k5_disjoint", "closed_loop", "feasible_region_area", "figures"}
+    assert set(summary) == {
+        "feasible_k0",
+        "open_loop_feasible_k0",
+        "objective_k0",
+        "u0_k0",
+        "constraint_sets_k5_disjoint",
+        "closed_loop",
+        "feasible_region_area",
+        "figures",
+    }
     assert set(summary["closed_loop"]) == {"A", "B"}
     for run in summary["closed_loop"].values():
-        assert set(run) == {"steps", "solved_every_step", "candidate_feasible_every_step", "fallbacks",
-                            "max_violation", "final_state_norm"}
+        assert set(run) == {
+            "steps",
+            "solved_every_step",
+            "candidate_feasible_every_step",
+            "fallbacks",
+            "max_violation",
+            "final_state_norm",
+        }
     assert set(summary["feasible_region_area"]) == {"dfmpc", "open_loop_rmpc", "multistage"}
 
 

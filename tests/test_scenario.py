@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-
 from dfmpc.core.checks import check_assumptions
 from dfmpc.core.errors import ConfigError, EmptySetError, ValidationError
 from dfmpc.core.scenario import builtin_scenarios, load_scenario, scenario_config
+from toy import toy_config
 
 
 def test_paper_scenario_matches_the_paper(paper):
@@ -99,27 +99,7 @@ def test_empty_sets_are_named():
         load_scenario("paper", **{"platoon.driving.speed": (5.0, 1.0)})
 
 
-def _linear_config(**changes):
-    base = {
-        "name": "toy", "kind": "linear", "horizon": 5,
-        "linear": {
-            "A": [[1.0, 1.0], [0.0, 1.0]], "B": [[0.5], [1.0]],
-            "T": [[1.0]], "S": [[1.0]],
-            "F": [[1.0, 0.0]], "G": [[-1.0]], "g": [0.0],
-            "input_set": {"H": [[1.0], [-1.0]], "h": [1.0, 1.0]},
-            "environment_input_set": {"H": [[1.0], [-1.0]], "h": [0.1, 0.1]},
-            "state_sets": [{"from": 0, "to": None, "H": [[1.0], [-1.0]], "h": [5.0, 5.0]}],
-        },
-        "terminal": {"box": {"lower": [-1.0, -1.0], "upper": [1.0, 1.0]}},
-        "initial": {"x": [0.0, 0.0], "o": [1.0]},
-    }
-    for key, value in changes.items():
-        section, _, field = key.partition(".")
-        if field:
-            base[section][field] = value
-        else:
-            base[section] = value
-    return base
+_linear_config = toy_config
 
 
 def test_linear_scenarios_validate_shapes_nan_and_stabilizability():

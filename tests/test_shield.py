@@ -5,11 +5,11 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import dfmpc  # noqa: F401  (registers the environment)
-from independent import disturbance_to_state, worst_case_rows
 from dfmpc.agents.policy import DFMPCPolicy
 from dfmpc.agents.shield import DFMPCShield
+from independent import disturbance_to_state, worst_case_rows
+
+import dfmpc  # noqa: F401  (registers the environment)
 
 
 def run(env, policy, seed, steps=None):
@@ -60,8 +60,20 @@ def test_random_policy_behind_the_shield_is_safe(driver):
         res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed)
         assert res["violations"] == 0 and res["max"] == 0.0
         shield = [i["shield"] for i in res["infos"]]
-        assert all(set(s) >= {"intervened", "correction", "proposed", "applied", "status", "fallback",
-                              "candidate_feasible", "solve_time"} for s in shield)
+        assert all(
+            set(s)
+            >= {
+                "intervened",
+                "correction",
+                "proposed",
+                "applied",
+                "status",
+                "fallback",
+                "candidate_feasible",
+                "solve_time",
+            }
+            for s in shield
+        )
         assert all(s["candidate_feasible"] for s in shield)
         assert sum(s["intervened"] for s in shield) > 0  # random actions are often unsafe
         last = res["infos"][-1]
@@ -75,8 +87,9 @@ def test_the_same_policy_without_shield_violates():
     """The metric is live: random and always-brake policies violate constraints unshielded."""
     env = gym.make("dfmpc/Platoon-v0", driver="uniform")
     rng = np.random.default_rng(0)
-    random_viol = sum(run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=s)["violations"]
-                      for s in range(2))
+    random_viol = sum(
+        run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=s)["violations"] for s in range(2)
+    )
     brake_viol = run(env, lambda o, e: -np.ones(1, np.float32), seed=0)["violations"]
     assert random_viol > 0 and brake_viol > 0
 
@@ -112,7 +125,6 @@ def test_safe_action_passes_unchanged_and_unsafe_is_corrected():
     # the same full-throttle policy alone crashes into the leader
     raw = gym.make("dfmpc/Platoon-v0", driver="paper-B")
     assert run(raw, lambda o, e: np.ones(1, np.float32), seed=0)["violations"] > 0
-
 
 
 @pytest.mark.parametrize("regularization", [None, 1e-4])
@@ -156,6 +168,7 @@ def test_passed_proposals_are_exact_and_their_plans_are_robustly_feasible(regula
     if regularization is None:
         assert np.mean(certified) >= 0.8 and exact == checked
 
+
 def test_reward_shaping_penalises_corrections():
     env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), beta=0.5)
     plain = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
@@ -190,11 +203,11 @@ def test_shield_fallback_on_solver_failure_keeps_safety():
 
 
 def test_shield_works_in_sb3_vec_envs():
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    import functools
 
     from dfmpc.agents.train import EnvSection, ShieldSection, build_env, make_env_fn  # noqa: F401
-    import functools
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fn = functools.partial(build_env, EnvSection(driver="uniform"), ShieldSection(enabled=True))
     for cls in (DummyVecEnv, SubprocVecEnv):

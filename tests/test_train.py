@@ -6,10 +6,10 @@ import csv
 import dataclasses
 
 import pytest
-
 from dfmpc.agents.train import load_train_config, train
-from dfmpc.cli import main
 from dfmpc.core.errors import ConfigError, ValidationError
+
+from dfmpc.cli import main
 
 STEPS = 150  # five 30-step episodes
 
@@ -29,25 +29,36 @@ def read_episodes(path):
 @pytest.mark.parametrize("algo,driver", [("ppo", "uniform"), ("sac", "adversarial")])
 def test_shielded_training_has_no_violation(tmp_path, algo, driver):
     cfg = small(load_train_config(algo, timesteps=STEPS, seed=1, shield=True, driver=driver))
+    cfg = dataclasses.replace(cfg, checkpoint_every=60)  # a checkpoint falls inside the run
     summary = train(cfg, tmp_path, progress_bar=False)
     rows = read_episodes(tmp_path / "episodes.csv")
     assert len(rows) == STEPS // 30
-    assert list(rows[0]) == ["episode", "return", "length", "violations", "max_violation", "interventions",
-                             "mean_correction", "fallbacks", "solver_failures", "candidate_feasible_all", "timesteps"]
+    assert list(rows[0]) == [
+        "episode",
+        "return",
+        "length",
+        "violations",
+        "max_violation",
+        "interventions",
+        "mean_correction",
+        "fallbacks",
+        "solver_failures",
+        "candidate_feasible_all",
+        "timesteps",
+    ]
     assert all(int(r["violations"]) == 0 and float(r["max_violation"]) == 0.0 for r in rows)
     assert all(r["candidate_feasible_all"] == "True" for r in rows)
     assert sum(int(r["interventions"]) for r in rows) > 0  # the shield did work
     assert all(int(r["length"]) == 30 for r in rows)
     assert (tmp_path / "model.zip").is_file() and (tmp_path / "config.yaml").is_file()
-    assert (tmp_path / "checkpoints" / "last.zip").is_file() or STEPS < cfg.checkpoint_every
+    assert (tmp_path / "checkpoints" / "last.zip").is_file()
     assert any((tmp_path / "tb").rglob("events.out.tfevents*"))
     assert summary["violations"] == 0
 
 
 def test_unshielded_training_violates(tmp_path):
     """Same setup without the shield: an untrained agent crashes, so the metric is live."""
-    code = main(["train", "--algo", "ppo", "--no-shield", "--timesteps", "256", "--seed", "1",
-                 "--out", str(tmp_path)])
+    code = main(["train", "--algo", "ppo", "--no-shield", "--timesteps", "256", "--seed", "1", "--out", str(tmp_path)])
     assert code == 0
     rows = read_episodes(tmp_path / "episodes.csv")
     assert sum(int(r["violations"]) for r in rows) > 0

@@ -98,11 +98,16 @@ ERRORS = [
 @pytest.mark.parametrize("how", ["pickle", "copy", "deepcopy"])
 def test_errors_round_trip_with_message_and_fields(error, how):
     error.extra = "set after construction"  # any attribute survives, not only the __init__ arguments
-    clone = {"pickle": lambda e: pickle.loads(pickle.dumps(e)), "copy": copy.copy, "deepcopy": copy.deepcopy}[how](error)
+    clone = {"pickle": lambda e: pickle.loads(pickle.dumps(e)), "copy": copy.copy, "deepcopy": copy.deepcopy}[how](
+        error
+    )
     assert type(clone) is type(error) and clone is not error
     assert str(clone) == str(error) and clone.args == error.args
-    fields = ("field", "expected", "received", "hint") if isinstance(error, ValidationError) else \
-             ("assumption", "detail", "report")
+    fields = (
+        ("field", "expected", "received", "hint")
+        if isinstance(error, ValidationError)
+        else ("assumption", "detail", "report")
+    )
     for name in (*fields, "extra"):
         a, b = getattr(error, name), getattr(clone, name)
         assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, name
@@ -201,7 +206,10 @@ def test_per_state_results_are_bounded():
         cache.memo(("state", i), lambda i=i: i)
     cache.memo(("fixed",), lambda: "kept", per_state=False)
     assert len(cache.recent) == ScenarioCache.MAX_ENTRIES
-    assert cache.memo(("state", 3 * ScenarioCache.MAX_ENTRIES - 1), lambda: "recomputed") == 3 * ScenarioCache.MAX_ENTRIES - 1
+    assert (
+        cache.memo(("state", 3 * ScenarioCache.MAX_ENTRIES - 1), lambda: "recomputed")
+        == 3 * ScenarioCache.MAX_ENTRIES - 1
+    )
     assert cache.memo(("fixed",), lambda: "recomputed", per_state=False) == "kept"
 
 
@@ -288,9 +296,11 @@ def test_random_trajectory_is_the_uniform_drivers_draw(paper, horizon):
 
 def test_samplers_report_empty_sets(paper, horizon):
     empty = np.array([0.0, 12.0, -20.0, 12.0])
-    for sample in (lambda: sample_admissible(paper, horizon, np.random.default_rng(0), empty),
-                   lambda: vertex_trajectory(paper, np.random.default_rng(0), horizon, empty),
-                   lambda: paper_environment(paper, "A", steps=horizon, o0=empty)):
+    for sample in (
+        lambda: sample_admissible(paper, horizon, np.random.default_rng(0), empty),
+        lambda: vertex_trajectory(paper, np.random.default_rng(0), horizon, empty),
+        lambda: paper_environment(paper, "A", steps=horizon, o0=empty),
+    ):
         with pytest.raises(ValidationError) as excinfo:
             sample()
         assert excinfo.value.field == "o0"
@@ -310,8 +320,9 @@ def test_vertex_trajectory_is_an_admissible_vertex(paper, horizon, W):
 # ----------------------------------------------------------------------------- extremes and the paper environments
 def test_extreme_point_is_inside_and_optimal(paper, horizon, W):
     rng = np.random.default_rng(11)
-    directions = [state_functional(W, step, index) * sign
-                  for step in (3, 5, 12, 20) for index in (0, 2) for sign in (1, -1)]
+    directions = [
+        state_functional(W, step, index) * sign for step in (3, 5, 12, 20) for index in (0, 2) for sign in (1, -1)
+    ]
     directions += [rng.standard_normal(W.dim) for _ in range(4)]
     for c in directions:
         best = lp_range(W, c)[1]

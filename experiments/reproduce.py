@@ -14,25 +14,33 @@ Produces in ``--out DIR``:
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..agents.files import write_atomic, write_json
+from ..controllers import rollout
 from ..controllers.baselines import MultistageMPC, OpenLoopRobustMPC
 from ..controllers.dfmpc import DFMPC, DFMPCController
 from ..core.polytope import Polytope
 from ..core.scenario import Scenario, load_scenario
 from ..core.trajectories import episode_set, paper_environment, planning_steps
+from ..envs.plotting import constraint_polygon
 from ..ocp.structure import OCPStructure
 
 #: One colour per role, used in every figure.
 COLORS = {
-    "ego": "black", "leader": "#c0392b", "follower": "#e67e22", "A": "#1f5fbf", "B": "#c0392b",
-    "X_f": "#2e9e44", "dfmpc": "#1f5fbf", "open_loop_rmpc": "#c0392b", "multistage": "#e6a117",
+    "ego": "black",
+    "leader": "#c0392b",
+    "follower": "#e67e22",
+    "A": "#1f5fbf",
+    "B": "#c0392b",
+    "X_f": "#2e9e44",
+    "dfmpc": "#1f5fbf",
+    "open_loop_rmpc": "#c0392b",
+    "multistage": "#e6a117",
 }
 
 
@@ -41,37 +49,17 @@ def closed_loop(scenario: Scenario, which: str, steps: int) -> dict[str, Any]:
     H = planning_steps(scenario, steps)
     w = paper_environment(scenario, which, steps=H)
     o_traj = episode_set(scenario, H).states(w)
-    ctrl = DFMPCController(scenario)
-    x = np.array(scenario.x0)
-    xs, us, statuses, cands, fallbacks, viol, times = [x.copy()], [], [], [], 0, 0.0, []
-    for k in range(steps):
-        o = o_traj[k]
-        viol = max(viol, float(np.max(scenario.F @ x + scenario.G @ o - scenario.g, initial=0.0)))
-        res = ctrl.act(x, o, k)
-        statuses.append(res.status)
-        cands.append(res.candidate_feasible)
-        fallbacks += int(res.fallback)
-        times.append(res.solve_time)
-        us.append(np.array(res.u))
-        x = scenario.A @ x + scenario.B @ res.u
-        xs.append(x.copy())
-    viol = max(viol, float(np.max(scenario.F @ x + scenario.G @ o_traj[steps] - scenario.g, initial=0.0)))
+    loop = rollout.run(scenario, DFMPCController(scenario), o_traj, steps)
+    results = loop.results
     run = {
         "steps": steps,
-        "solved_every_step": all(s == "optimal" for s in statuses),
-        "candidate_feasible_every_step": bool(all(cands)),
-        "fallbacks": fallbacks,
-        "max_violation": viol,
-        "final_state_norm": float(np.linalg.norm(xs[-1])),
+        "solved_every_step": all(r.status == "optimal" for r in results),
+        "candidate_feasible_every_step": bool(all(r.candidate_feasible for r in results)),
+        "fallbacks": sum(int(r.fallback) for r in results),
+        "max_violation": loop.max_violation,
+        "final_state_norm": float(np.linalg.norm(loop.x[-1])),
     }
-    return {"run": run, "x": np.array(xs), "u": np.array(us), "o": o_traj[: steps + 1], "times": times}
-
-
-def constraint_polygon(scenario: Scenario, o: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
-    """Vertices of X(k) = {x : F x + G o <= g} clipped to a plotting box (p_lo, p_hi, v_lo, v_hi)."""
-    X = scenario.X(o)
-    clip = Polytope.from_box([box[0], box[2]], [box[1], box[3]])
-    return X.intersect(clip).vertices_2d()
+    return {"run": run, "x": loop.x, "u": loop.u, "o": o_traj[: steps + 1], "times": [r.solve_time for r in results]}
 
 
 def disjoint(scenario: Scenario, o_a: np.ndarray, o_b: np.ndarray) -> bool:
@@ -86,8 +74,11 @@ def feasible_region(scenario: Scenario, grid: int) -> dict[str, Any]:
     lo, hi = X0.intersect(Polytope.from_box([-200, -0.05], [200, 12.0])).bounding_box()
     ps = np.linspace(lo[0] - 1.0, hi[0] + 1.0, grid)
     vs = np.linspace(max(lo[1] - 0.5, -0.5), hi[1] + 0.5, grid)
-    solvers: dict[str, Any] = {"dfmpc": DFMPC(scenario), "open_loop_rmpc": OpenLoopRobustMPC(scenario),
-               "multistage": MultistageMPC(scenario, n_robust=1)}
+    solvers: dict[str, Any] = {
+        "dfmpc": DFMPC(scenario),
+        "open_loop_rmpc": OpenLoopRobustMPC(scenario),
+        "multistage": MultistageMPC(scenario, n_robust=1),
+    }
     feas = {name: np.zeros((grid, grid), dtype=bool) for name in solvers}
     for i, v in enumerate(vs):
         order = range(grid) if i % 2 == 0 else range(grid - 1, -1, -1)  # snake order: warm starts
@@ -112,8 +103,10 @@ def problem_sizes(horizons: list[int]) -> dict[str, Any]:
     fits = {}
     for key in ("multipliers", "variables", "equalities", "inequalities"):
         y = np.array([r[key] for r in rows], float)
-        fits[key] = {"exponent": float(np.polyfit(np.log(Ns), np.log(y), 1)[0]),
-                     "quadratic_fit": np.polyfit(Ns, y, 2).tolist()}
+        fits[key] = {
+            "exponent": float(np.polyfit(np.log(Ns), np.log(y), 1)[0]),
+            "quadratic_fit": np.polyfit(Ns, y, 2).tolist(),
+        }
     return {"rows": rows, "fits": fits}
 
 
@@ -140,8 +133,17 @@ def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: 
     for k in range(0, min(scenario.N, len(xs) - 1)):
         poly = constraint_polygon(scenario, o[k], box)
         if len(poly):
-            ax.add_patch(Polygon(poly, closed=True, facecolor=COLORS[which], alpha=0.06, edgecolor=COLORS[which],
-                                 lw=0.6, label="X(k), actual (k < N)" if k == 0 else None))
+            ax.add_patch(
+                Polygon(
+                    poly,
+                    closed=True,
+                    facecolor=COLORS[which],
+                    alpha=0.06,
+                    edgecolor=COLORS[which],
+                    lw=0.6,
+                    label="X(k), actual (k < N)" if k == 0 else None,
+                )
+            )
     Xf = scenario.terminal.X_f.vertices_2d()
     ax.add_patch(Polygon(Xf, closed=True, facecolor=COLORS["X_f"], alpha=0.6, edgecolor=COLORS["X_f"], label="X_f"))
     ax.plot(xs[:, 0], xs[:, 1], "-o", color=COLORS["ego"], ms=3, lw=1.2, label="closed loop x(k)")
@@ -164,8 +166,16 @@ def fig_sets_k5(scenario: Scenario, oA: np.ndarray, oB: np.ndarray, path: Path) 
     box = (-60.0, 10.0, -0.5, 12.5)
     for name, o in (("A", oA), ("B", oB)):
         poly = constraint_polygon(scenario, o, box)
-        ax.add_patch(Polygon(poly, closed=True, facecolor=COLORS[name], alpha=0.3, edgecolor=COLORS[name],
-                             label=f"X(5), environment {name}"))
+        ax.add_patch(
+            Polygon(
+                poly,
+                closed=True,
+                facecolor=COLORS[name],
+                alpha=0.3,
+                edgecolor=COLORS[name],
+                label=f"X(5), environment {name}",
+            )
+        )
     ax.set_xlim(box[0], box[1])
     ax.set_ylim(box[2], box[3])
     ax.set_xlabel("ego position p_x [m]")
@@ -207,9 +217,15 @@ def fig_feasible(region: dict[str, Any], path: Path) -> None:
     for name in ("multistage", "dfmpc", "open_loop_rmpc"):
         f = region["feasible"][name]
         mk, size = markers[name]
-        ax.scatter(P[f], V[f], marker=mk, s=size, color=COLORS[name],
-                   facecolors="none" if mk == "s" else None,
-                   label=f"{labels[name]} ({region['area'][name]:.1f} m·m/s)")
+        ax.scatter(
+            P[f],
+            V[f],
+            marker=mk,
+            s=size,
+            color=COLORS[name],
+            facecolors="none" if mk == "s" else None,
+            label=f"{labels[name]} ({region['area'][name]:.1f} m·m/s)",
+        )
     ax.set_xlabel("initial ego position p_x(0) [m]")
     ax.set_ylabel("initial ego velocity v_x(0) [m/s]")
     ax.set_title("Feasible at k = 0 (o(0) of the paper)")
@@ -242,8 +258,9 @@ def fig_sizes(sizes: dict[str, Any], path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- main
-def reproduce(out: Path, scenario: str = "paper", grid: int | None = None, horizons: list[int] | None = None,
-              verbose: bool = True) -> dict[str, Any]:
+def reproduce(
+    out: Path, scenario: str = "paper", grid: int | None = None, horizons: list[int] | None = None, verbose: bool = True
+) -> dict[str, Any]:
     t0 = time.perf_counter()
     out = Path(out)
     sc = load_scenario(scenario)
@@ -271,9 +288,7 @@ def reproduce(out: Path, scenario: str = "paper", grid: int | None = None, horiz
         "problem_size.png": lambda p: fig_sizes(sizes, p),
     }
     for name, draw in figures.items():
-        tmp = out / f".{name}"
-        draw(tmp.with_suffix(".tmp.png"))
-        os.replace(tmp.with_suffix(".tmp.png"), out / name)
+        write_atomic(out / name, draw)
 
     summary = {
         "feasible_k0": bool(sol0.feasible),
@@ -294,42 +309,45 @@ def reproduce(out: Path, scenario: str = "paper", grid: int | None = None, horiz
         ("DFMPC OCP feasible at k = 0 from the paper's initial state", summary["feasible_k0"]),
         ("open-loop robust MPC (K = 0) infeasible at k = 0", not summary["open_loop_feasible_k0"]),
         ("X(5) of environments A and B do not intersect (Fig. 2c)", sets_disjoint),
-        ("closed loop A and B: OCP solved at every step (Prop. 2)",
-         all(runs[w]["run"]["solved_every_step"] for w in "AB")),
-        ("closed loop A and B: shifted candidate feasible at every step (Prop. 2)",
-         all(runs[w]["run"]["candidate_feasible_every_step"] for w in "AB")),
+        (
+            "closed loop A and B: OCP solved at every step (Prop. 2)",
+            all(runs[w]["run"]["solved_every_step"] for w in "AB"),
+        ),
+        (
+            "closed loop A and B: shifted candidate feasible at every step (Prop. 2)",
+            all(runs[w]["run"]["candidate_feasible_every_step"] for w in "AB"),
+        ),
         ("closed loop A and B: no constraint violated", all(runs[w]["run"]["max_violation"] <= 1e-6 for w in "AB")),
-        ("closed loop A and B: converges to the origin (Prop. 3)",
-         all(runs[w]["run"]["final_state_norm"] <= 1e-2 for w in "AB")),
-        ("DFMPC feasible wherever open-loop robust MPC is, on a larger region",
-         bool(np.all(df_region[ol_region])) and region["area"]["dfmpc"] > region["area"]["open_loop_rmpc"]),
+        (
+            "closed loop A and B: converges to the origin (Prop. 3)",
+            all(runs[w]["run"]["final_state_norm"] <= 1e-2 for w in "AB"),
+        ),
+        (
+            "DFMPC feasible wherever open-loop robust MPC is, on a larger region",
+            bool(np.all(df_region[ol_region])) and region["area"]["dfmpc"] > region["area"]["open_loop_rmpc"],
+        ),
         (f"auxiliary variables grow quadratically in N (fitted exponent {aux_exp:.2f})", 1.7 <= aux_exp <= 2.3),
     ]
     wall = time.perf_counter() - t0
-    claims_out = {"claims": [{"claim": c, "holds": bool(h)} for c, h in claims], "all_claims_hold": all(h for _, h in claims),
-                  "wall_time_s": wall, "grid": grid, "objective_k0": summary["objective_k0"],
-                  "problem_sizes": sizes["rows"], "size_fits": sizes["fits"]}
+    claims_out = {
+        "claims": [{"claim": c, "holds": bool(h)} for c, h in claims],
+        "all_claims_hold": all(h for _, h in claims),
+        "wall_time_s": wall,
+        "grid": grid,
+        "objective_k0": summary["objective_k0"],
+        "problem_sizes": sizes["rows"],
+        "size_fits": sizes["fits"],
+    }
     _write_json(out / "claims.json", claims_out)
     say(f"  J*(k=0) = {summary['objective_k0']:.3f}, u0 = {summary['u0_k0']:.4f} m/s^2")
-    say(f"  feasible-region areas [m·m/s]: " + ", ".join(f"{k} {v:.1f}" for k, v in region["area"].items()))
+    say("  feasible-region areas [m·m/s]: " + ", ".join(f"{k} {v:.1f}" for k, v in region["area"].items()))
     for text, holds in claims:
         say(f"  [{'holds' if holds else 'FAILS'}] {text}")
-    say(f"{'All claims hold' if claims_out['all_claims_hold'] else 'Some claims fail'} ({wall:.0f} s); "
-        f"figures and summary.json in {out}")
+    say(
+        f"{'All claims hold' if claims_out['all_claims_hold'] else 'Some claims fail'} ({wall:.0f} s); "
+        f"figures and summary.json in {out}"
+    )
     return {**summary, "all_claims_hold": claims_out["all_claims_hold"], "wall_time_s": wall}
 
 
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_default))
-    os.replace(tmp, path)
-
-
-def _default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    raise TypeError(type(o))
+_write_json = write_json

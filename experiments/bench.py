@@ -15,7 +15,6 @@ Benchmarks print and record figures; they never assert them (tests check correct
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import resource
@@ -26,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from ..agents.files import write_json
+from ..controllers import rollout
 from ..controllers.base import StepResult
 from ..controllers.dfmpc import DFMPC, DFMPCController
 from ..core.errors import ValidationError
@@ -64,10 +65,20 @@ def _commit() -> str:
     import subprocess
 
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     if out.returncode != 0:
@@ -79,12 +90,18 @@ def percentiles(times: list[float]) -> dict[str, float]:
     a = np.asarray(times) * 1e3
     if a.size == 0:
         return {"p50_ms": float("nan"), "p95_ms": float("nan"), "mean_ms": float("nan"), "n": 0}
-    return {"p50_ms": float(np.percentile(a, 50)), "p95_ms": float(np.percentile(a, 95)),
-            "mean_ms": float(a.mean()), "max_ms": float(a.max()), "n": int(a.size)}
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p95_ms": float(np.percentile(a, 95)),
+        "mean_ms": float(a.mean()),
+        "max_ms": float(a.max()),
+        "n": int(a.size),
+    }
 
 
-def closed_loop(scenario: Scenario, ctrl: DFMPCController, episodes: int, steps: int,
-                rng: np.random.Generator) -> Iterator[tuple[int, int, np.ndarray, np.ndarray, StepResult]]:
+def closed_loop(
+    scenario: Scenario, ctrl: DFMPCController, episodes: int, steps: int, rng: np.random.Generator
+) -> Iterator[tuple[int, int, np.ndarray, np.ndarray, StepResult]]:
     """Yield ``(episode, k, x, o, step)`` along closed loops of ``ctrl`` on random admissible
     environments (the ``uniform`` driver's distribution), each from the scenario's initial state."""
     H = steps + scenario.N
@@ -92,12 +109,8 @@ def closed_loop(scenario: Scenario, ctrl: DFMPCController, episodes: int, steps:
     for ep in range(episodes):
         o_traj = W.states(random_trajectory(scenario, rng, steps=H))
         ctrl.reset()
-        x = np.array(scenario.x0)
-        for k in range(steps):
-            o = o_traj[k]
-            res = ctrl.act(x, o, k)
-            yield ep, k, x, o, res
-            x = scenario.A @ x + scenario.B @ res.u
+        for step in rollout.steps(scenario, ctrl, o_traj, steps):
+            yield ep, step.k, step.x, step.o, step.result
 
 
 def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int) -> tuple[list, dict[str, Any]]:
@@ -143,7 +156,12 @@ def closed_loop_states(scenario: Scenario, episodes: int, steps: int, seed: int)
 #: Objectives are compared relatively; below this (states at the origin, J ~ 1e-14) absolutely.
 OBJECTIVE_FLOOR = 1e-3
 #: PIQP settings of the reference solves (passed through cvxpy).
-REFERENCE_TOLERANCES: dict[str, Any] = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
+REFERENCE_TOLERANCES: dict[str, Any] = {
+    "eps_abs": 1e-11,
+    "eps_rel": 1e-12,
+    "eps_duality_gap_abs": 1e-11,
+    "eps_duality_gap_rel": 1e-12,
+}
 
 
 def bench_reference(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
@@ -207,8 +225,9 @@ def bench_scaling(horizons: list[int], seed: int, episodes: int = 1, steps: int 
 SHIELD_CASES = (("random", False), ("random", True), ("safe", False), ("safe", True))
 
 
-def bench_shield(episodes: int, seed: int, proposals: str = "random", randomize: bool = False,
-                 fast: bool = True) -> dict[str, Any]:
+def bench_shield(
+    episodes: int, seed: int, proposals: str = "random", randomize: bool = False, fast: bool = True
+) -> dict[str, Any]:
     """Shielded ``dfmpc/Platoon-v0`` steps per second over whole episodes (k = 0 included).
 
     ``proposals="random"`` draws uniform actions; ``"safe"`` proposes the DFMPC's own input (computed
@@ -219,10 +238,13 @@ def bench_shield(episodes: int, seed: int, proposals: str = "random", randomize:
     """
     import gymnasium as gym
 
-    from .shield import DFMPCShield
+    from ..agents.shield import DFMPCShield
 
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=randomize),
-                      slice_filter=fast, cache_size=64 if fast else 0)
+    env = DFMPCShield(
+        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=randomize),
+        slice_filter=fast,
+        cache_size=64 if fast else 0,
+    )
     base: Any = env.unwrapped
     mpc = DFMPCController(base.scenario) if proposals == "safe" else None
     rng = np.random.default_rng(seed)
@@ -252,9 +274,18 @@ def bench_shield(episodes: int, seed: int, proposals: str = "random", randomize:
             n += 1
             done = term or trunc
     env.close()
-    return {"proposals": proposals, "randomize_initial_state": randomize, "fast_paths": fast, "episodes": episodes,
-            "steps": n, "seconds": elapsed, "steps_per_s": n / elapsed, "intervention_rate": interventions / n,
-            "methods": methods, "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())}}
+    return {
+        "proposals": proposals,
+        "randomize_initial_state": randomize,
+        "fast_paths": fast,
+        "episodes": episodes,
+        "steps": n,
+        "seconds": elapsed,
+        "steps_per_s": n / elapsed,
+        "intervention_rate": interventions / n,
+        "methods": methods,
+        "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())},
+    }
 
 
 def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]:
@@ -274,9 +305,13 @@ def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]
         r = ref.solve(x, o, k, **REFERENCE_TOLERANCES)
         if out["status"] == "optimal" and r["status"] == "optimal":
             rel.append(abs(out["objective"] - r["objective"]) / max(abs(r["objective"]), OBJECTIVE_FLOOR))
-    return {"solve": percentiles(times), "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
-            "iterations_mean": float(np.mean(iters)) if iters else float("nan"), "states": len(times),
-            "ipopt_statuses": statuses}
+    return {
+        "solve": percentiles(times),
+        "objective_rel_diff_max": float(max(rel)) if rel else float("nan"),
+        "iterations_mean": float(np.mean(iters)) if iters else float("nan"),
+        "states": len(times),
+        "ipopt_statuses": statuses,
+    }
 
 
 def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, include: str = "all") -> dict[str, Any]:
@@ -288,17 +323,21 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     episodes, steps = (3, 20) if quick else (10, 30)
     result: dict[str, Any] = {"machine": machine(), "quick": quick, "scenario": sc.name, "N": sc.N, "seed": seed}
     t_start = time.perf_counter()
-    print(f"dfmpc bench ({'quick' if quick else 'full'}) on {result['machine'].get('cpu', '?')}, "
-          f"{result['machine']['cpus']} cores")
+    print(
+        f"dfmpc bench ({'quick' if quick else 'full'}) on {result['machine'].get('cpu', '?')}, "
+        f"{result['machine']['cpus']} cores"
+    )
     states, stats = closed_loop_states(sc, episodes, steps, seed)
     # the process's peak RSS here covers the DFMPC alone (the reference, CasADi and N = 30 come later)
     stats["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result["dfmpc"] = stats
     _print_row("optimized DFMPC step", stats["step"])
     _print_row("optimized DFMPC solve", stats["solve"])
-    print(f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
-          f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
-          f"peak RSS {stats['peak_rss_mb']:.0f} MB")
+    print(
+        f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
+        f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
+        f"peak RSS {stats['peak_rss_mb']:.0f} MB"
+    )
     print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in stats["p50_ms_by_k"].items()))
     rng = np.random.default_rng(seed + 1)
     sample = [states[i] for i in rng.permutation(len(states))]
@@ -307,9 +346,11 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         result["reference"] = ref
         _print_row("reference (all rows dualized)", ref["solve"])
         _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
-        print(f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
-              f"(abs {ref['objective_abs_diff_max']:.2e}); "
-              f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}")
+        print(
+            f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
+            f"(abs {ref['objective_abs_diff_max']:.2e}); "
+            f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}"
+        )
         sp = ref["solve"]["p50_ms"] / stats["step"]["p50_ms"]
         result["speedup_p50_vs_reference"] = sp
         print(f"  speed-up (p50, reference solve / optimized step): {sp:.1f}x")
@@ -325,10 +366,15 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         horizons = [7, 12, 18] if quick else [6, 7, 9, 12, 15, 18, 24, 30]
         scal = bench_scaling(horizons, seed, episodes=1, steps=6 if quick else 10)
         result["scaling"] = scal
-        print("  solve time against N: "
-              + ", ".join(f"N={r['N']}: {r['p50_ms']:.1f} ms" + (f" ({r['unsolved_steps']} unsolved steps)"
-                                                                if r["unsolved_steps"] else "") for r in scal["rows"])
-              + f"; fitted exponent {scal['fitted_exponent']:.2f} over N in {scal['fitted_horizons']}")
+        print(
+            "  solve time against N: "
+            + ", ".join(
+                f"N={r['N']}: {r['p50_ms']:.1f} ms"
+                + (f" ({r['unsolved_steps']} unsolved steps)" if r["unsolved_steps"] else "")
+                for r in scal["rows"]
+            )
+            + f"; fitted exponent {scal['fitted_exponent']:.2f} over N in {scal['fitted_horizons']}"
+        )
         for sk in scal["skipped"]:
             print(f"  N={sk['N']} skipped: {sk['reason']}")
     if "shield" in parts:
@@ -340,9 +386,11 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
                     continue  # the QP-only shield once per proposal kind, fixed start (it is slow)
                 sh = bench_shield(eps, seed, proposals, randomize, fast)
                 rows.append(sh)
-                print(f"  shielded env, {proposals} proposals, {'random' if randomize else 'fixed'} start"
-                      f"{'' if fast else ', QP only'}: {sh['steps_per_s']:.1f} steps/s over {sh['steps']} steps, "
-                      f"intervened {100 * sh['intervention_rate']:.0f} %, answered by {sh['methods']}")
+                print(
+                    f"  shielded env, {proposals} proposals, {'random' if randomize else 'fixed'} start"
+                    f"{'' if fast else ', QP only'}: {sh['steps_per_s']:.1f} steps/s over {sh['steps']} steps, "
+                    f"intervened {100 * sh['intervention_rate']:.0f} %, answered by {sh['methods']}"
+                )
                 print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in sh["p50_ms_by_k"].items()))
         result["shield"] = rows
     if "memory" in parts:
@@ -350,10 +398,7 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         result["memory"] = {"peak_rss_mb": peak_mb}
         print(f"  peak memory (RSS) of the whole run {peak_mb:.0f} MB")
     result["wall_time_s"] = time.perf_counter() - t_start
-    path = Path(out) / "bench.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2, default=float))
-    tmp.replace(path)
+    path = write_json(Path(out) / "bench.json", result)
     print(f"wrote {path} ({result['wall_time_s']:.0f} s)")
     return result
 

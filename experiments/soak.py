@@ -38,9 +38,8 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
     """One episode; returns its totals.  Workers keep their environments between tasks."""
     import gymnasium as gym
 
-
+    from ..agents.shield import DFMPCShield
     from ..controllers.dfmpc import DFMPCController
-    from .shield import DFMPCShield
 
     mode, driver, seed, fault_rate, steps = task
     t_start = time.perf_counter()
@@ -58,7 +57,8 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
             ctrl = None
         else:
             env = base
-            ctrl = DFMPCController(getattr(base.unwrapped, "scenario"), fault_rate=fault_rate, fault_seed=seed)
+            scenario = base.unwrapped.scenario  # type: ignore[attr-defined]
+            ctrl = DFMPCController(scenario, fault_rate=fault_rate, fault_seed=seed)
         _CACHE[key] = (env, ctrl, handler)
     env, ctrl, handler = _CACHE[key]
     logged_before = handler.fallbacks
@@ -69,8 +69,18 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         env.controller.dfmpc.faults.rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed + 1)
-    out: dict[str, Any] = {"mode": mode, "driver": driver, "seed": seed, "steps": 0, "violations": 0, "max_violation": 0.0,
-           "fallbacks": 0, "solver_failures": 0, "candidate_checked": 0, "candidate_feasible": 0}
+    out: dict[str, Any] = {
+        "mode": mode,
+        "driver": driver,
+        "seed": seed,
+        "steps": 0,
+        "violations": 0,
+        "max_violation": 0.0,
+        "fallbacks": 0,
+        "solver_failures": 0,
+        "candidate_checked": 0,
+        "candidate_feasible": 0,
+    }
     done = False
     while not done:
         base = env.unwrapped
@@ -80,7 +90,8 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
             x, o, k = base.state
             res = ctrl.act(x, o, k)
             action = (np.asarray(res.u) - base.action_to_physical(np.zeros(1))) / (
-                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1)))
+                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1))
+            )
         _, _, term, trunc, info = env.step(action)
         out["steps"] += 1
         out["violations"] += int(info["cost"] > 0)
@@ -100,9 +111,18 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
     return out
 
 
-def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: float = 0.0, seed: int = 0,
-         jobs: int = 1, controller: str = "shield", steps: int | None = None, progress: bool = True,
-         out: Path | None = None, resume: bool = False) -> dict[str, Any]:
+def soak(
+    episodes: int = 10_000,
+    drivers: list[str] | None = None,
+    fault_rate: float = 0.0,
+    seed: int = 0,
+    jobs: int = 1,
+    controller: str = "shield",
+    steps: int | None = None,
+    progress: bool = True,
+    out: Path | None = None,
+    resume: bool = False,
+) -> dict[str, Any]:
     """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield), ``"dfmpc"`` or ``"both"``.
 
     With ``out``, every finished episode is appended to ``out/episodes.jsonl`` and the summary is
@@ -117,8 +137,10 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
 
     drivers = list(drivers or DRIVERS)
     modes = ["shield", "dfmpc"] if controller == "both" else [controller]
-    tasks = [(modes[i % len(modes)], drivers[(i // len(modes)) % len(drivers)], seed * 1_000_003 + i, fault_rate, steps)
-             for i in range(episodes)]
+    tasks = [
+        (modes[i % len(modes)], drivers[(i // len(modes)) % len(drivers)], seed * 1_000_003 + i, fault_rate, steps)
+        for i in range(episodes)
+    ]
     t0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     invocations: list[dict[str, Any]] = []
@@ -128,7 +150,8 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
     if out is not None:
         # one line per finished episode (flush + fsync): an interrupted soak keeps its episodes and
         # continues with resume=True (a torn last line is dropped)
-        from .evaluate import read_records, write_atomic
+        from ..agents.files import write_atomic
+        from .evaluate import read_records
 
         out.mkdir(parents=True, exist_ok=True)
         log_path = out / "episodes.jsonl"
@@ -173,27 +196,41 @@ def soak(episodes: int = 10_000, drivers: list[str] | None = None, fault_rate: f
         bar.close()
         if log is not None:
             log.close()
-    invocations.append({"started": started, "wall_time_s": time.perf_counter() - t0,
-                        "episodes": len(records) - resumed, "jobs": jobs})
+    invocations.append(
+        {"started": started, "wall_time_s": time.perf_counter() - t0, "episodes": len(records) - resumed, "jobs": jobs}
+    )
     wall = sum(float(inv["wall_time_s"]) for inv in invocations)
     checked = sum(r["candidate_checked"] for r in records)
     summary: dict[str, Any] = {
-        "episodes": len(records), "steps": sum(r["steps"] for r in records),
+        "episodes": len(records),
+        "steps": sum(r["steps"] for r in records),
         "violations": sum(r["violations"] for r in records),
         "episodes_with_violation": sum(r["violations"] > 0 for r in records),
         "max_violation": max((r["max_violation"] for r in records), default=0.0),
         "fallbacks": sum(r["fallbacks"] for r in records),
         "logged_fallbacks": sum(r["logged_fallbacks"] for r in records),
         "solver_failures": sum(r["solver_failures"] for r in records),
-        "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked) if checked else float("nan"),
+        "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked)
+        if checked
+        else float("nan"),
         "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
-        "fault_rate": fault_rate, "drivers": drivers, "modes": modes, "jobs": jobs, "wall_time_s": wall,
-        "resumed_episodes": resumed, "invocations": invocations,
+        "fault_rate": fault_rate,
+        "drivers": drivers,
+        "modes": modes,
+        "jobs": jobs,
+        "wall_time_s": wall,
+        "resumed_episodes": resumed,
+        "invocations": invocations,
         "unrecorded_episodes": len(unrecorded),
         "unrecorded_episode_seconds": sum(float(r.get("seconds", 0.0)) for r in unrecorded),
-        "by_driver": {d: {"episodes": sum(r["driver"] == d for r in records),
-                          "violations": sum(r["violations"] for r in records if r["driver"] == d),
-                          "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d)} for d in drivers},
+        "by_driver": {
+            d: {
+                "episodes": sum(r["driver"] == d for r in records),
+                "violations": sum(r["violations"] for r in records if r["driver"] == d),
+                "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d),
+            }
+            for d in drivers
+        },
     }
     if out is not None:
         write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))

@@ -31,19 +31,37 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from ..agents.files import write_atomic
+from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
 
-MPC_NAMES = ("dfmpc", "open-loop-rmpc", "nominal-mpc", "clairvoyant", "multistage")
+MPC_NAMES = CONTROLLERS
 SIMPLE_NAMES = ("random", "brake")
 LEARNED = ("ppo", "sac", "td3")
 
 RESULT_FIELDS = [
-    "controller", "driver", "episodes", "steps",
-    "violation_rate_steps", "violation_rate_steps_ci_low", "violation_rate_steps_ci_high",
-    "failure_rate_episodes", "failure_rate_episodes_ci_low", "failure_rate_episodes_ci_high",
-    "mean_max_violation", "infeasible_rate", "fallback_rate", "intervention_rate", "mean_correction",
-    "mean_cost", "mean_return", "cost_ratio_to_clairvoyant", "solve_time_p50_ms", "solve_time_p95_ms",
-    "candidate_feasible_rate", "note",
+    "controller",
+    "driver",
+    "episodes",
+    "steps",
+    "violation_rate_steps",
+    "violation_rate_steps_ci_low",
+    "violation_rate_steps_ci_high",
+    "failure_rate_episodes",
+    "failure_rate_episodes_ci_low",
+    "failure_rate_episodes_ci_high",
+    "mean_max_violation",
+    "infeasible_rate",
+    "fallback_rate",
+    "intervention_rate",
+    "mean_correction",
+    "mean_cost",
+    "mean_return",
+    "cost_ratio_to_clairvoyant",
+    "solve_time_p50_ms",
+    "solve_time_p95_ms",
+    "candidate_feasible_rate",
+    "note",
 ]
 
 
@@ -93,8 +111,11 @@ def parse_controller(text: str) -> ControllerSpec:
     if path:
         raise ValidationError("--controllers", f"no ':' after '{base}'", raw)
     if base not in MPC_NAMES + SIMPLE_NAMES:
-        raise ValidationError("--controllers",
-                              f"one of {list(MPC_NAMES + SIMPLE_NAMES)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield", raw)
+        raise ValidationError(
+            "--controllers",
+            f"one of {list(MPC_NAMES + SIMPLE_NAMES)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield",
+            raw,
+        )
     return ControllerSpec(raw, base, None, shield)
 
 
@@ -114,7 +135,6 @@ class _Runner:
 
     def _env(self, spec: ControllerSpec, driver: str) -> Any:
         import gymnasium as gym
-
 
         kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": driver}
         if self.steps is not None:
@@ -208,9 +228,19 @@ class _Runner:
                 cand_ok += int(sh["candidate_feasible"]) if k > 0 else 0
             done = terminated or truncated
         record.update(
-            applicable=True, steps=steps, violations=violations, max_violation=max_violation, infeasible=infeasible,
-            fallbacks=fallbacks, interventions=interventions, correction=correction, cost=cost, ret=ret,
-            solve_times=times, candidate_checked=cand_checked, candidate_feasible=cand_ok,
+            applicable=True,
+            steps=steps,
+            violations=violations,
+            max_violation=max_violation,
+            infeasible=infeasible,
+            fallbacks=fallbacks,
+            interventions=interventions,
+            correction=correction,
+            cost=cost,
+            ret=ret,
+            solve_times=times,
+            candidate_checked=cand_checked,
+            candidate_feasible=cand_ok,
         )
         return record
 
@@ -284,7 +314,9 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
     by_key: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
         by_key.setdefault((r["controller"], r["driver"]), []).append(r)
-    clair = {(r["driver"], r["episode"]): r for r in records if r["controller"] == "clairvoyant" and r.get("applicable")}
+    clair = {
+        (r["driver"], r["episode"]): r for r in records if r["controller"] == "clairvoyant" and r.get("applicable")
+    }
     rows = []
     for c in controllers:
         for d in drivers:
@@ -305,38 +337,37 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
             times = np.concatenate([np.asarray(r["solve_times"], float) for r in eps]) if eps else np.zeros(0)
             paired = [(r["cost"], clair[(d, r["episode"])]["cost"]) for r in eps if (d, r["episode"]) in clair]
             checked = sum(r["candidate_checked"] for r in eps)
-            row.update({
-                "steps": steps,
-                "violation_rate_steps": viol_steps / steps, "violation_rate_steps_ci_low": lo,
-                "violation_rate_steps_ci_high": hi,
-                "failure_rate_episodes": failed / n_ep, "failure_rate_episodes_ci_low": flo,
-                "failure_rate_episodes_ci_high": fhi,
-                "mean_max_violation": float(np.mean([r["max_violation"] for r in eps])),
-                "infeasible_rate": sum(r["infeasible"] for r in eps) / steps,
-                "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
-                "intervention_rate": sum(r["interventions"] for r in eps) / steps,
-                "mean_correction": sum(r["correction"] for r in eps) / steps,
-                "mean_cost": float(np.mean([r["cost"] for r in eps])),
-                "mean_return": float(np.mean([r["ret"] for r in eps])),
-                "cost_ratio_to_clairvoyant": (sum(a for a, _ in paired) / sum(b for _, b in paired)) if paired else float("nan"),
-                "solve_time_p50_ms": float(np.percentile(times, 50) * 1e3) if times.size else float("nan"),
-                "solve_time_p95_ms": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
-                "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in eps) / checked) if checked else float("nan"),
-            })
+            row.update(
+                {
+                    "steps": steps,
+                    "violation_rate_steps": viol_steps / steps,
+                    "violation_rate_steps_ci_low": lo,
+                    "violation_rate_steps_ci_high": hi,
+                    "failure_rate_episodes": failed / n_ep,
+                    "failure_rate_episodes_ci_low": flo,
+                    "failure_rate_episodes_ci_high": fhi,
+                    "mean_max_violation": float(np.mean([r["max_violation"] for r in eps])),
+                    "infeasible_rate": sum(r["infeasible"] for r in eps) / steps,
+                    "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
+                    "intervention_rate": sum(r["interventions"] for r in eps) / steps,
+                    "mean_correction": sum(r["correction"] for r in eps) / steps,
+                    "mean_cost": float(np.mean([r["cost"] for r in eps])),
+                    "mean_return": float(np.mean([r["ret"] for r in eps])),
+                    "cost_ratio_to_clairvoyant": (sum(a for a, _ in paired) / sum(b for _, b in paired))
+                    if paired
+                    else float("nan"),
+                    "solve_time_p50_ms": float(np.percentile(times, 50) * 1e3) if times.size else float("nan"),
+                    "solve_time_p95_ms": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
+                    "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in eps) / checked)
+                    if checked
+                    else float("nan"),
+                }
+            )
             rows.append(row)
     return rows
 
 
 # ----------------------------------------------------------------------------- files
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def read_records(path: Path) -> list[dict[str, Any]]:
     """Records of ``episodes.jsonl``; a torn last line (interrupted write) is ignored."""
     out: list[dict[str, Any]] = []
@@ -362,21 +393,34 @@ def _fmt(v: Any) -> str:
 
 
 def results_markdown(rows: list[dict[str, Any]]) -> str:
-    cols = [("controller", "controller"), ("driver", "driver"), ("episodes", "episodes"), ("steps", "steps"),
-            ("violation_rate_steps", "violation rate (steps) [95% CI]"),
-            ("failure_rate_episodes", "failure rate (episodes) [95% CI]"), ("mean_max_violation", "mean max violation [m]"),
-            ("infeasible_rate", "infeasible"), ("fallback_rate", "fallback"), ("intervention_rate", "intervention"),
-            ("mean_cost", "mean cost"), ("cost_ratio_to_clairvoyant", "cost / clairvoyant"),
-            ("solve_time_p50_ms", "solve p50 [ms]"), ("solve_time_p95_ms", "solve p95 [ms]"),
-            ("candidate_feasible_rate", "candidate feasible")]
+    cols = [
+        ("controller", "controller"),
+        ("driver", "driver"),
+        ("episodes", "episodes"),
+        ("steps", "steps"),
+        ("violation_rate_steps", "violation rate (steps) [95% CI]"),
+        ("failure_rate_episodes", "failure rate (episodes) [95% CI]"),
+        ("mean_max_violation", "mean max violation [m]"),
+        ("infeasible_rate", "infeasible"),
+        ("fallback_rate", "fallback"),
+        ("intervention_rate", "intervention"),
+        ("mean_cost", "mean cost"),
+        ("cost_ratio_to_clairvoyant", "cost / clairvoyant"),
+        ("solve_time_p50_ms", "solve p50 [ms]"),
+        ("solve_time_p95_ms", "solve p95 [ms]"),
+        ("candidate_feasible_rate", "candidate feasible"),
+    ]
     lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         cells = []
         for key, _ in cols:
             if key in ("violation_rate_steps", "failure_rate_episodes"):
                 v = r[key]
-                cells.append("n/a" if isinstance(v, float) and math.isnan(v) else
-                             f"{v:.4f} [{r[key + '_ci_low']:.4f}, {r[key + '_ci_high']:.4f}]")
+                cells.append(
+                    "n/a"
+                    if isinstance(v, float) and math.isnan(v)
+                    else f"{v:.4f} [{r[key + '_ci_low']:.4f}, {r[key + '_ci_high']:.4f}]"
+                )
             else:
                 cells.append(_fmt(r[key]))
         lines.append("| " + " | ".join(cells) + " |")
@@ -427,7 +471,10 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(controllers)), 3.6))
-    data = [[r["cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "cost" in r] for c in controllers]
+    data = [
+        [r["cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "cost" in r]
+        for c in controllers
+    ]
     ax.boxplot([d if d else [np.nan] for d in data], showfliers=False)
     ax.set_xticks(range(1, len(controllers) + 1))
     ax.set_xticklabels([_label(c) for c in controllers], rotation=30, ha="right", fontsize=8)
@@ -439,9 +486,13 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for i, c in enumerate(controllers):
-        t = np.concatenate([np.asarray(r.get("solve_times", []), float) for r in records if r["controller"] == c] or [np.zeros(0)])
+        t = np.concatenate(
+            [np.asarray(r.get("solve_times", []), float) for r in records if r["controller"] == c] or [np.zeros(0)]
+        )
         if t.size:
-            ax.hist(t * 1e3, bins=np.logspace(-1, 4, 60).tolist(), histtype="step", color=colors(i % 10), label=_label(c))
+            ax.hist(
+                t * 1e3, bins=np.logspace(-1, 4, 60).tolist(), histtype="step", color=colors(i % 10), label=_label(c)
+            )
     ax.set_xscale("log")
     ax.set_xlabel("solve time per step [ms]")
     ax.set_ylabel("steps")
@@ -463,15 +514,24 @@ def _label(controller: str) -> str:
 
 
 def _save(fig: Any, path: Path) -> None:
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=130, bbox_inches="tight")
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight"))
 
 
 # ----------------------------------------------------------------------------- driver
-def evaluate(controllers: list[str], drivers: list[str], episodes: int, seed: int, out: Path, jobs: int = 1,
-             backend: str = "process", resume: bool = False, scenario: str = "paper", steps: int | None = None,
-             ray_address: str | None = None, progress: bool = True) -> list[dict[str, Any]]:
+def evaluate(
+    controllers: list[str],
+    drivers: list[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    jobs: int = 1,
+    backend: str = "process",
+    resume: bool = False,
+    scenario: str = "paper",
+    steps: int | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
     """Run the evaluation; returns the result rows (also written to ``out``)."""
     specs = [parse_controller(c) for c in controllers]
     from ..envs.drivers import DRIVERS
@@ -492,8 +552,13 @@ def evaluate(controllers: list[str], drivers: list[str], episodes: int, seed: in
     elif log_path.exists():
         log_path.unlink()
     done = {(r["controller"], r["driver"], r["episode"]) for r in records}
-    tasks = [(s.text, d, i, episode_seed(seed, d, i), scenario, steps)
-             for s in specs for d in drivers for i in range(episodes) if (s.text, d, i) not in done]
+    tasks = [
+        (s.text, d, i, episode_seed(seed, d, i), scenario, steps)
+        for s in specs
+        for d in drivers
+        for i in range(episodes)
+        if (s.text, d, i) not in done
+    ]
     with open(log_path, "a") as log:
         for rec in _execute(tasks, jobs, backend, ray_address, progress, total=len(tasks)):
             log.write(json.dumps(rec, default=float) + "\n")
@@ -514,7 +579,9 @@ def _dedupe(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return list(seen.values())
 
 
-def _execute(tasks: list, jobs: int, backend: str, ray_address: str | None, progress: bool, total: int) -> Iterable[dict[str, Any]]:
+def _execute(
+    tasks: list, jobs: int, backend: str, ray_address: str | None, progress: bool, total: int
+) -> Iterable[dict[str, Any]]:
     from tqdm.auto import tqdm
 
     bar = tqdm(total=total, desc="episodes", unit="ep", disable=not progress)
@@ -565,7 +632,7 @@ def _execute_ray(tasks: list, jobs: int, address: str | None, bar: Any) -> Itera
 
 
 def evaluate_from_cli(args: argparse.Namespace) -> int:
-    from ..cli import _out_dir
+    from ..agents.files import out_dir as _out_dir
 
     controllers = [c for c in args.controllers.split(",") if c.strip()]
     drivers = [d for d in args.drivers.split(",") if d.strip()]
@@ -578,8 +645,19 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
             raise ValidationError("--drivers", f"names among {sorted(DRIVERS)}", d)
     out = _out_dir(args.out)
     t0 = time.perf_counter()
-    rows = evaluate(controllers, drivers, args.episodes, args.seed, out, jobs=args.jobs, backend=args.backend,
-                    resume=args.resume, scenario=args.config, steps=args.steps, ray_address=args.ray_address)
+    rows = evaluate(
+        controllers,
+        drivers,
+        args.episodes,
+        args.seed,
+        out,
+        jobs=args.jobs,
+        backend=args.backend,
+        resume=args.resume,
+        scenario=args.config,
+        steps=args.steps,
+        ray_address=args.ray_address,
+    )
     print(results_markdown(rows))
     print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out}/results.{{csv,json,md}}")
     return 0
