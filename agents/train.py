@@ -55,7 +55,9 @@ class PPOHyperparameters:
 
 
 @dataclass(frozen=True)
-class SACHyperparameters:
+class OffPolicyHyperparameters:
+    """What SB3's SAC and TD3 share (replay buffer, target networks, update schedule)."""
+
     learning_rate: float = 3e-4
     buffer_size: int = 100_000
     learning_starts: int = 100
@@ -64,20 +66,17 @@ class SACHyperparameters:
     gamma: float = 0.99
     train_freq: int = 1
     gradient_steps: int = 1
+
+
+@dataclass(frozen=True)
+class SACHyperparameters(OffPolicyHyperparameters):
     ent_coef: str = "auto"
     net_arch: tuple[int, ...] = (64, 64)
 
 
 @dataclass(frozen=True)
-class TD3Hyperparameters:
+class TD3Hyperparameters(OffPolicyHyperparameters):
     learning_rate: float = 1e-3
-    buffer_size: int = 100_000
-    learning_starts: int = 100
-    batch_size: int = 128
-    tau: float = 0.005
-    gamma: float = 0.99
-    train_freq: int = 1
-    gradient_steps: int = 1
     policy_delay: int = 2
     target_policy_noise: float = 0.2
     target_noise_clip: float = 0.5

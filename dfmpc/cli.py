@@ -24,6 +24,17 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", default="paper", help="built-in scenario name or YAML path (default: paper)")
 
 
+def _scenario_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario",
+        "--config",
+        dest="config",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path",
+    )
+
+
 def _out_dir(path: str) -> Path:
     from .agents.files import out_dir
 
@@ -187,14 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
     p.add_argument("--out", required=True, metavar="DIR", help="figures, summary.json and claims.json")
-    p.add_argument(
-        "--scenario",
-        "--config",
-        dest="config",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path",
-    )
+    _scenario_option(p)
     p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
     p.set_defaults(func=cmd_reproduce)
 
@@ -244,14 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
-    p.add_argument(
-        "--scenario",
-        "--config",
-        dest="config",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path",
-    )
+    _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")

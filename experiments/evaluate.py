@@ -141,7 +141,7 @@ class _Runner:
             kwargs["episode_steps"] = self.steps
         env = gym.make("dfmpc/Platoon-v0", **kwargs)
         if spec.shield:
-            from .shield import DFMPCShield
+            from ..agents.shield import DFMPCShield
 
             env = DFMPCShield(env)
         return env

@@ -102,6 +102,18 @@ def _imports(path: Path, package: str) -> list[tuple[str, list[str], int]]:
     return out
 
 
+FOLDERS = {package: folder for folder, (package, _) in LAYERS.items()} | {"dfmpc.configs": "configs"}
+
+
+def _exists(module: str) -> bool:
+    """Does the ``dfmpc`` module exist as a file of the tree (``dfmpc.X.Y`` -> ``X/Y.py``)?"""
+    parts = module.split(".")
+    if len(parts) < 2 or ".".join(parts[:2]) not in FOLDERS:
+        return True  # the top package and third-party modules are not checked here
+    base = ROOT / FOLDERS[".".join(parts[:2])] / Path(*parts[2:]) if len(parts) > 2 else ROOT / FOLDERS[module]
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file() or base.is_dir()
+
+
 def _layer(module: str) -> str | None:
     parts = module.split(".")
     return ".".join(parts[:2]) if parts[0] == "dfmpc" and len(parts) > 1 else ("dfmpc" if module == "dfmpc" else None)
@@ -119,6 +131,8 @@ def test_every_layer_imports_only_the_layers_below_it(folder):
         context = own if sub[-1] == "__init__" else own.rsplit(".", 1)[0]
         for module, names, line in _imports(path, context):
             layer = _layer(module)
+            if not _exists(module):
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}, which does not exist")
             if layer is not None and layer not in allowed:
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
             private = [n for n in names if n.startswith("_") and not n.startswith("__")]
