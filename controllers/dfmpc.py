@@ -738,13 +738,13 @@ class DFMPCController:
 
     def _recall(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None) -> Solution | None:
         hit = self._cache.get(self._key(x, o, k)) if self.cache_size > 0 else None
-        if hit is None:
-            return None
-        if isinstance(hit, Solution):
-            return hit if a is None else None
-        if a is None:
+        if hit is None or isinstance(hit, Solution) != (a is None):
             return None
         t0 = time.perf_counter()
+        if self.dfmpc.faults():  # a cached answer counts as a solve for the fault injector too
+            return Solution.failure("injected_fault", self.structure.m, 0.0, k, self.dfmpc.policy)
+        if isinstance(hit, Solution):
+            return hit
         lo, hi = hit
         u_lo, u_hi = float(lo.u0[0]), float(hi.u0[0])
         u = min(max(float(a[0]), u_lo), u_hi)
