@@ -106,6 +106,7 @@ def test_reactive_drivers_stay_in_sets_50_episodes(scenario, horizon, name):
 
 
 @pytest.mark.slow
+@pytest.mark.sweep
 @pytest.mark.parametrize("name", ["idm", "adversarial"])
 def test_reactive_drivers_stay_in_sets_500_episodes(scenario, horizon, name):
     check_episodes(scenario, horizon, name, 500)
