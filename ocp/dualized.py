@@ -138,7 +138,14 @@ class DualizedOCP:
         ax = st.Abar @ x0
         self.cost_scale = 1.0 / max(1.0, float(ax @ st.Qbar @ ax))
         self.problem = cp.Problem(cp.Minimize(self.cost_scale * cost), constraints)
-        self._constraints = constraints
+        # the same rows tightened by a margin (the fast solver's back-off), for u0_interval
+        self.margin = cp.Parameter(nonneg=True, name="margin", value=0.0)
+        self._constraints = [
+            self.lam @ self.P == A_lin,
+            self.lam @ self.q + d[robust] + st.Gam[robust] @ mu <= -self.margin,
+        ]
+        if det.size:
+            self._constraints.append(d[det] + st.Gam[det] @ mu <= -self.margin)
         self._u0_problems: dict[float, cp.Problem] = {}
         self.is_dpp = self.problem.is_dpp()
         self.build_time = time.perf_counter() - t0
@@ -215,12 +222,16 @@ class DualizedOCP:
             out["objective"] = float("nan")
         return out
 
-    def u0_interval(self, x: np.ndarray, o: np.ndarray, k: int, **solver_opts: Any) -> tuple[float, float] | None:
+    def u0_interval(
+        self, x: np.ndarray, o: np.ndarray, k: int, margin: float = 0.0, **solver_opts: Any
+    ) -> tuple[float, float] | None:
         """The exact safe interval ``[min u_0, max u_0]`` over ``Pi_k`` (two LPs over the same dualized
-        rows; a single input only).  ``None`` when ``Pi_k`` is empty."""
+        rows; a single input only), every row tightened by ``margin`` (the fast solver's back-off,
+        :class:`~dfmpc.ocp.rowgen.RowGenSettings`, to compare like with like).  ``None`` when empty."""
         if self.structure.m != 1:
             raise ValidationError("m", "a single input for u0_interval", self.structure.m)
         self.bind(x, o, k)
+        self.margin.value = float(margin)
         sc = self.scenario
         if np.min(sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)) < 0:
             return None

@@ -84,7 +84,7 @@ class RowGenSettings:
     """
 
     tol: float = 1e-9
-    backoff: float = 1e-7
+    backoff: float = 1e-6
     max_rounds: int = 12
     near_active: float = 1e-3
     candidate_band: float = 0.5

@@ -3,9 +3,9 @@ first-step cache, and HiGHS's persistent support LP.
 
 The safe first inputs at a state form an interval ``[lo, hi]`` (the projection of the convex set
 ``Pi_k``); the reference interval comes from the straightforward formulation (every robust row
-dualized, cvxpy + PIQP, two LPs), and the shield must apply ``clip(a, lo, hi)`` to 1e-5 whichever
-path answered.  Every plan the slice accepts is checked row by row with independent LPs over the
-lifted admissible set (tests/independent.py).
+dualized, cvxpy + PIQP, two LPs, rows tightened by the same back-off), and the shield must apply
+``clip(a, lo, hi)`` to 1e-5 whichever path answered.  Every plan the slice accepts is checked row
+by row with independent LPs over the lifted admissible set (tests/independent.py).
 """
 
 from __future__ import annotations
@@ -18,11 +18,15 @@ import pytest
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.core.polytope import SupportLP
 from dfmpc.ocp.dualized import DualizedOCP
+from dfmpc.ocp.rowgen import RowGenSettings
 from independent import disturbance_to_state, worst_case_rows
 from scipy.optimize import linprog
 
 import dfmpc  # noqa: F401  (registers the environment)
 
+#: The controller keeps every row this far from its bound (``RowGenSettings.backoff``): the exact
+#: interval it projects onto is that of the rows tightened by it, and so is the reference's here.
+BACKOFF = RowGenSettings().backoff
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-11, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-11}
 
 
@@ -57,7 +61,7 @@ def test_shield_applies_the_exact_projection_at_sampled_and_boundary_proposals(p
         for n, (ctrl, x, o, k, a) in enumerate(_states(driver, seed, episodes=2, steps=12)):
             if n % 3 == 2:
                 continue  # two states in three keep the test short; the loop itself uses every step
-            ends = reference.u0_interval(x, o, k, **TIGHT)
+            ends = reference.u0_interval(x, o, k, margin=BACKOFF, **TIGHT)
             assert ends is not None
             lo, hi = ends
             state = ctrl.episode_state()
@@ -114,7 +118,7 @@ def test_a_wrong_gain_certificate_is_refused(paper, reference):
         ctrl.restore(state)
         if wrong.solution.info.get("filter") != "projected":
             continue
-        ends = reference.u0_interval(x, o, k, **TIGHT)
+        ends = reference.u0_interval(x, o, k, margin=BACKOFF, **TIGHT)
         assert ends is not None
         exact = min(max(a, ends[0]), ends[1])
         if abs(wrong.u[0] - exact) > 1e-4:
@@ -129,7 +133,7 @@ def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference):
     env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
     ctrl = DFMPCController(paper, objective="filter")
     x, o = np.array(paper.x0), np.array(paper.o0)
-    lo, hi = reference.u0_interval(x, o, 0, **TIGHT)
+    lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
     methods = []
     for prop in (hi + 1.0, 0.5 * (lo + hi), hi + 1.0, lo - 1.0, lo + 1e-4, hi):
         ctrl.reset()
