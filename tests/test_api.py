@@ -49,3 +49,32 @@ def test_shield_nan_action_is_a_validation_error():
     env.reset(seed=0)
     with pytest.raises(ValidationError, match="action"):
         env.step(np.array([np.nan], np.float32))
+
+
+def test_cli_validates_before_writing_and_names_the_subcommand(tmp_path, capsys):
+    from dfmpc.cli import main
+
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--driver", "reckless", "--out", str(out)]) == 2
+    assert "driver" in capsys.readouterr().err and not out.exists()
+    assert main(["evaluate", "--controllers", "dfmpc", "--drivers", "nobody", "--out", str(out)]) == 2
+    assert "--drivers" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(SystemExit):
+        main(["soak", "--out", str(out), "--bogus"])
+    assert "dfmpc soak: error: unrecognized arguments: --bogus" in capsys.readouterr().err
+
+
+def test_cli_help_describes_every_option(capsys):
+    import argparse
+
+    from dfmpc.cli import build_parser, main
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        bare = [a.dest for a in command._actions if a.dest != "help" and not (a.help or "").strip()]
+        assert not bare, (name, bare)
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = capsys.readouterr().out
+    assert "+shield" in text and "brake" in text and "(default: 200)" in text
