@@ -745,6 +745,7 @@ class DFMPCController:
             return Solution.failure("injected_fault", self.structure.m, 0.0, k, self.dfmpc.policy)
         if isinstance(hit, Solution):
             return hit
+        assert a is not None  # an interval is cached for the filter only
         lo, hi = hit
         u_lo, u_hi = float(lo.u0[0]), float(hi.u0[0])
         u = min(max(float(a[0]), u_lo), u_hi)
