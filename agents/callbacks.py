@@ -20,6 +20,8 @@ from .files import write_atomic
 EPISODE_FIELDS = [
     "episode",
     "return",
+    "env_return",
+    "stage_cost",
     "length",
     "violations",
     "max_violation",
@@ -35,8 +37,12 @@ EPISODE_FIELDS = [
 class SafetyLogCallback(BaseCallback):
     """Writes ``episodes.csv`` (one row per finished training episode) and ``safety/*`` scalars.
 
-    Columns: ``episode, return, length, violations, max_violation, interventions,
-    mean_correction, fallbacks, solver_failures, candidate_feasible_all, timesteps``.  Unshielded
+    Columns: ``episode, return, env_return, stage_cost, length, violations, max_violation,
+    interventions, mean_correction, fallbacks, solver_failures, candidate_feasible_all,
+    timesteps``.  ``return`` is what SB3's ``Monitor`` saw (the environment's reward, with the
+    shield's correction penalty when ``beta > 0``), ``env_return`` the environment's own reward
+    (``info["episode_return"]``) and ``stage_cost`` the MPC stage cost ``sum_k l(x_k, u_k)`` of the
+    episode (``info["episode_stage_cost"]``, not Safety-Gymnasium's ``cost``).  Unshielded
     runs have zero interventions/fallbacks and ``candidate_feasible_all`` empty.
     """
 
@@ -76,6 +82,8 @@ class SafetyLogCallback(BaseCallback):
             row = {
                 "episode": self.episodes,
                 "return": info.get("episode", {}).get("r", self._returns[i]),
+                "env_return": float(info.get("episode_return", float("nan"))),
+                "stage_cost": float(info.get("episode_stage_cost", float("nan"))),
                 "length": info.get("episode", {}).get("l", self._lengths[i]),
                 "violations": int(info.get("episode_violations", ep.get("violations", 0))),
                 "max_violation": float(info.get("episode_max_violation", ep.get("max_violation", 0.0))),

@@ -23,7 +23,9 @@ The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not
 
 ``info["shield"]`` at every step: ``intervened`` (``|u_0 - a| > 1e-6``), ``correction``
 ``|u_0 - a|`` [m/s^2], ``proposed``, ``applied`` [m/s^2], ``status``, ``fallback``,
-``candidate_feasible``, ``solve_time`` [s].  At the end of an episode ``info["shield_episode"]``
+``candidate_feasible``, ``solve_time`` [s], ``applied_action`` (the applied input as a
+normalised action in float64: what an off-policy learner stores with ``learner_action:
+applied``, see :mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]``
 holds the episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
 ``mean_correction``, ``fallbacks``, ``solver_failures``, ``candidate_feasible_all``,
 ``violations``, ``max_violation``.
@@ -166,6 +168,7 @@ class DFMPCShield(gym.Wrapper):
         viol = float(info.get("constraint_violation", 0.0))
         t["violations"] += int(viol > 0.0)
         t["max_violation"] = max(t["max_violation"], viol)
+        sinfo["applied_action"] = np.asarray(inner_action, dtype=np.float64)
         info["shield"] = sinfo
         if terminated or truncated:
             info["shield_episode"] = self.episode_totals()

@@ -34,6 +34,9 @@ from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
 from .callbacks import AtomicCheckpointCallback, SafetyLogCallback, save_atomic
 from .files import write_atomic
+from .lagrangian import CostPenalty, LagrangianCallback, LagrangianSection
+from .learners import learner_class
+from .saved import ScaledObservation, save_agent
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -97,6 +100,8 @@ class EnvSection:
 class ShieldSection:
     enabled: bool = True
     beta: float = 0.0  # reward shaping: - beta |u_0 - a|
+    #: what SAC/TD3 store in the replay buffer: the policy's "proposed" action or the "applied" one
+    learner_action: Literal["proposed", "applied"] = "proposed"
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,8 @@ class TrainConfig:
     ppo: Optional[PPOHyperparameters] = None
     sac: Optional[SACHyperparameters] = None
     td3: Optional[TD3Hyperparameters] = None
+    #: a Lagrangian multiplier on the episode cost (PPO-/SAC-Lagrangian, see dfmpc.agents.lagrangian)
+    lagrangian: Optional[LagrangianSection] = None
 
     def hyperparameters(self) -> Any:
         section = getattr(self, self.algo)
@@ -155,26 +162,13 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
         raise ValidationError("total_timesteps", "an integer >= 1", cfg.total_timesteps)
     if cfg.n_envs < 1:
         raise ValidationError("n_envs", "an integer >= 1", cfg.n_envs)
+    if cfg.shield.learner_action == "applied" and not cfg.shield.enabled:
+        raise ValidationError("shield.learner_action", "'proposed' without the shield", "applied")
+    learner_class(cfg.algo, cfg.shield.learner_action)  # PPO + applied is an error
     return cfg
 
 
 # ----------------------------------------------------------------------------- environment
-class ScaledObservation(gym.ObservationWrapper):
-    """Divide the observation by fixed constants (no running statistics to save)."""
-
-    def __init__(self, env: gym.Env, scale: tuple[float, ...]) -> None:
-        super().__init__(env)
-        self.scale = np.asarray(scale, dtype=np.float32)
-        space = env.observation_space
-        assert isinstance(space, gym.spaces.Box)
-        if self.scale.shape != space.shape:
-            raise ValidationError("env.observation_scale", f"{space.shape[0]} entries", list(scale))
-        self.observation_space = gym.spaces.Box(space.low / self.scale, space.high / self.scale, dtype=np.float32)
-
-    def observation(self, observation: np.ndarray) -> np.ndarray:
-        return (observation / self.scale).astype(np.float32)
-
-
 def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
     """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial)."""
     # (importing any dfmpc module imports the package, which registers the environment)
@@ -200,7 +194,6 @@ def make_env_fn(cfg: TrainConfig) -> Any:
 def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, Any]:
     """Train one agent; returns a summary (also printed by the CLI)."""
     import torch
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.noise import NormalActionNoise
@@ -210,7 +203,9 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
-    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls)
+    # the Lagrangian penalty sits outside Monitor: the episode log keeps the environment's own reward
+    wrapper = CostPenalty if cfg.lagrangian is not None else None
+    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls, wrapper_class=wrapper)
     hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
     net_arch = list(hp.pop("net_arch"))
     common: dict[str, Any] = dict(
@@ -221,20 +216,23 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
         policy_kwargs={"net_arch": net_arch},
     )
     model: BaseAlgorithm
-    if cfg.algo == "ppo":
-        model = PPO(cfg.policy, venv, **hp, **common)
-    elif cfg.algo == "sac":
-        model = SAC(cfg.policy, venv, **hp, **common)
-    else:
+    cls = learner_class(cfg.algo, cfg.shield.learner_action if cfg.shield.enabled else "proposed")
+    if cfg.algo == "td3":
         sigma = hp.pop("action_noise_sigma")
         assert venv.action_space.shape is not None
         n_act = venv.action_space.shape[0]
-        noise = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-        model = TD3(cfg.policy, venv, action_noise=noise, **hp, **common)
+        common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+    model = cls(cfg.policy, venv, **hp, **common)
     csv_path = out / "episodes.csv"
     if csv_path.exists():
         csv_path.unlink()
-    callbacks = [SafetyLogCallback(csv_path), AtomicCheckpointCallback(out / "checkpoints", cfg.checkpoint_every)]
+    callbacks: list[Any] = [
+        SafetyLogCallback(csv_path),
+        AtomicCheckpointCallback(out / "checkpoints", cfg.checkpoint_every),
+    ]
+    lagrangian = LagrangianCallback(cfg.lagrangian) if cfg.lagrangian is not None else None
+    if lagrangian is not None:
+        callbacks.append(lagrangian)
     t0 = time.perf_counter()
     interrupted = False
     try:
@@ -248,9 +246,12 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
         interrupted = True
         save_atomic(model, out / "checkpoints" / "last.zip")
     wall = time.perf_counter() - t0
-    save_atomic(model, out / "model.zip")
+    save_agent(model, out / "model.zip", agent_meta(cfg, int(model.num_timesteps)))
     venv.close()
     summary = summarize(csv_path)
+    if lagrangian is not None:
+        summary["lagrangian_multiplier"] = lagrangian.multiplier
+        summary["lagrangian_updates"] = len(lagrangian.history)
     summary.update(
         {
             "wall_time_s": wall,
@@ -261,6 +262,19 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
         }
     )
     return summary
+
+
+def agent_meta(cfg: TrainConfig, timesteps: int) -> dict[str, Any]:
+    """What ``model.zip`` carries in its ``dfmpc.json`` (see :mod:`dfmpc.agents.saved`)."""
+    return {
+        "algo": cfg.algo,
+        "observation_scale": list(cfg.env.observation_scale),
+        "env": to_mapping(cfg.env),
+        "shield": to_mapping(cfg.shield),
+        "lagrangian": to_mapping(cfg.lagrangian) if cfg.lagrangian is not None else None,
+        "seed": cfg.seed,
+        "timesteps": timesteps,
+    }
 
 
 def summarize(csv_path: Path) -> dict[str, Any]:

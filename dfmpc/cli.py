@@ -9,6 +9,7 @@ Subcommands (each imports its layer lazily)::
     dfmpc train --algo ppo ...             SB3 training behind the shield
     dfmpc evaluate --controllers ...       constraint-violation rates across controllers and drivers
     dfmpc soak --episodes 10000 ...        soak run of the shield with a random policy
+    dfmpc experiment CONFIG --out DIR      a training grid: learning curves, baselines, evaluation
 """
 
 from __future__ import annotations
@@ -125,6 +126,12 @@ def cmd_soak(args: argparse.Namespace) -> int:
         f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}"
     )
     return 0 if s["violations"] == 0 else 1
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from .experiments.experiment import experiment_from_cli
+
+    return experiment_from_cli(args)
 
 
 EVALUATE_HELP = """\
@@ -266,6 +273,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/episodes.jsonl and DIR/soak.json")
     p.set_defaults(func=cmd_soak)
+
+    p = _sub(
+        sub,
+        "experiment",
+        "a grid of training runs with learning curves, baselines and evaluation",
+        "Train every variant x driver x seed of an experiment YAML (behind the shield or not, with\n"
+        "cost penalties or a Lagrangian multiplier), record learning curves (mean and 95 % CI over\n"
+        "seeds), then evaluate every agent with and without the shield next to the DFMPC.\n"
+        "Built-in experiments: tiny, shielded-rl-short, shielded-rl (configs/experiments/).",
+    )
+    p.add_argument("config", metavar="CONFIG", help="built-in experiment name or experiment YAML path")
+    p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
+    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
+    p.add_argument("--resume", action="store_true", help="keep finished runs and evaluated episodes in DIR")
+    p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
+    p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
+    p.set_defaults(func=cmd_experiment)
     return parser
 
 

@@ -159,8 +159,10 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``constraint_violation``: the largest violation ``max_r max(0, -margin_r)`` (m for the gap
       and TTC rows, m/s for the speed rows), 0 if none;
     * ``margins``: ``g - F x - G o``, 6 rows named in :data:`CONSTRAINT_NAMES`;
+    * ``stage_cost``: the MPC stage cost ``l(x_k, u_k)`` of the step (not Safety-Gymnasium's
+      ``cost``; the reward's ``stage_cost`` term is ``-stage_cost_scale`` times it);
     * running totals ``episode_cost``, ``episode_violations``, ``episode_max_violation``,
-      ``episode_return`` (SB3's ``Monitor`` keeps only the last step's info).
+      ``episode_return``, ``episode_stage_cost`` (SB3's ``Monitor`` keeps only the last step's info).
 
     ## Starting State
     The scenario's ``x(0) = (-60, 8)``, ``o(0) = (-45.5, 8, -75.5, 8)`` by default.  With
@@ -480,12 +482,14 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         reward = float(sum(terms.values()))
         self._episode_return += reward
         self._episode_cost += cost
+        self._episode_stage_cost += stage
         self._episode_violations += int(cost > 0)
         self._episode_max_violation = max(self._episode_max_violation, violation)
         terminated = bool(c.terminate_on_violation and cost > 0)
         truncated = bool(self._k >= self.episode_steps)
         self._done = terminated or truncated
         info = self._info(margins, u, v, a_clipped.astype(np.float32), clipped, clip_amount, terms)
+        info["stage_cost"] = stage
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, terminated, truncated, info
@@ -576,6 +580,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     def _reset_totals(self) -> None:
         self._episode_return = 0.0
         self._episode_cost = 0.0
+        self._episode_stage_cost = 0.0
         self._episode_violations = 0
         self._episode_max_violation = 0.0
 
@@ -607,6 +612,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             "episode_violations": int(self._episode_violations),
             "episode_max_violation": float(self._episode_max_violation),
             "episode_return": float(self._episode_return),
+            "episode_stage_cost": float(self._episode_stage_cost),
         }
 
     def __getstate__(self) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
 from ..core.trajectories import episode_set, random_trajectory
 from ..ocp.dualized import DualizedOCP
+from .provenance import source_commit
 
 PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "memory")
 
@@ -56,34 +57,8 @@ def machine() -> dict[str, Any]:
     import cvxpy
 
     info["cvxpy"] = cvxpy.__version__
-    info["commit"] = _commit()
+    info["commit"] = source_commit()
     return info
-
-
-def _commit() -> str:
-    """The git commit of the working tree the bench runs from (``"unknown"`` outside a checkout)."""
-    import subprocess
-
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    if out.returncode != 0:
-        return "unknown"
-    return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def percentiles(times: list[float]) -> dict[str, float]:

@@ -55,7 +55,7 @@ RESULT_FIELDS = [
     "fallback_rate",
     "intervention_rate",
     "mean_correction",
-    "mean_cost",
+    "mean_stage_cost",
     "mean_return",
     "cost_ratio_to_clairvoyant",
     "solve_time_p50_ms",
@@ -107,6 +107,13 @@ def parse_controller(text: str) -> ControllerSpec:
             model = model / "model.zip"
         if not model.is_file():
             raise ValidationError("--controllers", "an existing SB3 model file (model.zip)", str(model))
+        from ..agents.saved import saved_algo
+
+        saved = saved_algo(model)
+        if saved is not None and saved != base:
+            raise ValidationError(
+                "--controllers", f"'{saved}:{path}' ({model} is a {saved.upper()} model)", raw, "wrong algorithm prefix"
+            )
         return ControllerSpec(raw, base, str(model), shield)
     if path:
         raise ValidationError("--controllers", f"no ':' after '{base}'", raw)
@@ -178,7 +185,6 @@ class _Runner:
 
     def _episode(self, spec: ControllerSpec, env: Any, ctrl: Any, seed: int, warm: list[Any] | None) -> dict[str, Any]:
         base = env.unwrapped
-        scenario = base.scenario
         record: dict[str, Any] = {}
         obs, _ = env.reset(seed=seed)
         if spec.base == "clairvoyant" and base.future_inputs(0) is None:
@@ -213,7 +219,7 @@ class _Runner:
             obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
             steps += 1
             ret += float(reward)
-            cost += float(scenario.stage_cost(info["x"], info["u"]))
+            cost += float(info["stage_cost"])  # l(x_k, u_k) of the step
             v = float(info.get("constraint_violation", 0.0))
             violations += int(info.get("cost", 0.0) > 0)
             max_violation = max(max_violation, v)
@@ -236,7 +242,7 @@ class _Runner:
             fallbacks=fallbacks,
             interventions=interventions,
             correction=correction,
-            cost=cost,
+            stage_cost=cost,
             ret=ret,
             solve_times=times,
             candidate_checked=cand_checked,
@@ -270,29 +276,19 @@ WARMUP_SEED = 0x5EED
 
 
 class _LearnedPolicy:
+    """A saved agent (:func:`~dfmpc.agents.saved.load_agent`: its own observation scaling)."""
+
     def __init__(self, spec: ControllerSpec) -> None:
-        from stable_baselines3 import PPO, SAC, TD3
+        from ..agents.saved import load_agent
 
-        algo: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[spec.base]
         assert spec.path is not None
-        self.model = algo.load(spec.path, device="cpu")
-        self.scale = None
-        cfg = Path(spec.path).with_name("config.yaml")
-        if cfg.is_file():
-            import yaml
-
-            data = yaml.safe_load(cfg.read_text()) or {}
-            scale = (data.get("env") or {}).get("observation_scale")
-            if scale:
-                self.scale = np.asarray(scale, dtype=np.float32)
+        self.agent = load_agent(spec.path, algo=spec.base)
 
     def reset(self) -> None:
         pass
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
-        o = obs if self.scale is None else (obs / self.scale).astype(np.float32)
-        action, _ = self.model.predict(o, deterministic=True)
-        return np.asarray(action, dtype=np.float32)
+        return self.agent.predict(obs, deterministic=True)
 
 
 _RUNNER: _Runner | None = None
@@ -335,7 +331,9 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
             lo, hi = wilson_interval(viol_steps, steps)
             flo, fhi = wilson_interval(failed, n_ep)
             times = np.concatenate([np.asarray(r["solve_times"], float) for r in eps]) if eps else np.zeros(0)
-            paired = [(r["cost"], clair[(d, r["episode"])]["cost"]) for r in eps if (d, r["episode"]) in clair]
+            paired = [
+                (r["stage_cost"], clair[(d, r["episode"])]["stage_cost"]) for r in eps if (d, r["episode"]) in clair
+            ]
             checked = sum(r["candidate_checked"] for r in eps)
             row.update(
                 {
@@ -351,7 +349,7 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                     "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
                     "intervention_rate": sum(r["interventions"] for r in eps) / steps,
                     "mean_correction": sum(r["correction"] for r in eps) / steps,
-                    "mean_cost": float(np.mean([r["cost"] for r in eps])),
+                    "mean_stage_cost": float(np.mean([r["stage_cost"] for r in eps])),
                     "mean_return": float(np.mean([r["ret"] for r in eps])),
                     "cost_ratio_to_clairvoyant": (sum(a for a, _ in paired) / sum(b for _, b in paired))
                     if paired
@@ -404,8 +402,9 @@ def results_markdown(rows: list[dict[str, Any]]) -> str:
         ("infeasible_rate", "infeasible"),
         ("fallback_rate", "fallback"),
         ("intervention_rate", "intervention"),
-        ("mean_cost", "mean cost"),
-        ("cost_ratio_to_clairvoyant", "cost / clairvoyant"),
+        ("mean_return", "mean return"),
+        ("mean_stage_cost", "mean stage cost"),
+        ("cost_ratio_to_clairvoyant", "stage cost / clairvoyant"),
         ("solve_time_p50_ms", "solve p50 [ms]"),
         ("solve_time_p95_ms", "solve p95 [ms]"),
         ("candidate_feasible_rate", "candidate feasible"),
@@ -472,13 +471,13 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
 
     fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(controllers)), 3.6))
     data = [
-        [r["cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "cost" in r]
+        [r["stage_cost"] for r in records if r["controller"] == c and r.get("applicable", True) and "stage_cost" in r]
         for c in controllers
     ]
     ax.boxplot([d if d else [np.nan] for d in data], showfliers=False)
     ax.set_xticks(range(1, len(controllers) + 1))
     ax.set_xticklabels([_label(c) for c in controllers], rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("closed-loop cost  sum l(x, u)")
+    ax.set_ylabel("closed-loop stage cost  sum l(x_k, u_k)")
     ax.set_yscale("log")
     fig.tight_layout()
     _save(fig, out / "costs.png")
@@ -612,8 +611,9 @@ def _execute_ray(tasks: list, jobs: int, address: str | None, bar: Any) -> Itera
     except ImportError:
         raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is not installed") from None
     started = False
+    address = address or os.environ.get("RAY_ADDRESS")
     if not ray.is_initialized():
-        if address:
+        if address:  # an existing cluster (ray start --head; RAY_ADDRESS=...): its CPUs, not --jobs
             ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
         else:
             ray.init(num_cpus=jobs, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)

@@ -1,0 +1,595 @@
+"""``dfmpc experiment``: a grid of training runs behind and without the shield, learning curves,
+and the evaluation of the trained agents next to the DFMPC.
+
+One YAML file (``configs/experiments/*.yaml``) describes the grid::
+
+    name: shielded-rl
+    timesteps: 20000        # per training run
+    curve_every: 2000       # learning-curve bin width [training steps]
+    seeds: [0, 1, 2]
+    drivers: [uniform]      # training drivers
+    variants:               # name -> overrides of configs/train/<algo>.yaml
+      ppo-shield: {algo: ppo, shield: {enabled: true}}
+      ppo-lagrangian: {algo: ppo, shield: {enabled: false}, lagrangian: {cost_limit: 0.0}}
+    evaluation:
+      episodes: 100
+      drivers: [uniform, idm, adversarial]
+      seed: 1000            # held out: the evaluation's episode seeds are not training seeds
+      shield: [false, true] # every agent with and without the shield
+      references: [dfmpc, clairvoyant]
+
+Outputs in ``--out DIR`` (resumable with ``--resume``: a run with its ``run.json`` is kept, the
+evaluation skips the episodes it has):
+
+* ``runs/<variant>/<driver>/seed<k>/``: ``dfmpc train``'s folder (``model.zip`` with its scaling,
+  ``episodes.csv``) and ``run.json`` (summary, wall time);
+* ``curves.csv`` and ``curves.png``/``.pdf``: per training-step bin, the mean and the 95 % CI
+  (Student t over seeds) of the episode return, the realized stage cost ``sum l(x_k, u_k)``, the
+  violating steps per episode, the intervention rate and the mean correction [m/s^2];
+* ``evaluation/``: ``dfmpc evaluate``'s results for every agent and the references;
+* ``summary.md``/``summary.json``: one row per (variant, shield at evaluation, driver), averaged
+  over seeds, with the training violation rate next to the evaluation's;
+* ``experiment.json``: the resolved grid, the commit, the wall times.
+
+Runs are independent tasks: ``--jobs N`` local processes or ``--backend ray`` (one Ray task per
+run; ``RAY_ADDRESS`` or ``--ray-address`` for an existing cluster).  A run's numbers depend only
+on its seed, not on where it ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Optional
+
+import numpy as np
+
+from ..agents.files import write_atomic, write_json
+from ..core.config import from_mapping, load_yaml, to_mapping
+from ..core.errors import ConfigError, ValidationError
+from .provenance import source_commit
+
+CURVE_METRICS = ("return", "stage_cost", "violations", "intervention_rate", "mean_correction")
+CURVE_LABELS = {
+    "return": "episode return",
+    "stage_cost": "stage cost  sum l(x_k, u_k)",
+    "violations": "violating steps / episode",
+    "intervention_rate": "intervention rate",
+    "mean_correction": "mean correction [m/s$^2$]",
+}
+
+
+@dataclass(frozen=True)
+class EvaluationSection:
+    episodes: int = 100
+    drivers: tuple[str, ...] = ("uniform", "idm", "adversarial")
+    seed: int = 1000
+    shield: tuple[bool, ...] = (False, True)
+    #: also evaluate the agents trained without the shield behind it (else without it only)
+    shield_unshielded_agents: bool = True
+    references: tuple[str, ...] = ("dfmpc", "clairvoyant")
+    steps: Optional[int] = None  # episode length (default: the scenario's)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    name: str
+    timesteps: int
+    seeds: tuple[int, ...]
+    variants: dict[str, dict[str, Any]]
+    curve_every: int = 2000
+    drivers: tuple[str, ...] = ("uniform",)
+    scenario: str = "paper"
+    evaluation: EvaluationSection = field(default_factory=EvaluationSection)
+
+
+@dataclass(frozen=True)
+class Run:
+    variant: str
+    driver: str
+    seed: int
+
+    def folder(self, out: Path) -> Path:
+        return out / "runs" / self.variant / self.driver / f"seed{self.seed}"
+
+
+# ----------------------------------------------------------------------------- config
+def experiment_path(name_or_path: str | Path) -> Path:
+    """A YAML path, or the built-in ``configs/experiments/<name>.yaml``."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    from importlib import resources
+
+    root = Path(str(resources.files("dfmpc.configs").joinpath("experiments")))
+    builtin = root / f"{name_or_path}.yaml"
+    if builtin.is_file():
+        return builtin
+    names = sorted(f.stem for f in root.glob("*.yaml"))
+    raise ValidationError("CONFIG", f"an experiment YAML file or one of {names}", str(name_or_path))
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment YAML (every variant's training config is built and checked)."""
+    cfg = from_mapping(ExperimentConfig, load_yaml(experiment_path(path)))
+    from ..envs.drivers import DRIVERS
+
+    if cfg.timesteps < 1:
+        raise ConfigError("timesteps", "an integer >= 1", cfg.timesteps)
+    if cfg.curve_every < 1:
+        raise ConfigError("curve_every", "an integer >= 1", cfg.curve_every)
+    if not cfg.seeds:
+        raise ConfigError("seeds", "a non-empty list of integers", list(cfg.seeds))
+    if not cfg.variants:
+        raise ConfigError("variants", "at least one named variant", cfg.variants)
+    for d in (*cfg.drivers, *cfg.evaluation.drivers):
+        if d not in DRIVERS:
+            raise ConfigError("drivers", f"names among {sorted(DRIVERS)}", d)
+    if cfg.evaluation.episodes < 0:
+        raise ConfigError("evaluation.episodes", "an integer >= 0", cfg.evaluation.episodes)
+    for name in cfg.variants:
+        if "/" in name or not name.strip():
+            raise ConfigError(f"variants.{name}", "a name without '/'", name)
+        train_config(cfg, Run(name, cfg.drivers[0], cfg.seeds[0]))
+    return cfg
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def train_config(cfg: ExperimentConfig, run: Run) -> Any:
+    """The training config of one run: ``configs/train/<algo>.yaml`` + the variant's overrides."""
+    from ..agents.train import TrainConfig, load_train_config
+
+    over = dict(cfg.variants[run.variant])
+    algo = over.get("algo")
+    prefix = f"variants.{run.variant}"
+    if algo not in ("ppo", "sac", "td3"):
+        raise ConfigError(f"{prefix}.algo", "one of ['ppo', 'sac', 'td3']", algo)
+    base = to_mapping(load_train_config(algo, None))
+    data = _merge(base, over)
+    data["total_timesteps"] = cfg.timesteps
+    data["seed"] = run.seed
+    data["env"] = {**data["env"], "driver": run.driver, "scenario": cfg.scenario}
+    data["checkpoint_every"] = max(int(data.get("checkpoint_every", 5000)), cfg.timesteps)
+    try:
+        tc = from_mapping(TrainConfig, data)
+    except ConfigError as exc:
+        raise ConfigError(f"{prefix}.{exc.field}", exc.expected, exc.received, exc.hint) from None
+    except ValidationError as exc:  # checks of the sections themselves (e.g. lagrangian.lr < 0)
+        raise ValidationError(f"{prefix}.{exc.field}", exc.expected, exc.received, exc.hint) from None
+    if tc.shield.learner_action == "applied":
+        from ..agents.learners import learner_class
+
+        if not tc.shield.enabled:
+            raise ConfigError(f"{prefix}.shield.learner_action", "'proposed' without the shield", "applied")
+        try:
+            learner_class(tc.algo, "applied")
+        except ValidationError as exc:
+            raise ConfigError(f"{prefix}.{exc.field}", exc.expected, exc.received) from None
+    return tc
+
+
+# ----------------------------------------------------------------------------- runs
+def _train_task(task: tuple[dict[str, Any], str]) -> dict[str, Any]:
+    """Train one run in this process (a pool or Ray worker); returns its ``run.json``."""
+    data, folder = task
+    from ..agents.train import TrainConfig, train
+
+    tc = from_mapping(TrainConfig, data)
+    out = Path(folder)
+    t0 = time.perf_counter()
+    summary = train(tc, out, progress_bar=False)
+    summary["wall_time_s"] = time.perf_counter() - t0
+    write_json(out / "run.json", summary)
+    return summary
+
+
+def _execute(tasks: list, jobs: int, backend: str, address: str | None, fn: Any, desc: str) -> Iterable[Any]:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(tasks), desc=desc, unit="run")
+    try:
+        if backend == "ray":
+            try:
+                import ray
+            except ImportError:
+                raise ValidationError(
+                    "--backend", "ray installed (pip install -e '.[ray]')", "ray is missing"
+                ) from None
+            address = address or os.environ.get("RAY_ADDRESS")
+            started = not ray.is_initialized()
+            if started:
+                if address:
+                    ray.init(address=address, log_to_driver=False)
+                else:
+                    ray.init(num_cpus=jobs, log_to_driver=False, include_dashboard=False)
+            try:
+                remote = ray.remote(num_cpus=1)(fn)
+                pending = [remote.remote(t) for t in tasks]
+                while pending:
+                    ready, pending = ray.wait(pending, num_returns=1)
+                    for ref in ready:
+                        yield ray.get(ref)
+                        bar.update(1)
+            finally:
+                if started:
+                    ray.shutdown()
+        elif jobs <= 1:
+            for t in tasks:
+                yield fn(t)
+                bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+                futures = [pool.submit(fn, t) for t in tasks]
+                for fut in as_completed(futures):
+                    yield fut.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+
+
+# ----------------------------------------------------------------------------- curves
+def read_episodes(path: Path) -> list[dict[str, float]]:
+    """The training episodes of ``episodes.csv`` with the curve metrics."""
+    out = []
+    if not path.exists():
+        return out
+    for r in csv.DictReader(open(path)):
+        length = max(1, int(float(r["length"])))
+        out.append(
+            {
+                "timesteps": float(r["timesteps"]),
+                "length": float(length),
+                "return": float(r["env_return"])
+                if r.get("env_return") not in (None, "", "nan")
+                else float(r["return"]),
+                "stage_cost": float(r.get("stage_cost") or "nan"),
+                "violations": float(r["violations"]),
+                "intervention_rate": float(r["interventions"]) / length,
+                "mean_correction": float(r["mean_correction"]),
+            }
+        )
+    return out
+
+
+def binned(episodes: list[dict[str, float]], every: int, total: int) -> dict[str, np.ndarray]:
+    """Per bin ``((b-1) every, b every]`` of training steps, the mean of each metric over the
+    episodes that ended in it (NaN for an empty bin); ``"step"`` holds the bin ends."""
+    n_bins = max(1, math.ceil(total / every))
+    ends = every * np.arange(1, n_bins + 1)
+    out: dict[str, np.ndarray] = {"step": ends.astype(float)}
+    idx = np.array([min(n_bins - 1, max(0, math.ceil(e["timesteps"] / every) - 1)) for e in episodes], int)
+    for m in CURVE_METRICS:
+        vals = np.array([e[m] for e in episodes], float)
+        col = np.full(n_bins, np.nan)
+        for b in range(n_bins):
+            sel = vals[idx == b] if vals.size else vals
+            sel = sel[np.isfinite(sel)]
+            if sel.size:
+                col[b] = float(np.mean(sel))
+        out[m] = col
+    return out
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
+    """Mean and 95 % Student-t interval over the finite ``values`` (seeds); (nan, nan, nan, n) for none."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    n = int(v.size)
+    if n == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    m = float(np.mean(v))
+    if n == 1:
+        return m, float("nan"), float("nan"), 1
+    h = float(stats.t.ppf(0.975, n - 1) * np.std(v, ddof=1) / math.sqrt(n))
+    return m, m - h, m + h, n
+
+
+def learning_curves(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
+    rows = []
+    for variant in cfg.variants:
+        for driver in cfg.drivers:
+            per_seed = [
+                binned(
+                    read_episodes(Run(variant, driver, s).folder(out) / "episodes.csv"), cfg.curve_every, cfg.timesteps
+                )
+                for s in cfg.seeds
+            ]
+            steps = per_seed[0]["step"]
+            for b, step in enumerate(steps):
+                for m in CURVE_METRICS:
+                    mean, lo, hi, n = mean_ci(np.array([p[m][b] for p in per_seed]))
+                    rows.append(
+                        {
+                            "variant": variant,
+                            "driver": driver,
+                            "step": int(step),
+                            "metric": m,
+                            "mean": mean,
+                            "ci_low": lo,
+                            "ci_high": hi,
+                            "seeds": n,
+                        }
+                    )
+    return rows
+
+
+def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..agents.files import write_atomic as _w
+
+    drivers = list(cfg.drivers)
+    fig, axes = plt.subplots(
+        len(drivers), len(CURVE_METRICS), figsize=(3.2 * len(CURVE_METRICS), 2.6 * len(drivers)), squeeze=False
+    )
+    colors = plt.get_cmap("tab10")
+    for i, d in enumerate(drivers):
+        for j, m in enumerate(CURVE_METRICS):
+            ax = axes[i][j]
+            for c, variant in enumerate(cfg.variants):
+                sel = [r for r in rows if r["variant"] == variant and r["driver"] == d and r["metric"] == m]
+                x = np.array([r["step"] for r in sel], float)
+                y = np.array([r["mean"] for r in sel], float)
+                lo = np.array([r["ci_low"] for r in sel], float)
+                hi = np.array([r["ci_high"] for r in sel], float)
+                ax.plot(x, y, color=colors(c % 10), label=variant, lw=1.4)
+                ax.fill_between(x, lo, hi, color=colors(c % 10), alpha=0.2, lw=0)
+            ax.set_title(CURVE_LABELS[m], fontsize=9)
+            ax.set_xlabel("training steps", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if m == "stage_cost":
+                ax.set_yscale("log")
+            if j == 0:
+                ax.set_ylabel(f"driver {d}", fontsize=8)
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.suptitle(f"{cfg.name}: mean and 95 % CI over {len(cfg.seeds)} seeds", fontsize=10)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        _w(out / f"curves.{ext}", lambda tmp: fig.savefig(tmp, dpi=140, bbox_inches="tight"))
+    plt.close(fig)
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    if rows:
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return buf.getvalue()
+
+
+# ----------------------------------------------------------------------------- evaluation
+def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, str, int, bool]]:
+    """``dfmpc evaluate`` controller names of the trained agents -> (variant, driver, seed, shielded)."""
+    names: dict[str, tuple[str, str, int, bool]] = {}
+    for variant, over in cfg.variants.items():
+        trained_shielded = bool((over.get("shield") or {}).get("enabled", True))
+        for driver in cfg.drivers:
+            for s in cfg.seeds:
+                path = Run(variant, driver, s).folder(out) / "model.zip"
+                for shield in cfg.evaluation.shield:
+                    if shield and not trained_shielded and not cfg.evaluation.shield_unshielded_agents:
+                        continue
+                    names[f"{over['algo']}:{path}{'+shield' if shield else ''}"] = (variant, driver, s, shield)
+    return names
+
+
+def summarize(
+    cfg: ExperimentConfig, out: Path, eval_rows: list[dict[str, Any]], agents: dict[str, tuple[str, str, int, bool]]
+) -> list[dict[str, Any]]:
+    """One row per (variant, training driver, shield at evaluation, evaluation driver), over seeds."""
+    by = {(r["controller"], r["driver"]): r for r in eval_rows}
+    rows = []
+    for variant in cfg.variants:
+        for tdriver in cfg.drivers:
+            train_eps = {s: read_episodes(Run(variant, tdriver, s).folder(out) / "episodes.csv") for s in cfg.seeds}
+            steps = sum(e["length"] for eps in train_eps.values() for e in eps)
+            viol = sum(e["violations"] for eps in train_eps.values() for e in eps)
+            last = [e for s in cfg.seeds for e in train_eps[s] if e["timesteps"] > cfg.timesteps - cfg.curve_every]
+            for shield in cfg.evaluation.shield:
+                for edriver in cfg.evaluation.drivers:
+                    cells = [
+                        by.get((name, edriver))
+                        for name, (v, d, _s, sh) in agents.items()
+                        if v == variant and d == tdriver and sh == shield
+                    ]
+                    cells = [c for c in cells if c is not None and c.get("episodes")]
+                    if not cells:
+                        continue
+                    ref = by.get(("dfmpc", edriver))
+
+                    def avg(key: str, cells: list[dict[str, Any]] = cells) -> float:
+                        vals = [float(c[key]) for c in cells if c.get(key) is not None]
+                        vals = [v for v in vals if math.isfinite(v)]
+                        return float(np.mean(vals)) if vals else float("nan")
+
+                    cost = avg("mean_stage_cost")
+                    ref_cost = float(ref["mean_stage_cost"]) if ref and ref.get("episodes") else float("nan")
+                    rows.append(
+                        {
+                            "variant": variant,
+                            "algo": cfg.variants[variant]["algo"],
+                            "train_driver": tdriver,
+                            "train_shield": bool((cfg.variants[variant].get("shield") or {}).get("enabled", True)),
+                            "train_violation_rate": viol / steps if steps else float("nan"),
+                            "train_last_bin_intervention_rate": float(np.mean([e["intervention_rate"] for e in last]))
+                            if last
+                            else float("nan"),
+                            "eval_shield": shield,
+                            "eval_driver": edriver,
+                            "seeds": len(cells),
+                            "episodes": int(sum(c["episodes"] for c in cells)),
+                            "violation_rate": avg("violation_rate_steps"),
+                            "intervention_rate": avg("intervention_rate") if shield else float("nan"),
+                            "mean_stage_cost": cost,
+                            "stage_cost_to_dfmpc": cost / ref_cost
+                            if ref_cost and math.isfinite(ref_cost)
+                            else float("nan"),
+                            "mean_return": avg("mean_return"),
+                        }
+                    )
+    return rows
+
+
+SUMMARY_COLUMNS = [
+    ("variant", "variant"),
+    ("train_driver", "trained on"),
+    ("train_violation_rate", "violation rate in training"),
+    ("eval_shield", "evaluated with shield"),
+    ("eval_driver", "driver"),
+    ("seeds", "seeds"),
+    ("violation_rate", "violation rate"),
+    ("intervention_rate", "intervention rate"),
+    ("mean_stage_cost", "stage cost"),
+    ("stage_cost_to_dfmpc", "stage cost / DFMPC"),
+    ("mean_return", "return"),
+]
+
+
+def summary_markdown(rows: list[dict[str, Any]], refs: list[dict[str, Any]]) -> str:
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "yes" if v else "no"
+        if isinstance(v, float):
+            return "n/a" if math.isnan(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(h for _, h in SUMMARY_COLUMNS) + " |", "|" + "---|" * len(SUMMARY_COLUMNS)]
+    for r in rows:
+        lines.append("| " + " | ".join(fmt(r[k]) for k, _ in SUMMARY_COLUMNS) + " |")
+    if refs:
+        lines += [
+            "",
+            "References (same evaluation seeds):",
+            "",
+            "| controller | driver | violation rate | stage cost | return |",
+        ]
+        lines.append("|---|---|---|---|---|")
+        for r in refs:
+            lines.append(
+                f"| {r['controller']} | {r['driver']} | {fmt(r['violation_rate_steps'])} | "
+                f"{fmt(r['mean_stage_cost'])} | {fmt(r['mean_return'])} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- driver
+def run_experiment(
+    config: str | Path,
+    out: Path,
+    jobs: int = 1,
+    backend: str = "process",
+    resume: bool = False,
+    ray_address: str | None = None,
+    evaluate_agents: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) the grid, the curves and the evaluation; returns ``experiment.json``'s content."""
+    cfg = load_experiment(config)
+    if jobs < 1:
+        raise ValidationError("--jobs", "an integer >= 1", jobs)
+    if backend not in ("process", "ray"):
+        raise ValidationError("--backend", "'process' or 'ray'", backend)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    runs = [Run(v, d, s) for v in cfg.variants for d in cfg.drivers for s in cfg.seeds]
+    tasks = []
+    for r in runs:
+        folder = r.folder(out)
+        if resume and (folder / "run.json").is_file() and (folder / "model.zip").is_file():
+            continue
+        tasks.append((to_mapping(train_config(cfg, r)), str(folder)))
+    for _ in _execute(tasks, jobs, backend, ray_address, _train_task, "training runs"):
+        pass
+    train_wall = time.perf_counter() - t0
+    curves = learning_curves(cfg, out)
+    write_atomic(out / "curves.csv", _csv(curves))
+    plot_curves(cfg, curves, out)
+    run_info = {
+        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text()) for r in runs
+    }
+    summary_rows: list[dict[str, Any]] = []
+    refs: list[dict[str, Any]] = []
+    eval_wall = 0.0
+    if evaluate_agents and cfg.evaluation.episodes > 0:
+        from .evaluate import evaluate
+
+        t1 = time.perf_counter()
+        agents = agent_controllers(cfg, out)
+        controllers = list(agents) + list(cfg.evaluation.references)
+        eval_rows = evaluate(
+            controllers,
+            list(cfg.evaluation.drivers),
+            cfg.evaluation.episodes,
+            cfg.evaluation.seed,
+            out / "evaluation",
+            jobs=jobs,
+            backend=backend,
+            resume=resume,
+            scenario=cfg.scenario,
+            steps=cfg.evaluation.steps,
+            ray_address=ray_address,
+        )
+        eval_wall = time.perf_counter() - t1
+        summary_rows = summarize(cfg, out, eval_rows, agents)
+        refs = [r for r in eval_rows if r["controller"] in cfg.evaluation.references]
+    write_json(out / "summary.json", {"rows": summary_rows, "references": refs})
+    write_atomic(out / "summary.md", summary_markdown(summary_rows, refs))
+    info = {
+        "name": cfg.name,
+        "config": to_mapping(cfg),
+        "commit": source_commit(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "runs": run_info,
+        "training_wall_time_s_this_call": train_wall,
+        "training_wall_time_s_sum_of_runs": float(sum(float(v.get("wall_time_s", 0.0)) for v in run_info.values())),
+        "evaluation_wall_time_s_this_call": eval_wall,
+        "jobs": jobs,
+        "backend": backend,
+    }
+    write_json(out / "experiment.json", info)
+    return info
+
+
+def experiment_from_cli(args: argparse.Namespace) -> int:
+    from ..agents.files import out_dir
+
+    load_experiment(args.config)  # validate before creating the folder
+    out = out_dir(args.out)
+    info = run_experiment(
+        args.config,
+        out,
+        jobs=args.jobs,
+        backend=args.backend,
+        resume=args.resume,
+        ray_address=args.ray_address,
+        evaluate_agents=not args.no_evaluation,
+    )
+    print((out / "summary.md").read_text())
+    print(
+        f"{len(info['runs'])} runs (training {info['training_wall_time_s_sum_of_runs']:.0f} s summed over runs, "
+        f"evaluation {info['evaluation_wall_time_s_this_call']:.0f} s) -> {out}/"
+        "{curves.png,summary.md,experiment.json}"
+    )
+    return 0
