@@ -1,5 +1,6 @@
 """Layer 5 - what a user imports to put a learner behind the controller: the shield, the policy
-wrapper, SB3 training and its callbacks (the experiments the CLI runs are in :mod:`dfmpc.experiments`).
+wrapper, SB3 training and its callbacks, saved agents with their observation scaling, the
+Lagrangian baseline (the experiments the CLI runs are in :mod:`dfmpc.experiments`).
 
 ``DFMPCShield`` and ``DFMPCPolicy`` are imported lazily so that ``import dfmpc.agents`` stays cheap.
 """
@@ -9,7 +10,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_EXPORTS = {"DFMPCShield": "dfmpc.agents.shield", "DFMPCPolicy": "dfmpc.agents.policy"}
+_EXPORTS = {
+    "DFMPCShield": "dfmpc.agents.shield",
+    "DFMPCPolicy": "dfmpc.agents.policy",
+    "load_agent": "dfmpc.agents.saved",
+    "save_agent": "dfmpc.agents.saved",
+    "ScaledObservation": "dfmpc.agents.saved",
+    "CostPenalty": "dfmpc.agents.lagrangian",
+    "LagrangianCallback": "dfmpc.agents.lagrangian",
+}
 __all__ = sorted(_EXPORTS)
 
 

@@ -30,6 +30,7 @@ EPISODE_FIELDS = [
     "fallbacks",
     "solver_failures",
     "candidate_feasible_all",
+    "assumption_failures",
     "timesteps",
 ]
 
@@ -39,7 +40,8 @@ class SafetyLogCallback(BaseCallback):
 
     Columns: ``episode, return, env_return, stage_cost, length, violations, max_violation,
     interventions, mean_correction, fallbacks, solver_failures, candidate_feasible_all,
-    timesteps``.  ``return`` is what SB3's ``Monitor`` saw (the environment's reward, with the
+    assumption_failures, timesteps`` (``assumption_failures``: steps where the humans left the
+    prediction sets).  ``return`` is what SB3's ``Monitor`` saw (the environment's reward, with the
     shield's correction penalty when ``beta > 0``), ``env_return`` the environment's own reward
     (``info["episode_return"]``) and ``stage_cost`` the MPC stage cost ``sum_k l(x_k, u_k)`` of the
     episode (``info["episode_stage_cost"]``, not Safety-Gymnasium's ``cost``).  Unshielded
@@ -92,6 +94,7 @@ class SafetyLogCallback(BaseCallback):
                 "fallbacks": int(ep.get("fallbacks", 0)),
                 "solver_failures": int(ep.get("solver_failures", 0)),
                 "candidate_feasible_all": ep.get("candidate_feasible_all", ""),
+                "assumption_failures": int(info.get("episode_assumption_failures", 0)),
                 "timesteps": self.num_timesteps,
             }
             self._writer.writerow(row)

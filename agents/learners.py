@@ -15,6 +15,7 @@ A saved model is a plain SB3 model either way (``SAC.load`` reads it).
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ class _StoresAppliedAction:
         super()._store_transition(replay_buffer, buffer_action, *args, **kwargs)  # type: ignore[misc]
 
 
+@functools.lru_cache(maxsize=None)
 def learner_class(algo: str, learner_action: str) -> Any:
     """The SB3 class for ``algo`` that stores ``learner_action`` (see the module docstring)."""
     from stable_baselines3 import PPO, SAC, TD3

@@ -28,7 +28,8 @@ normalised action in float64: what an off-policy learner stores with ``learner_a
 applied``, see :mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]``
 holds the episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
 ``mean_correction``, ``fallbacks``, ``solver_failures``, ``candidate_feasible_all``,
-``violations``, ``max_violation``.
+``violations``, ``max_violation``, ``assumption_failures`` (steps where the humans left ``V`` or
+``O(t)``, see the environment's ``info["assumption_violation"]``), ``max_assumption_violation``.
 """
 
 from __future__ import annotations
@@ -114,11 +115,15 @@ class DFMPCShield(gym.Wrapper):
             "candidate_feasible_all": True,
             "violations": 0,
             "max_violation": 0.0,
+            "assumption_failures": 0,
+            "max_assumption_violation": 0.0,
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset()
+        if hasattr(self.env.unwrapped, "render_note"):
+            self.env.unwrapped.render_note = None
         self._totals = self._new_totals()
         return obs, info
 
@@ -148,10 +153,17 @@ class DFMPCShield(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         applied, sinfo = self.filter(action)
-        base = self.env.unwrapped
+        base: Any = self.env.unwrapped
         # float64 on purpose: a float32 round trip would move the applied input by ~1e-7 m/s^2,
         # enough to erase the solver's safety margin on active constraints
         inner_action = np.clip(_to_action(base, applied), -1.0, 1.0)
+        note = (
+            f"shield: proposed {float(sinfo['proposed'][0]):+.2f} -> applied {float(applied[0]):+.2f} m/s^2"
+            + ("  (corrected)" if sinfo["intervened"] else "  (passed)"),
+            bool(sinfo["intervened"]),
+        )
+        if hasattr(base, "render_note"):
+            base.render_note = note  # drawn on the frames of render() / RecordVideo
         obs, reward, terminated, truncated, info = self.env.step(inner_action)
         reward = float(reward)
         if self.beta > 0:
@@ -168,6 +180,16 @@ class DFMPCShield(gym.Wrapper):
         viol = float(info.get("constraint_violation", 0.0))
         t["violations"] += int(viol > 0.0)
         t["max_violation"] = max(t["max_violation"], viol)
+        assumption = float(info.get("assumption_violation", 0.0))
+        t["assumption_failures"] += int(assumption > 1e-9)
+        t["max_assumption_violation"] = max(t["max_assumption_violation"], assumption)
+        if assumption > 1e-9:
+            log.warning(
+                "k=%d: the humans left the prediction sets by %.3g (V or O(t)); the shield's guarantee "
+                "assumes they stay inside",
+                int(info.get("k", -1)),
+                assumption,
+            )
         sinfo["applied_action"] = np.asarray(inner_action, dtype=np.float64)
         info["shield"] = sinfo
         if terminated or truncated:

@@ -33,6 +33,7 @@ _EXPORTS = {
     "check_assumptions": "dfmpc.core.checks",
     "DFMPCPolicy": "dfmpc.agents.policy",
     "DFMPCShield": "dfmpc.agents.shield",
+    "load_agent": "dfmpc.agents.saved",
     "PlatoonEnv": "dfmpc.envs.platoon",
 }
 

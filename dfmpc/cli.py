@@ -10,6 +10,7 @@ Subcommands (each imports its layer lazily)::
     dfmpc evaluate --controllers ...       constraint-violation rates across controllers and drivers
     dfmpc soak --episodes 10000 ...        soak run of the shield with a random policy
     dfmpc experiment CONFIG --out DIR      a training grid: learning curves, baselines, evaluation
+    dfmpc video --controller ... --out F   one rendered episode as a GIF, MP4 or frame strip
 """
 
 from __future__ import annotations
@@ -132,6 +133,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from .experiments.experiment import experiment_from_cli
 
     return experiment_from_cli(args)
+
+
+def cmd_video(args: argparse.Namespace) -> int:
+    from .experiments.video import video_from_cli
+
+    return video_from_cli(args)
 
 
 EVALUATE_HELP = """\
@@ -291,6 +298,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
     p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
+
+    p = _sub(
+        sub,
+        "video",
+        "render one episode as a GIF, an MP4 (RecordVideo) or a frame strip",
+        "Render one episode: the road and cars, the red light, the gap bars and, behind the shield,\n"
+        "the proposed and applied inputs.  .gif and .png need nothing more; .mp4 uses Gymnasium's\n"
+        "RecordVideo (pip install -e '.[video]').\n\n" + EVALUATE_HELP.split("Drivers:")[0].strip(),
+    )
+    p.add_argument("--controller", default="random+shield", help="one controller, as for evaluate")
+    p.add_argument("--driver", default="adversarial", help="human driver")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
+    p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
+    p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
+    p.set_defaults(func=cmd_video)
     return parser
 
 

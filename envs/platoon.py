@@ -33,6 +33,10 @@ __all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
 #: Names of the six constraint rows of the paper's ``F x + G o <= g`` (platoon scenarios).
 CONSTRAINT_NAMES = ("leader_gap", "follower_gap", "max_speed", "min_speed", "leader_ttc", "follower_ttc")
 
+#: A step counts as an assumption failure when the humans leave V or O(t) by more than this
+#: (the built-in drivers stay inside up to round-off) [m/s^2 for V, m and m/s for O(t)].
+ASSUMPTION_TOL = 1e-9
+
 #: Names of the reward terms, as reported in ``info["reward_terms"]``.
 REWARD_TERMS = ("stage_cost", "violation", "unsafe", "action_clip")
 
@@ -159,10 +163,16 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``constraint_violation``: the largest violation ``max_r max(0, -margin_r)`` (m for the gap
       and TTC rows, m/s for the speed rows), 0 if none;
     * ``margins``: ``g - F x - G o``, 6 rows named in :data:`CONSTRAINT_NAMES`;
+    * ``assumption_violation``: how far the humans left the prediction sets at this step, the
+      larger of ``assumption_violation_v`` (``v(k)`` outside ``V``) and ``assumption_violation_o``
+      (``o(k+1)`` outside ``O(k+1)``), 0 when the standing assumption holds; every guarantee of
+      the DFMPC and the shield rests on it;
     * ``stage_cost``: the MPC stage cost ``l(x_k, u_k)`` of the step (not Safety-Gymnasium's
       ``cost``; the reward's ``stage_cost`` term is ``-stage_cost_scale`` times it);
     * running totals ``episode_cost``, ``episode_violations``, ``episode_max_violation``,
-      ``episode_return``, ``episode_stage_cost`` (SB3's ``Monitor`` keeps only the last step's info).
+      ``episode_return``, ``episode_stage_cost``, ``episode_assumption_failures`` (steps with an
+      assumption violation above 1e-9), ``episode_max_assumption_violation`` (SB3's ``Monitor``
+      keeps only the last step's info).
 
     ## Starting State
     The scenario's ``x(0) = (-60, 8)``, ``o(0) = (-45.5, 8, -75.5, 8)`` by default.  With
@@ -255,6 +265,8 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._warned_limit = False
         self._history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._renderer: Any = None
+        #: a second text line on rendered frames, e.g. the shield's correction (set by wrappers)
+        self.render_note: tuple[str, bool] | None = None
 
     # ------------------------------------------------------------------ construction helpers
     @staticmethod
@@ -485,11 +497,18 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_stage_cost += stage
         self._episode_violations += int(cost > 0)
         self._episode_max_violation = max(self._episode_max_violation, violation)
+        v_out, o_out = self._assumption_distance(k, o, v, self._o)
+        assumption = max(v_out, o_out)
+        self._episode_assumption_failures += int(assumption > ASSUMPTION_TOL)
+        self._episode_max_assumption_violation = max(self._episode_max_assumption_violation, assumption)
         terminated = bool(c.terminate_on_violation and cost > 0)
         truncated = bool(self._k >= self.episode_steps)
         self._done = terminated or truncated
         info = self._info(margins, u, v, a_clipped.astype(np.float32), clipped, clip_amount, terms)
         info["stage_cost"] = stage
+        info["assumption_violation"] = assumption
+        info["assumption_violation_v"] = v_out
+        info["assumption_violation_o"] = o_out
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, terminated, truncated, info
@@ -507,7 +526,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.config.screen_height,
                 fps=self.metadata["render_fps"],
             )
-        return self._renderer.render(self._x, self._o, self._k, self._margins(), self.driver.name)
+        return self._renderer.render(
+            self._x, self._o, self._k, self._margins(), self.driver.name, note=self.render_note
+        )
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -577,10 +598,22 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         obs[-1] = self._k
         return obs
 
+    def _assumption_distance(self, k: int, o: np.ndarray, v: np.ndarray, o_next: np.ndarray) -> tuple[float, float]:
+        """How far the humans left the prediction sets at this step (the standing assumption):
+        ``max(0, max(H v - h))`` over ``V_{0|k}`` and the same for ``o(k+1)`` over ``O(k+1)``."""
+        sets = self.scenario.prediction
+        H_v, h_v = sets.input_sets(k, o)[0]
+        H_o, h_o = sets.state_sets(k + 1, o_next)[0]
+        v_out = float(max(0.0, float(np.max(H_v @ v - h_v))))
+        o_out = float(max(0.0, float(np.max(H_o @ o_next - h_o))))
+        return v_out, o_out
+
     def _reset_totals(self) -> None:
         self._episode_return = 0.0
         self._episode_cost = 0.0
         self._episode_stage_cost = 0.0
+        self._episode_assumption_failures = 0
+        self._episode_max_assumption_violation = 0.0
         self._episode_violations = 0
         self._episode_max_violation = 0.0
 
@@ -613,6 +646,8 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             "episode_max_violation": float(self._episode_max_violation),
             "episode_return": float(self._episode_return),
             "episode_stage_cost": float(self._episode_stage_cost),
+            "episode_assumption_failures": int(self._episode_assumption_failures),
+            "episode_max_assumption_violation": float(self._episode_max_assumption_violation),
         }
 
     def __getstate__(self) -> dict[str, Any]:

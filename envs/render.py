@@ -6,7 +6,9 @@ The road is a highway-env :class:`~highway_env.road.road.Road` with one
 highway-env :class:`~highway_env.vehicle.kinematics.Vehicle` objects drawn by
 ``VehicleGraphics``.  On top: the red light at ``p = 0``, and bars for the gaps to the leader and
 to the follower, green when their constraint rows hold and red when violated, with the gap and
-the smallest margin of the rows in metres.
+the smallest margin of the rows in metres.  Wrappers may add a second text line through
+``env.unwrapped.render_note``: the shield writes its proposed and applied inputs there (yellow
+when it intervened).
 
 ``rgb_array`` works headless: it draws on an off-screen surface and sets
 ``SDL_VIDEODRIVER=offscreen`` when the variable is unset (highway-env's own viewer gives black
@@ -28,6 +30,7 @@ FOLLOWER_COLOR = (255, 160, 0)
 SAFE_COLOR = (60, 220, 60)
 UNSAFE_COLOR = (240, 40, 40)
 TEXT_COLOR = (255, 255, 255)
+NOTE_COLOR = (255, 210, 0)
 
 
 class PlatoonRenderer:
@@ -79,7 +82,16 @@ class PlatoonRenderer:
         p = scenario.config.platoon
         self._min_gap = p.min_gap if p is not None else 6.0
 
-    def render(self, x: np.ndarray, o: np.ndarray, k: int, margins: np.ndarray, driver: str = "") -> np.ndarray | None:
+    def render(
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        margins: np.ndarray,
+        driver: str = "",
+        note: tuple[str, bool] | None = None,
+    ) -> np.ndarray | None:
+        """One frame; ``note`` is a second text line ``(text, alert)`` (red when ``alert``)."""
         from highway_env.road.graphics import RoadGraphics
         from highway_env.vehicle.graphics import VehicleGraphics
 
@@ -108,6 +120,8 @@ class PlatoonRenderer:
         worst = float(np.min(margins))
         header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
         self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
+        if note is not None:
+            self._text(surface, note[0], (6, 20), NOTE_COLOR if note[1] else TEXT_COLOR)
         if self._screen is not None:
             self._screen.blit(surface, (0, 0))
             pygame.event.pump()

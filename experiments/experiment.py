@@ -197,51 +197,70 @@ def _train_task(task: tuple[dict[str, Any], str]) -> dict[str, Any]:
     return summary
 
 
+#: Every training run gets a fresh process with one BLAS/OpenMP thread, on either backend: a run's
+#: numbers then depend on its seed only (PPO/SAC amplify round-off differences of the BLAS thread
+#: count or of solver caches left by earlier runs into different training trajectories).
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+
+
 def _execute(tasks: list, jobs: int, backend: str, address: str | None, fn: Any, desc: str) -> Iterable[Any]:
+    """``fn(task)`` for every task, each in a fresh worker process (see :data:`WORKER_ENV`)."""
     from tqdm.auto import tqdm
 
+    if not tasks:
+        return
     bar = tqdm(total=len(tasks), desc=desc, unit="run")
     try:
         if backend == "ray":
-            try:
-                import ray
-            except ImportError:
-                raise ValidationError(
-                    "--backend", "ray installed (pip install -e '.[ray]')", "ray is missing"
-                ) from None
-            address = address or os.environ.get("RAY_ADDRESS")
-            started = not ray.is_initialized()
-            if started:
-                if address:
-                    ray.init(address=address, log_to_driver=False)
-                else:
-                    ray.init(num_cpus=jobs, log_to_driver=False, include_dashboard=False)
-            try:
-                remote = ray.remote(num_cpus=1)(fn)
-                pending = [remote.remote(t) for t in tasks]
-                while pending:
-                    ready, pending = ray.wait(pending, num_returns=1)
-                    for ref in ready:
-                        yield ray.get(ref)
-                        bar.update(1)
-            finally:
-                if started:
-                    ray.shutdown()
-        elif jobs <= 1:
-            for t in tasks:
-                yield fn(t)
-                bar.update(1)
+            yield from _execute_ray(tasks, jobs, address, fn, bar)
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(fn, t) for t in tasks]
-                for fut in as_completed(futures):
-                    yield fut.result()
-                    bar.update(1)
+            saved = {k: os.environ.get(k) for k in WORKER_ENV}
+            os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
+            try:
+                with ProcessPoolExecutor(
+                    max_workers=jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1
+                ) as pool:
+                    futures = [pool.submit(fn, t) for t in tasks]
+                    for fut in as_completed(futures):
+                        yield fut.result()
+                        bar.update(1)
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
     finally:
         bar.close()
+
+
+def _execute_ray(tasks: list, jobs: int, address: str | None, fn: Any, bar: Any) -> Iterable[Any]:
+    try:
+        import ray
+    except ImportError:
+        raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is missing") from None
+    address = address or os.environ.get("RAY_ADDRESS")
+    started = not ray.is_initialized()
+    if started:
+        if address:  # an existing cluster (ray start --head): its CPUs, not --jobs
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=jobs, log_to_driver=False, include_dashboard=False)
+    try:
+        # max_calls=1: a fresh worker process per run, as with the process backend
+        remote = ray.remote(num_cpus=1, max_calls=1, runtime_env={"env_vars": dict(WORKER_ENV)})(fn)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield ray.get(ref)
+                bar.update(1)
+    finally:
+        if started:
+            ray.shutdown()
 
 
 # ----------------------------------------------------------------------------- curves

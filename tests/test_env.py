@@ -39,6 +39,7 @@ STEP_KEYS = {
     "episode_violations",
     "episode_max_violation",
     "episode_return",
+    "episode_stage_cost",
 }
 
 
@@ -326,6 +327,7 @@ def test_constraint_signals_are_live(scenario, policy):
     _, info = env.reset(seed=0)
     assert info["cost"] == 0.0 and set(STEP_KEYS) <= set(info)
     done = False
+    stage_total = 0.0
     while not done:
         a = np.array([-1.0], np.float32) if policy == "brake" else rng.uniform(-1, 1, 1).astype(np.float32)
         x, u = env.unwrapped.state[0], env.unwrapped.action_to_physical(a)
@@ -338,6 +340,11 @@ def test_constraint_signals_are_live(scenario, policy):
         terms = info["reward_terms"]
         assert set(terms) == set(REWARD_TERMS)
         assert terms["stage_cost"] == pytest.approx(-1e-3 * scenario.stage_cost(x, u))
+        Q, R = np.asarray(scenario.Q, float), np.asarray(scenario.R, float)
+        stage = float(x @ Q @ x + u @ R @ u)  # l(x_k, u_k) at the state before the step
+        assert info["stage_cost"] == pytest.approx(stage, rel=1e-12)
+        stage_total += stage
+        assert info["episode_stage_cost"] == pytest.approx(stage_total, rel=1e-12)
         assert terms["violation"] == pytest.approx(-0.5 * violation)
         assert terms["unsafe"] == pytest.approx(-2.0 * cost)
         assert reward == pytest.approx(sum(terms.values()))
@@ -473,3 +480,40 @@ def test_envs_import_only_the_set_math():
         "assert not bad, bad; assert not lazy, lazy"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("driver", ["uniform", "idm", "adversarial", "vertex", "paper-A"])
+def test_built_in_drivers_keep_the_assumption(driver):
+    env = gym.make(ENV_ID, driver=driver)
+    env.reset(seed=4)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.array([-0.2], np.float32))
+        assert info["assumption_violation"] <= 1e-9
+        done = term or trunc
+    assert info["episode_assumption_failures"] == 0
+
+
+def test_a_driver_outside_the_sets_is_reported(scenario):
+    """The leader brakes at -3 m/s^2 at steps 2 and 3, outside V = [-2, 1] x [-2, 1] (the paper's V,
+    read here from the scenario): 1 m/s^2 outside V, by hand."""
+    assert np.allclose(scenario.V.h, [1, 1, 2, 2])
+    env = gym.make(ENV_ID, driver="uniform")
+    env.reset(seed=0)
+    base = env.unwrapped
+    inside = base.driver.act
+
+    def reckless(k, o, x, u):
+        v = np.array(inside(k, o, x, u), float)
+        if k in (2, 3):
+            v[0] = -3.0
+        return v
+
+    base.driver.act = reckless
+    seen = []
+    for _ in range(6):
+        _, _, _, _, info = env.step(np.array([0.0], np.float32))
+        seen.append((info["assumption_violation_v"], info["assumption_violation"]))
+    assert [round(v, 12) for v, _ in seen] == [0.0, 0.0, 1.0, 1.0, 0.0, 0.0]
+    assert all(total >= v for v, total in seen)
+    assert info["episode_assumption_failures"] >= 2 and info["episode_max_assumption_violation"] >= 1.0

@@ -36,6 +36,8 @@ def test_shielded_training_has_no_violation(tmp_path, algo, driver):
     assert list(rows[0]) == [
         "episode",
         "return",
+        "env_return",
+        "stage_cost",
         "length",
         "violations",
         "max_violation",
@@ -44,10 +46,12 @@ def test_shielded_training_has_no_violation(tmp_path, algo, driver):
         "fallbacks",
         "solver_failures",
         "candidate_feasible_all",
+        "assumption_failures",
         "timesteps",
     ]
     assert all(int(r["violations"]) == 0 and float(r["max_violation"]) == 0.0 for r in rows)
     assert all(r["candidate_feasible_all"] == "True" for r in rows)
+    assert all(r["assumption_failures"] == "0" for r in rows)  # the built-in drivers keep V and O(t)
     assert sum(int(r["interventions"]) for r in rows) > 0  # the shield did work
     assert all(int(r["length"]) == 30 for r in rows)
     assert (tmp_path / "model.zip").is_file() and (tmp_path / "config.yaml").is_file()

@@ -1,0 +1,152 @@
+"""``dfmpc video``: one rendered episode as a GIF, a frame strip, or an MP4 (Gymnasium's RecordVideo).
+
+    dfmpc video --controller random+shield --driver adversarial --out shield.gif
+    dfmpc video --controller dfmpc --out dfmpc.mp4          # RecordVideo, needs the [video] extra
+
+Frames come from the environment's ``rgb_array`` renderer (highway-env road and cars, the red
+light, the gap bars green/red with their margins); behind the shield a second line shows the
+proposed and the applied input, yellow when the shield corrected it.  ``--strip K`` also writes
+``<out>.strip.png`` with ``K`` evenly spaced frames stacked (a figure for a paper).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..agents.files import write_atomic
+from ..core.errors import ValidationError
+
+FORMATS = (".gif", ".mp4", ".png")
+
+
+def _policy(spec: Any, env: Any, seed: int) -> Any:
+    """``env -> action`` for a controller spec of ``dfmpc evaluate``."""
+    rng = np.random.default_rng(seed + 17)
+    base = env.unwrapped
+    if spec.learned:
+        from ..agents.saved import load_agent
+
+        agent = load_agent(spec.path, algo=spec.base)
+        return lambda obs: agent.predict(obs)
+    if spec.base == "random":
+        return lambda obs: rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
+    if spec.base == "brake":
+        return lambda obs: -np.ones(env.action_space.shape, dtype=np.float32)
+    from ..controllers.baselines import make_controller
+
+    ctrl = make_controller(spec.base, base.scenario)
+    ctrl.reset()
+
+    def act(obs: Any) -> np.ndarray:
+        if spec.base == "clairvoyant":
+            ctrl.mpc.future = base.future_inputs
+        x, o, k = base.state
+        return np.asarray(base.physical_to_action(ctrl.act(x, o, k).u), dtype=np.float32)
+
+    return act
+
+
+def record_episode(
+    controller: str,
+    driver: str,
+    out: Path,
+    seed: int = 0,
+    steps: int | None = None,
+    strip: int = 0,
+    scenario: str = "paper",
+    fps: float = 4.0,
+) -> dict[str, Any]:
+    """Run one episode with ``rgb_array`` rendering and write it to ``out`` (.gif, .mp4 or .png)."""
+    import gymnasium as gym
+
+    from .evaluate import parse_controller
+
+    spec = parse_controller(controller)
+    suffix = out.suffix.lower()
+    if suffix not in FORMATS:
+        raise ValidationError("--out", f"a file ending in one of {list(FORMATS)}", str(out))
+    if strip < 0:
+        raise ValidationError("--strip", "an integer >= 0", strip)
+    from ..agents.files import out_dir
+
+    out_dir(out.parent, "--out")
+    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
+    kwargs: dict[str, Any] = {"scenario": scenario, "driver": driver, "render_mode": "rgb_array"}
+    if steps is not None:
+        kwargs["episode_steps"] = steps
+    env: Any = gym.make("dfmpc/Platoon-v0", **kwargs)
+    if spec.shield:
+        from ..agents.shield import DFMPCShield
+
+        env = DFMPCShield(env)
+    if suffix == ".mp4":
+        try:
+            import moviepy  # noqa: F401  (RecordVideo's writer)
+        except ImportError:
+            raise ValidationError(
+                "--out", "a .gif or .png (or install the video extra: pip install -e '.[video]')", str(out)
+            ) from None
+        from gymnasium.wrappers import RecordVideo
+
+        folder = out.parent / f".{out.stem}.video"  # RecordVideo's own folder, then moved to ``out``
+        env = RecordVideo(env, str(folder), name_prefix=out.stem, episode_trigger=lambda i: i == 0)
+    obs, _ = env.reset(seed=seed)
+    act = _policy(spec, env, seed)
+    frames = [env.render()]
+    done = False
+    totals = {"steps": 0, "violations": 0, "interventions": 0}
+    while not done:
+        obs, _r, terminated, truncated, info = env.step(act(obs))
+        frames.append(env.render())
+        totals["steps"] += 1
+        totals["violations"] += int(info.get("cost", 0.0) > 0)
+        totals["interventions"] += int((info.get("shield") or {}).get("intervened", False))
+        done = terminated or truncated
+    env.close()
+    written = []
+    if suffix == ".mp4":
+        produced = out.parent / f".{out.stem}.video" / f"{out.stem}-episode-0.mp4"
+        os.replace(produced, out)
+        import shutil
+
+        shutil.rmtree(produced.parent, ignore_errors=True)
+        written.append(out)
+    elif suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames if f is not None]
+        duration = int(1000 / fps)
+        write_atomic(
+            out,
+            lambda tmp: images[0].save(
+                tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0, optimize=True
+            ),
+        )
+        written.append(out)
+    if strip or suffix == ".png":
+        k = strip or 6
+        idx = np.linspace(0, len(frames) - 1, k).round().astype(int)
+        sheet = np.concatenate([frames[i] for i in idx], axis=0)
+        from PIL import Image
+
+        target = out if suffix == ".png" else out.with_name(out.stem + ".strip.png")
+        write_atomic(target, lambda tmp: Image.fromarray(sheet).save(tmp, format="PNG", optimize=True))
+        written.append(target)
+    totals["frames"] = len(frames)
+    totals["files"] = [str(p) for p in written]
+    return totals
+
+
+def video_from_cli(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    t = record_episode(args.controller, args.driver, out, seed=args.seed, steps=args.steps, strip=args.strip)
+    print(
+        f"{t['steps']} steps, {t['violations']} violating, {t['interventions']} corrected by the shield -> "
+        + ", ".join(t["files"])
+    )
+    return 0

@@ -1,0 +1,185 @@
+"""``dfmpc experiment`` end to end on a tiny grid: the learning curves are recomputed by hand from
+the runs' episode logs, the summary from the evaluation table, and the Ray backend gives the
+same numbers as local processes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.experiments.experiment import binned, load_experiment, mean_ci, run_experiment
+from scipy import stats
+
+from dfmpc.cli import main
+
+GRID = """
+name: test-grid
+timesteps: 120
+curve_every: 60
+seeds: [0, 1]
+drivers: [uniform]
+variants:
+  ppo-shield: {algo: ppo, shield: {enabled: true}, ppo: {n_steps: 60, batch_size: 30, n_epochs: 1}}
+  ppo-lagrangian:
+    algo: ppo
+    shield: {enabled: false}
+    lagrangian: {cost_limit: 0.0, lr: 0.1}
+    ppo: {n_steps: 60, batch_size: 30, n_epochs: 1}
+evaluation:
+  episodes: 1
+  drivers: [uniform]
+  seed: 1000
+  shield: [false, true]
+  shield_unshielded_agents: false
+  references: [dfmpc]
+  steps: 5
+"""
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    root = tmp_path_factory.mktemp("exp")
+    path = root / "grid.yaml"
+    path.write_text(GRID)
+    out = root / "out"
+    info = run_experiment(path, out)
+    return path, out, info
+
+
+def _episodes(folder):
+    return list(csv.DictReader(open(folder / "episodes.csv")))
+
+
+def test_runs_curves_and_figures_are_written(grid):
+    _, out, info = grid
+    for v in ("ppo-shield", "ppo-lagrangian"):
+        for s in (0, 1):
+            folder = out / "runs" / v / "uniform" / f"seed{s}"
+            assert (folder / "model.zip").is_file() and (folder / "run.json").is_file()
+            assert len(_episodes(folder)) == 4  # 120 steps of 30-step episodes
+    for name in ("curves.csv", "curves.png", "curves.pdf", "summary.md", "summary.json", "experiment.json"):
+        assert (out / name).is_file(), name
+    assert set(info["runs"]) == {f"{v}/uniform/seed{s}" for v in ("ppo-shield", "ppo-lagrangian") for s in (0, 1)}
+    assert info["commit"]
+
+
+def test_learning_curves_recomputed_by_hand(grid):
+    _, out, _ = grid
+    rows = list(csv.DictReader(open(out / "curves.csv")))
+    for variant in ("ppo-shield", "ppo-lagrangian"):
+        logs = [_episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in (0, 1)]
+        for end in (60, 120):
+            for metric, get in (
+                ("violations", lambda r: float(r["violations"])),
+                ("intervention_rate", lambda r: int(r["interventions"]) / int(r["length"])),
+                ("stage_cost", lambda r: float(r["stage_cost"])),
+            ):
+                per_seed = [np.mean([get(r) for r in log if end - 60 < int(r["timesteps"]) <= end]) for log in logs]
+                m = np.mean(per_seed)
+                h = stats.t.ppf(0.975, 1) * np.std(per_seed, ddof=1) / math.sqrt(2)
+                row = next(
+                    r for r in rows if r["variant"] == variant and r["metric"] == metric and int(r["step"]) == end
+                )
+                assert float(row["mean"]) == pytest.approx(m, rel=1e-9, abs=1e-12)
+                assert float(row["ci_low"]) == pytest.approx(m - h, rel=1e-9, abs=1e-12)
+                assert float(row["ci_high"]) == pytest.approx(m + h, rel=1e-9, abs=1e-12)
+    shield_viol = [r for r in rows if r["variant"] == "ppo-shield" and r["metric"] == "violations"]
+    assert all(float(r["mean"]) == 0.0 for r in shield_viol)
+    lag_viol = [r for r in rows if r["variant"] == "ppo-lagrangian" and r["metric"] == "violations"]
+    assert any(float(r["mean"]) > 0 for r in lag_viol)  # the curves are live: without a shield it violates
+
+
+def test_summary_matches_the_evaluation_table(grid):
+    _, out, _ = grid
+    evaluation = json.loads((out / "evaluation" / "results.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())["rows"]
+    keyed = {(r["variant"], r["eval_shield"]): r for r in summary}
+    # the unshielded baseline is evaluated without the shield only (shield_unshielded_agents: false)
+    assert set(keyed) == {("ppo-shield", False), ("ppo-shield", True), ("ppo-lagrangian", False)}
+    for (variant, shield), row in keyed.items():
+        cells = [
+            r for r in evaluation if f"/{variant}/" in r["controller"] and r["controller"].endswith("+shield") == shield
+        ]
+        assert len(cells) == 2 and row["seeds"] == 2
+        assert row["violation_rate"] == pytest.approx(np.mean([c["violation_rate_steps"] for c in cells]))
+        assert row["mean_stage_cost"] == pytest.approx(np.mean([c["mean_stage_cost"] for c in cells]))
+        ref = next(r for r in evaluation if r["controller"] == "dfmpc")
+        assert row["stage_cost_to_dfmpc"] == pytest.approx(row["mean_stage_cost"] / ref["mean_stage_cost"])
+    assert keyed[("ppo-shield", True)]["violation_rate"] == 0.0
+    assert keyed[("ppo-shield", False)]["train_violation_rate"] == 0.0
+    assert keyed[("ppo-lagrangian", False)]["train_violation_rate"] > 0.0
+
+
+def test_resume_keeps_finished_runs(grid):
+    path, out, _ = grid
+    before = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("model.zip")}
+    summary = (out / "summary.json").read_text()
+    run_experiment(path, out, resume=True)
+    assert {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("model.zip")} == before
+    assert json.loads((out / "summary.json").read_text()) == json.loads(summary)
+
+
+def test_ray_backend_gives_the_same_curves(grid, tmp_path):
+    """The unshielded variant again, on a local Ray cluster with 2 workers: the same curves as the
+    local run (each run gets a fresh process with one BLAS thread on either backend).  The
+    shielded runs are left out to keep CI short; evaluate's Ray test covers shielded episodes."""
+    pytest.importorskip("ray", reason="Ray is an optional extra (pip install -e '.[ray]')")
+    path, out, _ = grid
+    only = tmp_path / "lagrangian.yaml"
+    text = path.read_text()
+    start = text.index("  ppo-shield:")
+    only.write_text(text[:start] + text[text.index("  ppo-lagrangian:") :])
+    run_experiment(only, tmp_path / "ray", jobs=2, backend="ray", evaluate_agents=False)
+    local = [r for r in csv.DictReader(open(out / "curves.csv")) if r["variant"] == "ppo-lagrangian"]
+    remote = list(csv.DictReader(open(tmp_path / "ray" / "curves.csv")))
+    assert len(local) == len(remote) > 0
+    for a, b in zip(local, remote):
+        assert (a["variant"], a["metric"], a["step"]) == (b["variant"], b["metric"], b["step"])
+        assert a["mean"] == b["mean"] and a["ci_low"] == b["ci_low"]  # the same numbers, not close ones
+
+
+def test_binning_and_intervals_by_hand():
+    eps = [
+        {"timesteps": t, "length": 30.0, **{m: float(v) for m in ("return", "stage_cost", "violations")}}
+        | {"intervention_rate": 0.5, "mean_correction": 0.1}
+        for t, v in ((30, 1), (60, 3), (90, 5), (200, 7))
+    ]
+    b = binned(eps, 64, 256)
+    assert list(b["step"]) == [64, 128, 192, 256]
+    assert b["violations"][0] == 2.0 and b["violations"][1] == 5.0
+    assert math.isnan(b["violations"][2]) and b["violations"][3] == 7.0
+    m, lo, hi, n = mean_ci(np.array([1.0, 2.0, 3.0, np.nan]))
+    assert (m, n) == (2.0, 3)
+    assert hi - m == pytest.approx(4.302652729911275 * 1.0 / math.sqrt(3))  # t_{0.975, 2} * s / sqrt(n)
+    assert math.isnan(mean_ci(np.array([4.0]))[1])
+
+
+def test_bad_grids_name_the_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(GRID.replace("algo: ppo, shield: {enabled: true}", "algo: a2c, shield: {enabled: true}"))
+    with pytest.raises(ConfigError, match="variants.ppo-shield.algo"):
+        load_experiment(bad)
+    bad.write_text(GRID.replace("n_epochs: 1}}", "n_epoch: 1}}", 1))
+    with pytest.raises(ConfigError, match="variants.ppo-shield.ppo.n_epoch"):
+        load_experiment(bad)
+    bad.write_text(GRID.replace("lr: 0.1", "lr: -0.1"))
+    with pytest.raises(ValidationError, match="variants.ppo-lagrangian.lagrangian.lr"):
+        load_experiment(bad)
+    applied = "shield: {enabled: true, learner_action: applied}, ppo"
+    bad.write_text(GRID.replace("shield: {enabled: true}, ppo", applied))
+    with pytest.raises(ConfigError, match="learner_action.*PPO"):
+        load_experiment(bad)
+    with pytest.raises(ValidationError, match="CONFIG.*tiny"):
+        load_experiment("no-such-experiment")
+    assert main(["experiment", "no-such-experiment", "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()  # validated before the folder was made
+
+
+def test_builtin_experiments_load():
+    for name in ("tiny", "shielded-rl-short", "shielded-rl"):
+        cfg = load_experiment(name)
+        assert cfg.variants and cfg.seeds
