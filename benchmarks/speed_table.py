@@ -17,7 +17,8 @@ def _k_row(by_k: dict[str, float]) -> str:
     return early + tail
 
 
-def table(bench: dict) -> str:
+def table(bench: dict, short: bool = False) -> str:
+    """The table; ``short`` leaves out the per-k figures (the README's version)."""
     m = bench["machine"]
     lines = [
         f"Commit `{m.get('commit', '?')}`, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores, Python {m.get('python')}, "
@@ -33,7 +34,7 @@ def table(bench: dict) -> str:
             f"{d['step']['p95_ms']:.1f} / {d.get('mean_ms_all_steps', float('nan')):.1f} |"
         )
         lines.append(f"| DFMPC first step, cold [ms] | {1e3 * d['first_step_s']:.0f} |")
-        if "p50_ms_by_k" in d:
+        if "p50_ms_by_k" in d and not short:
             lines.append(f"| DFMPC p50 per k [ms] | {_k_row(d['p50_ms_by_k'])} |")
     r = bench.get("reference")
     if r:
@@ -46,10 +47,8 @@ def table(bench: dict) -> str:
             f"shield, {sh['proposals']} proposals, {'random' if sh['randomize_initial_state'] else 'fixed'} start"
             + ("" if sh["fast_paths"] else ", QP only")
         )
-        lines.append(
-            f"| {name} [steps/s] | **{sh['steps_per_s']:.1f}** ({sh['steps']} steps; p50 per k: "
-            f"{_k_row(sh['p50_ms_by_k'])} ms) |"
-        )
+        per_k = "" if short else f" ({sh['steps']} steps; p50 per k: {_k_row(sh['p50_ms_by_k'])} ms)"
+        lines.append(f"| {name} [steps/s] | **{sh['steps_per_s']:.1f}**{per_k} |")
     return "\n".join(lines)
 
 
@@ -57,8 +56,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("bench", type=Path)
     ap.add_argument("--readme", type=Path)
+    ap.add_argument("--short", action="store_true", help="without the per-k figures")
     args = ap.parse_args()
-    text = table(json.loads(args.bench.read_text()))
+    text = table(json.loads(args.bench.read_text()), short=args.short)
     if args.readme is None:
         print(text)
         return

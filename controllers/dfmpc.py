@@ -531,6 +531,13 @@ class DFMPCController:
         hints.W = W = self.scenario.admissible.build(k, o)
         labels = self.dfmpc.ocp.labels(k)
         chk = check_candidate(st, candidate[0], candidate[1], x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels)
+        if np.any(np.isposinf(chk.margins)):
+            # an LP over W_k was infeasible: W_k is empty, so no environment trajectory is admissible
+            # from o(k) - the humans left the prediction sets.  The rows then hold vacuously; do not
+            # build on them (the solve reports "empty_admissible_set" and the candidate is applied).
+            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            hints.checked, hints.feasible, hints.violation = True, False, float("inf")
+            return hints
         hints.check = chk
         hints.feasible, hints.checked, hints.violation = chk.feasible, True, chk.max_violation
         near = np.flatnonzero(chk.margins <= self.dfmpc.settings.candidate_band)

@@ -214,30 +214,39 @@ def test_applied_action_needs_an_off_policy_learner_behind_the_shield():
 
 
 def test_shield_reports_humans_outside_the_sets(caplog):
-    """A leader braking at -3 m/s^2 (outside V) for three steps: the shield keeps running, counts
-    the steps in its episode totals and logs the cause."""
+    """A leader braking at -3 m/s^2 (outside V = [-2, 1]) at steps 3..8: o(k) leaves O(k), W_k
+    becomes empty and x(k) leaves X.  The shield keeps running (it used to raise EmptySetError
+    on the empty W_k), reports the statuses, applies the logged candidate fallback, counts the
+    steps in its episode totals and logs the cause."""
     import logging
 
     from dfmpc.agents.shield import DFMPCShield
 
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=8))
-    env.reset(seed=0)
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
+    env.reset(seed=100)
     base = env.unwrapped
     inside = base.driver.act
 
     def reckless(k, o, x, u):
         v = np.array(inside(k, o, x, u), float)
-        if k in (2, 3, 4):
+        if 3 <= k <= 8:
             v[0] = -3.0
         return v
 
     base.driver.act = reckless
-    done = False
-    with caplog.at_level(logging.WARNING, logger="dfmpc.shield"):
+    rng = np.random.default_rng(0)
+    statuses, done = [], False
+    with caplog.at_level(logging.WARNING):
         while not done:
-            _, _, term, trunc, info = env.step(np.array([0.5], np.float32))
-            assert np.isfinite(info["shield"]["applied"]).all()
+            _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+            sh = info["shield"]
+            assert np.isfinite(sh["applied"]).all()
+            statuses.append((sh["status"], sh["fallback_kind"]))
             done = term or trunc
     totals = info["shield_episode"]
-    assert totals["assumption_failures"] >= 3 and totals["max_assumption_violation"] >= 1.0 - 1e-12
-    assert any("left the prediction sets" in r.message for r in caplog.records)
+    assert totals["assumption_failures"] >= 6 and totals["max_assumption_violation"] >= 1.0 - 1e-12
+    assert ("empty_admissible_set", "candidate") in statuses
+    assert all(kind == "candidate" for status, kind in statuses if status != "optimal")
+    assert totals["fallbacks"] == sum(status != "optimal" for status, _ in statuses)
+    messages = " ".join(r.message for r in caplog.records)
+    assert "left the prediction sets" in messages and "W_k is empty" in messages
