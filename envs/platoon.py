@@ -262,6 +262,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_cost: float = 0.0
         self._episode_violations: int = 0
         self._episode_max_violation: float = 0.0
+        self._episode_stage_cost: float = 0.0
+        self._episode_assumption_failures: int = 0
+        self._episode_max_assumption_violation: float = 0.0
         self._warned_limit = False
         self._history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._renderer: Any = None

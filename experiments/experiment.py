@@ -266,7 +266,7 @@ def _execute_ray(tasks: list, jobs: int, address: str | None, fn: Any, bar: Any)
 # ----------------------------------------------------------------------------- curves
 def read_episodes(path: Path) -> list[dict[str, float]]:
     """The training episodes of ``episodes.csv`` with the curve metrics."""
-    out = []
+    out: list[dict[str, float]] = []
     if not path.exists():
         return out
     for r in csv.DictReader(open(path)):
@@ -429,12 +429,12 @@ def summarize(
             last = [e for s in cfg.seeds for e in train_eps[s] if e["timesteps"] > cfg.timesteps - cfg.curve_every]
             for shield in cfg.evaluation.shield:
                 for edriver in cfg.evaluation.drivers:
-                    cells = [
+                    found = [
                         by.get((name, edriver))
                         for name, (v, d, _s, sh) in agents.items()
                         if v == variant and d == tdriver and sh == shield
                     ]
-                    cells = [c for c in cells if c is not None and c.get("episodes")]
+                    cells: list[dict[str, Any]] = [c for c in found if c is not None and c.get("episodes")]
                     if not cells:
                         continue
                     ref = by.get(("dfmpc", edriver))

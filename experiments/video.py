@@ -99,7 +99,7 @@ def record_episode(
     act = _policy(spec, env, seed)
     frames = [env.render()]
     done = False
-    totals = {"steps": 0, "violations": 0, "interventions": 0}
+    totals: dict[str, Any] = {"steps": 0, "violations": 0, "interventions": 0}
     while not done:
         obs, _r, terminated, truncated, info = env.step(act(obs))
         frames.append(env.render())
