@@ -15,7 +15,8 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]   # [m, m/s, m, m/s, m, m/s, steps]
 shield:
   enabled: true
-  beta: 0.0             # reward shaping - beta |u_0 - a| (0: off)
+  beta: 0.0             # reward shaping - beta |u_0 - a| (0: off; 1.0 changed little in 2048 steps)
+  learner_action: proposed  # PPO learns from its own actions
 ppo:
   learning_rate: 3.0e-4
   n_steps: 256

@@ -15,7 +15,10 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]
 shield:
   enabled: true
-  beta: 0.0
+  # the proposal goes into the replay buffer with the correction penalty beta |u_0 - a|: the agent
+  # learns to need the shield less (measured in docs/experiments/shielded-rl-short); "applied" stores u_0 instead
+  beta: 1.0
+  learner_action: proposed
 sac:
   learning_rate: 3.0e-4
   buffer_size: 100000

@@ -15,7 +15,10 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]
 shield:
   enabled: true
-  beta: 0.0
+  # the proposal goes into the replay buffer with the correction penalty beta |u_0 - a|: the agent
+  # learns to need the shield less (as for SAC (not measured for TD3)); "applied" stores u_0 instead
+  beta: 1.0
+  learner_action: proposed
 td3:
   learning_rate: 1.0e-3
   buffer_size: 100000
