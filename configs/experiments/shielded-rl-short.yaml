@@ -1,6 +1,6 @@
-# The grid that fits one session on 2 cores (the shield runs at ~8-17 steps/s here, so 100k
-# shielded steps per run would take days): 2048 steps per run, 3 seeds, 10 evaluation episodes
-# per driver.  The goal budget is configs/experiments/shielded-rl.yaml.
+# The grid that fits one session on 2 cores (training behind the shield ran at ~7 steps/s here, so
+# one 100k-step shielded run takes about 4 h of one core): 2048 steps per run, 3 seeds, 5 held-out
+# evaluation episodes per driver.  The goal budget is configs/experiments/shielded-rl.yaml.
 name: shielded-rl-short
 timesteps: 2048
 curve_every: 256
@@ -20,7 +20,7 @@ variants:
   sac: {algo: sac, shield: {enabled: false}}
   sac-lagrangian: {algo: sac, shield: {enabled: false}, lagrangian: {cost_limit: 0.0, lr: 0.05}}
 evaluation:
-  episodes: 10
+  episodes: 5
   drivers: [uniform, idm, adversarial]
   seed: 1000                 # held out: evaluation episode seeds, disjoint from the training seeds
   shield: [false, true]
