@@ -23,7 +23,8 @@ The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not
 
 ``info["shield"]`` at every step: ``intervened`` (``|u_0 - a| > 1e-6``), ``correction``
 ``|u_0 - a|`` [m/s^2], ``proposed``, ``applied`` [m/s^2], ``status``, ``fallback``,
-``candidate_feasible``, ``solve_time`` [s], ``applied_action`` (the applied input as a
+``candidate_feasible``, ``candidate_violation`` (the shifted candidate's worst row over
+``W_k``, NaN when not checked), ``solve_time`` [s], ``applied_action`` (the applied input as a
 normalised action in float64: what an off-policy learner stores with ``learner_action:
 applied``, see :mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]``
 holds the episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
@@ -147,6 +148,7 @@ class DFMPCShield(gym.Wrapper):
             "fallback": bool(res.fallback),
             "fallback_kind": res.fallback_kind,
             "candidate_feasible": bool(res.candidate_feasible),
+            "candidate_violation": float(res.candidate_violation),
             "solve_time": float(res.solve_time),
         }
         return applied, info

@@ -80,6 +80,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         "solver_failures": 0,
         "candidate_checked": 0,
         "candidate_feasible": 0,
+        "max_candidate_violation": None,  # the largest worst row of a checked candidate (None: none)
     }
     done = False
     while not done:
@@ -99,8 +100,13 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         if ctrl is None:
             sh = info["shield"]
             status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
+            cand_value = float(sh.get("candidate_violation", float("nan")))
         else:
             status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
+            cand_value = float(res.candidate_violation)
+        if checked and np.isfinite(cand_value):  # the worst row of the shifted candidate (<= 1e-7 when feasible)
+            prev = out["max_candidate_violation"]
+            out["max_candidate_violation"] = cand_value if prev is None else max(prev, cand_value)
         out["fallbacks"] += int(fallback)
         out["solver_failures"] += int(status != "optimal")
         out["candidate_checked"] += int(checked)
@@ -213,6 +219,14 @@ def soak(
         "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked)
         if checked
         else float("nan"),
+        "candidate_infeasible_steps": checked - sum(r["candidate_feasible"] for r in records),
+        "candidate_infeasible_episodes": [
+            (r["mode"], r["driver"], r["seed"]) for r in records if r["candidate_checked"] != r["candidate_feasible"]
+        ][:50],
+        "max_candidate_violation": max(
+            (r["max_candidate_violation"] for r in records if r.get("max_candidate_violation") is not None),
+            default=None,
+        ),
         "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
         "fault_rate": fault_rate,
         "drivers": drivers,

@@ -217,6 +217,10 @@ def test_interrupted_soak_resumes_without_losing_or_repeating_episodes(tmp_path)
     )
     for field in ("episodes", "steps", "violations", "fallbacks", "solver_failures"):
         assert resumed[field] == full[field], field
+    # the candidate's worst row is recorded per episode: feasible (Proposition 2) up to round-off
+    assert full["candidate_infeasible_steps"] == 0 and full["candidate_infeasible_episodes"] == []
+    assert all(r["max_candidate_violation"] is None or r["max_candidate_violation"] <= 1e-7 for r in lines)
+    assert full["max_candidate_violation"] is not None and full["max_candidate_violation"] <= 1e-7
     written = json.loads((part / "soak.json").read_text())
     assert written["episodes"] == 6
     # the wall time is that of the two calls, each recorded once (not the episodes' per-worker time)
