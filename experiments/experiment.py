@@ -380,11 +380,14 @@ def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) ->
             ax.tick_params(labelsize=7)
             if m == "stage_cost":
                 ax.set_yscale("log")
+            elif m != "return":
+                ax.set_ylim(bottom=0.0)  # counts, rates and corrections are >= 0 (the t-interval is not)
             if j == 0:
                 ax.set_ylabel(f"driver {d}", fontsize=8)
-    axes[0][-1].legend(fontsize=7, loc="best")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
     fig.suptitle(f"{cfg.name}: mean and 95 % CI over {len(cfg.seeds)} seeds", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.06 + 0.04 * ((len(labels) - 1) // 5), 1.0, 1.0))
     for ext in ("png", "pdf"):
         _w(out / f"curves.{ext}", lambda tmp: fig.savefig(tmp, dpi=140, bbox_inches="tight"))
     plt.close(fig)

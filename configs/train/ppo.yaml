@@ -15,7 +15,10 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]   # [m, m/s, m, m/s, m, m/s, steps]
 shield:
   enabled: true
-  beta: 0.0             # reward shaping - beta |u_0 - a| (0: off; 1.0 changed little in 2048 steps)
+  # reward shaping - beta |u_0 - a| (0: off).  In docs/experiments/shielded-rl-short, beta 1 cut the
+  # agent's own violation rate without the shield from 85 % to 34 % and its interventions from 88 %
+  # to 54 % (stage cost behind the shield 1.9x the DFMPC's instead of 1.04x)
+  beta: 1.0
   learner_action: proposed  # PPO learns from its own actions
 ppo:
   learning_rate: 3.0e-4

@@ -16,7 +16,8 @@ env:
 shield:
   enabled: true
   # the proposal goes into the replay buffer with the correction penalty beta |u_0 - a|: the agent
-  # learns to need the shield less (measured in docs/experiments/shielded-rl-short); "applied" stores u_0 instead
+  # learns to need the shield less (SAC in docs/experiments/shielded-rl-short: 12 % violations
+  # without the shield against 97 % when storing u_0); "applied" stores u_0 instead
   beta: 1.0
   learner_action: proposed
 sac:
