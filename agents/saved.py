@@ -76,9 +76,13 @@ def save_agent(model: Any, path: str | Path, meta: dict[str, Any]) -> None:
     if meta.get("algo") not in ALGOS:
         raise ValidationError("meta.algo", f"one of {list(ALGOS)}", meta.get("algo"))
     _check_scale(meta.get("observation_scale"), None, "meta.observation_scale")
-    from .. import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
-    data = {"format": META_FORMAT, "dfmpc_version": __version__, **meta}
+    try:
+        dfmpc_version = version("dfmpc")
+    except PackageNotFoundError:  # pragma: no cover - running from a checkout without install
+        dfmpc_version = "unknown"
+    data = {"format": META_FORMAT, "dfmpc_version": dfmpc_version, **meta}
     data["observation_scale"] = [float(s) for s in meta["observation_scale"]]
 
     def write(tmp: Path) -> None:

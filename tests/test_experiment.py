@@ -18,17 +18,17 @@ from dfmpc.cli import main
 
 GRID = """
 name: test-grid
-timesteps: 120
-curve_every: 60
+timesteps: 60
+curve_every: 30
 seeds: [0, 1]
 drivers: [uniform]
 variants:
-  ppo-shield: {algo: ppo, shield: {enabled: true}, ppo: {n_steps: 60, batch_size: 30, n_epochs: 1}}
+  ppo-shield: {algo: ppo, shield: {enabled: true}, ppo: {n_steps: 30, batch_size: 30, n_epochs: 1}}
   ppo-lagrangian:
     algo: ppo
     shield: {enabled: false}
     lagrangian: {cost_limit: 0.0, lr: 0.1}
-    ppo: {n_steps: 60, batch_size: 30, n_epochs: 1}
+    ppo: {n_steps: 30, batch_size: 30, n_epochs: 1}
 evaluation:
   episodes: 1
   drivers: [uniform]
@@ -60,7 +60,7 @@ def test_runs_curves_and_figures_are_written(grid):
         for s in (0, 1):
             folder = out / "runs" / v / "uniform" / f"seed{s}"
             assert (folder / "model.zip").is_file() and (folder / "run.json").is_file()
-            assert len(_episodes(folder)) == 4  # 120 steps of 30-step episodes
+            assert len(_episodes(folder)) == 2  # 60 steps of 30-step episodes
     for name in ("curves.csv", "curves.png", "curves.pdf", "summary.md", "summary.json", "experiment.json"):
         assert (out / name).is_file(), name
     assert set(info["runs"]) == {f"{v}/uniform/seed{s}" for v in ("ppo-shield", "ppo-lagrangian") for s in (0, 1)}
@@ -72,13 +72,13 @@ def test_learning_curves_recomputed_by_hand(grid):
     rows = list(csv.DictReader(open(out / "curves.csv")))
     for variant in ("ppo-shield", "ppo-lagrangian"):
         logs = [_episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in (0, 1)]
-        for end in (60, 120):
+        for end in (30, 60):
             for metric, get in (
                 ("violations", lambda r: float(r["violations"])),
                 ("intervention_rate", lambda r: int(r["interventions"]) / int(r["length"])),
                 ("stage_cost", lambda r: float(r["stage_cost"])),
             ):
-                per_seed = [np.mean([get(r) for r in log if end - 60 < int(r["timesteps"]) <= end]) for log in logs]
+                per_seed = [np.mean([get(r) for r in log if end - 30 < int(r["timesteps"]) <= end]) for log in logs]
                 m = np.mean(per_seed)
                 h = stats.t.ppf(0.975, 1) * np.std(per_seed, ddof=1) / math.sqrt(2)
                 row = next(
