@@ -34,6 +34,7 @@ import numpy as np
 from ..agents.files import write_atomic
 from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
+from .backends import run_tasks
 
 MPC_NAMES = CONTROLLERS
 SIMPLE_NAMES = ("random", "brake")
@@ -581,54 +582,7 @@ def _dedupe(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def _execute(
     tasks: list, jobs: int, backend: str, ray_address: str | None, progress: bool, total: int
 ) -> Iterable[dict[str, Any]]:
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=total, desc="episodes", unit="ep", disable=not progress)
-    try:
-        if backend == "ray":
-            yield from _execute_ray(tasks, jobs, ray_address, bar)
-        elif jobs == 1:
-            for t in tasks:
-                yield _worker(t)
-                bar.update(1)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-                futures = [pool.submit(_worker, t) for t in tasks]
-                for fut in as_completed(futures):
-                    yield fut.result()
-                    bar.update(1)
-    finally:
-        bar.close()
-
-
-def _execute_ray(tasks: list, jobs: int, address: str | None, bar: Any) -> Iterable[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError:
-        raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is not installed") from None
-    started = False
-    address = address or os.environ.get("RAY_ADDRESS")
-    if not ray.is_initialized():
-        if address:  # an existing cluster (ray start --head; RAY_ADDRESS=...): its CPUs, not --jobs
-            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-        else:
-            ray.init(num_cpus=jobs, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(_worker)
-        pending = [remote.remote(t) for t in tasks]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                yield ray.get(ref)
-                bar.update(1)
-    finally:
-        if started:
-            ray.shutdown()
+    return run_tasks(tasks, _worker, jobs, backend, ray_address, desc="episodes", unit="ep", progress=progress)
 
 
 def evaluate_from_cli(args: argparse.Namespace) -> int:

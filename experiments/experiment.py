@@ -31,9 +31,10 @@ evaluation skips the episodes it has):
   over seeds, with the training violation rate next to the evaluation's;
 * ``experiment.json``: the resolved grid, the commit, the wall times.
 
-Runs are independent tasks: ``--jobs N`` local processes or ``--backend ray`` (one Ray task per
-run; ``RAY_ADDRESS`` or ``--ray-address`` for an existing cluster).  A run's numbers depend only
-on its seed, not on where it ran.
+Runs are independent tasks (:func:`~dfmpc.experiments.backends.run_tasks`): ``--jobs N`` local
+processes or ``--backend ray`` (one Ray task per run; ``RAY_ADDRESS`` or ``--ray-address`` for an
+existing cluster), each in a fresh single-thread process, so a run's numbers depend only on its
+seed, not on where it ran.
 """
 
 from __future__ import annotations
@@ -44,17 +45,17 @@ import csv
 import io
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from ..agents.files import write_atomic, write_json
 from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
+from .backends import run_tasks
 from .provenance import source_commit
 
 CURVE_METRICS = ("return", "stage_cost", "violations", "intervention_rate", "mean_correction")
@@ -195,72 +196,6 @@ def _train_task(task: tuple[dict[str, Any], str]) -> dict[str, Any]:
     summary["wall_time_s"] = time.perf_counter() - t0
     write_json(out / "run.json", summary)
     return summary
-
-
-#: Every training run gets a fresh process with one BLAS/OpenMP thread, on either backend: a run's
-#: numbers then depend on its seed only (PPO/SAC amplify round-off differences of the BLAS thread
-#: count or of solver caches left by earlier runs into different training trajectories).
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
-
-
-def _execute(tasks: list, jobs: int, backend: str, address: str | None, fn: Any, desc: str) -> Iterable[Any]:
-    """``fn(task)`` for every task, each in a fresh worker process (see :data:`WORKER_ENV`)."""
-    from tqdm.auto import tqdm
-
-    if not tasks:
-        return
-    bar = tqdm(total=len(tasks), desc=desc, unit="run")
-    try:
-        if backend == "ray":
-            yield from _execute_ray(tasks, jobs, address, fn, bar)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            saved = {k: os.environ.get(k) for k in WORKER_ENV}
-            os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
-            try:
-                with ProcessPoolExecutor(
-                    max_workers=jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1
-                ) as pool:
-                    futures = [pool.submit(fn, t) for t in tasks]
-                    for fut in as_completed(futures):
-                        yield fut.result()
-                        bar.update(1)
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
-    finally:
-        bar.close()
-
-
-def _execute_ray(tasks: list, jobs: int, address: str | None, fn: Any, bar: Any) -> Iterable[Any]:
-    try:
-        import ray
-    except ImportError:
-        raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is missing") from None
-    address = address or os.environ.get("RAY_ADDRESS")
-    started = not ray.is_initialized()
-    if started:
-        if address:  # an existing cluster (ray start --head): its CPUs, not --jobs
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=jobs, log_to_driver=False, include_dashboard=False)
-    try:
-        # max_calls=1: a fresh worker process per run, as with the process backend
-        remote = ray.remote(num_cpus=1, max_calls=1, runtime_env={"env_vars": dict(WORKER_ENV)})(fn)
-        pending = [remote.remote(t) for t in tasks]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for ref in ready:
-                yield ray.get(ref)
-                bar.update(1)
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # ----------------------------------------------------------------------------- curves
@@ -542,7 +477,7 @@ def run_experiment(
         if resume and (folder / "run.json").is_file() and (folder / "model.zip").is_file():
             continue
         tasks.append((to_mapping(train_config(cfg, r)), str(folder)))
-    for _ in _execute(tasks, jobs, backend, ray_address, _train_task, "training runs"):
+    for _ in run_tasks(tasks, _train_task, jobs, backend, ray_address, fresh=True, desc="training runs", unit="run"):
         pass
     train_wall = time.perf_counter() - t0
     curves = learning_curves(cfg, out)

@@ -1,0 +1,98 @@
+"""The one task runner of the experiments: local processes or Ray, with a progress bar.
+
+``dfmpc evaluate`` runs one task per episode, ``dfmpc experiment`` one per training run.  With
+``fresh=True`` every task gets a new worker process with one BLAS/OpenMP thread and a fixed hash
+seed (:data:`WORKER_ENV`), on either backend: a training run's numbers then depend on its seed
+only (PPO/SAC amplify round-off differences of the BLAS thread count, or of solver caches left by
+earlier runs, into different trajectories).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Callable, Iterable
+
+from ..core.errors import ValidationError
+
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+
+
+def run_tasks(
+    tasks: list,
+    fn: Callable[[Any], Any],
+    jobs: int = 1,
+    backend: str = "process",
+    address: str | None = None,
+    fresh: bool = False,
+    desc: str = "tasks",
+    unit: str = "task",
+    progress: bool = True,
+) -> Iterable[Any]:
+    """``fn(task)`` for every task, yielded as they finish (``jobs`` at a time).
+
+    ``backend="ray"`` uses an existing cluster at ``address`` (or ``RAY_ADDRESS``), else a local
+    one with ``jobs`` CPUs.  Without ``fresh``, ``jobs=1`` runs in this process.
+    """
+    from tqdm.auto import tqdm
+
+    if not tasks:
+        return
+    bar = tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress)
+    try:
+        if backend == "ray":
+            yield from _ray(tasks, fn, jobs, address, fresh, bar)
+        elif jobs == 1 and not fresh:
+            for t in tasks:
+                yield fn(t)
+                bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            saved = {k: os.environ.get(k) for k in WORKER_ENV}
+            if fresh:
+                os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
+            try:
+                with ProcessPoolExecutor(
+                    max_workers=jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1 if fresh else None
+                ) as pool:
+                    futures = [pool.submit(fn, t) for t in tasks]
+                    for fut in as_completed(futures):
+                        yield fut.result()
+                        bar.update(1)
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+    finally:
+        bar.close()
+
+
+def _ray(tasks: list, fn: Callable[[Any], Any], jobs: int, address: str | None, fresh: bool, bar: Any) -> Iterable[Any]:
+    try:
+        import ray
+    except ImportError:
+        raise ValidationError("--backend", "ray installed (pip install -e '.[ray]')", "ray is not installed") from None
+    address = address or os.environ.get("RAY_ADDRESS")
+    started = not ray.is_initialized()
+    if started:
+        if address:  # an existing cluster (ray start --head): its CPUs, not --jobs
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+        else:
+            ray.init(num_cpus=jobs, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    try:
+        options: dict[str, Any] = {"num_cpus": 1}
+        if fresh:  # a new worker process per task, as with the process backend
+            options.update(max_calls=1, runtime_env={"env_vars": dict(WORKER_ENV)})
+        remote = ray.remote(**options)(fn)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield ray.get(ref)
+                bar.update(1)
+    finally:
+        if started:
+            ray.shutdown()
