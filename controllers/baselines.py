@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy.optimize import linprog
 
-from ..core.errors import ValidationError
+from ..core.errors import EmptySetError, ValidationError
 from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario, load_scenario
 from ..ocp.qp import QPSettings, solve_qp
@@ -105,7 +105,16 @@ class NominalMPC(_SequenceMPC):
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
         W = self.scenario.admissible.build(k, o)
-        w_hat = self.scenario.nominal_chooser(W)
+        try:
+            w_hat = self.scenario.nominal_chooser(W)
+        except EmptySetError:  # the humans left the prediction sets: no nominal trajectory exists
+            return Solution.failure(
+                "empty_admissible_set",
+                self.scenario.m,
+                time.perf_counter() - t0,
+                k,
+                reason="no admissible environment trajectory from o(k)",
+            )
         return self._solve_along(x, o, k, w_hat, t0)
 
 

@@ -6,5 +6,17 @@ Imports the set math (:mod:`dfmpc.core`) only, never the OCP or the controllers.
 
 from .drivers import DRIVERS, Driver, make_driver
 from .platoon import CONSTRAINT_NAMES, REWARD_TERMS, PlatoonEnv, PlatoonEnvConfig
+from .sumo import SumoDriver, SumoOptions, sumo_available
 
-__all__ = ["CONSTRAINT_NAMES", "DRIVERS", "REWARD_TERMS", "Driver", "PlatoonEnv", "PlatoonEnvConfig", "make_driver"]
+__all__ = [
+    "CONSTRAINT_NAMES",
+    "DRIVERS",
+    "REWARD_TERMS",
+    "Driver",
+    "PlatoonEnv",
+    "PlatoonEnvConfig",
+    "SumoDriver",
+    "SumoOptions",
+    "make_driver",
+    "sumo_available",
+]

@@ -55,7 +55,9 @@ __all__ = [
     "UniformDriver",
     "VertexDriver",
     "admissible_set",
+    "closest_viable",
     "make_driver",
+    "parse_driver_spec",
 ]
 
 # ----------------------------------------------------------------------------- set math (from the core)
@@ -122,6 +124,9 @@ class Driver:
     def act(self, t: int, o: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Environment input ``v_t`` for time ``t``, state ``o_t``, ego state ``x_t`` and ego input ``u_t``."""
         raise NotImplementedError
+
+    def close(self) -> None:
+        """Release what the driver holds (a simulator connection); the environment's ``close()`` calls it."""
 
     @property
     def plan(self) -> np.ndarray | None:
@@ -432,26 +437,32 @@ class IDMDriver(ReactiveDriver):
     ) -> np.ndarray | None:
         target = self.idm_accelerations(o, x)
         self.last_idm_acceleration = target
-        n, m = W.dim, W.m_o
-        # minimise sum(s) with s >= |w[:m] - target| : variables (w, s)
-        first = np.zeros((m, n + m))
-        first[:, :m] = np.eye(m)
-        first[:, n:] = -np.eye(m)
-        second = first.copy()
-        second[:, :m] = -np.eye(m)
-        c = np.concatenate([np.zeros(n), -np.ones(m)])
-        status, _, z = lp_over(
-            W,
-            c,
-            shrink,
-            extra_columns=m,
-            extra_A=np.vstack([first, second]),
-            extra_b=np.concatenate([target, -target]),
-            extra_bounds=(0.0, None),
-        )
-        if status != "optimal" or z is None:
-            return None
-        return z[:n]
+        return closest_viable(W, target, shrink)
+
+
+def closest_viable(W: AdmissibleSet, target: np.ndarray, shrink: float) -> np.ndarray | None:
+    """The point of ``W`` (state rows tightened by ``shrink``) whose first input is closest to
+    ``target`` in the L1 norm (one LP), or ``None`` when the LP fails."""
+    n, m = W.dim, W.m_o
+    # minimise sum(s) with s >= |w[:m] - target| : variables (w, s)
+    first = np.zeros((m, n + m))
+    first[:, :m] = np.eye(m)
+    first[:, n:] = -np.eye(m)
+    second = first.copy()
+    second[:, :m] = -np.eye(m)
+    c = np.concatenate([np.zeros(n), -np.ones(m)])
+    status, _, z = lp_over(
+        W,
+        c,
+        shrink,
+        extra_columns=m,
+        extra_A=np.vstack([first, second]),
+        extra_b=np.concatenate([target, -target]),
+        extra_bounds=(0.0, None),
+    )
+    if status != "optimal" or z is None:
+        return None
+    return z[:n]
 
 
 @dataclass(frozen=True)
@@ -571,6 +582,39 @@ DRIVERS: dict[str, type[Driver]] = {
     IDMDriver.name: IDMDriver,
     AdversarialDriver.name: AdversarialDriver,
 }
+
+
+def _register_sumo() -> None:
+    # the SUMO driver lives in its own module (it imports this one); SUMO itself is imported
+    # only when a sumo driver is reset, so the registry works without the [sumo] extra
+    from .sumo import SumoDriver
+
+    DRIVERS[SumoDriver.name] = SumoDriver
+
+
+_register_sumo()
+
+
+def parse_driver_spec(text: str, field: str = "driver") -> tuple[str, dict[str, Any]]:
+    """``"name"`` or ``"name:key=value:key=value"`` (e.g. ``"sumo:model=IDM:sigma=0.5"``) to
+    ``(name, options)``; values are read as YAML scalars (numbers, booleans, strings).  The driver
+    and its options are validated (a :class:`ValidationError` or :class:`ConfigError` names ``field``
+    or ``driver_options.<key>``)."""
+    import yaml
+
+    if not isinstance(text, str) or not text.strip():
+        raise ValidationError(field, "a driver name, optionally with :key=value options", text)
+    name, *parts = [p.strip() for p in text.strip().split(":")]
+    if name not in DRIVERS:
+        raise ValidationError(field, f"one of {sorted(DRIVERS)} (optionally with :key=value options)", text)
+    options: dict[str, Any] = {}
+    for part in parts:
+        key, sep, value = part.partition("=")
+        if not sep or not key.strip():
+            raise ValidationError(field, "options written as :key=value after the driver name", text, f"at {part!r}")
+        options[key.strip()] = yaml.safe_load(value) if value.strip() else ""
+    make_driver(name, **options)  # validates the options
+    return name, options
 
 
 def make_driver(name: str, **options: Any) -> Driver:

@@ -537,6 +537,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.driver.close()
         super().close()
 
     # ------------------------------------------------------------------ internals

@@ -34,6 +34,7 @@ import numpy as np
 from ..agents.files import write_atomic
 from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
+from ..envs.platoon import ASSUMPTION_TOL
 from .backends import run_tasks
 
 MPC_NAMES = CONTROLLERS
@@ -52,6 +53,8 @@ RESULT_FIELDS = [
     "failure_rate_episodes_ci_low",
     "failure_rate_episodes_ci_high",
     "mean_max_violation",
+    "assumption_failure_rate",
+    "mean_max_assumption_violation",
     "infeasible_rate",
     "fallback_rate",
     "intervention_rate",
@@ -144,7 +147,12 @@ class _Runner:
     def _env(self, spec: ControllerSpec, driver: str) -> Any:
         import gymnasium as gym
 
-        kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": driver}
+        from ..envs.drivers import parse_driver_spec
+
+        name, options = parse_driver_spec(driver, "--drivers")
+        kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": name}
+        if options:
+            kwargs["driver_options"] = options
         if self.steps is not None:
             kwargs["episode_steps"] = self.steps
         env = gym.make("dfmpc/Platoon-v0", **kwargs)
@@ -194,7 +202,8 @@ class _Runner:
         _fresh(ctrl, env, warm)
         rng = np.random.default_rng(seed + 17)
         steps = violations = infeasible = fallbacks = interventions = cand_checked = cand_ok = 0
-        max_violation = correction = cost = ret = 0.0
+        max_violation = correction = cost = ret = max_assumption = 0.0
+        assumption_failures = 0
         times: list[float] = []
         done = False
         while not done:
@@ -224,6 +233,10 @@ class _Runner:
             v = float(info.get("constraint_violation", 0.0))
             violations += int(info.get("cost", 0.0) > 0)
             max_violation = max(max_violation, v)
+            # how far the humans left the prediction sets (0 for the package's own drivers)
+            assumption = float(info.get("assumption_violation", 0.0))
+            assumption_failures += int(assumption > ASSUMPTION_TOL)
+            max_assumption = max(max_assumption, assumption)
             sh = info.get("shield")
             if sh is not None:
                 times.append(sh["solve_time"])
@@ -239,6 +252,8 @@ class _Runner:
             steps=steps,
             violations=violations,
             max_violation=max_violation,
+            assumption_failures=assumption_failures,
+            max_assumption_violation=max_assumption,
             infeasible=infeasible,
             fallbacks=fallbacks,
             interventions=interventions,
@@ -346,6 +361,11 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                     "failure_rate_episodes_ci_low": flo,
                     "failure_rate_episodes_ci_high": fhi,
                     "mean_max_violation": float(np.mean([r["max_violation"] for r in eps])),
+                    # older records (before assumption monitoring) count as 0
+                    "assumption_failure_rate": sum(r.get("assumption_failures", 0) for r in eps) / steps,
+                    "mean_max_assumption_violation": float(
+                        np.mean([r.get("max_assumption_violation", 0.0) for r in eps])
+                    ),
                     "infeasible_rate": sum(r["infeasible"] for r in eps) / steps,
                     "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
                     "intervention_rate": sum(r["interventions"] for r in eps) / steps,
@@ -400,6 +420,7 @@ def results_markdown(rows: list[dict[str, Any]]) -> str:
         ("violation_rate_steps", "violation rate (steps) [95% CI]"),
         ("failure_rate_episodes", "failure rate (episodes) [95% CI]"),
         ("mean_max_violation", "mean max violation [m]"),
+        ("assumption_failure_rate", "assumption failures (steps)"),
         ("infeasible_rate", "infeasible"),
         ("fallback_rate", "fallback"),
         ("intervention_rate", "intervention"),
@@ -534,11 +555,10 @@ def evaluate(
 ) -> list[dict[str, Any]]:
     """Run the evaluation; returns the result rows (also written to ``out``)."""
     specs = [parse_controller(c) for c in controllers]
-    from ..envs.drivers import DRIVERS
+    from ..envs.drivers import parse_driver_spec
 
     for d in drivers:
-        if d not in DRIVERS:
-            raise ValidationError("--drivers", f"names among {sorted(DRIVERS)}", d)
+        parse_driver_spec(d, "--drivers")
     if episodes < 1:
         raise ValidationError("--episodes", "an integer >= 1", episodes)
     if jobs < 1:
@@ -590,13 +610,12 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
 
     controllers = [c for c in args.controllers.split(",") if c.strip()]
     drivers = [d for d in args.drivers.split(",") if d.strip()]
-    from ..envs.drivers import DRIVERS
+    from ..envs.drivers import parse_driver_spec
 
     for c in controllers:  # validate before any work (missing model files, typos)
         parse_controller(c)
     for d in drivers:
-        if d not in DRIVERS:
-            raise ValidationError("--drivers", f"names among {sorted(DRIVERS)}", d)
+        parse_driver_spec(d, "--drivers")
     out = _out_dir(args.out)
     t0 = time.perf_counter()
     rows = evaluate(
