@@ -43,6 +43,7 @@ import numpy as np
 
 from ..controllers.dfmpc import DFMPCController, Policy
 from ..core.errors import ValidationError
+from ..ocp.rowgen import RowGenSettings
 
 log = logging.getLogger("dfmpc.shield")
 
@@ -68,6 +69,11 @@ class DFMPCShield(gym.Wrapper):
     solver, policy, slice_filter, cache_size, fault_rate, fault_seed, fault_after:
         Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController` (``slice_filter`` and
         ``cache_size`` choose how often the exact answer is found without a QP; they never change it).
+    recovery:
+        What happens when the humans leave the prediction sets (``RowGenSettings.recovery``):
+        ``"resolve"`` (default) solves from the measured state on the least widening of an empty
+        ``W_k``; ``"none"`` leaves such steps to the fallback.  ``info["shield"]["recovery"]`` says
+        what was done (docs/assumptions.md).
     """
 
     def __init__(
@@ -81,6 +87,7 @@ class DFMPCShield(gym.Wrapper):
         fault_rate: float = 0.0,
         fault_seed: int | None = None,
         fault_after: int = 0,
+        recovery: str = "resolve",
     ) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
@@ -102,6 +109,7 @@ class DFMPCShield(gym.Wrapper):
             fault_rate=fault_rate,
             fault_seed=fault_seed,
             fault_after=fault_after,
+            settings=RowGenSettings(recovery=recovery),
         )
         self._totals = self._new_totals()
 
@@ -150,6 +158,9 @@ class DFMPCShield(gym.Wrapper):
             "candidate_feasible": bool(res.candidate_feasible),
             "candidate_violation": float(res.candidate_violation),
             "solve_time": float(res.solve_time),
+            # the DFMPC's recovery when the humans left the prediction sets (settings.recovery):
+            # {"invalid_state": by, "widened": total, "widened_rows": n}, {} when the assumption held
+            "recovery": dict(res.solution.info.get("recovery", {})) if res.solution is not None else {},
         }
         return applied, info
 

@@ -89,3 +89,36 @@ def emergency_input(scenario: Scenario) -> np.ndarray:
     from ..core.prediction import least_distance_point
 
     return least_distance_point(U.H, U.h, field="U")
+
+
+def project_onto_input_set(scenario: Scenario, u: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """The input closest to ``u`` (Euclidean; least-distance programming) in ``U`` and, given the
+    ego state ``x``, among those that keep the ego-only state rows (``F_r x' <= g_r`` with
+    ``G_r = 0``: the speed limits) at ``x' = A x + B u``.  When no input in ``U`` keeps them, ``U``
+    alone is used.  A fallback input is passed through this: a certified candidate is unchanged by it."""
+    from ..core.errors import EmptySetError
+    from ..core.prediction import least_distance_point
+
+    U = scenario.U
+    u = np.asarray(u, float)
+    H, h = U.H, U.h
+    if x is not None:
+        ego = np.flatnonzero(np.all(scenario.G == 0, axis=1))
+        if ego.size:
+            F = scenario.F[ego]
+            H = np.vstack([U.H, F @ scenario.B])
+            h = np.concatenate([U.h, scenario.g[ego] - F @ scenario.A @ np.asarray(x, float)])
+    try:
+        return u + least_distance_point(H, h - H @ u, field="U")
+    except EmptySetError:
+        return u + least_distance_point(U.H, U.h - U.H @ u, field="U")
+
+
+def stop_input(scenario: Scenario, x: np.ndarray) -> np.ndarray:
+    """The minimal-risk input when no certified plan exists because an assumption failed: for the
+    platoon, brake to standstill (``u = -v / dt``) without reversing, within ``U`` and the speed rows
+    (:func:`project_onto_input_set`); for other scenarios, :func:`emergency_input`."""
+    if not scenario.is_platoon:
+        return emergency_input(scenario)
+    x = np.asarray(x, float)
+    return project_onto_input_set(scenario, np.array([-x[1] / scenario.dt]), x)

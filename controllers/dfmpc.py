@@ -22,13 +22,14 @@ from typing import Any, Literal
 import numpy as np
 
 from ..core.errors import EmptySetError, ValidationError
+from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario, load_scenario
 from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shift_disturbance_policy
 from ..ocp.rowgen import RowGenerationOCP, RowGenSettings
 from ..ocp.slice import CandidateSlice
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure, state_feedback_from_disturbance
-from .base import StepResult, emergency_input, validate_measurement
+from .base import StepResult, emergency_input, project_onto_input_set, stop_input, validate_measurement
 
 log = logging.getLogger("dfmpc.controllers")
 
@@ -36,6 +37,9 @@ Policy = Literal["state", "disturbance"]
 Method = Literal["rowgen", "dualized"]
 POLICIES = ("state", "disturbance")
 #: Solver statuses worth retrying (a fault of the solver, not a verdict on the problem).
+#: A shifted candidate infeasible by more than this is evidence that the humans left the prediction
+#: sets (Proposition 2 makes it feasible up to floating point otherwise; soaks saw at most 4e-7).
+ASSUMPTION_EVIDENCE = 1e-3
 RETRYABLE = ("injected_fault", "solver_error", "max_iterations", "numerical_check_failed")
 #: A filtered input this close to the proposal (relative) triggers the exact "is the proposal safe?" check.
 PASS_BAND = 1e-2
@@ -146,6 +150,7 @@ class DFMPC:
 
             self._reference = DualizedOCP(scenario, policy=policy, feedback=feedback, solver=self.solver)
         self.faults = FaultInjector(fault_rate, fault_seed, fault_after)
+        self._widened: tuple[int, bytes, AdmissibleSet] | None = None
 
     @property
     def N(self) -> int:
@@ -181,28 +186,51 @@ class DFMPC:
         if self.faults():
             return Solution.failure("injected_fault", m, time.perf_counter() - t0, k, self.policy)
         sc = self.scenario
+        recover = self.settings.recovery == "resolve"
+        recovery: dict[str, Any] = {}
         margins = sc.g - sc.F @ x - sc.G @ o
         if np.min(margins) < -self.settings.tol:
-            return Solution.failure(
-                "invalid_state",
-                m,
-                time.perf_counter() - t0,
-                k,
-                self.policy,
-                reason=f"x(k) violates constraint row {int(np.argmin(margins))} by {-np.min(margins):.3g}",
-            )
-        W = sc.admissible.build(k, o)
+            row, by = int(np.argmin(margins)), float(-np.min(margins))
+            if not recover:
+                return Solution.failure(
+                    "invalid_state",
+                    m,
+                    time.perf_counter() - t0,
+                    k,
+                    self.policy,
+                    reason=f"x(k) violates constraint row {row} by {by:.3g}",
+                )
+            # the OCP constrains steps 1..N only: solve from the measured state anyway
+            recovery["invalid_state"] = by
+            log.warning("k=%d: x(k) violates constraint row %d by %.3g; solving from it (recovery)", k, row, by)
+        W = self.admissible_set(k, o)
         try:
             w_hat = sc.nominal_chooser(W)
         except EmptySetError:
-            return Solution.failure(
-                "empty_admissible_set",
-                m,
-                time.perf_counter() - t0,
+            if not recover:
+                return Solution.failure(
+                    "empty_admissible_set",
+                    m,
+                    time.perf_counter() - t0,
+                    k,
+                    self.policy,
+                    reason="no admissible environment trajectory from o(k)",
+                )
+            W, widened = self._widen(W, k, o)
+            recovery.update(widened)
+            log.warning(
+                "k=%d: W_k is empty (the humans left the prediction sets); solving on W_k widened by %.3g "
+                "in %d rows (recovery)",
                 k,
-                self.policy,
-                reason="no admissible environment trajectory from o(k)",
+                recovery["widened"],
+                recovery["widened_rows"],
             )
+            try:
+                w_hat = sc.nominal_chooser(W)
+            except EmptySetError:
+                return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy, **recovery)
+        if recovery:
+            anchor_margins = None  # the candidate's margins were certified over another set
         if (
             anchor is not None
             and anchor_margins is not None
@@ -243,10 +271,14 @@ class DFMPC:
             )
             info = dict(res.info)
             info["method"] = "rowgen"
+            if recovery:
+                info["recovery"] = recovery
             if res.status != "optimal" or res.theta is None:
                 return Solution.failure(res.status, m, time.perf_counter() - t0, k, self.policy, info=info)
             theta = res.theta
             objective_value = res.objective
+        if recovery:
+            info["recovery"] = recovery
         return self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
 
     def _unconstrained(
@@ -299,11 +331,26 @@ class DFMPC:
             info["filter"] = "passed"  # u_0 is the proposal itself
         return self._solution(theta, x, o, k, w_hat, st.cost_value(theta, H, f, c0), time.perf_counter() - t0, info)
 
+    def admissible_set(self, k: int, o: np.ndarray) -> AdmissibleSet:
+        """``W_k`` at ``o(k)``, or its least widening when a solve at this ``(k, o)`` found it empty
+        (``settings.recovery == "resolve"``): every check of the step then uses the same set."""
+        o = np.asarray(o, float)
+        hit = self._widened
+        if hit is not None and hit[0] == k and hit[1] == o.tobytes():
+            return hit[2]
+        return self.scenario.admissible.build(k, o)
+
+    def _widen(self, W: AdmissibleSet, k: int, o: np.ndarray) -> tuple[AdmissibleSet, dict[str, Any]]:
+        slack = W.least_widening(self.settings.widen_margin)
+        wide = W.widened(slack)
+        self._widened = (k, np.asarray(o, float).tobytes(), wide)
+        return wide, {"widened": float(slack.sum()), "widened_rows": int(np.count_nonzero(slack))}
+
     def certify(self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int) -> bool:
         """Is the policy ``u = mu + M w`` in ``Pi_k``?  Exact: every robust row is certified over ``W_k``
         (box bound, LP-duality certificate or HiGHS LP, see :mod:`dfmpc.core.worstcase`), every
         deterministic row is evaluated, both to ``settings.tol``."""
-        W = self.scenario.admissible.build(k, o)
+        W = self.admissible_set(k, o)
         return self._row_check(self.structure.join(mu, M), x, o, W, self.ocp.labels(k))[0]
 
     def _row_check(
@@ -497,12 +544,28 @@ class DFMPCController:
             self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
             u = np.array(sol.u0)
             fallback, kind = False, ""
+        elif self._assumption_failed(sol, hints):
+            # the humans left the prediction sets and no certified plan exists: neither the shifted
+            # candidate (its guarantee assumed them inside) nor the emergency input means anything
+            # now; brake to standstill (settings.recovery == "resolve", docs/assumptions.md)
+            u = stop_input(self.scenario, x)
+            self._plan = None
+            fallback, kind = True, "stop"
+            log.warning("k=%d: solver status %s after an assumption failure: braking, %s", k, sol.status, u)
         elif candidate is not None:
             mu_c, M_c = candidate
             self._plan = (mu_c, M_c, x, o, k)
             u = mu_c[: st.m].copy()
             fallback, kind = True, "candidate"
             log.info("k=%d: solver status %s; applying the shifted candidate", k, sol.status)
+            # with recovery, also keep the ego's own speed rows (no braking into reverse)
+            u_in = project_onto_input_set(self.scenario, u, x if self.dfmpc.settings.recovery == "resolve" else None)
+            if np.max(np.abs(u_in - u)) > 1e-9:
+                # only when an assumption failed (a certified candidate keeps U and the speed rows):
+                # its gains react to inputs outside V and can ask for any input, or brake the ego into
+                # reverse; apply the closest input in U that keeps the ego's own speed rows
+                log.warning("k=%d: the candidate's input %s leaves U or the speed rows; applying %s", k, u, u_in)
+                u, kind = u_in, "candidate-projected"
         else:
             u = emergency_input(self.scenario)
             self._plan = None
@@ -522,13 +585,21 @@ class DFMPCController:
             info={"retries": retries} if retries else {},
         )
 
+    def _assumption_failed(self, sol: Solution, hints: _Hints) -> bool:
+        """Did this step find the standing assumption broken (only with ``recovery == "resolve"``)?"""
+        if self.dfmpc.settings.recovery != "resolve":
+            return False
+        if sol.status in ("empty_admissible_set", "invalid_state") or sol.info.get("recovery"):
+            return True
+        return bool(hints.checked and not hints.feasible and hints.violation > ASSUMPTION_EVIDENCE)
+
     def _check(self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int) -> _Hints:
         """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm-start hints."""
         hints = _Hints()
         if candidate is None or not self.check_candidate:
             return hints
         st = self.structure
-        hints.W = W = self.scenario.admissible.build(k, o)
+        hints.W = W = self.dfmpc.admissible_set(k, o)
         labels = self.dfmpc.ocp.labels(k)
         chk = check_candidate(st, candidate[0], candidate[1], x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels)
         if np.any(np.isposinf(chk.margins)):
@@ -536,6 +607,7 @@ class DFMPCController:
             # from o(k) - the humans left the prediction sets.  The rows then hold vacuously; do not
             # build on them (the solve reports "empty_admissible_set" and the candidate is applied).
             log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            hints.W = None
             hints.checked, hints.feasible, hints.violation = True, False, float("inf")
             return hints
         hints.check = chk
@@ -630,7 +702,7 @@ class DFMPCController:
         if self._slice is None or sol.mu is None or sol.M is None:
             return sol
         t0 = time.perf_counter()
-        W = self.scenario.admissible.build(k, o)
+        W = self.dfmpc.admissible_set(k, o)
         chk = check_candidate(
             self.structure, sol.mu, sol.M, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=self.dfmpc.ocp.labels(k)
         )
@@ -705,7 +777,7 @@ class DFMPCController:
         t = (float(a[0]) - c0) / (e - c0)
         theta = (1 - t) * hints.anchor + t * st.join(end.mu, end.M)
         theta[0] = float(a[0])
-        W = hints.W if hints.W is not None else self.scenario.admissible.build(k, o)
+        W = hints.W if hints.W is not None else self.dfmpc.admissible_set(k, o)
         info = {**end.info, "filter": "passed", "pass_check": "segment"}
         return self.dfmpc.wrap(theta, x, o, k, W, info, end.solve_time)
 
@@ -761,7 +833,7 @@ class DFMPCController:
         theta = (1 - t) * st.join(lo.mu, lo.M) + t * st.join(hi.mu, hi.M)
         theta[0] = u
         kind = "passed" if u == float(a[0]) else "projected"
-        W = self.scenario.admissible.build(k, o)
+        W = self.dfmpc.admissible_set(k, o)
         info = {
             "method": "cached_interval",
             "filter": kind,
@@ -782,7 +854,7 @@ class DFMPCController:
             return None
         theta = self.structure.join(mu, sol.M)
         info = {**sol.info, "filter": "passed", "pass_check": "certified"}
-        W = self.scenario.admissible.build(k, o)
+        W = self.dfmpc.admissible_set(k, o)
         return self.dfmpc.wrap(theta, x, o, k, W, info, sol.solve_time + time.perf_counter() - t0)
 
     def episode_state(self) -> Any:

@@ -19,6 +19,7 @@ set is full-dimensional whenever it has an interior at all, which is why the Che
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
@@ -235,6 +236,58 @@ class AdmissibleSet:
         if not self._lp:
             self._lp.append(SupportLP(self.P, self.q))
         return self._lp[0].maximize(a)
+
+    def least_widening(self, margin: float = 1e-3) -> np.ndarray:
+        """The smallest widening ``s >= 0`` of the rows that makes ``{w : P w <= q + s}`` non-empty.
+
+        One LP (scipy's HiGHS): ``min sum_r s_r / ||P_r||`` s.t. ``P w - s <= q``, ``s >= 0``, i.e. the
+        least total distance (in ``w`` units) by which the rows must move.  It is 0 when ``W_k`` is not
+        empty; when the humans left the prediction sets, only the rows they broke move.  Rows that
+        move get ``margin`` more, so that the widened set keeps an interior along them.
+        """
+        P, q = self.P, self.q
+        n_r, n = P.shape
+        norms = np.linalg.norm(P, axis=1)
+        norms[norms == 0] = 1.0
+        from scipy.optimize import linprog
+
+        c = np.concatenate([np.zeros(n), 1.0 / norms])
+        A = np.hstack([P, -np.eye(n_r)])
+        bounds = [(None, None)] * n + [(0.0, None)] * n_r
+        res = linprog(c, A_ub=A, b_ub=q, bounds=bounds, method="highs")
+        if res.status != 0 or res.x is None:  # cannot happen for finite data (w = 0, s = max(0, -q))
+            return np.maximum(0.0, -q) + margin
+        slack = np.maximum(0.0, np.asarray(res.x[n:], float))
+        moved = slack > 1e-12 * (1.0 + np.abs(q))
+        slack[~moved] = 0.0
+        slack[moved] += margin
+        return slack
+
+    def widened(self, slack: np.ndarray) -> "AdmissibleSet":
+        """``{w : P w <= q + slack}`` with its containing box recomputed (the box of ``V`` no longer
+        contains the set when rows of ``V`` moved): exactly from the axis-aligned rows of ``V`` when
+        ``V`` is a box, else by LPs."""
+        slack = np.asarray(slack, float)
+        q = self.q + slack
+        lower, upper = self.lower.copy(), self.upper.copy()
+        if np.any(slack[self.kind == 0] > 0):
+            rows = np.flatnonzero(self.kind == 0)
+            Pv = self.P[rows]
+            single = np.count_nonzero(Pv, axis=1) == 1
+            if np.all(single):
+                lower[:] = -np.inf
+                upper[:] = np.inf
+                idx = np.argmax(Pv != 0, axis=1)
+                coef = Pv[np.arange(rows.size), idx]
+                bound = q[rows] / coef
+                for i, c, bd in zip(idx, coef, bound):
+                    if c > 0:
+                        upper[i] = min(upper[i], bd)
+                    else:
+                        lower[i] = max(lower[i], bd)
+            if not (np.all(single) and np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+                lower, upper = Polytope(self.P, q, name="widened W_k").bounding_box()
+        return dataclasses.replace(self, q=q, lower=lower, upper=upper)
 
     def min_norm_point(self) -> np.ndarray:
         """The admissible input sequence with the smallest Euclidean norm.

@@ -31,6 +31,7 @@ from typing import Any, Hashable, Literal
 import numpy as np
 import scipy.sparse as sp
 
+from ..core.errors import ValidationError
 from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario
 from ..core.worstcase import RowCheck, WorstCaseOracle
@@ -40,6 +41,8 @@ from .structure import OCPStructure
 log = logging.getLogger("dfmpc.ocp")
 
 Objective = Literal["mpc", "filter"]
+#: Values of :attr:`RowGenSettings.recovery`.
+RECOVERY = ("resolve", "none")
 
 
 @dataclass
@@ -93,7 +96,19 @@ class RowGenSettings:
     filter_regularization: float = 1e-9
     unconstrained_shortcut: bool = True
     anchor: float = 1e-8
+    #: What the DFMPC does when the standing assumption has failed (the humans left ``V``/``O(t)``):
+    #: ``"resolve"`` solves from the measured state anyway (an ``x(k)`` outside ``X(o(k))`` does not
+    #: make the OCP over steps 1..N infeasible) and, when ``W_k`` is empty, on the least widening of
+    #: ``W_k`` that is not empty (:meth:`~dfmpc.core.prediction.AdmissibleSet.least_widening`);
+    #: ``"none"`` reports ``invalid_state`` / ``empty_admissible_set`` and leaves the step to the
+    #: fallback (the shifted candidate, else the emergency input).
+    recovery: str = "resolve"
+    widen_margin: float = 1e-3
     qp: QPSettings = field(default_factory=QPSettings)
+
+    def __post_init__(self) -> None:
+        if self.recovery not in RECOVERY:
+            raise ValidationError("recovery", f"one of {list(RECOVERY)}", self.recovery)
 
 
 @dataclass

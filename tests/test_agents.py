@@ -222,7 +222,7 @@ def test_shield_reports_humans_outside_the_sets(caplog):
 
     from dfmpc.agents.shield import DFMPCShield
 
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"))
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), recovery="none")
     env.reset(seed=100)
     base = env.unwrapped
     inside = base.driver.act
@@ -246,7 +246,7 @@ def test_shield_reports_humans_outside_the_sets(caplog):
     totals = info["shield_episode"]
     assert totals["assumption_failures"] >= 6 and totals["max_assumption_violation"] >= 1.0 - 1e-12
     assert ("empty_admissible_set", "candidate") in statuses
-    assert all(kind == "candidate" for status, kind in statuses if status != "optimal")
+    assert all(kind in ("candidate", "candidate-projected") for status, kind in statuses if status != "optimal")
     assert totals["fallbacks"] == sum(status != "optimal" for status, _ in statuses)
     messages = " ".join(r.message for r in caplog.records)
     assert "left the prediction sets" in messages and "W_k is empty" in messages

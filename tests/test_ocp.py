@@ -174,10 +174,17 @@ def test_bad_inputs_name_the_field(paper_dfmpc, paper):
         DFMPC(paper, solver="GUROBI_PLUS")
 
 
-def test_state_outside_constraints_is_a_status_not_an_exception(paper_dfmpc, paper):
+def test_state_outside_constraints_is_a_status_not_an_exception(paper):
+    from dfmpc.ocp.rowgen import RowGenSettings
+
     x_bad = np.array([-47.0, 8.0])  # ahead of the leader: violates the leader gap
-    sol = paper_dfmpc.solve(x_bad, paper.o0, 0)
+    sol = DFMPC(paper, settings=RowGenSettings(recovery="none")).solve(x_bad, paper.o0, 0)
     assert sol.status == "invalid_state" and not sol.feasible
+    # with recovery (the default) it solves from the measured state and says so
+    sol = DFMPC(paper).solve(x_bad, paper.o0, 0)
+    assert sol.status != "invalid_state"
+    # by how much: the leader is 1.5 m ahead, the paper asks for 6 m
+    assert sol.info["recovery"]["invalid_state"] == pytest.approx(6.0 - (paper.o0[0] - x_bad[0]))
 
 
 @pytest.mark.slow
