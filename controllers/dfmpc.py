@@ -405,8 +405,16 @@ class DFMPC:
         self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, info: dict[str, Any], elapsed: float
     ) -> Solution:
         """A :class:`Solution` for a policy certified in ``Pi_k`` by the caller (nominal trajectories
-        along the nominal environment trajectory of ``W``, cost ``J`` of eq. nomCost)."""
-        w_hat = self.scenario.nominal_chooser(W)
+        along the nominal environment trajectory of ``W``, cost ``J`` of eq. nomCost).
+
+        An empty ``W`` (the humans left the prediction sets, and every row held vacuously) is the
+        status ``empty_admissible_set``: the caller then solves, with the recovery of the settings."""
+        try:
+            w_hat = self.scenario.nominal_chooser(W)
+        except EmptySetError:
+            return Solution.failure(
+                "empty_admissible_set", self.scenario.m, elapsed, k, self.policy, reason="W_k is empty"
+            )
         H, f, c0 = self.structure.cost(x, w_hat)
         return self._solution(theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
 
@@ -521,6 +529,11 @@ class DFMPCController:
         hints = self._check(candidate, x, o, k)
         sol = self._fast(a, candidate, hints, x, o, k)
         retries = 0
+        if sol is not None and sol.status == "empty_admissible_set":
+            # the candidate's rows held vacuously over an empty W_k (no LP ran to notice)
+            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            hints = _Hints(checked=True, feasible=False, violation=float("inf"))
+            sol = None
         if sol is None:
             sol = self._solve(a, hints, x, o, k)
             while (

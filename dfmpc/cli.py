@@ -101,6 +101,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return evaluate_from_cli(args)
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .experiments.calibrate import calibrate_from_cli
+
+    return calibrate_from_cli(args)
+
+
 def cmd_soak(args: argparse.Namespace) -> int:
     from .experiments.soak import soak
 
@@ -146,7 +152,8 @@ Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, 
 random (uniform actions), brake (full deceleration), ppo:PATH, sac:PATH, td3:PATH (a saved SB3
 model.zip); append +shield to any of them to run it behind the DFMPC shield, e.g.
 random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
-paper-A, paper-B.  Episode i of a driver has the same seed for every controller."""
+paper-A, paper-B, sumo (the [sumo] extra), each optionally with options as name:key=value:...,
+e.g. sumo:model=IDM:sigma=0.5.  Episode i of a driver has the same seed for every controller."""
 
 
 def _sub(sub: Any, name: str, help_text: str, description: str | None = None) -> argparse.ArgumentParser:
@@ -264,6 +271,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
+
+    p = _sub(
+        sub,
+        "calibrate",
+        "fit V and the driving rows of O(t) to a driver's observed steps; the trade-off of set widths",
+        "Fit V and the driving rows of O(t) to what a driver does (e.g. sumo:model=IDM:sigma=0.5), at\n"
+        "each quantile: writes DIR/scenarios/calibrated-q*.yaml, checks them (dfmpc check, DFMPC at\n"
+        "k = 0) and evaluates dfmpc and random+shield on held-out seeds (DIR/tradeoff.{csv,md,png}).",
+    )
+    p.add_argument("--driver", required=True, help="the observed driver, with options (name:key=value:...)")
+    p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
+    p.add_argument("--episodes", type=int, default=20, help="observed episodes")
+    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
+    p.add_argument(
+        "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
+    p.add_argument("--out", required=True, metavar="DIR", help="observations.csv, scenarios/, tradeoff.*")
+    _scenario_option(p)
+    p.set_defaults(func=cmd_calibrate)
 
     p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
     p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")

@@ -1,0 +1,376 @@
+"""``dfmpc calibrate``: fit the prediction sets to observed human drivers and report the trade-off.
+
+The guarantees of the DFMPC hold while the humans keep ``v(t) in V`` and ``o(t) in O(t)``.  This
+command fits those sets to what a driver (typically ``sumo:...``) actually does:
+
+1. **Observe.**  Run ``--episodes`` episodes of the driver with an ego controller (``--controller``,
+   default ``nominal-mpc``: fast and not robust, so it does not shape the data towards the sets it
+   assumes) and record every step's inputs ``v_t`` and states ``o_t`` (``observations.csv``).
+2. **Fit.**  For each quantile ``q`` of ``--quantiles``, keep the row normals of the platoon's sets
+   and move their offsets so that a share ``q`` of the observed steps lies inside *every* row
+   at once: with ``R`` rows each offset is the empirical ``1 - (1 - q) / R`` quantile of that row's
+   values (a union bound), and the coverage reached on the least-covered row is reported.  The fitted rows
+   are those of ``V`` (``platoon.human_accel``, both humans) and the driving rows of ``O(t)``
+   (``platoon.driving``: speeds, the gap, the TTC row through the same gap, the speed difference),
+   fitted on the steps ``t <= N - 1`` in which they apply, and always keeping the scenario's
+   initial state ``o(0)`` inside.  ``q = 1`` is the observed hull of the rows.  The target region
+   (``t >= N``) is not fitted: it is the red light's design (Assumption 3 with ``X_f``) and its
+   failures stay visible.  Each fit is written as a scenario YAML.
+3. **Trade-off.**  For every fitted scenario: ``dfmpc check`` (the paper's assumptions), DFMPC
+   feasibility at ``k = 0``, and ``--eval-episodes`` episodes of ``dfmpc`` and ``random+shield``
+   on held-out seeds with the same driver: the share of steps where the assumption fails, the
+   realized violation rate, fallbacks, and the mean stage cost (``tradeoff.{csv,md,png}``).
+
+The clairvoyant bound of ``dfmpc evaluate`` needs a planned future, which reactive drivers such as
+SUMO's do not have: the cost is reported as the mean stage cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..agents.files import write_atomic
+from ..core.config import load_yaml
+from ..core.errors import ValidationError
+from .provenance import source_commit
+
+#: The fitted parameters: (row name, YAML path under ``platoon``, sense) for every calibrated row.
+ROWS = (
+    "accel_max",
+    "accel_min",
+    "speed_max",
+    "speed_min",
+    "gap",
+    "ttc_gap",
+    "speed_difference",
+)
+
+
+def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> dict[str, np.ndarray]:
+    """Per calibrated row, the observed values ``s`` such that the row reads ``s <= offset``."""
+    a, o = data["v"], data["o"]  # (n, 2) accelerations of both humans, (n, 4) states
+    drive = data["driving"]
+    # the driving rows must keep the scenario's own initial state o(0) inside (else W_0 is empty)
+    od = np.vstack([o[drive], data["o0"][None, :]])
+    gap = od[:, 0] - od[:, 2]
+    return {
+        "accel_max": a.ravel(),  # a <= hi
+        "accel_min": -a.ravel(),  # -a <= -lo
+        "speed_max": od[:, [1, 3]].ravel(),
+        "speed_min": -od[:, [1, 3]].ravel(),
+        "gap": -gap,  # -(p1 - p2) <= -gap
+        "ttc_gap": -(gap + ttc_factor * tau * (od[:, 1] - od[:, 3])),
+        "speed_difference": np.abs(od[:, 1] - od[:, 3]),
+    }
+
+
+def fit_rows(values: dict[str, np.ndarray], q: float) -> dict[str, float]:
+    """Offsets so that a share >= ``q`` of the steps lies inside all rows (union bound over rows)."""
+    if not (0.0 < q <= 1.0):
+        raise ValidationError("--quantiles", "numbers in (0, 1]", q)
+    per_row = 1.0 - (1.0 - q) / len(values)
+    out = {}
+    for name, s in values.items():
+        if s.size == 0:
+            raise ValidationError("observations", f"steps for the row {name!r}", "none")
+        out[name] = float(np.quantile(s, per_row, method="higher")) if q < 1.0 else float(np.max(s))
+    return out
+
+
+def coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> dict[str, float]:
+    """Share of the observed values inside each row, and of the inputs inside the fitted ``V``."""
+    return {name: float(np.mean(s <= offsets[name] + 1e-12)) for name, s in values.items()}
+
+
+def scenario_mapping(base: dict[str, Any], offsets: dict[str, float], q: float, source: str) -> dict[str, Any]:
+    """The base scenario's YAML mapping with the fitted ``human_accel`` and ``driving`` rows."""
+    out = json.loads(json.dumps(base))
+    plat = out["platoon"]
+    drive = plat["driving"]
+    plat["human_accel"] = [round(-offsets["accel_min"], 6), round(offsets["accel_max"], 6)]
+    drive["speed"] = [round(-offsets["speed_min"], 6), round(offsets["speed_max"], 6)]
+    # one gap serves both rows (p1 - p2 >= gap and the TTC row): the smaller fit
+    drive["gap"] = round(min(-offsets["gap"], -offsets["ttc_gap"]), 6)
+    drive["max_speed_difference"] = round(offsets["speed_difference"], 6)
+    out["name"] = f"{base.get('name', 'scenario')}-calibrated-q{q:g}"
+    out["description"] = (
+        f"{base.get('name', 'scenario')} with V and the driving rows of O(t) fitted to {source} "
+        f"so that a share {q:g} of the observed steps lies inside (dfmpc calibrate)."
+    )
+    return out
+
+
+def observe(driver: str, controller: str, episodes: int, seed: int, scenario: str, progress: bool) -> dict[str, Any]:
+    """Run the driver with the ego controller; every step's ``(t, o_t, v_t)``."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    from ..controllers.baselines import make_controller
+    from ..envs.drivers import parse_driver_spec
+
+    name, options = parse_driver_spec(driver, "--driver")
+    env = gym.make("dfmpc/Platoon-v0", scenario=scenario, driver=name, driver_options=options)
+    base: Any = env.unwrapped
+    sc = base.scenario
+    ctrl = make_controller(controller, sc) if controller not in ("random", "brake") else None
+    rng = np.random.default_rng(seed)
+    rows: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+    for ep in tqdm(range(episodes), desc="observe", unit="ep", disable=not progress):
+        env.reset(seed=seed * 1_000_003 + ep)
+        if ctrl is not None:
+            ctrl.reset()
+        done = False
+        while not done:
+            x, o, k = base.state
+            if ctrl is not None:
+                action = base.physical_to_action(ctrl.act(x, o, k).u)
+            elif controller == "random":
+                action = rng.uniform(-1, 1, 1).astype(np.float32)
+            else:
+                action = -np.ones(1, np.float32)
+            _, _, term, trunc, info = env.step(np.asarray(action, np.float32))
+            rows.append((ep, int(k), o.copy(), np.asarray(info["v"], float).copy()))
+            done = term or trunc
+    env.close()
+    t = np.array([r[1] for r in rows])
+    target = sc.N if getattr(sc, "target_time", None) is None else int(sc.target_time)
+    return {
+        "episode": np.array([r[0] for r in rows]),
+        "t": t,
+        "o": np.array([r[2] for r in rows]),
+        "v": np.array([r[3] for r in rows]),
+        # O(t) of the driving phase applies to o_t for 1 <= t <= N - 1 (o_0 is the given start)
+        "driving": (t >= 1) & (t < target),
+        "o0": np.asarray(sc.o0, float),
+    }
+
+
+def _write_observations(path: Path, data: dict[str, Any]) -> None:
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["episode", "t", "p_o1", "v_o1", "p_o2", "v_o2", "a_o1", "a_o2"])
+            for e, t, o, v in zip(data["episode"], data["t"], data["o"], data["v"]):
+                w.writerow([int(e), int(t), *[f"{z:.6g}" for z in o], *[f"{z:.6g}" for z in v]])
+
+    write_atomic(path, write)
+
+
+def calibrate(
+    driver: str,
+    out: Path,
+    quantiles: list[float],
+    episodes: int = 20,
+    eval_episodes: int = 5,
+    controller: str = "nominal-mpc",
+    seed: int = 0,
+    scenario: str = "paper",
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Observe, fit, check and evaluate (module docstring); returns the trade-off rows."""
+    from ..controllers.dfmpc import DFMPC
+    from ..core.checks import check_assumptions
+    from ..core.scenario import load_scenario
+    from .evaluate import evaluate
+
+    if episodes < 1:
+        raise ValidationError("--episodes", "an integer >= 1", episodes)
+    if eval_episodes < 0:
+        raise ValidationError("--eval-episodes", "an integer >= 0", eval_episodes)
+    base_sc = load_scenario(scenario)
+    if not base_sc.is_platoon:
+        raise ValidationError("scenario", "a platoon scenario (its sets have named rows to fit)", scenario)
+    base_map = _base_mapping(scenario)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    data = observe(driver, controller, episodes, seed, scenario, progress)
+    _write_observations(out / "observations.csv", data)
+    plat = base_map["platoon"]
+    values = _row_values(data, float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5)))
+    base_offsets = {
+        "accel_max": plat["human_accel"][1],
+        "accel_min": -plat["human_accel"][0],
+        "speed_max": plat["driving"]["speed"][1],
+        "speed_min": -plat["driving"]["speed"][0],
+        "gap": -plat["driving"]["gap"],
+        "ttc_gap": -plat["driving"]["gap"],
+        "speed_difference": plat["driving"]["max_speed_difference"],
+    }
+    fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(scenario)))]
+    (out / "scenarios").mkdir(exist_ok=True)
+    for q in quantiles:
+        offsets = fit_rows(values, q)
+        mapping = scenario_mapping(base_map, offsets, q, driver)
+        path = out / "scenarios" / f"calibrated-q{q:g}.yaml"
+        import yaml
+
+        write_atomic(path, yaml.safe_dump(mapping, sort_keys=False))
+        fits.append((f"{q:g}", offsets, path))
+    rows = []
+    for label, offsets, path in fits:
+        joint = _joint_coverage(values, offsets)
+        row: dict[str, Any] = {"quantile": label, "scenario": str(path), "observed_steps_inside": joint}
+        row.update({f"fit_{k}": v for k, v in offsets.items()})
+        try:
+            sc = load_scenario(str(path)) if label != "base" else base_sc
+            report = check_assumptions(sc)
+            row["check_passes"] = bool(report.holds)
+            sol = DFMPC(sc).solve(sc.x0, sc.o0, 0)
+            row["dfmpc_feasible_k0"] = bool(sol.feasible)
+        except Exception as exc:  # noqa: BLE001 - a fitted set may not even build: report why
+            row.update(check_passes=False, dfmpc_feasible_k0=False, note=f"{type(exc).__name__}: {exc}")
+            rows.append(row)
+            continue
+        if eval_episodes and row["dfmpc_feasible_k0"]:
+            res = evaluate(
+                ["dfmpc", "random+shield"],
+                [driver],
+                eval_episodes,
+                seed + 7919,  # held out: not the observation seeds
+                out / "evaluation" / f"q{label}",
+                scenario=str(path) if label != "base" else scenario,
+                progress=progress,
+            )
+            for r in res:
+                tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
+                row[f"{tag}_assumption_failure_rate"] = r["assumption_failure_rate"]
+                row[f"{tag}_violation_rate"] = r["violation_rate_steps"]
+                row[f"{tag}_fallback_rate"] = r["fallback_rate"]
+                row[f"{tag}_mean_stage_cost"] = r["mean_stage_cost"]
+        rows.append(row)
+    write_tradeoff(out, rows)
+    meta = {
+        "driver": driver,
+        "controller": controller,
+        "episodes": episodes,
+        "observed_steps": int(data["t"].size),
+        "driving_steps": int(np.count_nonzero(data["driving"])),
+        "eval_episodes": eval_episodes,
+        "quantiles": quantiles,
+        "seed": seed,
+        "scenario": scenario,
+        "commit": source_commit(),
+        "wall_seconds": time.time() - t0,
+    }
+    write_atomic(out / "calibration.json", json.dumps({"meta": meta, "rows": rows}, indent=2, default=float))
+    return rows
+
+
+def _joint_coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> float:
+    """Share of the (driving-phase) rows' observations inside all rows at once, pooled per row."""
+    return float(min(np.mean(s <= offsets[k] + 1e-12) for k, s in values.items()))
+
+
+def _base_mapping(scenario: str) -> dict[str, Any]:
+    from importlib import resources
+
+    path = Path(scenario)
+    if path.is_file():
+        return load_yaml(path)
+    return load_yaml(Path(str(resources.files("dfmpc.configs").joinpath("scenarios", f"{scenario}.yaml"))))
+
+
+TRADEOFF_COLUMNS = (
+    ("quantile", "fitted quantile"),
+    ("observed_steps_inside", "observed inside (least-covered row)"),
+    ("fit_accel_min", "V: -a_min"),
+    ("fit_accel_max", "V: a_max"),
+    ("fit_gap", "-gap"),
+    ("check_passes", "dfmpc check"),
+    ("dfmpc_feasible_k0", "DFMPC feasible at k=0"),
+    ("dfmpc_assumption_failure_rate", "assumption failures (DFMPC)"),
+    ("dfmpc_violation_rate", "violations (DFMPC)"),
+    ("dfmpc_fallback_rate", "fallbacks (DFMPC)"),
+    ("dfmpc_mean_stage_cost", "stage cost (DFMPC)"),
+    ("shield_assumption_failure_rate", "assumption failures (shield)"),
+    ("shield_violation_rate", "violations (shield)"),
+)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return "n/a" if math.isnan(v) else f"{v:.4g}"
+    return "n/a" if v is None else str(v)
+
+
+def write_tradeoff(out: Path, rows: list[dict[str, Any]]) -> None:
+    keys = sorted({k for r in rows for k in r})
+
+    def write_csv(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow(r)
+
+    write_atomic(out / "tradeoff.csv", write_csv)
+    lines = ["| " + " | ".join(h for _, h in TRADEOFF_COLUMNS) + " |", "|" + "---|" * len(TRADEOFF_COLUMNS)]
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt(r.get(k)) for k, _ in TRADEOFF_COLUMNS) + " |")
+    write_atomic(out / "tradeoff.md", "\n".join(lines) + "\n")
+    _plot(out, rows)
+
+
+def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    labels = [r["quantile"] for r in rows]
+    xs = np.arange(len(rows))
+    for key, name, style in (
+        ("dfmpc_assumption_failure_rate", "assumption failures (DFMPC)", "o-"),
+        ("dfmpc_violation_rate", "violations (DFMPC)", "s-"),
+        ("shield_violation_rate", "violations (shield, random policy)", "^--"),
+    ):
+        ys = [float(r.get(key, float("nan"))) for r in rows]
+        ax.plot(xs, ys, style, label=name)
+    for i, r in enumerate(rows):
+        if not r.get("dfmpc_feasible_k0", False):
+            ax.annotate("infeasible at k=0", (i, 0), textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+    ax.set_xticks(xs, labels)
+    ax.set_xlabel("sets fitted to the observed quantile (base = the scenario's own sets)")
+    ax.set_ylabel("share of steps")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        write_atomic(out / f"tradeoff.{ext}", lambda tmp, ext=ext: fig.savefig(tmp, dpi=130, format=ext))
+    plt.close(fig)
+
+
+def calibrate_from_cli(args: argparse.Namespace) -> int:
+    from ..agents.files import out_dir
+
+    try:
+        quantiles = [float(q) for q in str(args.quantiles).split(",") if q.strip()]
+    except ValueError:
+        raise ValidationError("--quantiles", "comma-separated numbers in (0, 1]", args.quantiles) from None
+    for q in quantiles:
+        if not (0.0 < q <= 1.0):
+            raise ValidationError("--quantiles", "numbers in (0, 1]", q)
+    rows = calibrate(
+        args.driver,
+        out_dir(args.out),
+        quantiles,
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        controller=args.controller,
+        seed=args.seed,
+        scenario=args.config,
+    )
+    print((Path(args.out) / "tradeoff.md").read_text())
+    return 0 if rows else 1
