@@ -284,6 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
     p.add_argument("--episodes", type=int, default=20, help="observed episodes")
     p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
+    p.add_argument("--eval-steps", type=int, default=None, help="evaluation episode length (default: the scenario's)")
     p.add_argument(
         "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
     )

@@ -174,8 +174,10 @@ def calibrate(
     seed: int = 0,
     scenario: str = "paper",
     progress: bool = True,
+    eval_steps: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Observe, fit, check and evaluate (module docstring); returns the trade-off rows."""
+    """Observe, fit, check and evaluate (module docstring); returns the trade-off rows.
+    ``eval_steps`` shortens the evaluation episodes (default: the scenario's length)."""
     from ..controllers.dfmpc import DFMPC
     from ..core.checks import check_assumptions
     from ..core.scenario import load_scenario
@@ -238,6 +240,7 @@ def calibrate(
                 out / "evaluation" / f"q{label}",
                 scenario=str(path) if label != "base" else scenario,
                 progress=progress,
+                steps=eval_steps,
             )
             for r in res:
                 tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
@@ -254,6 +257,7 @@ def calibrate(
         "observed_steps": int(data["t"].size),
         "driving_steps": int(np.count_nonzero(data["driving"])),
         "eval_episodes": eval_episodes,
+        "eval_steps": eval_steps,
         "quantiles": quantiles,
         "seed": seed,
         "scenario": scenario,
@@ -371,6 +375,7 @@ def calibrate_from_cli(args: argparse.Namespace) -> int:
         controller=args.controller,
         seed=args.seed,
         scenario=args.config,
+        eval_steps=args.eval_steps,
     )
     print((Path(args.out) / "tradeoff.md").read_text())
     return 0 if rows else 1

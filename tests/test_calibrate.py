@@ -1,0 +1,68 @@
+"""Tests of ``dfmpc calibrate`` (experiments/calibrate.py).
+
+Coverage claims are recounted here from the written ``observations.csv`` and the written scenario
+YAMLs, loaded through the scenario loader (never from the command's own bookkeeping)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from dfmpc.core.errors import ValidationError
+from dfmpc.core.scenario import load_scenario
+from dfmpc.envs.sumo import sumo_available
+from dfmpc.experiments.calibrate import calibrate, fit_rows
+
+
+def test_union_bound_gives_the_joint_coverage():
+    rng = np.random.default_rng(0)
+    values = {f"r{i}": rng.normal(size=5000) for i in range(7)}
+    for q in (0.9, 0.99):
+        off = fit_rows(values, q)
+        inside_all = np.all(np.vstack([values[k] <= off[k] for k in values]), axis=0)
+        assert inside_all.mean() >= q  # a share q of the (joint) observations inside every row
+        for k, s in values.items():
+            assert np.mean(s <= off[k]) >= 1 - (1 - q) / len(values)
+    hull = fit_rows(values, 1.0)
+    assert all(hull[k] == values[k].max() for k in values)
+    with pytest.raises(ValidationError, match="--quantiles"):
+        fit_rows(values, 1.5)
+
+
+@pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
+def test_calibrate_writes_checked_scenarios_that_contain_the_observations(tmp_path):
+    rows = calibrate("sumo:model=IDM:sigma=0.5", tmp_path, [0.9, 1.0], episodes=3, eval_episodes=0, progress=False)
+    assert [r["quantile"] for r in rows] == ["base", "0.9", "1"]
+    with open(tmp_path / "observations.csv") as f:
+        obs = list(csv.DictReader(f))
+    a = np.array([[float(r["a_o1"]), float(r["a_o2"])] for r in obs])
+    o = np.array([[float(r[c]) for c in ("p_o1", "v_o1", "p_o2", "v_o2")] for r in obs])
+    t = np.array([int(r["t"]) for r in obs])
+    hull = load_scenario(str(tmp_path / "scenarios" / "calibrated-q1.yaml"))
+    # the hull's V contains every observed input; its O(t) every observed driving state and o(0)
+    assert all(hull.V.contains(v, tol=1e-6) for v in a)
+    assert all(hull.O(int(tk)).contains(ok, tol=1e-6) for tk, ok in zip(t, o) if 1 <= tk < hull.N)
+    assert hull.O(0).contains(hull.o0)
+    base = load_scenario("paper")
+    assert not all(base.V.contains(v, tol=1e-6) for v in a)  # SUMO's humans leave the paper's V
+    for r in rows[1:]:
+        assert r["check_passes"] is True  # dfmpc check on the written YAML
+    assert rows[-1]["dfmpc_feasible_k0"] is True
+    for name in ("tradeoff.csv", "tradeoff.md", "tradeoff.png", "calibration.json"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+@pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
+def test_calibrate_evaluates_the_fitted_scenario(tmp_path):
+    """The trade-off columns come from dfmpc evaluate on the fitted scenario (one short episode)."""
+    from dfmpc.experiments.evaluate import read_records
+
+    rows = calibrate(
+        "sumo:model=IDM:sigma=0.5", tmp_path, [1.0], episodes=2, eval_episodes=1, progress=False, eval_steps=8
+    )
+    q1 = rows[-1]
+    recs = [r for r in read_records(tmp_path / "evaluation" / "q1" / "episodes.jsonl") if r["controller"] == "dfmpc"]
+    assert len(recs) == 1
+    assert q1["dfmpc_assumption_failure_rate"] == pytest.approx(recs[0]["assumption_failures"] / recs[0]["steps"])
+    assert q1["dfmpc_violation_rate"] == pytest.approx(recs[0]["violations"] / recs[0]["steps"])
