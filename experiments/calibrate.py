@@ -352,7 +352,11 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     for ext in ("png", "pdf"):
-        write_atomic(out / f"tradeoff.{ext}", lambda tmp, ext=ext: fig.savefig(tmp, dpi=130, format=ext))
+
+        def save(tmp: Path, ext: str = ext) -> None:
+            fig.savefig(tmp, dpi=130, format=ext)
+
+        write_atomic(out / f"tradeoff.{ext}", save)
     plt.close(fig)
 
 

@@ -589,6 +589,19 @@ def evaluate(
     records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
     rows = aggregate(records, [s.text for s in specs], drivers)
     write_results(out, rows, records)
+    from .provenance import source_commit
+
+    run = {
+        "commit": source_commit(),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "controllers": [s.text for s in specs],
+        "drivers": drivers,
+        "episodes": episodes,
+        "seed": seed,
+        "scenario": str(scenario),
+        "steps": steps,
+    }
+    write_atomic(out / "run.json", json.dumps(run, indent=2))
     return rows
 
 
