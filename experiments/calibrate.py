@@ -57,9 +57,7 @@ ROWS = (
 def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> dict[str, np.ndarray]:
     """Per calibrated row, the observed values ``s`` such that the row reads ``s <= offset``."""
     a, o = data["v"], data["o"]  # (n, 2) accelerations of both humans, (n, 4) states
-    drive = data["driving"]
-    # the driving rows must keep the scenario's own initial state o(0) inside (else W_0 is empty)
-    od = np.vstack([o[drive], data["o0"][None, :]])
+    od = o[data["driving"]]
     gap = od[:, 0] - od[:, 2]
     return {
         "accel_max": a.ravel(),  # a <= hi
@@ -72,8 +70,9 @@ def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> d
     }
 
 
-def fit_rows(values: dict[str, np.ndarray], q: float) -> dict[str, float]:
-    """Offsets so that a share >= ``q`` of the steps lies inside all rows (union bound over rows)."""
+def fit_rows(values: dict[str, np.ndarray], q: float, keep: dict[str, np.ndarray] | None = None) -> dict[str, float]:
+    """Offsets so that a share >= ``q`` of the steps lies inside all rows (union bound over rows);
+    the values in ``keep`` (the scenario's initial state) stay inside whatever ``q``."""
     if not (0.0 < q <= 1.0):
         raise ValidationError("--quantiles", "numbers in (0, 1]", q)
     per_row = 1.0 - (1.0 - q) / len(values)
@@ -82,6 +81,8 @@ def fit_rows(values: dict[str, np.ndarray], q: float) -> dict[str, float]:
         if s.size == 0:
             raise ValidationError("observations", f"steps for the row {name!r}", "none")
         out[name] = float(np.quantile(s, per_row, method="higher")) if q < 1.0 else float(np.max(s))
+        if keep is not None and name in keep and keep[name].size:
+            out[name] = max(out[name], float(np.max(keep[name])))
     return out
 
 
@@ -196,7 +197,11 @@ def calibrate(
     data = observe(driver, controller, episodes, seed, scenario, progress)
     _write_observations(out / "observations.csv", data)
     plat = base_map["platoon"]
-    values = _row_values(data, float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5)))
+    tau, ttc = float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5))
+    values = _row_values(data, tau, ttc)
+    # the fitted O(0) must contain the scenario's own initial state (else W_0 is empty)
+    start = {"o": data["o0"][None, :], "v": np.zeros((0, 2)), "driving": np.array([True])}
+    keep = {k: v for k, v in _row_values(start, tau, ttc).items() if not k.startswith("accel")}
     base_offsets = {
         "accel_max": plat["human_accel"][1],
         "accel_min": -plat["human_accel"][0],
@@ -209,7 +214,7 @@ def calibrate(
     fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(scenario)))]
     (out / "scenarios").mkdir(exist_ok=True)
     for q in quantiles:
-        offsets = fit_rows(values, q)
+        offsets = fit_rows(values, q, keep)
         mapping = scenario_mapping(base_map, offsets, q, driver)
         path = out / "scenarios" / f"calibrated-q{q:g}.yaml"
         import yaml

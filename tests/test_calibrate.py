@@ -28,6 +28,8 @@ def test_union_bound_gives_the_joint_coverage():
     assert all(hull[k] == values[k].max() for k in values)
     with pytest.raises(ValidationError, match="--quantiles"):
         fit_rows(values, 1.5)
+    kept = fit_rows(values, 0.5, keep={"r0": np.array([10.0])})
+    assert kept["r0"] == 10.0 and kept["r1"] == fit_rows(values, 0.5)["r1"]
 
 
 @pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
@@ -48,6 +50,8 @@ def test_calibrate_writes_checked_scenarios_that_contain_the_observations(tmp_pa
     assert not all(base.V.contains(v, tol=1e-6) for v in a)  # SUMO's humans leave the paper's V
     for r in rows[1:]:
         assert r["check_passes"] is True  # dfmpc check on the written YAML
+        fitted = load_scenario(r["scenario"])
+        assert fitted.O(0).contains(fitted.o0)  # a quantile never cuts the initial state out
     assert rows[-1]["dfmpc_feasible_k0"] is True
     for name in ("tradeoff.csv", "tradeoff.md", "tradeoff.png", "calibration.json"):
         assert (tmp_path / name).stat().st_size > 0
