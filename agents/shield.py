@@ -121,6 +121,7 @@ class DFMPCShield(gym.Wrapper):
             "correction_sum": 0.0,
             "fallbacks": 0,
             "solver_failures": 0,
+            "recovered": 0,
             "candidate_feasible_all": True,
             "violations": 0,
             "max_violation": 0.0,
@@ -188,7 +189,8 @@ class DFMPCShield(gym.Wrapper):
         t["interventions"] += int(sinfo["intervened"])
         t["correction_sum"] += sinfo["correction"]
         t["fallbacks"] += int(sinfo["fallback"])
-        t["solver_failures"] += int(sinfo["status"] != "optimal")
+        t["solver_failures"] += int(sinfo["status"] not in ("optimal", "recovered"))
+        t["recovered"] += int(sinfo["status"] == "recovered")
         t["candidate_feasible_all"] &= sinfo["candidate_feasible"]
         viol = float(info.get("constraint_violation", 0.0))
         t["violations"] += int(viol > 0.0)

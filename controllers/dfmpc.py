@@ -277,9 +277,12 @@ class DFMPC:
                 return Solution.failure(res.status, m, time.perf_counter() - t0, k, self.policy, info=info)
             theta = res.theta
             objective_value = res.objective
+        sol = self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
         if recovery:
-            info["recovery"] = recovery
-        return self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
+            # certified, but for the recovery's problem (from an invalid x(k), or over a widened
+            # W_k), not for the paper's OCP: a status of its own
+            return dataclasses.replace(sol, status="recovered", info={**sol.info, "recovery": recovery})
+        return sol
 
     def _unconstrained(
         self,
@@ -416,7 +419,11 @@ class DFMPC:
                 "empty_admissible_set", self.scenario.m, elapsed, k, self.policy, reason="W_k is empty"
             )
         H, f, c0 = self.structure.cost(x, w_hat)
-        return self._solution(theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
+        sol = self._solution(theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
+        hit = self._widened
+        if hit is not None and W is hit[2]:  # certified over the recovery's widened W_k
+            return dataclasses.replace(sol, status="recovered")
+        return sol
 
 
 @dataclasses.dataclass

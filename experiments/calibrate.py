@@ -346,9 +346,11 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     ):
         ys = [float(r.get(key, float("nan"))) for r in rows]
         ax.plot(xs, ys, style, label=name)
-    for i, r in enumerate(rows):
-        if not r.get("dfmpc_feasible_k0", False):
-            ax.annotate("infeasible at k=0", (i, 0), textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+    bad = [i for i, r in enumerate(rows) if not r.get("dfmpc_feasible_k0", False)]
+    for i in bad:
+        ax.axvspan(i - 0.5, i + 0.5, color="0.9", zorder=0)
+    if bad:
+        ax.text(float(np.mean(bad)), 0.5, "DFMPC infeasible at k = 0", ha="center", fontsize=8, color="0.3")
     ax.set_xticks(xs, labels)
     ax.set_xlabel("sets fitted to the observed quantile (base = the scenario's own sets)")
     ax.set_ylabel("share of steps")

@@ -108,7 +108,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
             prev = out["max_candidate_violation"]
             out["max_candidate_violation"] = cand_value if prev is None else max(prev, cand_value)
         out["fallbacks"] += int(fallback)
-        out["solver_failures"] += int(status != "optimal")
+        out["solver_failures"] += int(status not in ("optimal", "recovered"))
         out["candidate_checked"] += int(checked)
         out["candidate_feasible"] += int(checked and cand)
         done = term or trunc

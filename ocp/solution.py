@@ -21,7 +21,10 @@ class Solution:
         ``"optimal"``; ``"infeasible"``; ``"solver_error"``; ``"max_iterations"``;
         ``"numerical_check_failed"`` (solver said optimal, but the independent LP check of the
         robust rows failed); ``"invalid_state"`` (x(k) violates its own constraints);
-        ``"injected_fault"`` (test hook, see :mod:`dfmpc.ocp.faults`).
+        ``"injected_fault"`` (test hook, see :mod:`dfmpc.ocp.faults`); ``"recovered"`` (feasible: the
+        humans left the prediction sets and the policy is certified for the recovery's problem, from
+        an invalid ``x(k)`` or over a widened ``W_k``, see ``RowGenSettings.recovery``), and
+        ``"empty_admissible_set"`` (no admissible environment trajectory, without recovery).
     feasible:
         ``True`` only when the policy was certified robustly feasible.
     u0:

@@ -212,7 +212,11 @@ def test_fast_and_reference_agree_on_thirty_states_including_infeasible(paper):
     for x, o, k in [states[i] for i in rng.choice(len(states), size=10, replace=False)]:
         picked.append((x + rng.normal(0.0, [8.0, 3.0]), o, k))  # pushed around: often infeasible
     ref = DualizedOCP(paper, policy="disturbance")
-    fast = DFMPC(paper)
+    from dfmpc.ocp.rowgen import RowGenSettings
+
+    # the paper's OCP (an x(k) outside X(o(k)) is infeasible): without the recovery of
+    # RowGenSettings, which solves from such states (tests/test_recovery.py)
+    fast = DFMPC(paper, settings=RowGenSettings(recovery="none"))
     tight = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
     verdicts, genuine = [], 0
     for x, o, k in picked:

@@ -87,7 +87,7 @@ def test_recovery_solves_on_the_widened_set_and_certifies_every_row():
     for x, o, k, res, W in resolve:
         assert np.all(np.isfinite(res.u))
         rec = res.solution.info.get("recovery", {}) if res.solution is not None else {}
-        if res.status != "optimal" or "widened" not in rec:
+        if res.status != "recovered" or "widened" not in rec:
             continue
         recovered += 1
         st = DFMPCController("paper").structure

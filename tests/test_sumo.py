@@ -83,19 +83,47 @@ def test_seeded_deterministic_and_sigma_matters():
     assert not np.array_equal(np.array([s[2] for s in p1]), va)
 
 
+ENGINES_SCRIPT = """
+import json, sys
+import numpy as np, gymnasium as gym, dfmpc
+def roll(env):
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    out, done = [], False
+    while not done:
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        out.append([float(z) for z in info["v"]])
+        done = term or trunc
+    return out
+opts = dict(model="IDM", sigma=0.5, engine="auto")
+first = gym.make("dfmpc/Platoon-v0", driver="sumo", driver_options=opts)
+second = gym.make("dfmpc/Platoon-v0", driver="sumo", driver_options=opts)
+r1, r2 = roll(first), roll(second)
+third = gym.make("dfmpc/Platoon-v0", driver="sumo", driver_options=dict(engine="libsumo"))
+try:
+    third.reset(seed=0)
+    error = ""
+except RuntimeError as exc:
+    error = str(exc)
+engines = [first.unwrapped.driver.engine, second.unwrapped.driver.engine]
+first.close(); second.close()
+json.dump({"engines": engines, "r1": r1, "r2": r2, "error": error}, sys.stdout)
+"""
+
+
 def test_libsumo_and_traci_give_the_same_numbers():
-    first = make_env(model="IDM", sigma=0.5, engine="auto")
-    second = make_env(model="IDM", sigma=0.5, engine="auto")  # libsumo is taken: this one uses traci
-    r1, _ = rollout(first, seed=5)
-    r2, _ = rollout(second, seed=5)
-    assert first.unwrapped.driver.engine == "libsumo"
-    assert second.unwrapped.driver.engine == "traci"
-    with pytest.raises(RuntimeError, match="engine='traci'"):
-        third = make_env(engine="libsumo")
-        third.reset(seed=0)
-    first.close()
-    second.close()
-    assert np.array_equal(np.array([s[2] for s in r1]), np.array([s[2] for s in r2]))
+    """In a fresh process (libsumo is one simulation per process, and other tests' environments may
+    hold it): the first driver takes libsumo, the second traci, and both give the same inputs."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", ENGINES_SCRIPT], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout[out.stdout.rindex('{"engines"') :])  # traci prints to stdout too
+    assert res["engines"] == ["libsumo", "traci"]
+    assert "engine='traci'" in res["error"]
+    assert res["r1"] == res["r2"] and len(res["r1"]) == 30
 
 
 def test_follower_reacts_to_the_ego():
