@@ -36,22 +36,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from ..agents.files import write_atomic
 from ..core.config import load_yaml
 from ..core.errors import ValidationError
 from .provenance import source_commit
-
-#: The fitted parameters: (row name, YAML path under ``platoon``, sense) for every calibrated row.
-ROWS = (
-    "accel_max",
-    "accel_min",
-    "speed_max",
-    "speed_min",
-    "gap",
-    "ttc_gap",
-    "speed_difference",
-)
 
 
 def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> dict[str, np.ndarray]:
@@ -84,11 +74,6 @@ def fit_rows(values: dict[str, np.ndarray], q: float, keep: dict[str, np.ndarray
         if keep is not None and name in keep and keep[name].size:
             out[name] = max(out[name], float(np.max(keep[name])))
     return out
-
-
-def coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> dict[str, float]:
-    """Share of the observed values inside each row, and of the inputs inside the fitted ``V``."""
-    return {name: float(np.mean(s <= offsets[name] + 1e-12)) for name, s in values.items()}
 
 
 def scenario_mapping(base: dict[str, Any], offsets: dict[str, float], q: float, source: str) -> dict[str, Any]:
@@ -217,13 +202,11 @@ def calibrate(
         offsets = fit_rows(values, q, keep)
         mapping = scenario_mapping(base_map, offsets, q, driver)
         path = out / "scenarios" / f"calibrated-q{q:g}.yaml"
-        import yaml
-
         write_atomic(path, yaml.safe_dump(mapping, sort_keys=False))
         fits.append((f"{q:g}", offsets, path))
     rows = []
     for label, offsets, path in fits:
-        joint = _joint_coverage(values, offsets)
+        joint = _least_row_coverage(values, offsets)
         row: dict[str, Any] = {"quantile": label, "scenario": str(path), "observed_steps_inside": joint}
         row.update({f"fit_{k}": v for k, v in offsets.items()})
         try:
@@ -273,8 +256,8 @@ def calibrate(
     return rows
 
 
-def _joint_coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> float:
-    """Share of the (driving-phase) rows' observations inside all rows at once, pooled per row."""
+def _least_row_coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> float:
+    """Share of observations inside the least-covered row (each row over the steps it applies to)."""
     return float(min(np.mean(s <= offsets[k] + 1e-12) for k, s in values.items()))
 
 
