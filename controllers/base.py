@@ -114,11 +114,53 @@ def project_onto_input_set(scenario: Scenario, u: np.ndarray, x: np.ndarray | No
         return u + least_distance_point(U.H, U.h - U.H @ u, field="U")
 
 
-def stop_input(scenario: Scenario, x: np.ndarray) -> np.ndarray:
-    """The minimal-risk input when no certified plan exists because an assumption failed: for the
-    platoon, brake to standstill (``u = -v / dt``) without reversing, within ``U`` and the speed rows
-    (:func:`project_onto_input_set`); for other scenarios, :func:`emergency_input`."""
+def stop_input(scenario: Scenario, x: np.ndarray, o: np.ndarray | None = None) -> np.ndarray:
+    """The minimal-risk input when no certified plan exists because an assumption failed.
+
+    * The platoon in the road's frame (``platoon.red_light: true``): brake to standstill
+      (``u = -v / dt``) without reversing, within ``U`` and the speed rows
+      (:func:`project_onto_input_set`).
+    * The platoon in a frame moving with the traffic (``red_light: false``), where the frame's
+      standstill is not the road's: :func:`margin_input` (needs ``o``).
+    * Other scenarios: :func:`emergency_input`.
+    """
     if not scenario.is_platoon:
         return emergency_input(scenario)
     x = np.asarray(x, float)
+    platoon = scenario.config.platoon
+    if platoon is not None and not platoon.red_light and o is not None:
+        return margin_input(scenario, x, o)
     return project_onto_input_set(scenario, np.array([-x[1] / scenario.dt]), x)
+
+
+def margin_input(scenario: Scenario, x: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """The input in ``U`` that makes the smallest margin of the next step's rows that involve the
+    environment (``G_r != 0``) as large as it can be, with the environment at constant speed
+    (``o' = T o``); one scipy LP::
+
+        max_{u, s} s   s.t.   F_r (A x + B u) + G_r T o + s <= g_r  (G_r != 0),   u in U,
+                              F_r (A x + B u) <= g_r  (G_r = 0, the ego's speed rows, when some u keeps them).
+
+    With the leader too close it brakes, with the follower too close it accelerates.  Falls back to
+    :func:`emergency_input` when the LP fails."""
+    from scipy.optimize import linprog
+
+    x = np.asarray(x, float)
+    o = np.asarray(o, float)
+    F, G, g, A, B = scenario.F, scenario.G, scenario.g, scenario.A, scenario.B
+    m = scenario.m
+    coupled = np.flatnonzero(np.any(G != 0, axis=1))
+    ego = np.flatnonzero(np.all(G == 0, axis=1))
+    U = scenario.U
+    c = np.zeros(m + 1)
+    c[-1] = -1.0
+    rows = [np.hstack([F[coupled] @ B, np.ones((coupled.size, 1))]), np.hstack([U.H, np.zeros((U.H.shape[0], 1))])]
+    rhs = [g[coupled] - F[coupled] @ A @ x - G[coupled] @ (scenario.T @ o), U.h]
+    bounds = [(None, None)] * m + [(None, 1e6)]
+    for with_ego in (True, False):
+        A_ub = np.vstack(rows + ([np.hstack([F[ego] @ B, np.zeros((ego.size, 1))])] if with_ego else []))
+        b_ub = np.concatenate(rhs + ([g[ego] - F[ego] @ A @ x] if with_ego else []))
+        res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        if res.status == 0:
+            return np.asarray(res.x[:m], float)
+    return emergency_input(scenario)

@@ -567,8 +567,9 @@ class DFMPCController:
         elif self._assumption_failed(sol, hints):
             # the humans left the prediction sets and no certified plan exists: neither the shifted
             # candidate (its guarantee assumed them inside) nor the emergency input means anything
-            # now; brake to standstill (settings.recovery == "resolve", docs/assumptions.md)
-            u = stop_input(self.scenario, x)
+            # now; brake to standstill, or keep the largest margin in a moving frame
+            # (settings.recovery == "resolve", docs/assumptions.md)
+            u = stop_input(self.scenario, x, o)
             self._plan = None
             fallback, kind = True, "stop"
             log.warning("k=%d: solver status %s after an assumption failure: braking, %s", k, sol.status, u)

@@ -92,6 +92,10 @@ class PlatoonConfig:
     target_time: Optional[int] = None  # first step of the target region [steps]; null: N
     driving: DrivingConfig = DrivingConfig()
     target: TargetConfig = TargetConfig()
+    # true: the road's frame, with the red light at p = 0 (the paper).  false: car following, with
+    # positions and speeds relative to a frame moving with the traffic (no light; the ego's target
+    # x = 0 is a point moving at the frame's speed)
+    red_light: bool = True
 
 
 @dataclass(frozen=True)

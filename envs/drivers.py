@@ -125,6 +125,13 @@ class Driver:
         """Environment input ``v_t`` for time ``t``, state ``o_t``, ego state ``x_t`` and ego input ``u_t``."""
         raise NotImplementedError
 
+    def initial_state(
+        self, rng: np.random.Generator, scenario: Scenario, episode_steps: int
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The episode's initial ``(x0, o0)`` when the driver fixes it (a recording), else ``None``
+        (the environment chooses).  The environment calls it at every reset, before :meth:`reset`."""
+        return None
+
     def close(self) -> None:
         """Release what the driver holds (a simulator connection); the environment's ``close()`` calls it."""
 
@@ -584,15 +591,18 @@ DRIVERS: dict[str, type[Driver]] = {
 }
 
 
-def _register_sumo() -> None:
-    # the SUMO driver lives in its own module (it imports this one); SUMO itself is imported
-    # only when a sumo driver is reset, so the registry works without the [sumo] extra
+def _register_optional() -> None:
+    # the SUMO and replay drivers live in their own modules (they import this one); SUMO and
+    # commonroad-io are imported only when such a driver is used, so the registry works without the
+    # [sumo] and [replay] extras
+    from .replay import ReplayDriver
     from .sumo import SumoDriver
 
     DRIVERS[SumoDriver.name] = SumoDriver
+    DRIVERS[ReplayDriver.name] = ReplayDriver
 
 
-_register_sumo()
+_register_optional()
 
 
 def parse_driver_spec(text: str, field: str = "driver") -> tuple[str, dict[str, Any]]:

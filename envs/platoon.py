@@ -437,7 +437,17 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"max_episode_steps={limit}: pass max_episode_steps={self.episode_steps} to gym.make as well"
             )
         rng = self.np_random
-        x0, o0 = self._initial_state(rng, options or {})
+        fixed = self.driver.initial_state(rng, self.scenario, self.episode_steps)
+        if fixed is not None:  # a recorded episode starts where the recording does
+            if options:
+                raise ValidationError(
+                    f"options.{sorted(options)[0]}",
+                    f"no initial-state options with the driver {self.driver.name!r} (it starts from its recording)",
+                    sorted(options)[0],
+                )
+            x0, o0 = (np.asarray(z, float).copy() for z in fixed)
+        else:
+            x0, o0 = self._initial_state(rng, options or {})
         self.driver.reset(rng, self.scenario, o0, self.planning_steps)
         self._x, self._o, self._k = x0, o0, 0
         self._history_x0, self._history_o0 = x0.copy(), o0.copy()

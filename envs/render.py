@@ -33,6 +33,12 @@ TEXT_COLOR = (255, 255, 255)
 NOTE_COLOR = (255, 210, 0)
 
 
+def red_light(scenario: Scenario) -> bool:
+    """True for the paper's road frame with the red light at ``p = 0`` (``platoon.red_light``)."""
+    platoon = scenario.config.platoon
+    return bool(platoon.red_light) if platoon is not None else False
+
+
 class PlatoonRenderer:
     """Draws ``(x, o, k)`` of a platoon scenario; returns ``H x W x 3`` uint8 frames (``rgb_array``)."""
 
@@ -99,7 +105,7 @@ class PlatoonRenderer:
         surface = self._surface
         p_x, v_x = float(x[0]), float(x[1])
         p_1, p_2 = float(o[0]), float(o[2])
-        # zoom so that the three cars and the red light fit, with 12 m of road around them
+        # zoom so that the three cars and the red light (or the frame's target x = 0) fit, with 12 m around
         left = min(p_2, p_x, p_1, 0.0) - 12.0
         right = max(p_2, p_x, p_1, 0.0) + 12.0
         surface.scaling = float(np.clip(self.width / (right - left), 1.0, 12.0))
@@ -109,7 +115,8 @@ class PlatoonRenderer:
             vehicle.position[0] = position
             vehicle.speed = float(speed)
         RoadGraphics.display(self._road, surface)
-        self._draw_light(surface)
+        if red_light(self.scenario):
+            self._draw_light(surface)
         for vehicle in self._road.vehicles:
             VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
         lane_y = self._lane_width

@@ -225,6 +225,12 @@ class SumoDriver(ReactiveDriver):
     def reset(self, rng: np.random.Generator, scenario: Scenario, o0: np.ndarray, steps: int) -> None:
         if not scenario.is_platoon:
             raise ValidationError("driver", "a platoon scenario for the sumo driver (it places cars on a road)", "sumo")
+        if scenario.config.platoon is not None and not scenario.config.platoon.red_light:
+            raise ValidationError(
+                "platoon.red_light",
+                "true for the sumo driver (SUMO drives in the road's frame, not in a moving one)",
+                False,
+            )
         reason = sumo_available()
         if reason is not None:
             raise RuntimeError(f"driver 'sumo': {reason}")

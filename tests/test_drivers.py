@@ -113,7 +113,7 @@ def test_reactive_drivers_stay_in_sets_500_episodes(scenario, horizon, name):
 
 
 def test_every_driver_is_registered():
-    assert set(DRIVERS) == {"uniform", "paper-A", "paper-B", "idm", "adversarial", "vertex", "sumo"}
+    assert set(DRIVERS) == {"uniform", "paper-A", "paper-B", "idm", "adversarial", "vertex", "sumo", "replay"}
 
 
 # ----------------------------------------------------------------------------- the admissible sets used

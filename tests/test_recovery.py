@@ -152,3 +152,40 @@ def test_recovery_halves_collisions_with_a_reckless_leader():
 def test_recovery_setting_is_validated():
     with pytest.raises(ValidationError, match="recovery"):
         RowGenSettings(recovery="pray")
+
+
+def test_margin_input_maximizes_the_smallest_next_margin():
+    """In a moving frame (the car-following scenario) the minimal-risk input keeps the largest
+    smallest margin of the next step's coupled rows with the humans at constant speed: checked
+    against a fine grid over U, with the rows recomputed here."""
+    from dfmpc.controllers.base import margin_input, stop_input
+    from dfmpc.core.scenario import load_scenario
+
+    s = load_scenario("car-following")
+    coupled = np.any(s.G != 0, axis=1)
+    ego = ~coupled
+    grid = np.linspace(-6.0, 4.0, 20001)
+
+    def smallest(u, x, o):
+        x1 = s.A @ x + s.B @ np.atleast_1d(u)
+        return float(np.min((s.g - s.F @ x1 - s.G @ (s.T @ o))[coupled]))
+
+    cases = [
+        (np.array([0.0, 0.0]), np.array([6.5, -2.0, -20.0, 0.0])),  # leader close and slower: brake
+        (np.array([0.0, 0.0]), np.array([30.0, 0.0, -6.2, 2.0])),  # follower close and faster: accelerate
+        (np.array([0.5, 1.0]), np.array([9.0, 0.0, -9.0, 0.0])),
+    ]
+    signs = []
+    for x, o in cases:
+        u = margin_input(s, x, o)
+        keeps = [g for g in grid if np.all((s.g - s.F @ (s.A @ x + s.B @ np.array([g])))[ego] >= -1e-12)]
+        best = max(smallest(g, x, o) for g in keeps)
+        assert -6.0 - 1e-9 <= float(u[0]) <= 4.0 + 1e-9
+        assert smallest(u, x, o) >= best - 1e-6
+        assert np.allclose(stop_input(s, x, o), u)  # the moving frame's stop is this input
+        signs.append(np.sign(u[0]))
+    assert signs[0] < 0 < signs[1]
+    # the road frame still brakes to standstill
+    paper = load_scenario("paper")
+    x = np.array([-20.0, 5.0])
+    assert np.allclose(stop_input(paper, x, np.array(paper.o0)), [-5.0])
