@@ -152,8 +152,10 @@ Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, 
 random (uniform actions), brake (full deceleration), ppo:PATH, sac:PATH, td3:PATH (a saved SB3
 model.zip); append +shield to any of them to run it behind the DFMPC shield, e.g.
 random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
-paper-A, paper-B, sumo (the [sumo] extra), each optionally with options as name:key=value:...,
-e.g. sumo:model=IDM:sigma=0.5.  Episode i of a driver has the same seed for every controller."""
+paper-A, paper-B, sumo (the [sumo] extra), replay (recorded CommonRoad trajectories, the [replay]
+extra; with --scenario car-following), each optionally with options as name:key=value:..., e.g.
+sumo:model=IDM:sigma=0.5 or replay:path=DIR:pair=0.  Episode i of a driver has the same seed for
+every controller."""
 
 
 def _sub(sub: Any, name: str, help_text: str, description: str | None = None) -> argparse.ArgumentParser:
