@@ -291,6 +291,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
     )
     p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
+    p.add_argument(
+        "--fit-target",
+        action="store_true",
+        help="widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="observations.csv, scenarios/, tradeoff.*")
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)

@@ -14,8 +14,10 @@ command fits those sets to what a driver (typically ``sumo:...``) actually does:
    (``platoon.driving``: speeds, the gap, the TTC row through the same gap, the speed difference),
    fitted on the steps ``t <= N - 1`` in which they apply, and always keeping the scenario's
    initial state ``o(0)`` inside.  ``q = 1`` is the observed hull of the rows.  The target region
-   (``t >= N``) is not fitted: it is the red light's design (Assumption 3 with ``X_f``) and its
-   failures stay visible.  Each fit is written as a scenario YAML.
+   (``t >= N``) is the red light's design (Assumption 3 with ``X_f``): it is kept as it is and its
+   failures stay visible, unless ``--fit-target`` widens its rows too (leader position and speeds,
+   follower position and speeds, fitted on the steps ``t >= N``, never tighter than the design;
+   ``dfmpc check`` then says whether Assumption 3 still holds).  Each fit is written as a scenario YAML.
 3. **Trade-off.**  For every fitted scenario: ``dfmpc check`` (the paper's assumptions), DFMPC
    feasibility at ``k = 0``, and ``--eval-episodes`` episodes of ``dfmpc`` and ``random+shield``
    on held-out seeds with the same driver: the share of steps where the assumption fails, the
@@ -43,13 +45,26 @@ from ..core.config import load_yaml
 from ..core.errors import ValidationError
 from .provenance import source_commit
 
+#: the target region's rows that ``--fit-target`` widens
+TARGET_ROWS = (
+    "leader_position_min",
+    "leader_speed_max",
+    "leader_speed_min",
+    "follower_position_max",
+    "follower_speed_max",
+    "follower_speed_min",
+)
 
-def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> dict[str, np.ndarray]:
-    """Per calibrated row, the observed values ``s`` such that the row reads ``s <= offset``."""
+
+def _row_values(
+    data: dict[str, np.ndarray], tau: float, ttc_factor: float, target: bool = False
+) -> dict[str, np.ndarray]:
+    """Per calibrated row, the observed values ``s`` such that the row reads ``s <= offset``; with
+    ``target``, also the rows of the target region (on the steps ``t >= target_time``)."""
     a, o = data["v"], data["o"]  # (n, 2) accelerations of both humans, (n, 4) states
     od = o[data["driving"]]
     gap = od[:, 0] - od[:, 2]
-    return {
+    rows = {
         "accel_max": a.ravel(),  # a <= hi
         "accel_min": -a.ravel(),  # -a <= -lo
         "speed_max": od[:, [1, 3]].ravel(),
@@ -58,6 +73,19 @@ def _row_values(data: dict[str, np.ndarray], tau: float, ttc_factor: float) -> d
         "ttc_gap": -(gap + ttc_factor * tau * (od[:, 1] - od[:, 3])),
         "speed_difference": np.abs(od[:, 1] - od[:, 3]),
     }
+    if target:
+        ot = o[data["target"]]
+        rows.update(
+            {
+                "leader_position_min": -ot[:, 0],  # -p1 <= -min
+                "leader_speed_max": ot[:, 1],
+                "leader_speed_min": -ot[:, 1],
+                "follower_position_max": ot[:, 2],
+                "follower_speed_max": ot[:, 3],
+                "follower_speed_min": -ot[:, 3],
+            }
+        )
+    return rows
 
 
 def fit_rows(values: dict[str, np.ndarray], q: float, keep: dict[str, np.ndarray] | None = None) -> dict[str, float]:
@@ -86,9 +114,18 @@ def scenario_mapping(base: dict[str, Any], offsets: dict[str, float], q: float, 
     # one gap serves both rows (p1 - p2 >= gap and the TTC row): the smaller fit
     drive["gap"] = round(min(-offsets["gap"], -offsets["ttc_gap"]), 6)
     drive["max_speed_difference"] = round(offsets["speed_difference"], 6)
+    fitted = "V and the driving rows of O(t)"
+    if "follower_position_max" in offsets:
+        plat["target"] = {
+            "leader_position_min": round(-offsets["leader_position_min"], 6),
+            "leader_speed": [round(-offsets["leader_speed_min"], 6), round(offsets["leader_speed_max"], 6)],
+            "follower_position_max": round(offsets["follower_position_max"], 6),
+            "follower_speed": [round(-offsets["follower_speed_min"], 6), round(offsets["follower_speed_max"], 6)],
+        }
+        fitted = "V and the driving and target rows of O(t)"
     out["name"] = f"{base.get('name', 'scenario')}-calibrated-q{q:g}"
     out["description"] = (
-        f"{base.get('name', 'scenario')} with V and the driving rows of O(t) fitted to {source} "
+        f"{base.get('name', 'scenario')} with {fitted} fitted to {source} "
         f"so that a share {q:g} of the observed steps lies inside (dfmpc calibrate)."
     )
     return out
@@ -133,8 +170,10 @@ def observe(driver: str, controller: str, episodes: int, seed: int, scenario: st
         "t": t,
         "o": np.array([r[2] for r in rows]),
         "v": np.array([r[3] for r in rows]),
-        # O(t) of the driving phase applies to o_t for 1 <= t <= N - 1 (o_0 is the given start)
+        # O(t) of the driving phase applies to o_t for 1 <= t <= N - 1 (o_0 is the given start),
+        # the target region from the target time on
         "driving": (t >= 1) & (t < target),
+        "target": t >= target,
         "o0": np.asarray(sc.o0, float),
     }
 
@@ -161,9 +200,12 @@ def calibrate(
     scenario: str = "paper",
     progress: bool = True,
     eval_steps: int | None = None,
+    fit_target: bool = False,
 ) -> list[dict[str, Any]]:
     """Observe, fit, check and evaluate (module docstring); returns the trade-off rows.
-    ``eval_steps`` shortens the evaluation episodes (default: the scenario's length)."""
+    ``eval_steps`` shortens the evaluation episodes (default: the scenario's length);
+    ``fit_target`` widens the target region's rows to the observations too (``dfmpc check`` then
+    decides whether the widened region still meets Assumption 3 with ``X_f``)."""
     from ..controllers.dfmpc import DFMPC
     from ..core.checks import check_assumptions
     from ..core.scenario import load_scenario
@@ -183,7 +225,9 @@ def calibrate(
     _write_observations(out / "observations.csv", data)
     plat = base_map["platoon"]
     tau, ttc = float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5))
-    values = _row_values(data, tau, ttc)
+    values = _row_values(data, tau, ttc, target=fit_target)
+    if fit_target and not np.any(data["target"]):
+        raise ValidationError("--fit-target", "observed steps at or after the target time", "none")
     # the fitted O(0) must contain the scenario's own initial state (else W_0 is empty)
     start = {"o": data["o0"][None, :], "v": np.zeros((0, 2)), "driving": np.array([True])}
     keep = {k: v for k, v in _row_values(start, tau, ttc).items() if not k.startswith("accel")}
@@ -196,10 +240,26 @@ def calibrate(
         "ttc_gap": -plat["driving"]["gap"],
         "speed_difference": plat["driving"]["max_speed_difference"],
     }
+    if fit_target:
+        tg = plat["target"]
+        base_offsets.update(
+            {
+                "leader_position_min": -tg["leader_position_min"],
+                "leader_speed_max": tg["leader_speed"][1],
+                "leader_speed_min": -tg["leader_speed"][0],
+                "follower_position_max": tg["follower_position_max"],
+                "follower_speed_max": tg["follower_speed"][1],
+                "follower_speed_min": -tg["follower_speed"][0],
+            }
+        )
     fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(scenario)))]
     (out / "scenarios").mkdir(exist_ok=True)
     for q in quantiles:
         offsets = fit_rows(values, q, keep)
+        for name in TARGET_ROWS if fit_target else ():
+            # the target rows are only widened: fitted both ways they can collapse (SUMO's leader
+            # keeps its 12 m/s after the light: leader_speed fitted to [11.99993, 12], no interior)
+            offsets[name] = max(offsets[name], float(base_offsets[name]))
         mapping = scenario_mapping(base_map, offsets, q, driver)
         path = out / "scenarios" / f"calibrated-q{q:g}.yaml"
         write_atomic(path, yaml.safe_dump(mapping, sort_keys=False))
@@ -249,6 +309,7 @@ def calibrate(
         "quantiles": quantiles,
         "seed": seed,
         "scenario": scenario,
+        "fit_target": fit_target,
         "commit": source_commit(),
         "wall_seconds": time.time() - t0,
     }
@@ -370,6 +431,7 @@ def calibrate_from_cli(args: argparse.Namespace) -> int:
         seed=args.seed,
         scenario=args.config,
         eval_steps=args.eval_steps,
+        fit_target=args.fit_target,
     )
     print((Path(args.out) / "tradeoff.md").read_text())
     return 0 if rows else 1

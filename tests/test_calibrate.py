@@ -70,3 +70,26 @@ def test_calibrate_evaluates_the_fitted_scenario(tmp_path):
     assert len(recs) == 1
     assert q1["dfmpc_assumption_failure_rate"] == pytest.approx(recs[0]["assumption_failures"] / recs[0]["steps"])
     assert q1["dfmpc_violation_rate"] == pytest.approx(recs[0]["violations"] / recs[0]["steps"])
+
+
+@pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
+def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
+    """With ``fit_target`` the hull's O(t) contains every observed state from t = 1 on, the target
+    region's too (recounted from observations.csv), and no target row is tighter than the paper's."""
+    rows = calibrate(
+        "sumo:model=IDM:sigma=0.5", tmp_path, [1.0], episodes=3, eval_episodes=0, progress=False, fit_target=True
+    )
+    with open(tmp_path / "observations.csv") as f:
+        obs = list(csv.DictReader(f))
+    o = np.array([[float(r[c]) for c in ("p_o1", "v_o1", "p_o2", "v_o2")] for r in obs])
+    t = np.array([int(r["t"]) for r in obs])
+    hull = load_scenario(str(tmp_path / "scenarios" / "calibrated-q1.yaml"))
+    base = load_scenario("paper")
+    target = t >= hull.N
+    assert target.any()
+    assert not all(base.O(int(tk)).contains(ok, tol=1e-6) for tk, ok in zip(t[target], o[target]))
+    assert all(hull.O(int(tk)).contains(ok, tol=1e-6) for tk, ok in zip(t, o) if tk >= 1)
+    # the target region only grows: same row normals, offsets at least the paper's
+    np.testing.assert_array_equal(hull.target_region.H, base.target_region.H)
+    assert np.all(hull.target_region.h >= base.target_region.h - 1e-9)
+    assert isinstance(rows[-1]["check_passes"], bool)
