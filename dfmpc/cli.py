@@ -269,6 +269,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
+    p.add_argument(
+        "--random-start",
+        action="store_true",
+        help="draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
+    )
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
     _scenario_option(p)

@@ -139,9 +139,10 @@ def episode_seed(seed: int, driver: str, episode: int) -> int:
 class _Runner:
     """Builds and caches environments and controllers inside one worker process."""
 
-    def __init__(self, scenario: str, steps: int | None) -> None:
+    def __init__(self, scenario: str, steps: int | None, random_start: bool = False) -> None:
         self.scenario_name = scenario
         self.steps = steps
+        self.random_start = random_start
         self._cache: dict[tuple[str, str], Any] = {}
 
     def _env(self, spec: ControllerSpec, driver: str) -> Any:
@@ -155,6 +156,8 @@ class _Runner:
             kwargs["driver_options"] = options
         if self.steps is not None:
             kwargs["episode_steps"] = self.steps
+        if self.random_start:
+            kwargs["randomize_initial_state"] = True
         env = gym.make("dfmpc/Platoon-v0", **kwargs)
         if spec.shield:
             from ..agents.shield import DFMPCShield
@@ -310,14 +313,19 @@ class _LearnedPolicy:
 _RUNNER: _Runner | None = None
 
 
-def _worker(task: tuple[str, str, int, int, str, int | None]) -> dict[str, Any]:
+def _worker(task: tuple[str, str, int, int, str, int | None, bool]) -> dict[str, Any]:
     global _RUNNER
-    spec_text, driver, episode, seed, scenario, steps = task
+    spec_text, driver, episode, seed, scenario, steps, random_start = task
     import torch
 
     torch.set_num_threads(1)
-    if _RUNNER is None or _RUNNER.scenario_name != scenario or _RUNNER.steps != steps:
-        _RUNNER = _Runner(scenario, steps)
+    if (
+        _RUNNER is None
+        or _RUNNER.scenario_name != scenario
+        or _RUNNER.steps != steps
+        or _RUNNER.random_start != random_start
+    ):
+        _RUNNER = _Runner(scenario, steps, random_start)
     return _RUNNER.run(parse_controller(spec_text), driver, episode, seed)
 
 
@@ -552,8 +560,12 @@ def evaluate(
     steps: int | None = None,
     ray_address: str | None = None,
     progress: bool = True,
+    random_start: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run the evaluation; returns the result rows (also written to ``out``)."""
+    """Run the evaluation; returns the result rows (also written to ``out``).  ``random_start``
+    draws every episode's initial state from the environment's initial range (from the episode's
+    seed) instead of the scenario's fixed one: without it a deterministic driver (SUMO's Krauss
+    with ``sigma`` 0, IDM) repeats one episode."""
     specs = [parse_controller(c) for c in controllers]
     from ..envs.drivers import parse_driver_spec
 
@@ -573,7 +585,7 @@ def evaluate(
         log_path.unlink()
     done = {(r["controller"], r["driver"], r["episode"]) for r in records}
     tasks = [
-        (s.text, d, i, episode_seed(seed, d, i), scenario, steps)
+        (s.text, d, i, episode_seed(seed, d, i), scenario, steps, random_start)
         for s in specs
         for d in drivers
         for i in range(episodes)
@@ -600,6 +612,7 @@ def evaluate(
         "seed": seed,
         "scenario": str(scenario),
         "steps": steps,
+        "random_start": random_start,
     }
     write_atomic(out / "run.json", json.dumps(run, indent=2))
     return rows
@@ -643,6 +656,7 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
         scenario=args.config,
         steps=args.steps,
         ray_address=args.ray_address,
+        random_start=args.random_start,
     )
     print(results_markdown(rows))
     print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out}/results.{{csv,json,md}}")

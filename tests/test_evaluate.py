@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from dfmpc.core.errors import ValidationError
 from dfmpc.experiments.evaluate import evaluate, parse_controller, read_records, wilson_interval
@@ -176,3 +177,30 @@ def test_cli_writes_results(tmp_path, capsys):
     rows = json.loads((tmp_path / "results.json").read_text())
     assert {r["controller"] for r in rows} == {"nominal-mpc", "brake"}
     assert "results" in capsys.readouterr().out
+
+
+def test_random_start_draws_each_episodes_initial_state(tmp_path):
+    """A deterministic driver from the scenario's fixed start repeats one episode; with
+    ``random_start`` every episode starts from the environment's random initial state of its seed
+    (recomputed here by stepping the environment by hand with full braking)."""
+    import gymnasium as gym
+    from dfmpc.experiments.evaluate import episode_seed
+
+    costs = {}
+    for random_start in (False, True):
+        out = tmp_path / str(random_start)
+        evaluate(["brake"], ["idm"], 3, 0, out, steps=5, progress=False, random_start=random_start)
+        records = sorted(read_records(out / "episodes.jsonl"), key=lambda r: r["episode"])
+        costs[random_start] = [r["stage_cost"] for r in records]
+        assert json.loads((out / "run.json").read_text())["random_start"] is random_start
+    assert len(set(costs[False])) == 1
+    assert len(set(costs[True])) == 3
+    env = gym.make("dfmpc/Platoon-v0", driver="idm", episode_steps=5, randomize_initial_state=True)
+    for i, recorded in enumerate(costs[True]):
+        env.reset(seed=episode_seed(0, "idm", i))
+        total, done = 0.0, False
+        while not done:
+            _, _, term, trunc, info = env.step(-np.ones(1, np.float32))
+            total += info["stage_cost"]
+            done = term or trunc
+        assert total == pytest.approx(recorded, rel=1e-12)
