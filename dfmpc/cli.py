@@ -301,6 +301,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)",
     )
+    p.add_argument(
+        "--random-start",
+        action="store_true",
+        help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="observations.csv, scenarios/, tradeoff.*")
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)

@@ -131,8 +131,11 @@ def scenario_mapping(base: dict[str, Any], offsets: dict[str, float], q: float, 
     return out
 
 
-def observe(driver: str, controller: str, episodes: int, seed: int, scenario: str, progress: bool) -> dict[str, Any]:
-    """Run the driver with the ego controller; every step's ``(t, o_t, v_t)``."""
+def observe(
+    driver: str, controller: str, episodes: int, seed: int, scenario: str, progress: bool, random_start: bool = False
+) -> dict[str, Any]:
+    """Run the driver with the ego controller; every step's ``(t, o_t, v_t)``; ``random_start``
+    draws each episode's initial state (a deterministic driver otherwise repeats one episode)."""
     import gymnasium as gym
     from tqdm import tqdm
 
@@ -140,7 +143,13 @@ def observe(driver: str, controller: str, episodes: int, seed: int, scenario: st
     from ..envs.drivers import parse_driver_spec
 
     name, options = parse_driver_spec(driver, "--driver")
-    env = gym.make("dfmpc/Platoon-v0", scenario=scenario, driver=name, driver_options=options)
+    env = gym.make(
+        "dfmpc/Platoon-v0",
+        scenario=scenario,
+        driver=name,
+        driver_options=options,
+        randomize_initial_state=random_start,
+    )
     base: Any = env.unwrapped
     sc = base.scenario
     ctrl = make_controller(controller, sc) if controller not in ("random", "brake") else None
@@ -201,11 +210,14 @@ def calibrate(
     progress: bool = True,
     eval_steps: int | None = None,
     fit_target: bool = False,
+    random_start: bool = False,
 ) -> list[dict[str, Any]]:
     """Observe, fit, check and evaluate (module docstring); returns the trade-off rows.
     ``eval_steps`` shortens the evaluation episodes (default: the scenario's length);
     ``fit_target`` widens the target region's rows to the observations too (``dfmpc check`` then
-    decides whether the widened region still meets Assumption 3 with ``X_f``)."""
+    decides whether the widened region still meets Assumption 3 with ``X_f``); ``random_start``
+    draws the initial state of every observed and evaluated episode (``dfmpc evaluate
+    --random-start``): without it a deterministic driver gives one trajectory, however many episodes."""
     from ..controllers.dfmpc import DFMPC
     from ..core.checks import check_assumptions
     from ..core.scenario import load_scenario
@@ -221,7 +233,7 @@ def calibrate(
     base_map = _base_mapping(scenario)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    data = observe(driver, controller, episodes, seed, scenario, progress)
+    data = observe(driver, controller, episodes, seed, scenario, progress, random_start)
     _write_observations(out / "observations.csv", data)
     plat = base_map["platoon"]
     tau, ttc = float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5))
@@ -289,6 +301,7 @@ def calibrate(
                 scenario=str(path) if label != "base" else scenario,
                 progress=progress,
                 steps=eval_steps,
+                random_start=random_start,
             )
             for r in res:
                 tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
@@ -310,6 +323,7 @@ def calibrate(
         "seed": seed,
         "scenario": scenario,
         "fit_target": fit_target,
+        "random_start": random_start,
         "commit": source_commit(),
         "wall_seconds": time.time() - t0,
     }
@@ -432,6 +446,7 @@ def calibrate_from_cli(args: argparse.Namespace) -> int:
         scenario=args.config,
         eval_steps=args.eval_steps,
         fit_target=args.fit_target,
+        random_start=args.random_start,
     )
     print((Path(args.out) / "tradeoff.md").read_text())
     return 0 if rows else 1

@@ -93,3 +93,26 @@ def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
     np.testing.assert_array_equal(hull.target_region.H, base.target_region.H)
     assert np.all(hull.target_region.h >= base.target_region.h - 1e-9)
     assert isinstance(rows[-1]["check_passes"], bool)
+
+
+@pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
+def test_random_start_observes_distinct_episodes_of_a_deterministic_driver(tmp_path):
+    """SUMO's IDM is deterministic: from the fixed start every observed episode is the same; with
+    ``random_start`` the initial states (t = 0 rows of observations.csv) all differ."""
+    starts = {}
+    for random_start in (False, True):
+        out = tmp_path / str(random_start)
+        calibrate(
+            "sumo:model=IDM:sigma=0.0",
+            out,
+            [1.0],
+            episodes=3,
+            eval_episodes=0,
+            progress=False,
+            random_start=random_start,
+        )
+        with open(out / "observations.csv") as f:
+            rows = [r for r in csv.DictReader(f) if r["t"] == "0"]
+        starts[random_start] = {tuple(r[c] for c in ("p_o1", "v_o1", "p_o2", "v_o2")) for r in rows}
+    assert len(starts[False]) == 1
+    assert len(starts[True]) == 3
