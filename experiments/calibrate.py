@@ -292,17 +292,22 @@ def calibrate(
             rows.append(row)
             continue
         if eval_episodes and row["dfmpc_feasible_k0"]:
-            res = evaluate(
-                ["dfmpc", "random+shield"],
-                [driver],
-                eval_episodes,
-                seed + 7919,  # held out: not the observation seeds
-                out / "evaluation" / f"q{label}",
-                scenario=str(path) if label != "base" else scenario,
-                progress=progress,
-                steps=eval_steps,
-                random_start=random_start,
-            )
+            try:
+                res = evaluate(
+                    ["dfmpc", "random+shield"],
+                    [driver],
+                    eval_episodes,
+                    seed + 7919,  # held out: not the observation seeds
+                    out / "evaluation" / f"q{label}",
+                    scenario=str(path) if label != "base" else scenario,
+                    progress=progress,
+                    steps=eval_steps,
+                    random_start=random_start,
+                )
+            except ValidationError as exc:  # e.g. no random start fits a tight fitted O(0): say so, go on
+                row["note"] = f"not evaluated: {exc}"
+                rows.append(row)
+                continue
             for r in res:
                 tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
                 row[f"{tag}_assumption_failure_rate"] = r["assumption_failure_rate"]

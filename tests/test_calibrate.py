@@ -116,3 +116,19 @@ def test_random_start_observes_distinct_episodes_of_a_deterministic_driver(tmp_p
         starts[random_start] = {tuple(r[c] for c in ("p_o1", "v_o1", "p_o2", "v_o2")) for r in rows}
     assert len(starts[False]) == 1
     assert len(starts[True]) == 3
+
+
+@pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
+def test_a_fit_that_cannot_be_evaluated_is_reported_not_fatal(tmp_path, monkeypatch):
+    """An evaluation that refuses a fitted scenario (as a tight fitted O(0) refused random starts
+    for EIDM) leaves a note in that row; the other rows and the files are still written."""
+    import dfmpc.experiments.evaluate as ev
+
+    def refuse(*args, **kwargs):
+        raise ValidationError("randomize_initial_state", "an initial range that contains admissible states", "none")
+
+    monkeypatch.setattr(ev, "evaluate", refuse)
+    rows = calibrate("sumo:model=IDM:sigma=0.0", tmp_path, [1.0], episodes=2, eval_episodes=1, progress=False)
+    assert [r["quantile"] for r in rows] == ["base", "1"]
+    assert all("randomize_initial_state" in r["note"] for r in rows if r["dfmpc_feasible_k0"])
+    assert (tmp_path / "tradeoff.md").stat().st_size > 0
