@@ -572,7 +572,7 @@ class DFMPCController:
             u = stop_input(self.scenario, x, o)
             self._plan = None
             fallback, kind = True, "stop"
-            log.warning("k=%d: solver status %s after an assumption failure: braking, %s", k, sol.status, u)
+            log.warning("k=%d: solver status %s after an assumption failure: minimal-risk input %s", k, sol.status, u)
         elif candidate is not None:
             mu_c, M_c = candidate
             self._plan = (mu_c, M_c, x, o, k)
