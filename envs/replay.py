@@ -223,7 +223,7 @@ def _pair_at(
     leader, follower = _neighbours(tracks, ego, t0)
     if leader is None or follower is None:
         return None
-    for w in window:
+    for w in window[1:]:  # window[0] = 0 was the step above
         if _neighbours(tracks, ego, t0 + w) != (leader, follower):
             return None
     return leader, follower
