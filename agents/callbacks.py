@@ -8,9 +8,10 @@ episode can be written from the final ``info`` alone.
 from __future__ import annotations
 
 import csv
+import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -123,17 +124,77 @@ class SafetyLogCallback(BaseCallback):
 
 
 class AtomicCheckpointCallback(BaseCallback):
-    """Saves ``checkpoints/last.zip`` every ``every`` steps, atomically (temporary file, then rename)."""
+    """A resumable checkpoint every ``every`` steps, in ``folder`` (``checkpoints/``):
 
-    def __init__(self, folder: str | Path, every: int, verbose: int = 0) -> None:
+    * ``last.zip``: the model (any SB3 ``load`` reads it);
+    * ``model-<t>.zip`` and, for off-policy learners, ``buffer-<t>.pkl`` (the replay buffer);
+    * ``state.json``, written last: ``timesteps`` ``t``, the files above, the episodes in
+      ``episodes.csv`` at ``t`` and what ``extra_state()`` returns (the Lagrangian multiplier, the
+      wall time so far).  :func:`dfmpc.agents.train.train` with ``resume=True`` continues from it.
+
+    A checkpoint is taken at the start of a rollout, after the learner's update on everything it
+    collected, so that a resumed run has lost at most the episode in progress.  Every file is
+    written atomically and the older ``model-*``/``buffer-*`` files are removed only after the
+    new ``state.json``: an interruption at any moment leaves one complete checkpoint.
+    """
+
+    def __init__(
+        self,
+        folder: str | Path,
+        every: int,
+        episodes: Callable[[], int] | None = None,
+        extra_state: Callable[[], dict[str, Any]] | None = None,
+        verbose: int = 0,
+    ) -> None:
         super().__init__(verbose)
         self.folder = Path(folder)
         self.every = max(1, int(every))
+        self.episodes = episodes or (lambda: 0)
+        self.extra_state = extra_state or dict
+        self._last = 0
+
+    def _on_training_start(self) -> None:
+        self._last = int(self.num_timesteps)
+
+    def _on_rollout_start(self) -> None:
+        t = int(self.num_timesteps)
+        if t // self.every > self._last // self.every:
+            self.save()
 
     def _on_step(self) -> bool:
-        if self.num_timesteps % self.every < self.training_env.num_envs:
-            save_atomic(self.model, self.folder / "last.zip")
         return True
+
+    def save(self) -> None:
+        t = int(self.model.num_timesteps)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        model_name = f"model-{t}.zip"
+        save_atomic(self.model, self.folder / model_name)
+        buffer_name = None
+        if getattr(self.model, "replay_buffer", None) is not None:
+            buffer_name = f"buffer-{t}.pkl"
+            write_atomic(self.folder / buffer_name, self.model.save_replay_buffer)  # type: ignore[attr-defined]
+        state = {"timesteps": t, "model": model_name, "buffer": buffer_name, "episodes": int(self.episodes())}
+        state.update(self.extra_state())
+        write_atomic(self.folder / "state.json", json.dumps(state, indent=2))
+        save_atomic(self.model, self.folder / "last.zip")
+        for old in (*self.folder.glob("model-*.zip"), *self.folder.glob("buffer-*.pkl")):
+            if old.name not in (model_name, buffer_name):
+                old.unlink(missing_ok=True)
+        self._last = t
+
+
+def read_checkpoint(folder: str | Path) -> dict[str, Any] | None:
+    """The state of the resumable checkpoint in ``folder``, or ``None`` when there is none."""
+    folder = Path(folder)
+    try:
+        state = json.loads((folder / "state.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if not (folder / state["model"]).is_file():
+        return None
+    if state.get("buffer") and not (folder / state["buffer"]).is_file():
+        return None
+    return dict(state)
 
 
 def save_atomic(model: Any, path: Path) -> None:

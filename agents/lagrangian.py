@@ -80,6 +80,15 @@ class LagrangianCallback(BaseCallback):
         self.history: list[tuple[int, float, float]] = []  # (timesteps, J_c, multiplier after the step)
         self._costs: list[float] = []
 
+    def state(self) -> dict[str, Any]:
+        """What a resumable checkpoint keeps: the multiplier, its history and the pending costs."""
+        return {"multiplier": self.multiplier, "history": [list(h) for h in self.history], "costs": list(self._costs)}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.multiplier = float(state["multiplier"])
+        self.history = [(int(t), float(j), float(m)) for t, j, m in state.get("history", [])]
+        self._costs = [float(c) for c in state.get("costs", [])]
+
     def _on_training_start(self) -> None:
         self.training_env.env_method("set_multiplier", self.multiplier)
 

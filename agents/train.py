@@ -8,8 +8,9 @@ Readable top to bottom (CleanRL style), with explicit seeding::
     model.learn(total_timesteps, callback=[SafetyLogCallback, AtomicCheckpointCallback])
 
 Outputs in ``--out DIR``: ``model.zip``, ``config.yaml`` (the resolved config), ``episodes.csv``
-(one row per training episode), ``checkpoints/last.zip`` (kept when interrupted) and
-TensorBoard logs in ``tb/`` with the ``safety/`` scalars.
+(one row per training episode), ``checkpoints/`` (``last.zip`` and the resumable state every
+``checkpoint_every`` steps, see ``--resume``) and TensorBoard logs in ``tb/`` with the ``safety/``
+scalars.
 
 ``torch.set_num_threads(1)`` is the default (SAC/TD3 are ~5x slower with more threads on a
 2-core machine) and the device is the CPU.
@@ -191,21 +192,37 @@ def make_env_fn(cfg: TrainConfig) -> Any:
 
 
 # ----------------------------------------------------------------------------- training
-def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, Any]:
-    """Train one agent; returns a summary (also printed by the CLI)."""
+def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool = False) -> dict[str, Any]:
+    """Train one agent; returns a summary (also printed by the CLI).
+
+    With ``resume=True`` a run with a checkpoint in ``out/checkpoints`` (see
+    :class:`~dfmpc.agents.callbacks.AtomicCheckpointCallback`) continues from it: the model, the
+    replay buffer, the Lagrangian multiplier, the episode log up to the checkpoint and the wall
+    time so far are restored and the remaining steps are trained.  The environments restart with
+    a fresh episode from a seed drawn from ``(seed, t)``, so a resumed run is reproducible but
+    not step-for-step the run that was not interrupted.  Without a checkpoint it starts afresh.
+    """
     import torch
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from .callbacks import read_checkpoint
+
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
+    ckpt_dir = out / "checkpoints"
+    state = read_checkpoint(ckpt_dir) if resume else None
+    if state is not None:
+        _check_same_run(out, cfg)
     write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
     # the Lagrangian penalty sits outside Monitor: the episode log keeps the environment's own reward
     wrapper = CostPenalty if cfg.lagrangian is not None else None
-    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=cfg.seed, vec_env_cls=vec_cls, wrapper_class=wrapper)
+    done = int(state["timesteps"]) if state is not None else 0
+    env_seed = cfg.seed if state is None else int(np.random.SeedSequence([cfg.seed, done]).generate_state(1)[0])
+    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=env_seed, vec_env_cls=vec_cls, wrapper_class=wrapper)
     hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
     net_arch = list(hp.pop("net_arch"))
     common: dict[str, Any] = dict(
@@ -217,35 +234,62 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
     )
     model: BaseAlgorithm
     cls = learner_class(cfg.algo, cfg.shield.learner_action if cfg.shield.enabled else "proposed")
-    if cfg.algo == "td3":
-        sigma = hp.pop("action_noise_sigma")
-        assert venv.action_space.shape is not None
-        n_act = venv.action_space.shape[0]
-        common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-    model = cls(cfg.policy, venv, **hp, **common)
     csv_path = out / "episodes.csv"
-    if csv_path.exists():
-        csv_path.unlink()
-    callbacks: list[Any] = [
-        SafetyLogCallback(csv_path),
-        AtomicCheckpointCallback(out / "checkpoints", cfg.checkpoint_every),
-    ]
     lagrangian = LagrangianCallback(cfg.lagrangian) if cfg.lagrangian is not None else None
+    wall_before = 0.0
+    if state is None:
+        if cfg.algo == "td3":
+            sigma = hp.pop("action_noise_sigma")
+            assert venv.action_space.shape is not None
+            n_act = venv.action_space.shape[0]
+            common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+        model = cls(cfg.policy, venv, **hp, **common)
+        if csv_path.exists():
+            csv_path.unlink()
+        for old in ckpt_dir.glob("*"):
+            if old.is_file():
+                old.unlink()
+    else:
+        model = cls.load(ckpt_dir / state["model"], env=venv, device=cfg.device)
+        if state.get("buffer"):
+            model.load_replay_buffer(ckpt_dir / state["buffer"])  # type: ignore[attr-defined]
+        model.set_random_seed(env_seed)
+        model._last_obs = None  # type: ignore[assignment]  # start a fresh episode
+        _truncate_csv(csv_path, int(state["episodes"]))
+        wall_before = float(state.get("wall_time_s", 0.0))
+        if lagrangian is not None and state.get("lagrangian"):
+            lagrangian.restore(state["lagrangian"])
+    log = SafetyLogCallback(csv_path)
+    log.episodes = int(state["episodes"]) if state is not None else 0
+    t0 = time.perf_counter()
+
+    def extra_state() -> dict[str, Any]:
+        extra: dict[str, Any] = {"wall_time_s": wall_before + time.perf_counter() - t0}
+        if lagrangian is not None:
+            extra["lagrangian"] = lagrangian.state()
+        return extra
+
+    checkpoint = AtomicCheckpointCallback(
+        ckpt_dir, cfg.checkpoint_every, episodes=lambda: log.episodes, extra_state=extra_state
+    )
+    callbacks: list[Any] = [log, checkpoint]
     if lagrangian is not None:
         callbacks.append(lagrangian)
-    t0 = time.perf_counter()
     interrupted = False
     try:
         model.learn(
-            total_timesteps=cfg.total_timesteps,
+            total_timesteps=max(0, cfg.total_timesteps - done),
             callback=callbacks,
             progress_bar=progress_bar,
             tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
+            reset_num_timesteps=state is None,
         )
     except KeyboardInterrupt:
         interrupted = True
-        save_atomic(model, out / "checkpoints" / "last.zip")
-    wall = time.perf_counter() - t0
+        save_atomic(model, ckpt_dir / "last.zip")  # the resumable state stays the last checkpoint's
+    else:
+        checkpoint.save()  # the end of a run is a checkpoint too: it can be trained on (--resume)
+    wall = wall_before + time.perf_counter() - t0
     save_agent(model, out / "model.zip", agent_meta(cfg, int(model.num_timesteps)))
     venv.close()
     summary = summarize(csv_path)
@@ -258,10 +302,36 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True) -> dict[str, A
             "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
             "timesteps": int(model.num_timesteps),
             "interrupted": interrupted,
+            "resumed_from": done if state is not None else None,
             "out": str(out),
         }
     )
     return summary
+
+
+def _check_same_run(out: Path, cfg: TrainConfig) -> None:
+    """A resumed run keeps its config; only ``total_timesteps`` may grow (to train on)."""
+    path = out / "config.yaml"
+    if not path.is_file():
+        return
+    saved = yaml.safe_load(path.read_text()) or {}
+    now = yaml.safe_load(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    for key in sorted(set(saved) | set(now)):
+        if key != "total_timesteps" and saved.get(key) != now.get(key):
+            raise ValidationError(
+                f"resume: {key}",
+                f"{saved.get(key)!r} (the checkpointed run's, in {path})",
+                now.get(key),
+                "a resumed run keeps its config; start a new one in another --out DIR",
+            )
+
+
+def _truncate_csv(path: Path, rows: int) -> None:
+    """Keep the header and the first ``rows`` episodes of ``episodes.csv`` (those before the checkpoint)."""
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    write_atomic(path, "".join(lines[: 1 + rows]))
 
 
 def agent_meta(cfg: TrainConfig, timesteps: int) -> dict[str, Any]:
@@ -318,7 +388,9 @@ def train_from_cli(args: argparse.Namespace) -> int:
         f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
         f"{steps}, driver {cfg.env.driver}, seed {cfg.seed} -> {out}"
     )
-    summary = train(cfg, out)
+    summary = train(cfg, out, resume=args.resume)
+    if summary.get("resumed_from") is not None:
+        print(f"resumed from the checkpoint at {summary['resumed_from']} steps")
     print(
         f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
         f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "

@@ -252,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: the YAML's)")
     p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow",
+    )
     p.set_defaults(func=cmd_train)
 
     p = _sub(
@@ -341,6 +346,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
     p.add_argument("--resume", action="store_true", help="keep finished runs and evaluated episodes in DIR")
     p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
+    p.add_argument(
+        "--until",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
 

@@ -18,8 +18,9 @@ One YAML file (``configs/experiments/*.yaml``) describes the grid::
       shield: [false, true] # every agent with and without the shield
       references: [dfmpc, clairvoyant]
 
-Outputs in ``--out DIR`` (resumable with ``--resume``: a run with its ``run.json`` is kept, the
-evaluation skips the episodes it has):
+Outputs in ``--out DIR`` (resumable with ``--resume``: a finished run is kept, an unfinished one
+continues from its last checkpoint, taken every ``checkpoint_every`` steps, and the evaluation
+skips the episodes it has):
 
 * ``runs/<variant>/<driver>/seed<k>/``: ``dfmpc train``'s folder (``model.zip`` with its scaling,
   ``episodes.csv``) and ``run.json`` (summary, wall time);
@@ -87,6 +88,8 @@ class ExperimentConfig:
     seeds: tuple[int, ...]
     variants: dict[str, dict[str, Any]]
     curve_every: int = 2000
+    #: steps between a run's resumable checkpoints (``--resume`` continues a run from its last one)
+    checkpoint_every: int = 5000
     drivers: tuple[str, ...] = ("uniform",)
     scenario: str = "paper"
     evaluation: EvaluationSection = field(default_factory=EvaluationSection)
@@ -127,6 +130,8 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
         raise ConfigError("timesteps", "an integer >= 1", cfg.timesteps)
     if cfg.curve_every < 1:
         raise ConfigError("curve_every", "an integer >= 1", cfg.curve_every)
+    if cfg.checkpoint_every < 1:
+        raise ConfigError("checkpoint_every", "an integer >= 1", cfg.checkpoint_every)
     if not cfg.seeds:
         raise ConfigError("seeds", "a non-empty list of integers", list(cfg.seeds))
     if not cfg.variants:
@@ -150,8 +155,9 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def train_config(cfg: ExperimentConfig, run: Run) -> Any:
-    """The training config of one run: ``configs/train/<algo>.yaml`` + the variant's overrides."""
+def train_config(cfg: ExperimentConfig, run: Run, until: int | None = None) -> Any:
+    """The training config of one run: ``configs/train/<algo>.yaml`` + the variant's overrides
+    (trained to ``min(until, timesteps)`` steps when ``until`` is given)."""
     from ..agents.train import TrainConfig, load_train_config
 
     over = dict(cfg.variants[run.variant])
@@ -161,10 +167,10 @@ def train_config(cfg: ExperimentConfig, run: Run) -> Any:
         raise ConfigError(f"{prefix}.algo", "one of ['ppo', 'sac', 'td3']", algo)
     base = to_mapping(load_train_config(algo, None))
     data = _merge(base, over)
-    data["total_timesteps"] = cfg.timesteps
+    data["total_timesteps"] = cfg.timesteps if until is None else min(int(until), cfg.timesteps)
     data["seed"] = run.seed
     data["env"] = {**data["env"], "driver": run.driver, "scenario": cfg.scenario}
-    data["checkpoint_every"] = max(int(data.get("checkpoint_every", 5000)), cfg.timesteps)
+    data["checkpoint_every"] = cfg.checkpoint_every
     try:
         tc = from_mapping(TrainConfig, data)
     except ConfigError as exc:
@@ -184,18 +190,28 @@ def train_config(cfg: ExperimentConfig, run: Run) -> Any:
 
 
 # ----------------------------------------------------------------------------- runs
-def _train_task(task: tuple[dict[str, Any], str]) -> dict[str, Any]:
-    """Train one run in this process (a pool or Ray worker); returns its ``run.json``."""
-    data, folder = task
+def _train_task(task: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
+    """Train (or, with ``resume``, continue from its checkpoint) one run in this process (a pool
+    or Ray worker); returns its ``run.json``.  ``wall_time_s`` sums the run's calls."""
+    data, folder, resume = task
     from ..agents.train import TrainConfig, train
 
     tc = from_mapping(TrainConfig, data)
     out = Path(folder)
-    t0 = time.perf_counter()
-    summary = train(tc, out, progress_bar=False)
-    summary["wall_time_s"] = time.perf_counter() - t0
+    summary = train(tc, out, progress_bar=False, resume=resume)
     write_json(out / "run.json", summary)
     return summary
+
+
+def _finished(folder: Path, timesteps: int) -> bool:
+    """A run whose ``run.json`` says it trained all its steps (an interrupted one is resumed)."""
+    try:
+        info = json.loads((folder / "run.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return (
+        (folder / "model.zip").is_file() and not info.get("interrupted") and int(info.get("timesteps", 0)) >= timesteps
+    )
 
 
 # ----------------------------------------------------------------------------- curves
@@ -461,11 +477,21 @@ def run_experiment(
     resume: bool = False,
     ray_address: str | None = None,
     evaluate_agents: bool = True,
+    until: int | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the grid, the curves and the evaluation; returns ``experiment.json``'s content."""
+    """Run (or resume) the grid, the curves and the evaluation; returns ``experiment.json``'s content.
+
+    ``until`` trains every run to at most that many steps in this call (a stage: every seed and
+    variant gets as far, and ``--resume`` with a larger ``--until`` trains on from there); the
+    curves cover the steps trained so far and the agents are evaluated only once every run has
+    trained its full ``timesteps``.
+    """
     cfg = load_experiment(config)
     if jobs < 1:
         raise ValidationError("--jobs", "an integer >= 1", jobs)
+    if until is not None and until < 1:
+        raise ValidationError("--until", "an integer >= 1 (training steps per run)", until)
+    target = cfg.timesteps if until is None else min(int(until), cfg.timesteps)
     if backend not in ("process", "ray"):
         raise ValidationError("--backend", "'process' or 'ray'", backend)
     out.mkdir(parents=True, exist_ok=True)
@@ -474,9 +500,11 @@ def run_experiment(
     tasks = []
     for r in runs:
         folder = r.folder(out)
-        if resume and (folder / "run.json").is_file() and (folder / "model.zip").is_file():
+        if resume and _finished(folder, target):
             continue
-        tasks.append((to_mapping(train_config(cfg, r)), str(folder)))
+        tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), resume))
+    # the runs behind the shield are the long ones: they go first, so that the pool ends together
+    tasks.sort(key=lambda t: not t[0]["shield"]["enabled"])
     for _ in run_tasks(tasks, _train_task, jobs, backend, ray_address, fresh=True, desc="training runs", unit="run"):
         pass
     train_wall = time.perf_counter() - t0
@@ -489,7 +517,8 @@ def run_experiment(
     summary_rows: list[dict[str, Any]] = []
     refs: list[dict[str, Any]] = []
     eval_wall = 0.0
-    if evaluate_agents and cfg.evaluation.episodes > 0:
+    complete = all(_finished(r.folder(out), cfg.timesteps) for r in runs)
+    if evaluate_agents and cfg.evaluation.episodes > 0 and complete:
         from .evaluate import evaluate
 
         t1 = time.perf_counter()
@@ -524,6 +553,8 @@ def run_experiment(
         "evaluation_wall_time_s_this_call": eval_wall,
         "jobs": jobs,
         "backend": backend,
+        "trained_to": min(int(v.get("timesteps", 0)) for v in run_info.values()),
+        "complete": complete,
     }
     write_json(out / "experiment.json", info)
     return info
@@ -542,6 +573,7 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
         resume=args.resume,
         ray_address=args.ray_address,
         evaluate_agents=not args.no_evaluation,
+        until=args.until,
     )
     print((out / "summary.md").read_text())
     print(
@@ -549,4 +581,9 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
         f"evaluation {info['evaluation_wall_time_s_this_call']:.0f} s) -> {out}/"
         "{curves.png,summary.md,experiment.json}"
     )
+    if not info["complete"]:
+        print(
+            f"trained to {info['trained_to']} of {info['config']['timesteps']} steps per run (at least); "
+            "the agents are evaluated once every run has all its steps (--resume, with a larger --until or none)"
+        )
     return 0

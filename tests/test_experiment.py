@@ -183,3 +183,34 @@ def test_builtin_experiments_load():
     for name in ("tiny", "shielded-rl-short", "shielded-rl"):
         cfg = load_experiment(name)
         assert cfg.variants and cfg.seeds
+
+
+def test_stages_train_every_run_on_from_its_checkpoint(tmp_path):
+    """``until=30`` trains every run to 30 steps and evaluates nothing; the resumed call trains
+    on from each run's checkpoint at 30 to 60 and evaluates.  The episode of the first stage is
+    kept as written, and a finished run is not trained again."""
+    path = tmp_path / "grid.yaml"
+    path.write_text(
+        GRID.replace("curve_every: 30", "curve_every: 30\ncheckpoint_every: 30").replace("seeds: [0, 1]", "seeds: [0]")
+    )
+    out = tmp_path / "out"
+    info = run_experiment(path, out, until=30)
+    assert not info["complete"] and info["trained_to"] == 30
+    assert json.loads((out / "summary.json").read_text())["rows"] == []  # no evaluation yet
+    folders = sorted((out / "runs").glob("*/uniform/seed0"))
+    assert len(folders) == 2
+    first = {f: _episodes(f) for f in folders}
+    for f in folders:
+        assert json.loads((f / "checkpoints" / "state.json").read_text())["timesteps"] == 30
+        assert [r["timesteps"] for r in first[f]] == ["30"]
+    info = run_experiment(path, out, resume=True)
+    assert info["complete"] and info["trained_to"] == 60
+    for f in folders:
+        run = json.loads((f / "run.json").read_text())
+        assert run["resumed_from"] == 30 and run["timesteps"] == 60
+        rows = _episodes(f)
+        assert len(rows) == 2 and rows[0] == first[f][0]
+    assert len(json.loads((out / "summary.json").read_text())["rows"]) > 0
+    mtimes = {f: (f / "model.zip").stat().st_mtime_ns for f in folders}
+    run_experiment(path, out, resume=True, evaluate_agents=False)
+    assert {f: (f / "model.zip").stat().st_mtime_ns for f in folders} == mtimes

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 
+import numpy as np
 import pytest
 from dfmpc.agents.train import load_train_config, train
 from dfmpc.core.errors import ConfigError, ValidationError
@@ -124,3 +125,91 @@ def test_interrupted_training_keeps_its_last_checkpoint(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
 
     PPO.load(tmp_path / "checkpoints" / "last.zip")  # a valid model
+
+
+def _interrupt_at(monkeypatch, steps):
+    from dfmpc.agents import callbacks
+
+    real = callbacks.SafetyLogCallback._on_step
+
+    def interrupt(self):
+        if self.num_timesteps >= steps:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(callbacks.SafetyLogCallback, "_on_step", interrupt)
+
+
+def test_resumed_sac_continues_from_its_checkpoint(tmp_path, monkeypatch):
+    """Interrupted at step 100 with a checkpoint at 60, the run resumes from step 60: the episode
+    log keeps the two episodes before it, the replay buffer its 60 transitions, and the run ends
+    at its budget with one row per episode."""
+    import json
+    import pickle
+
+    cfg = dataclasses.replace(load_train_config("sac", timesteps=150, seed=2, shield=False), checkpoint_every=60)
+    _interrupt_at(monkeypatch, 100)
+    first = train(cfg, tmp_path, progress_bar=False)
+    assert first["interrupted"] and first["timesteps"] == 100
+    ckpt = tmp_path / "checkpoints"
+    state = json.loads((ckpt / "state.json").read_text())
+    assert state["timesteps"] == 60 and state["episodes"] == 2 and state["buffer"] == "buffer-60.pkl"
+    before = read_episodes(tmp_path / "episodes.csv")
+    assert len(before) == 3  # the episode that ended at step 90, after the checkpoint
+    with open(ckpt / "buffer-60.pkl", "rb") as fh:
+        buffer60 = pickle.load(fh)
+    assert buffer60.size() == 60
+
+    monkeypatch.undo()
+    second = train(cfg, tmp_path, progress_bar=False, resume=True)
+    assert second["resumed_from"] == 60 and second["timesteps"] == 150 and not second["interrupted"]
+    rows = read_episodes(tmp_path / "episodes.csv")
+    assert rows[:2] == before[:2]  # kept as written
+    assert [int(r["episode"]) for r in rows] == [0, 1, 2, 3, 4]
+    assert [int(r["timesteps"]) for r in rows] == [30, 60, 90, 120, 150]
+    assert second["wall_time_s"] > state["wall_time_s"] > 0.0  # the time before the checkpoint counts
+    assert second["episodes"] == 5
+    # the end of the resumed run is a checkpoint, with the first 60 transitions unchanged
+    state = json.loads((ckpt / "state.json").read_text())
+    assert state["timesteps"] == 150 and state["episodes"] == 5
+    assert sorted(p.name for p in ckpt.glob("buffer-*")) == ["buffer-150.pkl"]
+    with open(ckpt / "buffer-150.pkl", "rb") as fh:
+        buffer150 = pickle.load(fh)
+    assert buffer150.size() == 150
+    np.testing.assert_array_equal(buffer150.observations[:60], buffer60.observations[:60])
+    np.testing.assert_array_equal(buffer150.actions[:60], buffer60.actions[:60])
+    assert not np.array_equal(buffer150.observations[60:150], np.zeros_like(buffer150.observations[60:150]))
+
+
+def test_resumed_lagrangian_keeps_its_multiplier(tmp_path, monkeypatch):
+    """PPO-Lagrangian, one 30-step episode per rollout: the multiplier after the resumed run is
+    the projected dual ascent over the violations of the five logged episodes, recomputed here."""
+    from dfmpc.agents.lagrangian import LagrangianSection
+
+    cfg = small(load_train_config("ppo", timesteps=150, seed=4, shield=False))
+    section = LagrangianSection(cost_limit=1.0, lr=0.1)
+    cfg = dataclasses.replace(cfg, checkpoint_every=60, lagrangian=section)
+    _interrupt_at(monkeypatch, 100)
+    train(cfg, tmp_path, progress_bar=False)
+    monkeypatch.undo()
+    summary = train(cfg, tmp_path, progress_bar=False, resume=True)
+    rows = read_episodes(tmp_path / "episodes.csv")
+    assert len(rows) == 5 and summary["lagrangian_updates"] == 5
+    m = 0.0
+    for r in rows:
+        m = min(max(m + 0.1 * (int(r["violations"]) - 1.0), 0.0), 100.0)
+    assert sum(int(r["violations"]) for r in rows) > 0  # unshielded: the multiplier had work
+    assert summary["lagrangian_multiplier"] == pytest.approx(m, abs=1e-12)
+
+
+def test_resume_refuses_a_changed_config(tmp_path):
+    cfg = dataclasses.replace(small(load_train_config("ppo", timesteps=60, seed=0, shield=False)), checkpoint_every=30)
+    train(cfg, tmp_path, progress_bar=False)
+    changed = dataclasses.replace(cfg, shield=dataclasses.replace(cfg.shield, beta=2.0))
+    with pytest.raises(ValidationError, match=r"resume: shield"):
+        train(changed, tmp_path, progress_bar=False, resume=True)
+    # more steps is allowed: the run trains on from its end
+    longer = dataclasses.replace(cfg, total_timesteps=90)
+    summary = train(longer, tmp_path, progress_bar=False, resume=True)
+    assert summary["resumed_from"] == 60 and summary["timesteps"] == 90
+    assert [int(r["timesteps"]) for r in read_episodes(tmp_path / "episodes.csv")] == [30, 60, 90]
