@@ -353,6 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="STEPS",
         help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
     )
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
 

@@ -30,6 +30,8 @@ skips the episodes it has):
 * ``evaluation/``: ``dfmpc evaluate``'s results for every agent and the references;
 * ``summary.md``/``summary.json``: one row per (variant, shield at evaluation, driver), averaged
   over seeds, with the training violation rate next to the evaluation's;
+* ``training.md``/``training.json``: where training stands (steps, training violation rate, the
+  curve metrics over each run's last ``curve_every`` steps), at every call and stage;
 * ``experiment.json``: the resolved grid, the commit, the wall times.
 
 Runs are independent tasks (:func:`~dfmpc.experiments.backends.run_tasks`): ``--jobs N`` local
@@ -468,6 +470,55 @@ def summary_markdown(rows: list[dict[str, Any]], refs: list[dict[str, Any]]) -> 
     return "\n".join(lines) + "\n"
 
 
+# ----------------------------------------------------------------------------- training table
+def training_table(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
+    """Where training stands, per (variant, training driver): the steps every seed has trained,
+    the violation rate over all training steps, and the curve metrics over the last
+    ``curve_every`` steps each seed trained (mean and 95 % CI over seeds).  Written at every call,
+    so a staged grid (``--until``) shows its end points before the evaluation."""
+    rows = []
+    for variant in cfg.variants:
+        for driver in cfg.drivers:
+            per_seed = [read_episodes(Run(variant, driver, s).folder(out) / "episodes.csv") for s in cfg.seeds]
+            ends = [max((e["timesteps"] for e in eps), default=0.0) for eps in per_seed]
+            steps = sum(e["length"] for eps in per_seed for e in eps)
+            viol = sum(e["violations"] for eps in per_seed for e in eps)
+            row: dict[str, Any] = {
+                "variant": variant,
+                "train_driver": driver,
+                "steps": int(min(ends)),
+                "seeds": int(sum(bool(eps) for eps in per_seed)),
+                "train_violation_rate": viol / steps if steps else float("nan"),
+            }
+            for m in CURVE_METRICS:
+                means = []
+                for eps, end in zip(per_seed, ends):
+                    vals = [e[m] for e in eps if e["timesteps"] > end - cfg.curve_every and math.isfinite(e[m])]
+                    means.append(float(np.mean(vals)) if vals else float("nan"))
+                mean, lo, hi, _ = mean_ci(np.array(means))
+                row[m], row[f"{m}_ci_low"], row[f"{m}_ci_high"] = mean, lo, hi
+            rows.append(row)
+    return rows
+
+
+def training_markdown(rows: list[dict[str, Any]], curve_every: int) -> str:
+    def cell(r: dict[str, Any], m: str) -> str:
+        v, lo, hi = r[m], r[f"{m}_ci_low"], r[f"{m}_ci_high"]
+        if not math.isfinite(v):
+            return "n/a"
+        return f"{v:.3g}" + (f" [{lo:.3g}, {hi:.3g}]" if math.isfinite(lo) else "")
+
+    head = ["variant", "trained on", "steps (all seeds)", "seeds", "violation rate in training"]
+    head += [f"{CURVE_LABELS[m].replace('$^2$', '²')}, last {curve_every} steps" for m in CURVE_METRICS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        rate = r["train_violation_rate"]
+        cells = [r["variant"], r["train_driver"], str(r["steps"]), str(r["seeds"])]
+        cells.append("n/a" if not math.isfinite(rate) else f"{rate:.2%}")
+        lines.append("| " + " | ".join(cells + [cell(r, m) for m in CURVE_METRICS]) + " |")
+    return "\n".join(lines).replace("%", " %") + "\n"
+
+
 # ----------------------------------------------------------------------------- driver
 def run_experiment(
     config: str | Path,
@@ -478,13 +529,15 @@ def run_experiment(
     ray_address: str | None = None,
     evaluate_agents: bool = True,
     until: int | None = None,
+    report: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) the grid, the curves and the evaluation; returns ``experiment.json``'s content.
 
     ``until`` trains every run to at most that many steps in this call (a stage: every seed and
     variant gets as far, and ``--resume`` with a larger ``--until`` trains on from there); the
     curves cover the steps trained so far and the agents are evaluated only once every run has
-    trained its full ``timesteps``.
+    trained its full ``timesteps``.  ``report`` trains and evaluates nothing: it writes the curves
+    and the training table from the episode logs on disk (of a grid that may still be running).
     """
     cfg = load_experiment(config)
     if jobs < 1:
@@ -500,7 +553,7 @@ def run_experiment(
     tasks = []
     for r in runs:
         folder = r.folder(out)
-        if resume and _finished(folder, target):
+        if report or (resume and _finished(folder, target)):
             continue
         tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), resume))
     # the runs behind the shield are the long ones: they go first, so that the pool ends together
@@ -511,14 +564,19 @@ def run_experiment(
     curves = learning_curves(cfg, out)
     write_atomic(out / "curves.csv", _csv(curves))
     plot_curves(cfg, curves, out)
+    training = training_table(cfg, out)
+    write_json(out / "training.json", {"curve_every": cfg.curve_every, "rows": training})
+    write_atomic(out / "training.md", training_markdown(training, cfg.curve_every))
     run_info = {
-        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text()) for r in runs
+        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text())
+        for r in runs
+        if (r.folder(out) / "run.json").is_file()
     }
     summary_rows: list[dict[str, Any]] = []
     refs: list[dict[str, Any]] = []
     eval_wall = 0.0
     complete = all(_finished(r.folder(out), cfg.timesteps) for r in runs)
-    if evaluate_agents and cfg.evaluation.episodes > 0 and complete:
+    if evaluate_agents and cfg.evaluation.episodes > 0 and complete and not report:
         from .evaluate import evaluate
 
         t1 = time.perf_counter()
@@ -540,6 +598,8 @@ def run_experiment(
         eval_wall = time.perf_counter() - t1
         summary_rows = summarize(cfg, out, eval_rows, agents)
         refs = [r for r in eval_rows if r["controller"] in cfg.evaluation.references]
+    if report:  # a report leaves the evaluation, the summary and experiment.json as they are
+        return {"report": True, "complete": complete, "runs": run_info, "config": to_mapping(cfg)}
     write_json(out / "summary.json", {"rows": summary_rows, "references": refs})
     write_atomic(out / "summary.md", summary_markdown(summary_rows, refs))
     info = {
@@ -553,7 +613,7 @@ def run_experiment(
         "evaluation_wall_time_s_this_call": eval_wall,
         "jobs": jobs,
         "backend": backend,
-        "trained_to": min(int(v.get("timesteps", 0)) for v in run_info.values()),
+        "trained_to": min([int(v.get("timesteps", 0)) for v in run_info.values()] + [0] * (len(runs) - len(run_info))),
         "complete": complete,
     }
     write_json(out / "experiment.json", info)
@@ -574,7 +634,12 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         evaluate_agents=not args.no_evaluation,
         until=args.until,
+        report=args.report,
     )
+    print((out / "training.md").read_text())
+    if info.get("report"):
+        print(f"report of {out}: {len(info['runs'])} of the grid's runs finished their stage; nothing trained")
+        return 0
     print((out / "summary.md").read_text())
     print(
         f"{len(info['runs'])} runs (training {info['training_wall_time_s_sum_of_runs']:.0f} s summed over runs, "

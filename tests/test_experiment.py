@@ -197,6 +197,12 @@ def test_stages_train_every_run_on_from_its_checkpoint(tmp_path):
     info = run_experiment(path, out, until=30)
     assert not info["complete"] and info["trained_to"] == 30
     assert json.loads((out / "summary.json").read_text())["rows"] == []  # no evaluation yet
+    # a report of the stage trains nothing and leaves experiment.json alone
+    before = (out / "experiment.json").read_text()
+    (out / "training.json").unlink()
+    report = run_experiment(path, out, report=True)
+    assert report["report"] and not report["complete"] and (out / "experiment.json").read_text() == before
+    assert [r["steps"] for r in json.loads((out / "training.json").read_text())["rows"]] == [30, 30]
     folders = sorted((out / "runs").glob("*/uniform/seed0"))
     assert len(folders) == 2
     first = {f: _episodes(f) for f in folders}
@@ -214,3 +220,26 @@ def test_stages_train_every_run_on_from_its_checkpoint(tmp_path):
     mtimes = {f: (f / "model.zip").stat().st_mtime_ns for f in folders}
     run_experiment(path, out, resume=True, evaluate_agents=False)
     assert {f: (f / "model.zip").stat().st_mtime_ns for f in folders} == mtimes
+
+
+def test_training_table_by_hand(grid):
+    """training.json: per variant, the violation rate over all training steps and, over each
+    seed's last 30 steps, the intervention rate and stage cost, averaged with a t-interval."""
+    _, out, _ = grid
+    rows = {r["variant"]: r for r in json.loads((out / "training.json").read_text())["rows"]}
+    assert set(rows) == {"ppo-shield", "ppo-lagrangian"}
+    for variant, row in rows.items():
+        eps = {s: _episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in (0, 1)}
+        steps = sum(int(e["length"]) for s in eps for e in eps[s])
+        assert row["steps"] == 60
+        violations = sum(int(e["violations"]) for s in eps for e in eps[s])
+        assert row["train_violation_rate"] == pytest.approx(violations / steps)
+        last = [[e for e in eps[s] if int(e["timesteps"]) > 30] for s in (0, 1)]
+        rate = [np.mean([int(e["interventions"]) / int(e["length"]) for e in seed]) for seed in last]
+        cost = [np.mean([float(e["stage_cost"]) for e in seed]) for seed in last]
+        half = stats.t.ppf(0.975, 1) * np.std(cost, ddof=1) / math.sqrt(2)
+        assert row["intervention_rate"] == pytest.approx(np.mean(rate))
+        assert row["stage_cost"] == pytest.approx(np.mean(cost))
+        assert row["stage_cost_ci_high"] == pytest.approx(np.mean(cost) + half)
+    assert rows["ppo-shield"]["train_violation_rate"] == 0.0
+    assert "| ppo-shield | uniform | 60 | 2 | 0.00 % |" in (out / "training.md").read_text()
