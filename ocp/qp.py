@@ -152,8 +152,15 @@ def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-
 CONFIRM_TIME_LIMIT = 2.0
 
 
+#: HiGHS's algorithm for that LP.  Its interior-point method (IPX) decides the recovery masters of
+#: 6,000 variables in 0.7-1.8 s, where its dual simplex had not decided after 20 s
+#: (docs/assumptions.md, "Speed under assumption failures").
+CONFIRM_METHOD = "highs-ipm"
+
+
 def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-def]
-    """Decide feasibility of the constraints exactly with a HiGHS LP (simplex, no objective).
+    """Decide feasibility of the constraints with a HiGHS LP (no objective); an LP that runs into
+    :data:`CONFIRM_TIME_LIMIT` keeps the QP solver's verdict (True).
 
     Interior-point QP solvers can misreport infeasibility on degenerate problems; this check is
     cheap next to a second QP solve.
@@ -180,7 +187,7 @@ def confirm_infeasible(A, b, G, h, lo, hi) -> bool:  # type: ignore[no-untyped-d
         A_eq=None if A is None else sp.csr_matrix(A),
         b_eq=b,
         bounds=bounds,
-        method="highs",
+        method=CONFIRM_METHOD,
         options={"time_limit": CONFIRM_TIME_LIMIT},
     )
     # status 1 (time limit): undecided -> keep the QP solver's verdict

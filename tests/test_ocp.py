@@ -269,3 +269,27 @@ def test_unconstrained_shortcut_is_the_exact_optimum(paper):
             assert np.allclose(again.u, res.u, atol=1e-5)
         x = paper.A @ x + paper.B @ res.u
     assert taken == 4  # the shortcut is the common case once the ego has converged
+
+
+def test_feasibility_lp_decides_both_ways():
+    """``confirm_infeasible`` on systems whose answer is known by construction: equalities and
+    inequalities through a chosen point (feasible), and the same with one inequality cut off by
+    a combination of the equalities that contradicts it (infeasible)."""
+    from dfmpc.ocp.qp import confirm_infeasible
+
+    rng = np.random.default_rng(5)
+    n = 40
+    x0 = rng.uniform(-1.0, 1.0, n)
+    A = rng.normal(size=(10, n))
+    b = A @ x0
+    G = rng.normal(size=(30, n))
+    h = G @ x0 + rng.uniform(0.1, 1.0, 30)
+    lo, hi = np.full(n, -2.0), np.full(n, 2.0)
+    assert not confirm_infeasible(A, b, G, h, lo, hi)
+    # y^T A x = y^T b on the equalities; ask for y^T A x <= y^T b - 1: a Farkas certificate by hand
+    y = rng.normal(size=10)
+    G_bad = np.vstack([G, y @ A])
+    h_bad = np.append(h, y @ b - 1.0)
+    assert confirm_infeasible(A, b, G_bad, h_bad, lo, hi)
+    # a bound that excludes the equalities' only point on one coordinate
+    assert confirm_infeasible(np.eye(n)[:1], np.array([3.0]), G, h, lo, hi)
