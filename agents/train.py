@@ -250,11 +250,11 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
             if old.is_file():
                 old.unlink()
     else:
-        model = cls.load(ckpt_dir / state["model"], env=venv, device=cfg.device)
+        # force_reset: the resumed run starts a fresh episode
+        model = cls.load(ckpt_dir / state["model"], env=venv, device=cfg.device, force_reset=True)
         if state.get("buffer"):
             model.load_replay_buffer(ckpt_dir / state["buffer"])  # type: ignore[attr-defined]
         model.set_random_seed(env_seed)
-        model._last_obs = None  # type: ignore[assignment]  # start a fresh episode
         _truncate_csv(csv_path, int(state["episodes"]))
         wall_before = float(state.get("wall_time_s", 0.0))
         if lagrangian is not None and state.get("lagrangian"):
