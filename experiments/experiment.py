@@ -479,14 +479,16 @@ def training_table(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
     rows = []
     for variant in cfg.variants:
         for driver in cfg.drivers:
-            per_seed = [read_episodes(Run(variant, driver, s).folder(out) / "episodes.csv") for s in cfg.seeds]
+            folders = [Run(variant, driver, s).folder(out) for s in cfg.seeds]
+            per_seed = [read_episodes(f / "episodes.csv") for f in folders]
             ends = [max((e["timesteps"] for e in eps), default=0.0) for eps in per_seed]
+            trained = [_trained_steps(f, end) for f, end in zip(folders, ends)]
             steps = sum(e["length"] for eps in per_seed for e in eps)
             viol = sum(e["violations"] for eps in per_seed for e in eps)
             row: dict[str, Any] = {
                 "variant": variant,
                 "train_driver": driver,
-                "steps": int(min(ends)),
+                "steps": int(min(trained)),
                 "seeds": int(sum(bool(eps) for eps in per_seed)),
                 "train_violation_rate": viol / steps if steps else float("nan"),
             }
@@ -499,6 +501,18 @@ def training_table(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
                 row[m], row[f"{m}_ci_low"], row[f"{m}_ci_high"] = mean, lo, hi
             rows.append(row)
     return rows
+
+
+def _trained_steps(folder: Path, last_episode_end: float) -> int:
+    """The steps a run has trained: the most of its ``run.json``'s, its checkpoint's and the end of
+    its last logged episode (a run in progress is ahead of its last ``run.json``)."""
+    steps = int(last_episode_end)
+    for name in ("run.json", "checkpoints/state.json"):
+        try:
+            steps = max(steps, int(json.loads((folder / name).read_text())["timesteps"]))
+        except (OSError, KeyError, ValueError):
+            continue
+    return steps
 
 
 def training_markdown(rows: list[dict[str, Any]], curve_every: int) -> str:
