@@ -326,7 +326,7 @@ def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) ->
                 y = np.array([r["mean"] for r in sel], float)
                 lo = np.array([r["ci_low"] for r in sel], float)
                 hi = np.array([r["ci_high"] for r in sel], float)
-                ax.plot(x, y, color=colors(c % 10), label=variant, lw=1.4)
+                ax.plot(x, y, color=colors(c % 10), label=variant, lw=1.4, marker="o", ms=2.5)
                 ax.fill_between(x, lo, hi, color=colors(c % 10), alpha=0.2, lw=0)
             ax.set_title(CURVE_LABELS[m], fontsize=9)
             ax.set_xlabel("training steps", fontsize=8)

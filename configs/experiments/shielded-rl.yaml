@@ -8,7 +8,7 @@
 # that grid also has the alternatives (beta = 0, SAC storing the applied action).
 name: shielded-rl
 timesteps: 100000
-curve_every: 5000
+curve_every: 2500
 checkpoint_every: 5000
 seeds: [0, 1, 2]
 drivers: [uniform]
