@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -176,7 +177,7 @@ class AtomicCheckpointCallback(BaseCallback):
         state = {"timesteps": t, "model": model_name, "buffer": buffer_name, "episodes": int(self.episodes())}
         state.update(self.extra_state())
         write_atomic(self.folder / "state.json", json.dumps(state, indent=2))
-        save_atomic(self.model, self.folder / "last.zip")
+        write_atomic(self.folder / "last.zip", lambda tmp: shutil.copyfile(self.folder / model_name, tmp))
         for old in (*self.folder.glob("model-*.zip"), *self.folder.glob("buffer-*.pkl")):
             if old.name not in (model_name, buffer_name):
                 old.unlink(missing_ok=True)

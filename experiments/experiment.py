@@ -613,7 +613,7 @@ def run_experiment(
         summary_rows = summarize(cfg, out, eval_rows, agents)
         refs = [r for r in eval_rows if r["controller"] in cfg.evaluation.references]
     if report:  # a report leaves the evaluation, the summary and experiment.json as they are
-        return {"report": True, "complete": complete, "runs": run_info, "config": to_mapping(cfg)}
+        return {"report": True, "complete": complete, "runs": run_info, "n_runs": len(runs), "config": to_mapping(cfg)}
     write_json(out / "summary.json", {"rows": summary_rows, "references": refs})
     write_atomic(out / "summary.md", summary_markdown(summary_rows, refs))
     info = {
@@ -652,7 +652,12 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
     )
     print((out / "training.md").read_text())
     if info.get("report"):
-        print(f"report of {out}: {len(info['runs'])} of the grid's runs finished their stage; nothing trained")
+        steps = sorted(int(v.get("timesteps", 0)) for v in info["runs"].values())
+        trained = f", trained {steps[0]}-{steps[-1]} steps each" if steps else ""
+        print(
+            f"report of {out}: {len(steps)} of the grid's {info['n_runs']} runs have a finished stage{trained} "
+            f"(of {info['config']['timesteps']}); nothing was trained or evaluated"
+        )
         return 0
     print((out / "summary.md").read_text())
     print(

@@ -185,7 +185,7 @@ def test_builtin_experiments_load():
         assert cfg.variants and cfg.seeds
 
 
-def test_stages_train_every_run_on_from_its_checkpoint(tmp_path):
+def test_stages_train_every_run_on_from_its_checkpoint(tmp_path, capsys):
     """``until=30`` trains every run to 30 steps and evaluates nothing; the resumed call trains
     on from each run's checkpoint at 30 to 60 and evaluates.  The episode of the first stage is
     kept as written, and a finished run is not trained again."""
@@ -202,6 +202,9 @@ def test_stages_train_every_run_on_from_its_checkpoint(tmp_path):
     (out / "training.json").unlink()
     report = run_experiment(path, out, report=True)
     assert report["report"] and not report["complete"] and (out / "experiment.json").read_text() == before
+    assert report["n_runs"] == 2 and sorted(int(v["timesteps"]) for v in report["runs"].values()) == [30, 30]
+    main(["experiment", str(path), "--out", str(out), "--report"])
+    assert "2 of the grid's 2 runs have a finished stage, trained 30-30 steps each (of 60)" in capsys.readouterr().out
     assert [r["steps"] for r in json.loads((out / "training.json").read_text())["rows"]] == [30, 30]
     folders = sorted((out / "runs").glob("*/uniform/seed0"))
     assert len(folders) == 2
