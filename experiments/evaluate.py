@@ -576,6 +576,10 @@ def evaluate(
     if jobs < 1:
         raise ValidationError("--jobs", "an integer >= 1", jobs)
     out.mkdir(parents=True, exist_ok=True)
+    settings = {"seed": seed, "scenario": str(scenario), "steps": steps, "random_start": random_start}
+    if resume:
+        _check_same_settings(out / "run.json", settings)
+    write_atomic(out / "run.json", json.dumps({**settings, "finished": None}, indent=2))
     log_path = out / "episodes.jsonl"
     records = read_records(log_path) if resume else []
     if resume:
@@ -609,13 +613,27 @@ def evaluate(
         "controllers": [s.text for s in specs],
         "drivers": drivers,
         "episodes": episodes,
-        "seed": seed,
-        "scenario": str(scenario),
-        "steps": steps,
-        "random_start": random_start,
+        **settings,
     }
     write_atomic(out / "run.json", json.dumps(run, indent=2))
     return rows
+
+
+def _check_same_settings(path: Path, settings: dict[str, Any]) -> None:
+    """A resumed evaluation keeps the settings its episodes were run with (seed, scenario,
+    episode length, random start): else the resumed table would mix two evaluations."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return  # an evaluation from before run.json was written at the start: nothing to compare
+    for key, value in settings.items():
+        if key in saved and saved[key] != value:
+            raise ValidationError(
+                f"--resume: {key}",
+                f"{saved[key]!r} (the evaluation's in {path})",
+                value,
+                "a resumed evaluation keeps its settings; evaluate into another --out DIR",
+            )
 
 
 def _dedupe(records: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -17,6 +17,7 @@ One YAML file (``configs/experiments/*.yaml``) describes the grid::
       seed: 1000            # held out: the evaluation's episode seeds are not training seeds
       shield: [false, true] # every agent with and without the shield
       references: [dfmpc, clairvoyant]
+      random_start: true    # each episode's initial state drawn from its seed (default)
 
 Outputs in ``--out DIR`` (resumable with ``--resume``: a finished run is kept, an unfinished one
 continues from its last checkpoint, taken every ``checkpoint_every`` steps, and the evaluation
@@ -81,6 +82,10 @@ class EvaluationSection:
     shield_unshielded_agents: bool = True
     references: tuple[str, ...] = ("dfmpc", "clairvoyant")
     steps: Optional[int] = None  # episode length (default: the scenario's)
+    #: every episode starts from the environment's random initial state of its seed; from the
+    #: fixed start a deterministic driver (``idm``, ``adversarial``) repeats one episode for a
+    #: deterministic agent, whatever the seeds
+    random_start: bool = True
 
 
 @dataclass(frozen=True)
@@ -608,6 +613,7 @@ def run_experiment(
             scenario=cfg.scenario,
             steps=cfg.evaluation.steps,
             ray_address=ray_address,
+            random_start=cfg.evaluation.random_start,
         )
         eval_wall = time.perf_counter() - t1
         summary_rows = summarize(cfg, out, eval_rows, agents)

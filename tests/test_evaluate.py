@@ -195,6 +195,11 @@ def test_random_start_draws_each_episodes_initial_state(tmp_path):
         assert json.loads((out / "run.json").read_text())["random_start"] is random_start
     assert len(set(costs[False])) == 1
     assert len(set(costs[True])) == 3
+    # a resumed evaluation keeps its settings: resuming the fixed-start one with random starts
+    # would mix the two in one table
+    with pytest.raises(ValidationError, match="random_start"):
+        evaluate(["brake"], ["idm"], 4, 0, tmp_path / "False", steps=5, progress=False, random_start=True, resume=True)
+    assert len(read_records(tmp_path / "False" / "episodes.jsonl")) == 3
     env = gym.make("dfmpc/Platoon-v0", driver="idm", episode_steps=5, randomize_initial_state=True)
     for i, recorded in enumerate(costs[True]):
         env.reset(seed=episode_seed(0, "idm", i))

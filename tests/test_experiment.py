@@ -111,6 +111,8 @@ def test_summary_matches_the_evaluation_table(grid):
         assert row["stage_cost_to_dfmpc"] == pytest.approx(row["mean_stage_cost"] / ref["mean_stage_cost"])
     assert keyed[("ppo-shield", True)]["violation_rate"] == 0.0
     assert keyed[("ppo-shield", False)]["train_violation_rate"] == 0.0
+    # the evaluation draws each episode's initial state (the default): held-out seeds mean something
+    assert json.loads((out / "evaluation" / "run.json").read_text())["random_start"] is True
     assert keyed[("ppo-lagrangian", False)]["train_violation_rate"] > 0.0
 
 

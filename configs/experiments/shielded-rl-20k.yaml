@@ -26,3 +26,4 @@ evaluation:
   shield: [false, true]
   shield_unshielded_agents: false   # baselines trained without the shield are evaluated without it
   references: [dfmpc, clairvoyant]
+  random_start: true         # each episode's initial state drawn from its seed (the fixed start repeats one idm episode)

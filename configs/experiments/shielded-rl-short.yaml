@@ -26,3 +26,4 @@ evaluation:
   shield: [false, true]
   shield_unshielded_agents: false   # baselines trained without the shield are evaluated without it
   references: [dfmpc, clairvoyant]
+  random_start: false        # as its committed results ran (from the scenario's fixed start)
