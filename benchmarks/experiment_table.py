@@ -28,7 +28,8 @@ def table(folder: Path, driver: str) -> str:
     lines = [
         f"`{cfg['name']}` at commit `{info['commit']}`: {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
         f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {cfg['evaluation']['episodes']} held-out episodes "
-        f"of `{driver}` (stage cost behind the shield where the agent was evaluated with it); training "
+        f"of `{driver}`{' from random starts' if cfg['evaluation'].get('random_start') else ''} (stage cost behind "
+        "the shield where the agent was evaluated with it); training "
         f"{info['training_wall_time_s_sum_of_runs'] / 60:.0f} min summed over runs.",
         "",
         "| variant | violations in training | violations, no shield | violations / interventions, shield "
