@@ -1,9 +1,12 @@
 # The shielded-RL grid of shielded-rl.yaml at the budget that fitted (issue 15): 20k steps per run
-# instead of 100k.  Behind the shield training runs at 7-15 steps/s on the 2-core machine of the
-# brief, so the 100k grid needs about 30 core-hours; this one about 7.  The same runs, trained in
-# stages of shielded-rl.yaml (--until 20000), are what docs/experiments/shielded-rl/ evaluates:
+# instead of 100k.  Behind the shield training ran at 7.8 (PPO) and 11-12.5 (SAC) steps/s on the
+# 2-core machine of the brief, so the 100k grid needs about 24 core-hours of training; this one
+# took 5.7 (343.6 min summed over its 24 runs), and its evaluation about 2 h on 2 jobs (the half
+# with every shielded agent took 83 min).  The runs
+# that docs/experiments/shielded-rl/ evaluates were trained in stages of shielded-rl.yaml
+# (--until 20000) and evaluated with this file:
 #   dfmpc experiment shielded-rl-20k --out DIR --jobs 2 --resume
-# A 20k grid trained on with shielded-rl.yaml (--resume, a larger --until) keeps its checkpoints.
+# Its runs can be trained on to 100k with shielded-rl.yaml (--resume, a larger --until).
 name: shielded-rl-20k
 timesteps: 20000
 curve_every: 2500
