@@ -19,6 +19,9 @@ One YAML file (``configs/experiments/*.yaml``) describes the grid::
       references: [dfmpc, clairvoyant]
       random_start: true    # each episode's initial state drawn from its seed (default)
 
+``extends: NAME_OR_PATH`` makes a file a variant of another: its keys override the parent's, and
+mappings merge key by key (``shielded-rl-20k.yaml`` is ``shielded-rl.yaml`` at 20k steps).
+
 Outputs in ``--out DIR`` (resumable with ``--resume``: a finished run is kept, an unfinished one
 continues from its last checkpoint, taken every ``checkpoint_every`` steps, and the evaluation
 skips the episodes it has):
@@ -128,9 +131,45 @@ def experiment_path(name_or_path: str | Path) -> Path:
     raise ValidationError("CONFIG", f"an experiment YAML file or one of {names}", str(name_or_path))
 
 
+def read_experiment_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """An experiment YAML as a mapping, with its ``extends:`` chain resolved.
+
+    ``extends: NAME_OR_PATH`` names a parent experiment (a path relative to this file, or a
+    built-in name).  The file's keys override the parent's: mappings merge key by key (so a
+    ``variants`` entry or an ``evaluation`` key can be changed alone), anything else replaces."""
+    file = experiment_path(path).resolve()
+    if file in _chain:
+        cycle = " -> ".join(str(p) for p in (*_chain, file))
+        raise ConfigError(f"{file}: extends", "a chain of experiment files without a cycle", cycle)
+    data = load_yaml(file)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str) or not parent.strip():
+        raise ConfigError(f"{file}: extends", "the name or path of an experiment YAML", parent)
+    local = file.parent / parent
+    try:
+        base = read_experiment_yaml(local if local.is_file() else parent, (*_chain, file))
+    except ValidationError as exc:
+        if exc.field != "CONFIG":
+            raise
+        raise ConfigError(f"{file}: extends", exc.expected, parent) from None
+    return _merged(base, data)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 def load_experiment(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment YAML (every variant's training config is built and checked)."""
-    cfg = from_mapping(ExperimentConfig, load_yaml(experiment_path(path)))
+    cfg = from_mapping(ExperimentConfig, read_experiment_yaml(path))
     from ..envs.drivers import DRIVERS
 
     if cfg.timesteps < 1:

@@ -7,11 +7,12 @@ from __future__ import annotations
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from dfmpc.core.errors import ConfigError, ValidationError
-from dfmpc.experiments.experiment import binned, load_experiment, mean_ci, run_experiment
+from dfmpc.experiments.experiment import binned, load_experiment, mean_ci, read_experiment_yaml, run_experiment
 from scipy import stats
 
 from dfmpc.cli import main
@@ -182,9 +183,44 @@ def test_bad_grids_name_the_key(tmp_path):
 
 
 def test_builtin_experiments_load():
-    for name in ("tiny", "shielded-rl-short", "shielded-rl"):
+    for name in ("tiny", "shielded-rl-short", "shielded-rl", "shielded-rl-20k"):
         cfg = load_experiment(name)
         assert cfg.variants and cfg.seeds
+
+
+def test_extends_overrides_the_parents_keys(tmp_path):
+    """``shielded-rl-20k`` is ``shielded-rl`` with another name and budget, read here with plain
+    YAML; a child's mappings merge key by key, other values replace, and a bad chain names
+    ``extends``."""
+    import yaml
+
+    root = Path(__file__).parent.parent / "configs" / "experiments"
+    parent = yaml.safe_load((root / "shielded-rl.yaml").read_text())
+    child = read_experiment_yaml("shielded-rl-20k")
+    assert {k: v for k, v in child.items() if k not in ("name", "timesteps")} == {
+        k: v for k, v in parent.items() if k not in ("name", "timesteps")
+    }
+    assert (child["name"], child["timesteps"], parent["timesteps"]) == ("shielded-rl-20k", 20000, 100000)
+
+    (tmp_path / "base.yaml").write_text(GRID)
+    (tmp_path / "child.yaml").write_text(
+        "extends: base.yaml\nseeds: [7]\nevaluation: {episodes: 3}\nvariants: {ppo-shield: {shield: {beta: 2.0}}}\n"
+    )
+    base, got = yaml.safe_load(GRID), read_experiment_yaml(tmp_path / "child.yaml")
+    assert got["seeds"] == [7] and got["evaluation"]["episodes"] == 3
+    assert {k: v for k, v in got["evaluation"].items() if k != "episodes"} == {
+        k: v for k, v in base["evaluation"].items() if k != "episodes"
+    }
+    assert got["variants"]["ppo-shield"]["shield"] == {**base["variants"]["ppo-shield"]["shield"], "beta": 2.0}
+    assert got["variants"]["ppo-shield"]["algo"] == base["variants"]["ppo-shield"]["algo"]
+    assert list(load_experiment(tmp_path / "child.yaml").seeds) == [7]
+
+    (tmp_path / "loop.yaml").write_text("extends: loop.yaml\n")
+    with pytest.raises(ConfigError, match="extends: expected a chain of experiment files without a cycle"):
+        load_experiment(tmp_path / "loop.yaml")
+    (tmp_path / "orphan.yaml").write_text("extends: no-such-parent\n")
+    with pytest.raises(ConfigError, match="extends: expected an experiment YAML file or one of .*no-such-parent"):
+        load_experiment(tmp_path / "orphan.yaml")
 
 
 def test_stages_train_every_run_on_from_its_checkpoint(tmp_path, capsys):
