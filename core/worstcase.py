@@ -51,7 +51,8 @@ class RowCheck:
         Points of ``W`` by row index: the LP maximiser, or the admissible face point of the cached
         active rows (a likely maximiser).  Used as cutting planes by the OCP.
     method:
-        How each row was decided: ``"box"``, ``"cert"``, ``"point"`` or ``"lp"``.
+        How each row was decided: ``"box"``, ``"cert"``, ``"point"`` or ``"lp"``; every row is
+        ``"empty"`` when an LP found ``W`` empty (each value is then ``-inf``, exact).
     lp_calls:
         Number of HiGHS calls made.
     """
@@ -190,8 +191,13 @@ class WorstCaseOracle:
                     active = np.flatnonzero(W.q - W.P @ w <= self.active_tol * (1.0 + np.abs(W.q)))
                     self._cache[key] = W.row_keys(active)
             elif status == "infeasible":
-                # empty W: every robust row holds vacuously, but callers treat an empty W as an error
-                value[j], ok[j], is_exact[j] = -np.inf, True, True
+                # W is empty: every row's maximum over it is -inf (the rows hold vacuously; callers
+                # treat an empty W as an error).  That holds for the rows not reached yet too, so
+                # stop here instead of proving the same infeasibility once per row.
+                value[:], ok[:], is_exact[:] = -np.inf, True, True
+                witness.clear()
+                method = ["empty"] * n
+                break
             else:
                 value[j], ok[j] = np.inf, False
         return RowCheck(ok, value, is_exact, witness, method, lp_calls)

@@ -293,3 +293,28 @@ def test_feasibility_lp_decides_both_ways():
     assert confirm_infeasible(A, b, G_bad, h_bad, lo, hi)
     # a bound that excludes the equalities' only point on one coordinate
     assert confirm_infeasible(np.eye(n)[:1], np.array([3.0]), G, h, lo, hi)
+
+
+def test_an_empty_admissible_set_is_proved_empty_once(paper, sol0, paper_dfmpc):
+    """Over an empty W every row's maximum is -inf: the oracle stops at the first infeasible LP
+    (1 LP instead of one per row), and its verdict agrees with one plain LP per row and with an
+    independent emptiness test of {P w <= q}."""
+    from dfmpc.core.polytope import Polytope
+    from dfmpc.core.worstcase import WorstCaseOracle, exact_row_maxima
+
+    o = np.array([0.0, 12.0, -20.0, 12.0])  # the follower cannot stop before -13 m: W_0 is empty
+    W = paper.admissible.build(0, o)
+    assert Polytope(W.P, W.q).is_empty()
+    st = paper_dfmpc.structure
+    A, b = st.rows_at(st.join(sol0.mu, sol0.M), paper.x0, o)
+    robust = np.flatnonzero(st.robust)
+    oracle = WorstCaseOracle()
+    chk = oracle.check(W, A[robust], b[robust])
+    unsettled = np.flatnonzero(np.maximum(A[robust] * W.lower, A[robust] * W.upper).sum(axis=1) - b[robust] > 1e-6)
+    assert unsettled.size > 1  # more than one row needed an LP before
+    assert chk.lp_calls == 1 and chk.all_ok
+    assert np.all(chk.value == -np.inf) and np.all(chk.exact) and set(chk.method) == {"empty"}
+    assert np.all(exact_row_maxima(W, A[robust], b[robust]) == -np.inf)
+    # the candidate check reports it as the controller expects (every margin +inf)
+    cand = check_candidate(st, sol0.mu, sol0.M, paper.x0, o, W, oracle=oracle, labels=paper_dfmpc.ocp.labels(0))
+    assert np.any(np.isposinf(cand.margins)) and np.all(np.isposinf(cand.margins[robust]))
