@@ -21,6 +21,7 @@ import argparse
 import csv
 import io
 import json
+import logging
 import math
 import os
 import time
@@ -36,6 +37,8 @@ from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
 from ..envs.platoon import ASSUMPTION_TOL
 from .backends import run_tasks
+
+_log = logging.getLogger("dfmpc.evaluate")
 
 MPC_NAMES = CONTROLLERS
 SIMPLE_NAMES = ("random", "brake")
@@ -390,8 +393,19 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                     else float("nan"),
                 }
             )
+            if n_ep >= 2 and len({_outcome(r) for r in eps}) == 1:
+                row["note"] = (
+                    f"all {n_ep} episodes identical: one sample, not {n_ep} (a deterministic driver and "
+                    "controller from the fixed start; --random-start draws each episode's start)"
+                )
             rows.append(row)
     return rows
+
+
+def _outcome(record: dict[str, Any]) -> tuple[Any, ...]:
+    """What distinguishes one episode's result from another's (for the repeated-episode note)."""
+    keys = ("steps", "violations", "max_violation", "stage_cost", "assumption_failures", "interventions", "fallbacks")
+    return tuple(record.get(k) for k in keys)
 
 
 # ----------------------------------------------------------------------------- files
@@ -453,6 +467,9 @@ def results_markdown(rows: list[dict[str, Any]]) -> str:
             else:
                 cells.append(_fmt(r[key]))
         lines.append("| " + " | ".join(cells) + " |")
+    notes = [f"- {r['controller']} on {r['driver']}: {r['note']}" for r in rows if r.get("note")]
+    if notes:
+        lines += ["", "Notes:", *notes]
     return "\n".join(lines) + "\n"
 
 
@@ -604,6 +621,9 @@ def evaluate(
     keys = {(s.text, d, i) for s in specs for d in drivers for i in range(episodes)}
     records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
     rows = aggregate(records, [s.text for s in specs], drivers)
+    for row in rows:
+        if row["note"].startswith("all "):
+            _log.warning("%s on %s: %s", row["controller"], row["driver"], row["note"])
     write_results(out, rows, records)
     from .provenance import source_commit
 

@@ -195,6 +195,10 @@ def test_random_start_draws_each_episodes_initial_state(tmp_path):
         assert json.loads((out / "run.json").read_text())["random_start"] is random_start
     assert len(set(costs[False])) == 1
     assert len(set(costs[True])) == 3
+    # the repeated episodes are said, in the table's note, in results.md and in the log
+    notes = {rs: json.loads((tmp_path / str(rs) / "results.json").read_text())[0]["note"] for rs in (False, True)}
+    assert notes[False].startswith("all 3 episodes identical") and notes[True] == ""
+    assert "brake on idm: all 3 episodes identical" in (tmp_path / "False" / "results.md").read_text()
     # a resumed evaluation keeps its settings: resuming the fixed-start one with random starts
     # would mix the two in one table
     with pytest.raises(ValidationError, match="random_start"):
