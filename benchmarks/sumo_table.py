@@ -1,0 +1,76 @@
+"""The SUMO table of docs/assumptions.md from ``dfmpc evaluate`` folders (paired episodes).
+
+``python benchmarks/sumo_table.py DIR [DIR ...]`` reads every folder's ``episodes.jsonl(.gz)``
+and prints, per SUMO driver and controller, the violation rate of the steps (Wilson 95 % CI),
+the fallback rate, the intervention rate and the assumption-failure rate.  ``--episodes N`` keeps
+episodes ``0..N-1`` only, so that controllers evaluated over different numbers of episodes are
+compared on the same seeds (``dfmpc evaluate`` pairs episode ``i`` of a driver across controllers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+from pathlib import Path
+
+from dfmpc.experiments.evaluate import wilson_interval
+
+
+def records(folder: Path) -> list[dict]:
+    path = folder / "episodes.jsonl"
+    if path.exists():
+        lines = path.read_text().splitlines()
+    else:
+        with gzip.open(folder / "episodes.jsonl.gz", "rt") as fh:
+            lines = fh.read().splitlines()
+    out = []
+    for line in lines:
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:  # a torn last line of a running evaluation
+            pass
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("folders", type=Path, nargs="+")
+    ap.add_argument("--episodes", type=int, default=None, help="keep episodes 0..N-1 of every cell")
+    args = ap.parse_args()
+    cells: dict[tuple[str, str], dict[int, dict]] = {}
+    for folder in args.folders:
+        for r in records(folder):
+            if args.episodes is None or r["episode"] < args.episodes:
+                cells.setdefault((r["driver"], r["controller"]), {})[r["episode"]] = r
+    print(
+        "| driver (SUMO) | controller | episodes | violations [95 % CI] | fallbacks | interventions "
+        "| assumption failures |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    drivers = list(dict.fromkeys(d for d, _ in cells))
+    controllers = list(dict.fromkeys(c for _, c in cells))
+    pooled = "all drivers"
+    for d in [*drivers, pooled]:
+        name = d.removeprefix("sumo:").replace("model=", "").replace(":sigma=", " σ=")
+        for c in controllers:
+            if d == pooled:
+                eps = [r for dd in drivers for r in cells.get((dd, c), {}).values()]
+            else:
+                eps = list(cells.get((d, c), {}).values())
+            if not eps:
+                continue
+            steps = sum(r["steps"] for r in eps)
+            v = sum(r["violations"] for r in eps)
+            lo, hi = wilson_interval(v, steps)
+            fb = sum(r["fallbacks"] for r in eps) / steps
+            iv = sum(r["interventions"] for r in eps) / steps
+            af = sum(r.get("assumption_failures", 0) for r in eps) / steps
+            print(
+                f"| {name} | {c} | {len(eps)} | {100 * v / steps:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
+                f"| {100 * fb:.1f} % | {100 * iv:.1f} % | {100 * af:.1f} % |"
+            )
+
+
+if __name__ == "__main__":
+    main()
