@@ -154,17 +154,7 @@ def read_experiment_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dic
         if exc.field != "CONFIG":
             raise
         raise ConfigError(f"{file}: extends", exc.expected, parent) from None
-    return _merged(base, data)
-
-
-def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merged(out[key], value)
-        else:
-            out[key] = value
-    return out
+    return _merge(base, data)
 
 
 def load_experiment(path: str | Path) -> ExperimentConfig:
