@@ -16,7 +16,10 @@ quarter of the rows are active at the optimum, so this solver keeps a *working s
 When step 2 certifies every row, the master's optimum is feasible for the full OCP and, being
 the optimum of a relaxation, optimal for it: the result is exact, not approximate.  The working
 set is warm-started from the previous step (rows keyed by absolute time) and from the same time
-index of earlier episodes.
+index of earlier episodes.  Only a solve with no such information (the first of an episode with no
+earlier episode) dualizes every row at once; when the information says that no row was near
+active (the car far from every limit, e.g. while the humans are outside the prediction sets), the
+first master has no dualized row at all and step 3 adds the rows that need it.
 """
 
 from __future__ import annotations
@@ -140,7 +143,8 @@ class RowGenerationOCP:
         self.settings = settings or RowGenSettings()
         self.structure = OCPStructure(scenario, feedback=feedback)
         self.oracle = WorstCaseOracle(tol=self.settings.tol)
-        self._warm: set[Hashable] = set()
+        #: rows near active at the previous step; ``None`` after a reset (no information yet)
+        self._warm: set[Hashable] | None = None
         self._by_time: dict[int, set[Hashable]] = {}
         self._robust_idx = np.flatnonzero(self.structure.robust)
         self._det_idx = np.flatnonzero(self.structure.deterministic)
@@ -149,11 +153,11 @@ class RowGenerationOCP:
     # ------------------------------------------------------------------ warm start
     def reset_warm_start(self) -> None:
         """Forget the working set of the previous step (the per-time cache is kept)."""
-        self._warm = set()
+        self._warm = None
 
     def forget(self) -> None:
         """Forget every warm start and certificate."""
-        self._warm = set()
+        self._warm = None
         self._by_time.clear()
         self.oracle.clear()
 
@@ -337,8 +341,17 @@ class RowGenerationOCP:
     def _working_set(self, req: _Request, labels: list[Hashable]) -> tuple[np.ndarray, dict[int, np.ndarray]]:
         """The rows dualized in the first master (warm start) and the known points of the others."""
         robust = self._robust_idx
-        wanted = set(self._warm) | self._by_time.get(req.k, set()) | req.extra_rows
-        R = np.array([j for j in robust if labels[j] in wanted], dtype=int) if wanted else robust.copy()
+        wanted = (self._warm or set()) | self._by_time.get(req.k, set()) | req.extra_rows
+        informed = self._warm is not None or req.k in self._by_time or bool(req.extra_rows)
+        if wanted or (informed and req.objective == "mpc"):
+            # the rows that were near active.  None of them for the MPC means that its unconstrained
+            # optimum was feasible: start from it (one small master, and step 3 adds any row that
+            # needs it).  The filter's unconstrained optimum is the raw proposal with an arbitrary
+            # plan, which violates many rows: it starts from every row instead.
+            R = np.array([j for j in robust if labels[j] in wanted], dtype=int)
+        else:
+            # nothing is known about this problem: dualize every row (one master, usually final)
+            R = robust.copy()
         lab_index = {labels[j]: int(j) for j in robust}
         known = {lab_index[key]: w for key, w in req.points.items() if key in lab_index}
         return R, known
@@ -378,6 +391,14 @@ class RowGenerationOCP:
             info["solver"] = res.solver
             info["attempts"] = res.attempts
             if not res.ok:
+                if res.status != "infeasible" and fixed_u0 is None and not retried_full and R.size < robust.size:
+                    # a numerical failure on part of the rows: the master with every row dualized
+                    # is better conditioned on thin admissible sets (one retry)
+                    retried_full = True
+                    info["retried_on_all_rows"] = res.status
+                    log.info("k=%d: master %s on %d of %d rows; retrying on all", k, res.status, R.size, robust.size)
+                    R = robust.copy()
+                    continue
                 # an infeasible relaxation means an infeasible OCP (no need to add rows)
                 status, theta = res.status, None
                 break

@@ -318,3 +318,68 @@ def test_an_empty_admissible_set_is_proved_empty_once(paper, sol0, paper_dfmpc):
     # the candidate check reports it as the controller expects (every margin +inf)
     cand = check_candidate(st, sol0.mu, sol0.M, paper.x0, o, W, oracle=oracle, labels=paper_dfmpc.ocp.labels(0))
     assert np.any(np.isposinf(cand.margins)) and np.all(np.isposinf(cand.margins[robust]))
+
+
+def _converged(paper, steps=16, seed=11):
+    """A closed loop of the DFMPC along a random admissible environment, run until the ego has
+    converged (no robust row near active): the final (x, o, k)."""
+    from dfmpc.core.trajectories import episode_set, random_trajectory
+
+    rng = np.random.default_rng(seed)
+    o_traj = episode_set(paper, steps + paper.N).states(random_trajectory(paper, rng, steps=steps + paper.N))
+    ctrl = DFMPCController(paper)
+    x = np.array(paper.x0, float)
+    for k in range(steps):
+        x = paper.A @ x + paper.B @ ctrl.act(x, o_traj[k], k).u
+    return x, o_traj[steps], steps
+
+
+def test_a_warm_start_with_no_active_row_starts_from_no_dualized_row(paper):
+    """When the previous solve found no row near active, the next master dualizes no row (the
+    unconstrained optimum, certified) instead of every row.  Both answers are checked on their
+    own: every row by its own LP over the lifted admissible set, the objective against the
+    straightforward dualized formulation."""
+    x, o, k = _converged(paper)
+    d = DFMPC(paper)
+    cold = d.solve(x, o, k)  # nothing known: every robust row dualized
+    n_robust = int(np.count_nonzero(d.structure.robust))
+    assert cold.info["warm_rows"] == n_robust and cold.info["active_rows"] == 0
+    warm = d.solve(x, o, k)  # informed: no row was near active
+    assert warm.info["warm_rows"] == 0 and warm.info["rounds"] == 1 and warm.info["working_rows"] == 0
+    out = DualizedOCP(paper, policy="disturbance").solve(
+        x, o, k, eps_abs=1e-11, eps_rel=1e-12, eps_duality_gap_abs=1e-11, eps_duality_gap_rel=1e-12
+    )
+    assert out["status"] == "optimal"
+    for sol in (cold, warm):
+        assert sol.status == "optimal"
+        assert abs(sol.objective - out["objective"]) <= 1e-6 * max(abs(out["objective"]), 1e-3)
+        c, K = disturbance_to_state(paper, sol.mu, sol.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
+    # the safety filter keeps starting from every row (its unconstrained optimum is the raw proposal)
+    filt = d.solve(x, o, k, objective="filter", proposal=np.array([3.0]))
+    assert filt.info["warm_rows"] == n_robust
+
+
+def test_a_failed_master_on_part_of_the_rows_is_retried_on_all_rows(paper):
+    """A numerical failure of a master on a partial working set is retried once with every row
+    dualized: the step is solved (same optimum as without the failure), and the retry is reported."""
+    d = DFMPC(paper)
+    first = d.solve(paper.x0, paper.o0, 0)
+    n_robust = int(np.count_nonzero(d.structure.robust))
+    calls = []
+
+    def fail_first() -> bool:
+        calls.append(1)
+        return len(calls) == 1
+
+    d.ocp.settings.qp.fault = fail_first
+    try:
+        again = d.solve(paper.x0, paper.o0, 0)  # warm: part of the rows
+    finally:
+        d.ocp.settings.qp.fault = None
+    assert 0 < again.info["warm_rows"] < n_robust
+    assert again.status == "optimal" and again.info["retried_on_all_rows"] == "injected_fault"
+    assert again.info["working_rows"] == n_robust
+    assert abs(again.objective - first.objective) <= 1e-6 * abs(first.objective)
+    c, K = disturbance_to_state(paper, again.mu, again.M)
+    assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, paper.x0, paper.o0, 0)) <= 1e-6
