@@ -68,6 +68,7 @@ RESULT_FIELDS = [
     "solve_time_p50_ms",
     "solve_time_p95_ms",
     "candidate_feasible_rate",
+    "identical_episodes",
     "note",
 ]
 
@@ -345,7 +346,13 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
         for d in drivers:
             eps = sorted([r for r in by_key.get((c, d), []) if r.get("applicable", True)], key=lambda r: r["episode"])
             n_ep = len(eps)
-            row: dict[str, Any] = {"controller": c, "driver": d, "episodes": n_ep, "note": ""}
+            row: dict[str, Any] = {
+                "controller": c,
+                "driver": d,
+                "episodes": n_ep,
+                "identical_episodes": False,
+                "note": "",
+            }
             if n_ep == 0:
                 row.update({k: float("nan") for k in RESULT_FIELDS if k not in row})
                 row["steps"] = 0
@@ -394,6 +401,7 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                 }
             )
             if n_ep >= 2 and len({_outcome(r) for r in eps}) == 1:
+                row["identical_episodes"] = True
                 row["note"] = (
                     f"all {n_ep} episodes identical: one sample, not {n_ep} (a deterministic driver and "
                     "controller from the fixed start; --random-start draws each episode's start)"
@@ -622,7 +630,7 @@ def evaluate(
     records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
     rows = aggregate(records, [s.text for s in specs], drivers)
     for row in rows:
-        if row["note"].startswith("all "):
+        if row["identical_episodes"]:
             _log.warning("%s on %s: %s", row["controller"], row["driver"], row["note"])
     write_results(out, rows, records)
     from .provenance import source_commit

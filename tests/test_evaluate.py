@@ -196,8 +196,11 @@ def test_random_start_draws_each_episodes_initial_state(tmp_path):
     assert len(set(costs[False])) == 1
     assert len(set(costs[True])) == 3
     # the repeated episodes are said, in the table's note, in results.md and in the log
-    notes = {rs: json.loads((tmp_path / str(rs) / "results.json").read_text())[0]["note"] for rs in (False, True)}
+    rows = {rs: json.loads((tmp_path / str(rs) / "results.json").read_text())[0] for rs in (False, True)}
+    notes = {rs: row["note"] for rs, row in rows.items()}
     assert notes[False].startswith("all 3 episodes identical") and notes[True] == ""
+    assert rows[False]["identical_episodes"] is True and rows[True]["identical_episodes"] is False
+    assert "identical_episodes" in (tmp_path / "False" / "results.csv").read_text().splitlines()[0]
     assert "brake on idm: all 3 episodes identical" in (tmp_path / "False" / "results.md").read_text()
     # a resumed evaluation keeps its settings: resuming the fixed-start one with random starts
     # would mix the two in one table
