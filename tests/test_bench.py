@@ -40,3 +40,33 @@ def test_lower_bound_benchmark_solves_relaxations_of_the_optimum(tmp_path):
         # J(theta*) - J(relaxation) >= 0 up to the solver tolerance and the master's row back-off
         assert row["objective_rel_gap"] >= -1e-6, row
     assert out["bound"]["p50_ms"] > 0
+
+
+def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
+    """benchmarks/bench_episodes.py: its episodes are evaluate's (same seed, same record), and its
+    comparison names the outcome fields that differ and sums the walls per controller."""
+    import importlib.util
+    from pathlib import Path
+
+    from dfmpc.experiments.evaluate import _Runner, episode_seed, parse_controller
+
+    path = Path(__file__).parent.parent / "benchmarks" / "bench_episodes.py"
+    spec = importlib.util.spec_from_file_location("bench_episodes", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    recs = mod.run([("brake", "idm")], episodes=2, seed=3, random_start=True)
+    assert [r["episode"] for r in recs] == [0, 1] and all(r["wall"] > 0 for r in recs)
+    # the same episode through evaluate's runner, independently
+    ref = _Runner("paper", None, True).run(parse_controller("brake"), "idm", 1, episode_seed(3, "idm", 1))
+    assert {k: ref[k] for k in mod.OUTCOME} == {k: recs[1][k] for k in mod.OUTCOME}
+    assert ref["stage_cost"] == recs[1]["stage_cost"]
+    changed = [
+        dict(r, fallbacks=r["fallbacks"] + 1, stage_cost=r["stage_cost"] * 1.5, wall=2 * r["wall"]) for r in recs
+    ]
+    out = mod.compare(recs, changed)
+    assert [row["differs"] for row in out["episodes"]] == [
+        {"fallbacks": [r["fallbacks"], r["fallbacks"] + 1]} for r in recs
+    ]
+    assert all(abs(row["stage_cost_rel"] - 0.5) < 1e-12 for row in out["episodes"])
+    assert abs(out["wall"]["brake"]["ratio"] - 0.5) < 1e-12
