@@ -92,7 +92,8 @@ def test_extreme_trajectories_make_later_sets_degenerate(paper):
 def test_degenerate_set_failure_is_retried_then_falls_back_safely(paper, monkeypatch):
     """Force the solver to fail on a degenerate W_k: the OCP retries robustly on the inflated set
     (a policy robust over W + eps is robust over W), and if that fails too the controller applies
-    the candidate.  Either way: no crash, no violation, and the degenerate case is recorded."""
+    the candidate.  Either way: no crash, no violation, and the degenerate case is recorded.  (Two
+    failures: a master that fails on part of the rows is first retried on every row.)"""
     from dfmpc.core.worstcase import exact_row_maxima
     from dfmpc.ocp import rowgen
 
@@ -112,7 +113,7 @@ def test_degenerate_set_failure_is_retried_then_falls_back_safely(paper, monkeyp
     state = {"k": -1, "failed": 0}
 
     def flaky(*args, **kwargs):
-        if state["k"] == k_fail and state["failed"] == 0:
+        if state["k"] == k_fail and state["failed"] < 2:
             state["failed"] += 1
             return rowgen.QPResult("solver_error", None, 0, 0.0, "PIQP", ["PIQP: solver_error"])
         return real(*args, **kwargs)
@@ -135,7 +136,7 @@ def test_degenerate_set_failure_is_retried_then_falls_back_safely(paper, monkeyp
             else:
                 assert res.fallback_kind == "candidate" and res.candidate_feasible
         x = paper.A @ x + paper.B @ res.u
-    assert state["failed"] == 1
+    assert state["failed"] == 2
 
 
 def test_an_optimal_status_that_fails_the_lp_check_becomes_a_failure(paper, monkeypatch):
