@@ -30,9 +30,9 @@ OUTCOME = ("violations", "fallbacks", "infeasible", "interventions", "assumption
 
 
 def run(cells: list[tuple[str, str]], episodes: int, seed: int, random_start: bool) -> list[dict[str, Any]]:
-    from dfmpc.experiments.evaluate import _Runner, episode_seed, parse_controller
+    from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller
 
-    runner = _Runner("paper", None, random_start)
+    runner = EpisodeRunner("paper", None, random_start)
     out = []
     for controller, driver in cells:
         spec = parse_controller(controller)

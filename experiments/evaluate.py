@@ -140,8 +140,10 @@ def episode_seed(seed: int, driver: str, episode: int) -> int:
 
 
 # ----------------------------------------------------------------------------- one episode
-class _Runner:
-    """Builds and caches environments and controllers inside one worker process."""
+class EpisodeRunner:
+    """Runs evaluate's episodes: builds and caches the environments and controllers of one worker
+    process, warms the solvers once per cell, and returns one record per episode (:meth:`run`).
+    Public for the benchmarks that time episodes one by one (``benchmarks/bench_episodes.py``)."""
 
     def __init__(self, scenario: str, steps: int | None, random_start: bool = False) -> None:
         self.scenario_name = scenario
@@ -314,7 +316,7 @@ class _LearnedPolicy:
         return self.agent.predict(obs, deterministic=True)
 
 
-_RUNNER: _Runner | None = None
+_RUNNER: EpisodeRunner | None = None
 
 
 def _worker(task: tuple[str, str, int, int, str, int | None, bool]) -> dict[str, Any]:
@@ -329,7 +331,7 @@ def _worker(task: tuple[str, str, int, int, str, int | None, bool]) -> dict[str,
         or _RUNNER.steps != steps
         or _RUNNER.random_start != random_start
     ):
-        _RUNNER = _Runner(scenario, steps, random_start)
+        _RUNNER = EpisodeRunner(scenario, steps, random_start)
     return _RUNNER.run(parse_controller(spec_text), driver, episode, seed)
 
 

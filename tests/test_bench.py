@@ -48,7 +48,7 @@ def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
     import importlib.util
     from pathlib import Path
 
-    from dfmpc.experiments.evaluate import _Runner, episode_seed, parse_controller
+    from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller
 
     path = Path(__file__).parent.parent / "benchmarks" / "bench_episodes.py"
     spec = importlib.util.spec_from_file_location("bench_episodes", path)
@@ -58,7 +58,7 @@ def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
     recs = mod.run([("brake", "idm")], episodes=2, seed=3, random_start=True)
     assert [r["episode"] for r in recs] == [0, 1] and all(r["wall"] > 0 for r in recs)
     # the same episode through evaluate's runner, independently
-    ref = _Runner("paper", None, True).run(parse_controller("brake"), "idm", 1, episode_seed(3, "idm", 1))
+    ref = EpisodeRunner("paper", None, True).run(parse_controller("brake"), "idm", 1, episode_seed(3, "idm", 1))
     assert {k: ref[k] for k in mod.OUTCOME} == {k: recs[1][k] for k in mod.OUTCOME}
     assert ref["stage_cost"] == recs[1]["stage_cost"]
     changed = [
