@@ -10,27 +10,15 @@ compared on the same seeds (``dfmpc evaluate`` pairs episode ``i`` of a driver a
 from __future__ import annotations
 
 import argparse
-import gzip
-import json
 from pathlib import Path
 
-from dfmpc.experiments.evaluate import wilson_interval
+from dfmpc.experiments.evaluate import read_records, wilson_interval
 
 
 def records(folder: Path) -> list[dict]:
-    path = folder / "episodes.jsonl"
-    if path.exists():
-        lines = path.read_text().splitlines()
-    else:
-        with gzip.open(folder / "episodes.jsonl.gz", "rt") as fh:
-            lines = fh.read().splitlines()
-    out = []
-    for line in lines:
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:  # a torn last line of a running evaluation
-            pass
-    return out
+    """A folder's episode records: its running ``episodes.jsonl`` or its committed ``.gz``."""
+    plain = folder / "episodes.jsonl"
+    return read_records(plain if plain.exists() else folder / "episodes.jsonl.gz")
 
 
 def main() -> None:

@@ -420,11 +420,18 @@ def _outcome(record: dict[str, Any]) -> tuple[Any, ...]:
 
 # ----------------------------------------------------------------------------- files
 def read_records(path: Path) -> list[dict[str, Any]]:
-    """Records of ``episodes.jsonl``; a torn last line (interrupted write) is ignored."""
+    """Records of ``episodes.jsonl`` (or of a committed ``episodes.jsonl.gz``); a torn last line
+    (interrupted write) is ignored."""
     out: list[dict[str, Any]] = []
     if not path.exists():
         return out
-    for line in path.read_text().splitlines():
+    if path.suffix == ".gz":
+        import gzip
+
+        text = gzip.decompress(path.read_bytes()).decode()
+    else:
+        text = path.read_text()
+    for line in text.splitlines():
         line = line.strip()
         if not line:
             continue
