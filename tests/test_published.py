@@ -10,7 +10,6 @@ or the shield changed what these episodes do (then the published tables are stal
 
 from __future__ import annotations
 
-import gzip
 import json
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller  # noqa: E402
+from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller, read_records  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "experiments" / "shielded-rl"
 TRAINED_AT = "/work/exp-goal/out20k/runs"  # the agents' paths in the committed records
@@ -36,12 +35,8 @@ CELLS = [  # (agent, driver, episodes)
 def published() -> dict[tuple[str, str, int], dict]:
     run = json.loads((DOCS / "evaluation" / "run.json").read_text())
     assert run["seed"] == SEED and run["random_start"] is True and run["scenario"] == "paper"
-    records = {}
-    with gzip.open(DOCS / "evaluation" / "episodes.jsonl.gz", "rt") as f:
-        for line in f:
-            r = json.loads(line)
-            records[(r["controller"], r["driver"], r["episode"])] = r
-    return records
+    records = read_records(DOCS / "evaluation" / "episodes.jsonl.gz")
+    return {(r["controller"], r["driver"], r["episode"]): r for r in records}
 
 
 def test_every_evaluated_agent_is_committed(published):
