@@ -1,33 +1,33 @@
 """``DFMPCShield``: the DFMPC as a safety shield over any policy (predictive safety filter).
 
-For a proposed input ``a`` the shield solves, over the same robust policy set ``Pi_k`` as the
-DFMPC (same compiled constraint structure, no rebuild per step)::
+The wrapper hands every proposed action to a :class:`~dfmpc.controllers.filter.SafetyFilter` over
+the DFMPC's robust policy set ``Pi_k`` and applies the filtered input.  Two modes:
 
-    min  ||u_0 - a||^2 + eps ||theta_rest - theta_candidate||^2     s.t.  theta in Pi_k(x(k))
+* ``mode="certified"`` (default): the proposal is clipped to a certified sub-interval of the safe
+  first inputs; every applied input is the first input of a policy certified row by row over
+  ``W_k``, so recursive feasibility (Proposition 2) holds exactly as in the exact mode, and only
+  the minimality of the correction is given up (``dfmpc bench`` measures how much).
+* ``mode="exact"``: the exact projection onto the safe first inputs.
 
-(``theta`` the policy, ``theta_rest`` all of it but ``u_0``, ``eps`` small, pulling the rest of
-the plan towards the shifted candidate so that the solution is unique) and applies ``u_0``: the
-projection of ``a`` onto the interval of safe first inputs.  Most steps need no QP: the checked
-candidate's slice of ``Pi_k`` gives the answer whenever it can prove it exact
-(:mod:`dfmpc.ocp.slice`: a proposal inside the slice passes, an end point with a KKT certificate
-is the projection), and a first step seen before is answered from its cached exact interval.  A
-proposal that is already safe passes through unchanged.  The candidate argument of Proposition 2
-does not depend on the cost, so the
-filter inherits recursive feasibility: with the assumptions satisfied the shielded closed loop
-never violates a constraint, whatever the policy proposes.  When the solver fails the first
-input of the shifted candidate from the last solved step is applied and logged.
+The candidate argument of Proposition 2 does not depend on the cost, so the filter inherits
+recursive feasibility: with the assumptions satisfied the shielded closed loop never violates a
+constraint, whatever the policy proposes.  When the solver fails, the first input of the
+shifted candidate from the last solved step is applied and logged.
 
 The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not an
-``ActionWrapper``); it reads ``env.unwrapped.state``.  Works inside SB3's ``DummyVecEnv`` and
-``SubprocVecEnv`` (guard the script with ``if __name__ == "__main__":`` for the latter).
+``ActionWrapper``); it reads ``env.unwrapped.state`` and the start box ``env.unwrapped.initial_range``.
+Works inside SB3's ``DummyVecEnv`` and ``SubprocVecEnv`` (guard the script with
+``if __name__ == "__main__":`` for the latter).
 
-``info["shield"]`` at every step: ``intervened`` (``|u_0 - a| > 1e-6``), ``correction``
-``|u_0 - a|`` [m/s^2], ``proposed``, ``applied`` [m/s^2], ``status``, ``fallback``,
-``candidate_feasible``, ``candidate_violation`` (the shifted candidate's worst row over
-``W_k``, NaN when not checked), ``solve_time`` [s], ``applied_action`` (the applied input as a
-normalised action in float64: what an off-policy learner stores with ``learner_action:
-applied``, see :mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]``
-holds the episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
+``info["shield"]`` at every step: ``mode``, ``path`` (what answered: ``"slice"``, ``"first_step"``,
+``"cached_interval"``, ``"unconstrained"``, ``"rowgen"`` - the QP -, or ``"fallback:<kind>"``),
+``intervened`` (``|u_0 - a| > 1e-6``), ``correction`` ``|u_0 - a|`` [m/s^2], ``proposed``,
+``applied`` [m/s^2], ``status``, ``fallback``, ``fallback_kind``, ``candidate_feasible``,
+``candidate_violation`` (the shifted candidate's worst row over ``W_k``, NaN when not checked),
+``solve_time`` [s], ``recovery``, ``applied_action`` (the applied input as a normalised action in
+float64: what an off-policy learner stores with ``learner_action: applied``, see
+:mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]`` holds the
+episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
 ``mean_correction``, ``fallbacks``, ``solver_failures``, ``candidate_feasible_all``,
 ``violations``, ``max_violation``, ``assumption_failures`` (steps where the humans left ``V`` or
 ``O(t)``, see the environment's ``info["assumption_violation"]``), ``max_assumption_violation``.
@@ -41,9 +41,11 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from ..controllers.dfmpc import DFMPCController, Policy
+from ..controllers.dfmpc import Policy
+from ..controllers.filter import MODES, Mode, SafetyFilter
+from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
-from ..ocp.rowgen import RowGenSettings
+from ..ocp.first_step import StartBox
 
 log = logging.getLogger("dfmpc.shield")
 
@@ -64,13 +66,16 @@ class DFMPCShield(gym.Wrapper):
     ----------
     env:
         The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
+    mode:
+        ``"certified"`` (default) or ``"exact"`` (module docstring).
     beta:
         Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
-    solver, policy, slice_filter, cache_size, fault_rate, fault_seed, fault_after:
-        Passed to :class:`~dfmpc.controllers.dfmpc.DFMPCController` (``slice_filter`` and
-        ``cache_size`` choose how often the exact answer is found without a QP; they never change it).
+    solver, policy, slice_filter, cache_size, first_step_cache, fault_rate, fault_seed, fault_after:
+        Passed to :class:`~dfmpc.controllers.filter.SafetyFilter` (in the exact mode ``slice_filter``
+        and ``cache_size`` choose how often the exact answer is found without a QP; they never change
+        it).
     recovery:
-        What happens when the humans leave the prediction sets (``RowGenSettings.recovery``):
+        What happens when the humans leave the prediction sets (``ControllerSettings.recovery``):
         ``"resolve"`` (default) solves from the measured state on the least widening of an empty
         ``W_k``; ``"none"`` leaves such steps to the fallback.  ``info["shield"]["recovery"]`` says
         what was done (docs/assumptions.md).
@@ -79,11 +84,13 @@ class DFMPCShield(gym.Wrapper):
     def __init__(
         self,
         env: gym.Env,
+        mode: Mode = "certified",
         beta: float = 0.0,
         solver: str = "PIQP",
         policy: Policy = "disturbance",
         slice_filter: bool = True,
         cache_size: int = 64,
+        first_step_cache: Any = None,
         fault_rate: float = 0.0,
         fault_seed: int | None = None,
         fault_after: int = 0,
@@ -91,25 +98,32 @@ class DFMPCShield(gym.Wrapper):
     ) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
-        for attr in ("scenario", "state", "action_to_physical", "physical_to_action"):
+        for attr in ("scenario", "state", "initial_range", "action_to_physical", "physical_to_action"):
             if not hasattr(base, attr):
                 raise ValidationError(
                     "env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__
                 )
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
             raise ValidationError("beta", "a finite number >= 0", beta)
+        if mode not in MODES:
+            raise ValidationError("mode", f"one of {list(MODES)}", mode)
         self.beta = float(beta)
-        self.controller = DFMPCController(
-            base.scenario,
+        self.mode: Mode = mode
+        sc = base.scenario
+        low, high = base.initial_range
+        self.controller = SafetyFilter(
+            sc,
+            mode=mode,
+            start_box=StartBox.around(sc.x0, sc.o0, low, high),
+            first_step_cache=first_step_cache,
             policy=policy,
             solver=solver,
-            objective="filter",
             slice_filter=slice_filter,
             cache_size=cache_size,
             fault_rate=fault_rate,
             fault_seed=fault_seed,
             fault_after=fault_after,
-            settings=RowGenSettings(recovery=recovery),
+            control=ControllerSettings(recovery=recovery),
         )
         self._totals = self._new_totals()
 
@@ -148,7 +162,10 @@ class DFMPCShield(gym.Wrapper):
         res = self.controller.act(x, o, k, proposal=proposed)
         applied = np.asarray(res.u, float).reshape(-1)
         correction = float(np.linalg.norm(applied - proposed))
+        path = f"fallback:{res.fallback_kind}" if res.fallback else str(res.solution.info.get("method", res.status))
         info = {
+            "mode": self.mode,
+            "path": path,
             "intervened": bool(correction > INTERVENTION_THRESHOLD),
             "correction": correction,
             "proposed": proposed.copy(),

@@ -100,6 +100,8 @@ class EnvSection:
 @dataclass(frozen=True)
 class ShieldSection:
     enabled: bool = True
+    #: ``certified`` (every input certified, the correction not always minimal; fast) or ``exact``
+    mode: Literal["certified", "exact"] = "certified"
     beta: float = 0.0  # reward shaping: - beta |u_0 - a|
     #: what SAC/TD3 store in the replay buffer: the policy's "proposed" action or the "applied" one
     learner_action: Literal["proposed", "applied"] = "proposed"
@@ -153,6 +155,16 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
     cfg = dataclasses.replace(cfg, **changes)
     if overrides.get("shield") is not None:
         cfg = dataclasses.replace(cfg, shield=dataclasses.replace(cfg.shield, enabled=bool(overrides["shield"])))
+    if overrides.get("shield_mode") is not None:
+        if overrides["shield_mode"] not in ("certified", "exact"):
+            raise ValidationError("--shield-mode", "one of ['certified', 'exact']", overrides["shield_mode"])
+        cfg = dataclasses.replace(cfg, shield=dataclasses.replace(cfg.shield, mode=overrides["shield_mode"]))
+    if overrides.get("vec_env") is not None:
+        if overrides["vec_env"] not in ("dummy", "subproc"):
+            raise ValidationError("--vec-env", "one of ['dummy', 'subproc']", overrides["vec_env"])
+        cfg = dataclasses.replace(cfg, vec_env=overrides["vec_env"])
+    elif overrides.get("n_envs") is not None and int(overrides["n_envs"]) > 1:
+        cfg = dataclasses.replace(cfg, vec_env="subproc")  # --n-envs N: one process per environment
     if overrides.get("driver") is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, driver=str(overrides["driver"])))
     from ..envs.drivers import DRIVERS
@@ -183,7 +195,7 @@ def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | Non
     if shield.enabled:
         from .shield import DFMPCShield
 
-        env = DFMPCShield(env, beta=shield.beta)
+        env = DFMPCShield(env, mode=shield.mode, beta=shield.beta)
     return ScaledObservation(env, env_cfg.observation_scale)
 
 
@@ -376,6 +388,8 @@ def train_from_cli(args: argparse.Namespace) -> int:
         shield=args.shield,
         driver=args.driver,
         n_envs=args.n_envs,
+        shield_mode=args.shield_mode,
+        vec_env=args.vec_env,
     )
     out = _out_dir(args.out)
     steps = f"{cfg.total_timesteps} steps"
@@ -385,8 +399,9 @@ def train_from_cli(args: argparse.Namespace) -> int:
         if runs != cfg.total_timesteps:
             steps = f"{cfg.total_timesteps} steps asked, {runs} run (whole PPO rollouts of {rollout})"
     print(
-        f"dfmpc train: {cfg.algo.upper()} {'behind the DFMPC shield' if cfg.shield.enabled else 'without shield'}, "
-        f"{steps}, driver {cfg.env.driver}, seed {cfg.seed} -> {out}"
+        f"dfmpc train: {cfg.algo.upper()} "
+        f"{f'behind the DFMPC shield ({cfg.shield.mode})' if cfg.shield.enabled else 'without shield'}, "
+        f"{steps}, driver {cfg.env.driver}, seed {cfg.seed}, {cfg.n_envs} env(s) ({cfg.vec_env}) -> {out}"
     )
     summary = train(cfg, out, resume=args.resume)
     if summary.get("resumed_from") is not None:

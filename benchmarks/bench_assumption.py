@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers.dfmpc import DFMPCController
-from dfmpc.ocp.rowgen import RowGenSettings
+from dfmpc.controllers.settings import ControllerSettings
 
 
 def main(episodes: int = 6, controller: str = "shield", recovery: str = "resolve", standstill: bool = False) -> dict:
@@ -41,7 +41,7 @@ def main(episodes: int = 6, controller: str = "shield", recovery: str = "resolve
         base.driver.act = reckless
         mpc = None
         if controller != "shield":
-            mpc = DFMPCController(base.scenario, settings=RowGenSettings(recovery=recovery))
+            mpc = DFMPCController(base.scenario, control=ControllerSettings(recovery=recovery))
         rng = np.random.default_rng(ep)
         done = False
         while not done:

@@ -43,12 +43,36 @@ def table(bench: dict, short: bool = False) -> str:
             f"{r['solve']['p50_ms']:.0f} (agreement {r['objective_rel_diff_max']:.1e} relative) |"
         )
     for sh in bench.get("shield", []) if isinstance(bench.get("shield"), list) else []:
+        mode = sh.get("mode", "exact")
         name = (
-            f"shield, {sh['proposals']} proposals, {'random' if sh['randomize_initial_state'] else 'fixed'} start"
+            f"shield ({mode}), {sh['proposals']} proposals, "
+            f"{'random' if sh['randomize_initial_state'] else 'fixed'} start"
             + ("" if sh["fast_paths"] else ", QP only")
         )
         per_k = "" if short else f" ({sh['steps']} steps; p50 per k: {_k_row(sh['p50_ms_by_k'])} ms)"
         lines.append(f"| {name} [steps/s] | **{sh['steps_per_s']:.1f}**{per_k} |")
+        if mode == "certified" and sh["proposals"] == "random" and sh["randomize_initial_state"] and "first_step" in sh:
+            first = sh["first_step"]["p50_ms"]
+            lines.append(f"| shield (certified), first step from a random start p50 [ms] | {first:.1f} |")
+    cons = bench.get("conservatism")
+    if cons:
+        for group, label in (("k>0", "k > 0"), ("k0", "k = 0")):
+            c = cons[group]
+            lines.append(
+                f"| certified width / exact width, {label}: p50 / p10 / min | {c['width_ratio_p50']:.4f} / "
+                f"{c['width_ratio_p10']:.4f} / {c['width_ratio_min']:.4f} ({c['states']} states) |"
+            )
+        diff = [cons[g]["differs_share"] * cons[g]["states"] for g in ("k0", "k>0")]
+        total = cons["k0"]["states"] + cons["k>0"]["states"]
+        lines.append(
+            f"| steps where the certified input differs from the exact one by > 1e-3 m/s² | "
+            f"{100 * sum(diff) / max(total, 1):.1f} % |"
+        )
+    for row in bench.get("ppo", []) or []:
+        lines.append(
+            f"| PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} process(es) [min] | "
+            f"{row['seconds'] / 60:.1f} ({row['steps_per_s']:.0f} steps/s) |"
+        )
     return "\n".join(lines)
 
 

@@ -2,8 +2,11 @@
 
 ``solve(x, o, k) -> Solution`` (stateless) and closed-loop ``act(x, o, k) -> StepResult``:
 :class:`~dfmpc.controllers.dfmpc.DFMPC` / :class:`~dfmpc.controllers.dfmpc.DFMPCController` and the
-baselines of :mod:`dfmpc.controllers.baselines`.  The safety filter is ``DFMPCController`` with
-``objective="filter"`` (wrapped for Gymnasium by :class:`dfmpc.agents.DFMPCShield`).
+baselines of :mod:`dfmpc.controllers.baselines`.  The safety filter is
+:class:`~dfmpc.controllers.filter.SafetyFilter` (``act(x, o, k, proposal)``, wrapped for Gymnasium
+by :class:`dfmpc.agents.DFMPCShield`).  The controller and the filter share the receding-horizon
+loop of :mod:`dfmpc.controllers.receding`; :class:`~dfmpc.controllers.settings.ControllerSettings`
+holds what only they read.
 """
 
 from .base import StepResult
@@ -17,17 +20,21 @@ from .baselines import (
     make_controller,
 )
 from .dfmpc import DFMPC, DFMPCController, FaultInjector
+from .filter import SafetyFilter
+from .settings import ControllerSettings
 
 __all__ = [
     "CONTROLLERS",
     "DFMPC",
     "BaselineController",
     "ClairvoyantMPC",
+    "ControllerSettings",
     "DFMPCController",
     "FaultInjector",
     "MultistageMPC",
     "NominalMPC",
     "OpenLoopRobustMPC",
+    "SafetyFilter",
     "StepResult",
     "make_controller",
 ]

@@ -144,14 +144,27 @@ class SupportLP:
 
     def maximize(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None]:
         """``(status, value, argmax)`` as :func:`lp_max` returns them."""
+        status, value, x, _ = self.maximize_with_dual(c)
+        return status, value, x
+
+    def maximize_with_dual(self, c: np.ndarray) -> tuple[str, float, np.ndarray | None, np.ndarray | None]:
+        """``(status, value, argmax, lam)``: also the row multipliers ``lam >= 0`` with
+        ``H' lam = c`` and ``h' lam = value`` at an optimum (HiGHS's row duals; ``None`` otherwise)."""
         c = np.asarray(c, float)
         model = self._model
         model.changeColsCost(c.size, self._cols, c)
         model.run()
         if model.getModelStatus() == self._highspy.HighsModelStatus.kOptimal:
-            x = np.asarray(model.getSolution().col_value, float)
-            return "optimal", float(c @ x), x
-        return lp_max(c, self.H, self.h)
+            sol = model.getSolution()
+            x = np.asarray(sol.col_value, float)
+            lam = np.maximum(np.asarray(sol.row_dual, float), 0.0) if sol.dual_valid else None
+            return "optimal", float(c @ x), x, lam
+        status, value, arg = lp_max(c, self.H, self.h)
+        return status, value, arg, None
+
+    def reset(self) -> None:
+        """Forget the last basis: the next LP starts cold (its answer then depends on its cost only)."""
+        self._model.clearSolver()
 
 
 @dataclass(frozen=True, eq=False)

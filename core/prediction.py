@@ -186,25 +186,36 @@ class AdmissibleSet:
     n_o: int
     m_o: int
     group_index: np.ndarray | None = None
-    _lookup: dict | None = None
+    #: ``_table[stage, kind, index in group]``: the row with that key, -1 where there is none
+    _table: np.ndarray | None = None
     _lp: list = field(default_factory=list, init=False, repr=False)
 
-    def row_keys(self, rows: np.ndarray) -> tuple[tuple[int, int, int], ...]:
-        """Stable identity of rows across time steps: (absolute time, kind, index in its group)."""
+    def row_keys(self, rows: np.ndarray) -> np.ndarray:
+        """Stable identity of rows across time steps: an integer array of shape ``(len(rows), 3)``
+        holding (absolute time, kind, index in its group)."""
         gi = self.group_index
         assert gi is not None
-        return tuple((self.k + int(self.stage[r]), int(self.kind[r]), int(gi[r])) for r in rows)
+        rows = np.asarray(rows, dtype=int)
+        return np.stack([self.k + self.stage[rows], self.kind[rows], gi[rows]], axis=1)
 
-    def rows_of_keys(self, keys: tuple[tuple[int, int, int], ...]) -> np.ndarray:
+    def rows_of_keys(self, keys: np.ndarray) -> np.ndarray:
         """Rows of this set with the given keys (keys that do not exist here are skipped)."""
-        lookup = self._lookup
-        assert lookup is not None
-        out = []
-        for t, kd, idx in keys:
-            r = lookup.get((t - self.k, kd, idx))
-            if r is not None:
-                out.append(r)
-        return np.asarray(out, dtype=int)
+        return self.rows_present(keys)[0]
+
+    def rows_present(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, present)``: the rows of this set with the given keys (:meth:`row_keys`), and which
+        keys exist here."""
+        table = self._table
+        assert table is not None
+        keys = np.asarray(keys, dtype=int).reshape(-1, 3)
+        stage = keys[:, 0] - self.k
+        kind, idx = keys[:, 1], keys[:, 2]
+        valid = (stage >= 0) & (stage < table.shape[0]) & (kind >= 0) & (kind < table.shape[1])
+        valid &= (idx >= 0) & (idx < table.shape[2])
+        rows = np.full(keys.shape[0], -1)
+        rows[valid] = table[stage[valid], kind[valid], idx[valid]]
+        present = rows >= 0
+        return rows[present], present
 
     @property
     def N(self) -> int:
@@ -233,9 +244,19 @@ class AdmissibleSet:
 
     def support(self, a: np.ndarray) -> tuple[str, float, np.ndarray | None]:
         """``max_{w in W_k} a @ w`` with its maximiser (HiGHS; one model per set, warm-started)."""
+        return self.support_lp().maximize(a)
+
+    def support_lp(self) -> SupportLP:
+        """The set's persistent HiGHS model (made on first use)."""
         if not self._lp:
             self._lp.append(SupportLP(self.P, self.q))
-        return self._lp[0].maximize(a)
+        return self._lp[0]  # type: ignore[no-any-return]
+
+    def box_bound(self, a: np.ndarray) -> float:
+        """``max a @ w`` over the box ``[lower, upper]`` that contains the set (an upper bound of the
+        support; ``inf`` when the box is unbounded along ``a``)."""
+        a = np.asarray(a, float)
+        return float(np.sum(np.maximum(a * self.lower, a * self.upper)))
 
     def least_widening(self, margin: float = 1e-3) -> np.ndarray:
         """The smallest widening ``s >= 0`` of the rows that makes ``{w : P w <= q + s}`` non-empty.
@@ -435,18 +456,28 @@ class AdmissibleSetBuilder:
         )
         for a in out:
             a.setflags(write=False)
-        lookup = {(int(a), int(b), int(c)): r for r, (a, b, c) in enumerate(zip(out[3], out[4], out[7]))}
-        out = out + (lookup,)  # type: ignore[assignment]
+        table = np.full((N + 1, 2, int(out[7].max(initial=0)) + 1), -1, dtype=int)
+        table[out[3], out[4], out[7]] = np.arange(out[3].size)
+        table.setflags(write=False)
+        out = out + (table,)  # type: ignore[assignment]
         if cacheable:
             self._cache[key] = out
         return out
 
+    def affine(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(P, q0, Qo)`` with ``W_k(o) = {w : P w <= q0 - Qo o}`` for every ``o(k)`` (the rows of
+        :meth:`build`, read-only).  Only for prediction sets that do not depend on ``o(k)``."""
+        if getattr(self.sets, "depends_on_state", True):
+            raise ValidationError("prediction", "prediction sets that do not depend on o(k)", type(self.sets).__name__)
+        P, q0, Qo, *_ = self._matrices(k, np.zeros(self.n_o))
+        return P, q0, Qo
+
     def build(self, k: int, o: np.ndarray) -> AdmissibleSet:
         o = np.asarray(o, float)
-        P, q0, Qo, stage, kind, lo, hi, group, lookup = self._matrices(k, o)
+        P, q0, Qo, stage, kind, lo, hi, group, table = self._matrices(k, o)
         q = q0 - Qo @ o
         return AdmissibleSet(
-            P, q, self.Tbar, self.Sbar, o, stage, kind, lo, hi, int(k), self.n_o, self.m_o, group, lookup
+            P, q, self.Tbar, self.Sbar, o, stage, kind, lo, hi, int(k), self.n_o, self.m_o, group, table
         )
 
     def stage_matrices(self, k: int, o: np.ndarray) -> tuple[list[HalfSpaces], list[HalfSpaces]]:

@@ -6,13 +6,20 @@ solver's reported duals of the OCP:
 
 1. **Box bound.**  ``W`` lies in the box of the input sets, so
    ``max_W A_j w <= sum_l max(A_jl lo_l, A_jl hi_l)``.  If that is below ``b_j`` the row holds.
-2. **Cached LP-duality certificate.**  For a row that was maximised by LP before, the active rows
+2. **Stored LP multipliers.**  For a row that was maximised by LP before, its row multipliers
+   ``lambda >= 0`` (``P' lambda = A_j`` at that LP) are kept by row key.  Weak duality bounds
+   ``max_W A_j w <= q_S' lambda + max_box (A_j - P_S' lambda)' w`` over the rows ``S`` of today's
+   ``W`` with those keys, at the cost of one matrix-vector product.  While ``A_j`` is unchanged
+   (the slice, where the gains are fixed) the bound is the exact maximum; for the shifted
+   candidate of Proposition 2 it carries the previous step's proof over (the rows of ``W`` are
+   keyed by absolute time, and the realized input only drops out of them).
+3. **Cached LP-duality certificate.**  For a row that was maximised by LP before, the active rows
    ``S`` of ``W`` at the maximiser are remembered.  Non-negative least squares gives
    ``lambda >= 0`` with ``P_S' lambda ~= A_j``; weak duality then bounds
    ``max_W A_j w <= q_S' lambda + ||A_j - P_S' lambda||_1 * max|w|``.  If the bound holds, so
    does the row.  The point ``w_S`` with ``P_S w = q_S`` is also tried as a witness of a violation.
-3. **LP.**  Otherwise the row is maximised over ``W`` with HiGHS (exact), and its active set is
-   cached for the next call.
+4. **LP.**  Otherwise the row is maximised over ``W`` with HiGHS (exact), and its active set and
+   multipliers are kept for the next call.
 
 The cache is keyed by a stable row label chosen by the caller, so it carries over between time
 steps.
@@ -22,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Hashable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import nnls
@@ -51,7 +59,7 @@ class RowCheck:
         Points of ``W`` by row index: the LP maximiser, or the admissible face point of the cached
         active rows (a likely maximiser).  Used as cutting planes by the OCP.
     method:
-        How each row was decided: ``"box"``, ``"cert"``, ``"point"`` or ``"lp"``; every row is
+        How each row was decided: ``"box"``, ``"dual"``, ``"cert"``, ``"point"`` or ``"lp"``; every row is
         ``"empty"`` when an LP found ``W`` empty (each value is then ``-inf``, exact).
     lp_calls:
         Number of HiGHS calls made.
@@ -88,10 +96,71 @@ class WorstCaseOracle:
     tol: float = 1e-6
     use_cache: bool = True
     active_tol: float = 1e-7
-    _cache: dict[Hashable, tuple[tuple[int, int, int], ...]] = field(default_factory=dict)
+    #: row label -> keys (:meth:`AdmissibleSet.row_keys`) of the rows of W active at its last LP
+    _cache: dict[Hashable, np.ndarray] = field(default_factory=dict)
+    #: row label -> (keys of the rows of W with a positive multiplier, those multipliers)
+    _duals: dict[Hashable, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     def clear(self) -> None:
+        """Forget every certificate (the next checks decide each row from scratch)."""
         self._cache.clear()
+        self._duals.clear()
+
+    def state(self) -> tuple[dict[Hashable, Any], dict[Hashable, Any]]:
+        """A copy of the certificate caches (see :meth:`set_state`)."""
+        return dict(self._cache), dict(self._duals)
+
+    def set_state(self, state: tuple[dict[Hashable, Any], dict[Hashable, Any]]) -> None:
+        self._cache, self._duals = dict(state[0]), dict(state[1])
+
+    def _dual_bound(
+        self, W: AdmissibleSet, a: np.ndarray, stored: tuple[Any, np.ndarray]
+    ) -> tuple[float, np.ndarray, bool]:
+        """Weak-duality bound on ``max_W a @ w`` from stored multipliers, the rows they sit on, and
+        whether they still represent ``a`` (``P_S' lambda = a``: then the bound is that of the
+        multipliers' own basis, and a least-squares fit on the same rows cannot do better)."""
+        keys, lam = stored
+        rows, present = W.rows_present(keys)
+        lam = lam[present]
+        residual = a - W.P[rows].T @ lam
+        represented = bool(np.max(np.abs(residual), initial=0.0) <= 1e-9 * (1.0 + float(np.max(np.abs(a)))))
+        return float(W.q[rows] @ lam + W.box_bound(residual)), rows, represented
+
+    def _lp(self, W: AdmissibleSet, a: np.ndarray, key: Hashable | None) -> tuple[str, float, np.ndarray | None]:
+        """``max_W a @ w`` by HiGHS; keeps the row's active set and multipliers under ``key``."""
+        status, vmax, w, lam = W.support_lp().maximize_with_dual(a)
+        if status == "optimal" and w is not None and key is not None and self.use_cache:
+            active = np.flatnonzero(W.q - W.P @ w <= self.active_tol * (1.0 + np.abs(W.q)))
+            self._cache[key] = W.row_keys(active)
+            if lam is not None:
+                pos = np.flatnonzero(lam > 0)
+                self._duals[key] = (W.row_keys(pos), lam[pos].copy())
+        return status, vmax, w
+
+    def seed(self, W: AdmissibleSet, labels: list[Hashable], multipliers: np.ndarray) -> None:
+        """Keep given multipliers (one row per label, on the rows of ``W``) as the rows' certificates,
+        as if their LPs had found them (they are verified like any stored multiplier)."""
+        for key, lam in zip(labels, np.asarray(multipliers, float)):
+            pos = np.flatnonzero(lam > 0)
+            self._duals[key] = (W.row_keys(pos), lam[pos].copy())
+
+    def exact_row(
+        self, W: AdmissibleSet, a: np.ndarray, b: float, key: Hashable | None = None
+    ) -> tuple[float, np.ndarray] | None:
+        """``(b - max_W a @ w, maximiser)``: the exact margin of one row, or ``None`` when its LP does
+        not end optimal.  The stored multipliers of ``key`` are tried first: when the point of ``W``
+        where their rows are active attains their bound, that bound is the maximum and no LP runs.
+        Keeps the row's certificate under ``key``."""
+        a = np.asarray(a, float)
+        stored = self._duals.get(key) if (key is not None and self.use_cache) else None
+        if stored is not None:
+            bound, S, _ = self._dual_bound(W, a, stored)
+            if S.size and np.isfinite(bound):
+                pt = self._face_point(W, S)
+                if pt is not None and a @ pt >= bound - EXACT_TOL * (1.0 + abs(bound)):
+                    return float(b - bound), pt
+        status, value, w = self._lp(W, a, key)
+        return None if status != "optimal" or w is None else (float(b - value), w)
 
     def _certificate(
         self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray, want_point: bool
@@ -168,18 +237,31 @@ class WorstCaseOracle:
             j = int(j_)
             a, bj = A[j], b[j]
             key = labels[j] if labels is not None else None
-            if self.use_cache and key is not None and key in self._cache and not exact:
-                S = W.rows_of_keys(self._cache[key])
-                if S.size:
-                    verdict, val, pt = self._certificate(W, a, bj, S, want_points)
-                    if pt is not None:
-                        witness[j] = pt
-                    if verdict == "ok":
-                        ok[j], value[j], method[j] = True, val, "cert"
-                        # the bound is the exact maximum when the face point attains it
-                        is_exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
+            if self.use_cache and key is not None and not exact:
+                stored = self._duals.get(key)
+                represented = False
+                if stored is not None:
+                    bound, S, represented = self._dual_bound(W, a, stored)
+                    if bound <= bj + self.tol:
+                        ok[j], value[j], method[j] = True, bound - bj, "dual"
+                        if want_points and S.size:
+                            pt = self._face_point(W, S)
+                            if pt is not None:
+                                witness[j] = pt
+                                is_exact[j] = a @ pt - bj >= value[j] - EXACT_TOL * (1.0 + abs(bj))
                         continue
-            status, vmax, w = W.support(a)
+                if key in self._cache and not represented:
+                    S = W.rows_of_keys(self._cache[key])
+                    if S.size:
+                        verdict, val, pt = self._certificate(W, a, bj, S, want_points)
+                        if pt is not None:
+                            witness[j] = pt
+                        if verdict == "ok":
+                            ok[j], value[j], method[j] = True, val, "cert"
+                            # the bound is the exact maximum when the face point attains it
+                            is_exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
+                            continue
+            status, vmax, w = self._lp(W, a, key)
             lp_calls += 1
             method[j] = "lp"
             if status == "optimal" and w is not None:
@@ -187,9 +269,6 @@ class WorstCaseOracle:
                 is_exact[j] = True
                 ok[j] = value[j] <= self.tol
                 witness[j] = w
-                if key is not None and self.use_cache:
-                    active = np.flatnonzero(W.q - W.P @ w <= self.active_tol * (1.0 + np.abs(W.q)))
-                    self._cache[key] = W.row_keys(active)
             elif status == "infeasible":
                 # W is empty: every row's maximum over it is -inf (the rows hold vacuously; callers
                 # treat an empty W as an error).  That holds for the rows not reached yet too, so

@@ -118,6 +118,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
         seed=args.seed,
         jobs=args.jobs,
         controller=args.controller,
+        shield_modes=tuple(m.strip() for m in args.shield_modes.split(",")),
+        random_start=args.random_start,
         out=out,
         resume=args.resume,
     )
@@ -250,7 +252,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="human driver: uniform, idm, adversarial, vertex, paper-A, paper-B (default: the YAML's)",
     )
-    p.add_argument("--n-envs", type=int, default=None, help="parallel environments (default: the YAML's)")
+    p.add_argument(
+        "--n-envs",
+        type=int,
+        default=None,
+        help="parallel environments (default: the YAML's); N > 1 runs one process each (SubprocVecEnv)",
+    )
+    p.add_argument(
+        "--vec-env",
+        choices=["dummy", "subproc"],
+        default=None,
+        help="SB3 vector env: dummy (one process) or subproc (default: the YAML's, subproc with --n-envs > 1)",
+    )
+    p.add_argument(
+        "--shield-mode",
+        choices=["certified", "exact"],
+        default=None,
+        help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
     p.add_argument(
         "--resume",
@@ -324,6 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="shield",
         help="a random policy behind the shield, the DFMPC itself, or both alternately",
     )
+    p.add_argument(
+        "--shield-modes",
+        default="certified",
+        help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
+    )
+    p.add_argument("--random-start", action="store_true", help="draw each episode's initial state from its seed")
     p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")

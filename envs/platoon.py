@@ -397,6 +397,12 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ state for controllers
     @property
+    def initial_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)``: the box of initial states ``(x, o)`` this env may start from (the
+        randomized start draws from it; ``reset(options=...)`` must stay inside it) [m, m/s]."""
+        return self._initial_low.copy(), self._initial_high.copy()
+
+    @property
     def state(self) -> tuple[np.ndarray, np.ndarray, int]:
         """``(x, o, k)``: ego state, environment state and time index (physical units, copies)."""
         return self._x.copy(), self._o.copy(), int(self._k)

@@ -15,6 +15,7 @@ Benchmarks print and record figures; they never assert them (tests check correct
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import resource
@@ -35,7 +36,9 @@ from ..core.trajectories import episode_set, random_trajectory
 from ..ocp.dualized import DualizedOCP
 from .provenance import source_commit
 
-PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "memory")
+PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "conservatism", "ppo", "memory")
+#: Parts run by ``--include all`` (the PPO run is asked for by name: it trains for minutes).
+DEFAULT_PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "conservatism", "memory")
 
 
 def machine() -> dict[str, Any]:
@@ -197,19 +200,27 @@ def bench_scaling(horizons: list[int], seed: int, episodes: int = 1, steps: int 
     return {"rows": rows, "skipped": skipped, "fitted_horizons": [r["N"] for r in fit], "fitted_exponent": slope}
 
 
-SHIELD_CASES = (("random", False), ("random", True), ("safe", False), ("safe", True))
+#: (proposals, random start) of the shield rows; each runs in both modes on the same seeds.
+SHIELD_CASES = (("random", True), ("random", False), ("safe", False), ("safe", True))
+SHIELD_MODES = ("certified", "exact")
 
 
 def bench_shield(
-    episodes: int, seed: int, proposals: str = "random", randomize: bool = False, fast: bool = True
+    episodes: int,
+    seed: int,
+    proposals: str = "random",
+    randomize: bool = False,
+    fast: bool = True,
+    mode: str = "certified",
 ) -> dict[str, Any]:
     """Shielded ``dfmpc/Platoon-v0`` steps per second over whole episodes (k = 0 included).
 
     ``proposals="random"`` draws uniform actions; ``"safe"`` proposes the DFMPC's own input (computed
     by a separate controller, whose time is not counted).  ``randomize`` sets the env's
-    ``randomize_initial_state``; ``fast=False`` turns the shield's slice and first-step cache off (the
-    QP-only shield).  Also reported: the p50 step time per time index ``k`` and how each step was
-    answered (``slice``, ``cached_interval``, ``rowgen``, ``unconstrained``).
+    ``randomize_initial_state``; ``mode`` the shield's mode; ``fast=False`` turns the slices and the
+    first-step cache off (every step by the QP).  Also reported: the p50 step time per time index
+    ``k`` and how each step was answered (``info["shield"]["path"]``).  The first-step policies are
+    computed (or read from the disk cache) before the clock starts.
     """
     import gymnasium as gym
 
@@ -217,16 +228,18 @@ def bench_shield(
 
     env = DFMPCShield(
         gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=randomize),
+        mode=mode,  # type: ignore[arg-type]
         slice_filter=fast,
         cache_size=64 if fast else 0,
     )
+    env.controller.first_step_policies  # noqa: B018  (computed or loaded before the clock)
     base: Any = env.unwrapped
     mpc = DFMPCController(base.scenario) if proposals == "safe" else None
     rng = np.random.default_rng(seed)
     per_k: dict[int, list[float]] = {}
-    methods: dict[str, int] = {}
+    paths: dict[str, int] = {}
     elapsed = 0.0
-    n = interventions = 0
+    n = interventions = violations = fallbacks = 0
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         if mpc is not None:
@@ -243,13 +256,16 @@ def bench_shield(
             dt = time.perf_counter() - t0
             elapsed += dt
             per_k.setdefault(int(k), []).append(dt)
-            step = env.controller.last_method
-            methods[step] = methods.get(step, 0) + 1
+            path = info["shield"]["path"]
+            paths[path] = paths.get(path, 0) + 1
             interventions += bool(info["shield"]["intervened"])
+            fallbacks += bool(info["shield"]["fallback"])
+            violations += int(info["cost"] > 0)
             n += 1
             done = term or trunc
     env.close()
     return {
+        "mode": mode,
         "proposals": proposals,
         "randomize_initial_state": randomize,
         "fast_paths": fast,
@@ -258,8 +274,112 @@ def bench_shield(
         "seconds": elapsed,
         "steps_per_s": n / elapsed,
         "intervention_rate": interventions / n,
-        "methods": methods,
+        "violations": violations,
+        "fallbacks": fallbacks,
+        "methods": paths,
+        "first_step": percentiles(per_k.get(0, [])),
         "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())},
+    }
+
+
+def _interval(
+    ctrl: Any, state: Any, x: np.ndarray, o: np.ndarray, k: int, far: tuple[float, float]
+) -> tuple[float, float]:
+    """``[lo, hi]`` of a filter at ``(x, o, k)`` from the plan ``state``: its answers to proposals
+    beyond either end of ``U`` (the filter's plan is put back afterwards)."""
+    ends = []
+    for a in far:
+        ctrl.restore(state)
+        ends.append(float(ctrl.act(x, o, k, proposal=[a]).u[0]))
+    ctrl.restore(state)
+    return ends[0], ends[1]
+
+
+def bench_conservatism(
+    episodes: int, seed: int, drivers: tuple[str, ...] = ("uniform", "adversarial")
+) -> dict[str, Any]:
+    """How much of the exact safe interval the certified mode keeps, on the states of certified
+    closed loops with random proposals from random starts.
+
+    At every state both filters answer proposals beyond either end of ``U`` from the same plan (so
+    from the same shifted candidate): their answers are the interval ends ``[lo', hi']``
+    (certified) and ``[lo, hi]`` (exact).  Reported per ``k = 0`` and ``k > 0``: the width ratio
+    ``(hi' - lo') / (hi - lo)`` (p50, p10, minimum), how often each end is exact, and the share of
+    the steps' random proposals where the certified input differs from the exact one by more than
+    1e-3 m/s^2.  Every applied input is also checked to lie in the exact interval.
+    """
+    import gymnasium as gym
+
+    from ..agents.shield import DFMPCShield
+    from ..controllers.filter import SafetyFilter
+
+    ratios: dict[str, list[float]] = {"k0": [], "k>0": []}
+    ends_exact: dict[str, list[bool]] = {"k0": [], "k>0": []}
+    differs: dict[str, list[bool]] = {"k0": [], "k>0": []}
+    outside = 0
+    for d, driver in enumerate(drivers):
+        env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=True))
+        cert = env.controller
+        base: Any = env.unwrapped
+        exact = SafetyFilter(base.scenario, mode="exact", start_box=cert.start_box)
+        box = base.scenario.U.bounding_box()
+        far = (float(box[0][0]) - 1.0, float(box[1][0]) + 1.0)
+        rng = np.random.default_rng(seed + d)
+        for ep in range(episodes):
+            env.reset(seed=seed + 1000 * d + ep)
+            exact.reset()
+            done = False
+            while not done:
+                x, o, k = base.state
+                state = cert.episode_state()
+                lo_c, hi_c = _interval(cert, state, x, o, k, far)
+                lo_e, hi_e = _interval(exact, state, x, o, k, far)
+                group = "k0" if k == 0 else "k>0"
+                width = hi_e - lo_e
+                ratios[group].append(1.0 if width <= 1e-9 else (hi_c - lo_c) / width)
+                ends_exact[group] += [abs(lo_c - lo_e) <= 1e-6, abs(hi_c - hi_e) <= 1e-6]
+                action = rng.uniform(-1, 1, size=1)
+                a = float(base.action_to_physical(action)[0])
+                _, _, term, trunc, info = env.step(action)
+                u = float(info["shield"]["applied"][0])
+                differs[group].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
+                outside += int(u < lo_e - 1e-6 or u > hi_e + 1e-6)
+                done = term or trunc
+        env.close()
+    out: dict[str, Any] = {"drivers": list(drivers), "episodes_per_driver": episodes, "outside_exact": outside}
+    for group in ratios:
+        r = np.asarray(ratios[group])
+        out[group] = {
+            "states": int(r.size),
+            "width_ratio_p50": float(np.percentile(r, 50)) if r.size else float("nan"),
+            "width_ratio_p10": float(np.percentile(r, 10)) if r.size else float("nan"),
+            "width_ratio_min": float(r.min()) if r.size else float("nan"),
+            "ends_exact": float(np.mean(ends_exact[group])) if ends_exact[group] else float("nan"),
+            "differs_share": float(np.mean(differs[group])) if differs[group] else float("nan"),
+        }
+    return out
+
+
+def bench_ppo(timesteps: int, seed: int, n_envs: int = 1) -> dict[str, Any]:
+    """Wall time of ``dfmpc train --algo ppo`` for ``timesteps`` steps behind the certified shield
+    (the training YAML's defaults otherwise; no checkpoints)."""
+    import tempfile
+
+    from ..agents.train import load_train_config, train
+
+    cfg = load_train_config("ppo", total_timesteps=timesteps, seed=seed, n_envs=n_envs)
+    cfg = dataclasses.replace(cfg, vec_env="subproc" if n_envs > 1 else "dummy", checkpoint_every=10 * timesteps)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        summary = train(cfg, Path(tmp), progress_bar=False)
+        wall = time.perf_counter() - t0
+    return {
+        "timesteps": timesteps,
+        "n_envs": n_envs,
+        "seconds": wall,
+        "steps_per_s": timesteps / wall,
+        "shield_mode": cfg.shield.mode,
+        "summary": summary,
     }
 
 
@@ -290,7 +410,7 @@ def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]
 
 
 def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, include: str = "all") -> dict[str, Any]:
-    parts = set(PARTS) if include == "all" else {p.strip() for p in include.split(",")}
+    parts = set(DEFAULT_PARTS) if include == "all" else {p.strip() for p in include.split(",")}
     unknown = parts - set(PARTS)
     if unknown:
         raise ValidationError("--include", f"parts among {list(PARTS)}", sorted(unknown))
@@ -356,18 +476,35 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
         rows = []
         eps = 2 if quick else 10
         for proposals, randomize in SHIELD_CASES:
-            for fast in (True, False):
-                if not fast and (quick or randomize):
-                    continue  # the QP-only shield once per proposal kind, fixed start (it is slow)
-                sh = bench_shield(eps, seed, proposals, randomize, fast)
+            for mode in SHIELD_MODES:
+                sh = bench_shield(eps, seed, proposals, randomize, True, mode)
                 rows.append(sh)
-                print(
-                    f"  shielded env, {proposals} proposals, {'random' if randomize else 'fixed'} start"
-                    f"{'' if fast else ', QP only'}: {sh['steps_per_s']:.1f} steps/s over {sh['steps']} steps, "
-                    f"intervened {100 * sh['intervention_rate']:.0f} %, answered by {sh['methods']}"
-                )
-                print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in sh["p50_ms_by_k"].items()))
+                _print_shield(sh)
+        if not quick:  # the QP-only shield once, as the floor (it is slow)
+            sh = bench_shield(eps, seed, "random", False, False, "exact")
+            rows.append(sh)
+            _print_shield(sh)
         result["shield"] = rows
+    if "conservatism" in parts:
+        cons = bench_conservatism(1 if quick else 4, seed)
+        result["conservatism"] = cons
+        for group in ("k0", "k>0"):
+            c = cons[group]
+            print(
+                f"  certified / exact interval width, {group}: p50 {c['width_ratio_p50']:.4f}, p10 "
+                f"{c['width_ratio_p10']:.4f}, min {c['width_ratio_min']:.4f} over {c['states']} states; ends exact "
+                f"{100 * c['ends_exact']:.0f} %; output differs by > 1e-3 at "
+                f"{100 * c['differs_share']:.1f} % of the steps"
+            )
+        print(f"  applied inputs outside the exact interval: {cons['outside_exact']}")
+    if "ppo" in parts:
+        ppo = [bench_ppo(2_000 if quick else 50_000, seed, n) for n in (1, 2)]
+        result["ppo"] = ppo
+        for row in ppo:
+            print(
+                f"  PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} env(s): "
+                f"{row['seconds']:.0f} s ({row['steps_per_s']:.0f} steps/s)"
+            )
     if "memory" in parts:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         result["memory"] = {"peak_rss_mb": peak_mb}
@@ -376,6 +513,17 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     path = write_json(Path(out) / "bench.json", result)
     print(f"wrote {path} ({result['wall_time_s']:.0f} s)")
     return result
+
+
+def _print_shield(sh: dict[str, Any]) -> None:
+    print(
+        f"  shielded env, {sh['mode']}, {sh['proposals']} proposals, "
+        f"{'random' if sh['randomize_initial_state'] else 'fixed'} start{'' if sh['fast_paths'] else ', QP only'}: "
+        f"{sh['steps_per_s']:.1f} steps/s over {sh['steps']} steps, intervened {100 * sh['intervention_rate']:.0f} %, "
+        f"first step p50 {sh['first_step']['p50_ms']:.0f} ms, violations {sh['violations']}, "
+        f"answered by {sh['methods']}"
+    )
+    print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in sh["p50_ms_by_k"].items()))
 
 
 def _print_row(name: str, p: dict[str, float]) -> None:

@@ -6,7 +6,8 @@ the numbers do not depend on how episodes are spread over workers (``--jobs``, `
 
 Controllers: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``,
 ``random``, ``brake``, ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH`` (saved SB3 models), and any of
-them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`).  The clairvoyant MPC
+them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`; ``+shield:mode=exact`` for
+the exact projection, the certified mode by default).  The clairvoyant MPC
 needs the true future, which only planned drivers have; with reactive drivers (``idm``,
 ``adversarial``) its rows are empty and marked ``not applicable``.
 
@@ -90,22 +91,48 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 
 
 # ----------------------------------------------------------------------------- specs
+#: Options of ``+shield`` and their values.
+SHIELD_OPTIONS = {"mode": ("certified", "exact")}
+
+
 @dataclass(frozen=True)
 class ControllerSpec:
     text: str
     base: str
     path: str | None
     shield: bool
+    #: the shield's mode (``+shield:mode=...``; certified by default)
+    shield_mode: str = "certified"
 
     @property
     def learned(self) -> bool:
         return self.base in LEARNED
 
 
+def _shield_options(raw: str, tail: str) -> dict[str, str]:
+    """The ``:key=value`` options after ``+shield``."""
+    options: dict[str, str] = {}
+    for item in (t for t in tail.split(":") if t) if tail else ():
+        key, eq, value = item.partition("=")
+        if not eq or key not in SHIELD_OPTIONS:
+            raise ValidationError(
+                "--controllers", f"+shield options as key=value with keys {sorted(SHIELD_OPTIONS)}", raw
+            )
+        if value not in SHIELD_OPTIONS[key]:
+            raise ValidationError("--controllers", f"+shield:{key}= one of {list(SHIELD_OPTIONS[key])}", raw)
+        options[key] = value
+    return options
+
+
 def parse_controller(text: str) -> ControllerSpec:
     raw = text.strip()
-    shield = raw.endswith("+shield")
-    core = raw[: -len("+shield")] if shield else raw
+    core, sep, tail = raw.rpartition("+shield")
+    shield = bool(sep)
+    if not shield:
+        core, tail = raw, ""
+    elif tail and not tail.startswith(":"):
+        raise ValidationError("--controllers", "'+shield' at the end, optionally with ':mode=certified|exact'", raw)
+    mode = _shield_options(raw, tail).get("mode", "certified")
     base, _, path = core.partition(":")
     if base in LEARNED:
         if not path:
@@ -122,7 +149,7 @@ def parse_controller(text: str) -> ControllerSpec:
             raise ValidationError(
                 "--controllers", f"'{saved}:{path}' ({model} is a {saved.upper()} model)", raw, "wrong algorithm prefix"
             )
-        return ControllerSpec(raw, base, str(model), shield)
+        return ControllerSpec(raw, base, str(model), shield, mode)
     if path:
         raise ValidationError("--controllers", f"no ':' after '{base}'", raw)
     if base not in MPC_NAMES + SIMPLE_NAMES:
@@ -131,7 +158,7 @@ def parse_controller(text: str) -> ControllerSpec:
             f"one of {list(MPC_NAMES + SIMPLE_NAMES)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield",
             raw,
         )
-    return ControllerSpec(raw, base, None, shield)
+    return ControllerSpec(raw, base, None, shield, mode)
 
 
 def episode_seed(seed: int, driver: str, episode: int) -> int:
@@ -168,7 +195,7 @@ class EpisodeRunner:
         if spec.shield:
             from ..agents.shield import DFMPCShield
 
-            env = DFMPCShield(env)
+            env = DFMPCShield(env, mode=spec.shield_mode)  # type: ignore[arg-type]
         return env
 
     def _controller(self, spec: ControllerSpec, env: Any) -> Any:
@@ -256,6 +283,8 @@ class EpisodeRunner:
                 cand_checked += 1 if k > 0 else 0
                 cand_ok += int(sh["candidate_feasible"]) if k > 0 else 0
             done = terminated or truncated
+        if spec.shield:
+            record["shield_mode"] = spec.shield_mode
         record.update(
             applicable=True,
             steps=steps,
@@ -568,7 +597,7 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
 def _label(controller: str) -> str:
     """A short plot label: ``ppo:runs/ppo_shield/model.zip+shield`` -> ``ppo:ppo_shield+shield``."""
     head, sep, rest = controller.partition(":")
-    if not sep:
+    if not sep or head not in LEARNED:
         return controller
     path, plus, shield = rest.partition("+")
     p = Path(path)
@@ -648,6 +677,7 @@ def evaluate(
         "commit": source_commit(),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "controllers": [s.text for s in specs],
+        "shield_modes": {s.text: s.shield_mode for s in specs if s.shield},
         "drivers": drivers,
         "episodes": episodes,
         **settings,

@@ -1,9 +1,11 @@
 """Soak run: many episodes of a random policy behind the DFMPC shield (and/or the DFMPC itself).
 
 ``dfmpc soak --episodes 10000 --jobs 2 --out DIR`` spreads the episodes round-robin over the
-drivers ``uniform, idm, adversarial, vertex`` and records, in ``DIR/soak.json``: violations
-(the goal is 0), fallbacks (and how many were logged), solver failures, the candidate-feasible
-rate and the wall time.  ``--fault-rate`` injects seeded solver failures (issue 8's fault test).
+controllers (the shield in each of ``--shield-modes``, and/or the DFMPC) and the drivers
+(``uniform, idm, adversarial, vertex`` by default), optionally from random initial states, and
+records, in ``DIR/soak.json``: violations (the goal is 0), fallbacks (and how many were logged),
+solver failures, the candidate-feasible rate, the largest worst row of a checked candidate and the
+wall time.  ``--fault-rate`` injects seeded solver failures.
 """
 
 from __future__ import annotations
@@ -18,6 +20,15 @@ from typing import Any
 import numpy as np
 
 DRIVERS = ("uniform", "idm", "adversarial", "vertex")
+#: Every driver that keeps the standing assumption (the shield's guarantee applies to all of them).
+IN_SET_DRIVERS = ("uniform", "idm", "adversarial", "vertex", "paper-A", "paper-B")
+#: Log messages of the controllers' fallbacks (one per fallback).
+FALLBACK_MESSAGES = (
+    "applying the shifted candidate",
+    "applying the certified",
+    "emergency input",
+    "minimal-risk input",
+)
 
 
 class _Counter(logging.Handler):
@@ -27,33 +38,38 @@ class _Counter(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         msg = record.getMessage()
-        if "applying the shifted candidate" in msg or "emergency input" in msg:
+        if any(m in msg for m in FALLBACK_MESSAGES):
             self.fallbacks += 1
 
 
 _CACHE: dict[tuple, Any] = {}
 
 
-def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
-    """One episode; returns its totals.  Workers keep their environments between tasks."""
+def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, Any]:
+    """One episode; returns its totals.  Workers keep their environments between tasks.
+
+    ``mode`` is ``"dfmpc"`` or ``"shield:<certified|exact>"``."""
     import gymnasium as gym
 
     from ..agents.shield import DFMPCShield
     from ..controllers.dfmpc import DFMPCController
 
-    mode, driver, seed, fault_rate, steps = task
+    mode, driver, seed, fault_rate, steps, random_start = task
     t_start = time.perf_counter()
-    key = (mode, driver, fault_rate, steps)
+    key = (mode, driver, fault_rate, steps, random_start)
     if key not in _CACHE:
         kwargs: dict[str, Any] = {"driver": driver}
         if steps is not None:
             kwargs["episode_steps"] = steps
+        if random_start:
+            kwargs["randomize_initial_state"] = True
         base = gym.make("dfmpc/Platoon-v0", **kwargs)
         handler = _Counter()
         logging.getLogger("dfmpc.controllers").addHandler(handler)
         logging.getLogger("dfmpc.controllers").setLevel(logging.INFO)
-        if mode == "shield":
-            env: Any = DFMPCShield(base, fault_rate=fault_rate, fault_seed=seed)
+        if mode.startswith("shield"):
+            shield_mode = mode.partition(":")[2] or "certified"
+            env: Any = DFMPCShield(base, mode=shield_mode, fault_rate=fault_rate, fault_seed=seed)  # type: ignore[arg-type]
             ctrl = None
         else:
             env = base
@@ -81,6 +97,8 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         "candidate_checked": 0,
         "candidate_feasible": 0,
         "max_candidate_violation": None,  # the largest worst row of a checked candidate (None: none)
+        "random_start": random_start,
+        "paths": {},  # the shield's answers by info["shield"]["path"]
     }
     done = False
     while not done:
@@ -100,6 +118,7 @@ def _episode(task: tuple[str, str, int, float, int | None]) -> dict[str, Any]:
         if ctrl is None:
             sh = info["shield"]
             status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
+            out["paths"][sh["path"]] = out["paths"].get(sh["path"], 0) + 1
             cand_value = float(sh.get("candidate_violation", float("nan")))
         else:
             status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
@@ -124,12 +143,15 @@ def soak(
     seed: int = 0,
     jobs: int = 1,
     controller: str = "shield",
+    shield_modes: tuple[str, ...] = ("certified",),
+    random_start: bool = False,
     steps: int | None = None,
     progress: bool = True,
     out: Path | None = None,
     resume: bool = False,
 ) -> dict[str, Any]:
-    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield), ``"dfmpc"`` or ``"both"``.
+    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield, once per mode of
+    ``shield_modes``), ``"dfmpc"`` or ``"both"``; ``random_start`` draws every episode's initial state.
 
     With ``out``, every finished episode is appended to ``out/episodes.jsonl`` and the summary is
     written to ``out/soak.json``; ``resume=True`` skips the episodes already in ``episodes.jsonl``.
@@ -141,10 +163,25 @@ def soak(
     """
     from tqdm.auto import tqdm
 
+    from ..core.errors import ValidationError
+
     drivers = list(drivers or DRIVERS)
-    modes = ["shield", "dfmpc"] if controller == "both" else [controller]
+    if controller not in ("shield", "dfmpc", "both"):
+        raise ValidationError("--controller", "one of ['shield', 'dfmpc', 'both']", controller)
+    bad = [m for m in shield_modes if m not in ("certified", "exact")]
+    if bad or not shield_modes:
+        raise ValidationError("--shield-modes", "modes among ['certified', 'exact']", list(shield_modes))
+    shields = [f"shield:{m}" for m in shield_modes]
+    modes = {"shield": shields, "dfmpc": ["dfmpc"], "both": [*shields, "dfmpc"]}[controller]
     tasks = [
-        (modes[i % len(modes)], drivers[(i // len(modes)) % len(drivers)], seed * 1_000_003 + i, fault_rate, steps)
+        (
+            modes[i % len(modes)],
+            drivers[(i // len(modes)) % len(drivers)],
+            seed * 1_000_003 + i,
+            fault_rate,
+            steps,
+            random_start,
+        )
         for i in range(episodes)
     ]
     t0 = time.perf_counter()
@@ -231,6 +268,30 @@ def soak(
         "fault_rate": fault_rate,
         "drivers": drivers,
         "modes": modes,
+        "random_start": random_start,
+        "by_mode": {
+            m: {
+                "episodes": sum(r["mode"] == m for r in records),
+                "steps": sum(r["steps"] for r in records if r["mode"] == m),
+                "violations": sum(r["violations"] for r in records if r["mode"] == m),
+                "fallbacks": sum(r["fallbacks"] for r in records if r["mode"] == m),
+                "logged_fallbacks": sum(r["logged_fallbacks"] for r in records if r["mode"] == m),
+                "solver_failures": sum(r["solver_failures"] for r in records if r["mode"] == m),
+                "candidate_infeasible_steps": sum(
+                    r["candidate_checked"] - r["candidate_feasible"] for r in records if r["mode"] == m
+                ),
+                "max_candidate_violation": max(
+                    (
+                        r["max_candidate_violation"]
+                        for r in records
+                        if r["mode"] == m and r.get("max_candidate_violation") is not None
+                    ),
+                    default=None,
+                ),
+                "paths": _sum_paths(r.get("paths", {}) for r in records if r["mode"] == m),
+            }
+            for m in modes
+        },
         "jobs": jobs,
         "wall_time_s": wall,
         "resumed_episodes": resumed,
@@ -249,3 +310,11 @@ def soak(
     if out is not None:
         write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))
     return summary
+
+
+def _sum_paths(items: Any) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for paths in items:
+        for k, v in paths.items():
+            out[k] = out.get(k, 0) + int(v)
+    return out

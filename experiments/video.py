@@ -83,7 +83,7 @@ def record_episode(
     if spec.shield:
         from ..agents.shield import DFMPCShield
 
-        env = DFMPCShield(env)
+        env = DFMPCShield(env, mode=spec.shield_mode)  # type: ignore[arg-type]
     if suffix == ".mp4":
         try:
             import moviepy  # noqa: F401  (RecordVideo's writer)

@@ -131,12 +131,18 @@ def check_candidate(
     oracle: WorstCaseOracle | None = None,
     exact: bool = False,
     labels: list | None = None,
+    want_points: bool = True,
+    multipliers: np.ndarray | None = None,
 ) -> CandidateCheck:
     """Is the policy ``(mu, M)`` feasible for the OCP at ``(x, o)`` over ``W``?
 
     With ``exact=True`` (or without an oracle) every row is maximised by its own HiGHS LP; with an
     oracle, certified bounds and cached LP-duality certificates are used first (still exact in
-    the verdict, see :mod:`dfmpc.core.worstcase`).
+    the verdict, see :mod:`dfmpc.core.worstcase`).  ``want_points=False`` skips the face points of
+    rows certified without an LP (then only LP rows are ``exact``, with their maximiser in ``points``).
+    ``multipliers`` (shape ``(rows, rows of W)``, ``>= 0``) are candidate LP-duality certificates, one
+    row per constraint row: weak duality bounds row ``j``'s worst case by
+    ``q' lam_j + max_box (a_j - P' lam_j)' w``, and only the rows they do not prove go to the oracle.
     """
     st = structure
     sc = st.scenario
@@ -152,12 +158,21 @@ def check_candidate(
     else:
         robust = np.flatnonzero(st.robust)
         values = -b.copy()  # deterministic rows: a_j = 0, exact
+        lp_calls = 0
+        if multipliers is not None:
+            lam = multipliers[robust]
+            residual = A[robust] - lam @ W.P
+            bound = lam @ W.q + np.sum(np.maximum(residual * W.lower, residual * W.upper), axis=1) - b[robust]
+            proved = bound <= (oracle.tol if oracle is not None else tol)
+            values[robust[proved]] = bound[proved]
+            is_exact[robust[proved]] = False
+            robust = robust[~proved]
         chk = oracle.check(
-            W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust], want_points=True
+            W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust], want_points=want_points
         )
         values[robust] = chk.value
         is_exact[robust] = chk.exact
-        lp_calls = chk.lp_calls
+        lp_calls += chk.lp_calls
         points = {int(robust[i]): w for i, w in chk.witness.items()}
     worst = float(max(np.max(values), np.max(-state_margin)))
     feasible = bool(worst <= tol)

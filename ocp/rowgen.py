@@ -34,18 +34,16 @@ from typing import Any, Hashable, Literal
 import numpy as np
 import scipy.sparse as sp
 
-from ..core.errors import ValidationError
 from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario
 from ..core.worstcase import RowCheck, WorstCaseOracle
 from .qp import QPResult, QPSettings, solve_qp
 from .structure import OCPStructure
+from .warmstart import COLD, WarmStart
 
 log = logging.getLogger("dfmpc.ocp")
 
 Objective = Literal["mpc", "filter"]
-#: Values of :attr:`RowGenSettings.recovery`.
-RECOVERY = ("resolve", "none")
 
 
 @dataclass
@@ -67,8 +65,6 @@ class RowGenSettings:
         Master solves per OCP before giving up with ``"max_iterations"``.
     near_active:
         Rows whose certified margin is below this value stay in the warm working set.
-    candidate_band:
-        Rows whose margin under the shifted candidate is below this value join the working set.
     degenerate_radius, inflation:
         A failed solve on an admissible set with Chebyshev radius below ``degenerate_radius`` is
         retried on the set inflated by ``inflation`` [m, m/s, m/s^2], see :meth:`RowGenerationOCP.solve`.
@@ -78,10 +74,6 @@ class RowGenSettings:
         convex.  The regularizer pulls the filtered ``u_0`` of a safe proposal away from it by about
         ``eps``; it must stay well inside ``backoff`` so that the proposal itself can be certified
         without a second QP (see :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`).
-    unconstrained_shortcut:
-        Before any QP, try the unconstrained optimum built from the checked candidate's gains
-        (:meth:`~dfmpc.controllers.dfmpc.DFMPC._unconstrained`): when it keeps every row's back-off it
-        is the exact optimum, certified by one matrix-vector product.
     anchor:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
@@ -93,25 +85,11 @@ class RowGenSettings:
     backoff: float = 1e-6
     max_rounds: int = 12
     near_active: float = 1e-3
-    candidate_band: float = 0.5
     degenerate_radius: float = 1e-6
     inflation: float = 1e-7
     filter_regularization: float = 1e-9
-    unconstrained_shortcut: bool = True
     anchor: float = 1e-8
-    #: What the DFMPC does when the standing assumption has failed (the humans left ``V``/``O(t)``):
-    #: ``"resolve"`` solves from the measured state anyway (an ``x(k)`` outside ``X(o(k))`` does not
-    #: make the OCP over steps 1..N infeasible) and, when ``W_k`` is empty, on the least widening of
-    #: ``W_k`` that is not empty (:meth:`~dfmpc.core.prediction.AdmissibleSet.least_widening`);
-    #: ``"none"`` reports ``invalid_state`` / ``empty_admissible_set`` and leaves the step to the
-    #: fallback (the shifted candidate, else the emergency input).
-    recovery: str = "resolve"
-    widen_margin: float = 1e-3
     qp: QPSettings = field(default_factory=QPSettings)
-
-    def __post_init__(self) -> None:
-        if self.recovery not in RECOVERY:
-            raise ValidationError("recovery", f"one of {list(RECOVERY)}", self.recovery)
 
 
 @dataclass
@@ -163,11 +141,12 @@ class RowGenerationOCP:
 
     def warm_state(self) -> Any:
         """A copy of every warm-start cache (working sets, supports, certificates)."""
-        return copy.deepcopy((self._warm, self._by_time, self.oracle._cache))
+        return copy.deepcopy((self._warm, self._by_time, self.oracle.state()))
 
     def set_warm_state(self, state: Any) -> None:
         """Restore :meth:`warm_state`: later solves then do exactly the same work as after it."""
-        self._warm, self._by_time, self.oracle._cache = copy.deepcopy(state)
+        self._warm, self._by_time, oracle_state = copy.deepcopy(state)
+        self.oracle.set_state(oracle_state)
 
     def labels(self, k: int) -> list[Hashable]:
         lab = self._labels_cache.get(k)
@@ -260,21 +239,20 @@ class RowGenerationOCP:
         k: int,
         objective: Objective = "mpc",
         proposal: np.ndarray | None = None,
-        extra_rows: set[Hashable] | None = None,
+        warm: WarmStart = COLD,
         W: AdmissibleSet | None = None,
         w_hat: np.ndarray | None = None,
-        points: dict[Hashable, np.ndarray] | None = None,
-        anchor: np.ndarray | None = None,
         fixed_u0: np.ndarray | None = None,
     ) -> MasterOutcome:
         """Solve the OCP at ``(x(k), o(k), k)``; see the module docstring.
 
         ``objective="filter"`` solves the predictive safety filter ``min ||u_0 - proposal||^2 + eps J``
-        over the same policy set.  ``extra_rows`` and ``points`` are warm-start hints: rows to dualize
-        and known points of ``W_k`` by row label (rows outside the working set get a cutting plane at
-        them, which keeps the relaxation exact); they change the work, never the result.  ``anchor``
-        is a feasible policy (the candidate) for the proximal term of ``settings.anchor``.
-        ``fixed_u0`` pins the first input (status ``"infeasible"`` when no policy in Pi_k starts with it).
+        over the same policy set.  ``warm`` holds the hints of the step's candidate check
+        (:class:`~dfmpc.ocp.warmstart.WarmStart`): rows to dualize, known points of ``W_k`` by row
+        label (rows outside the working set get a cutting plane at them, which keeps the relaxation
+        exact) and a feasible policy for the proximal term of ``settings.anchor``; they change the
+        work, never the result.  ``fixed_u0`` pins the first input (status ``"infeasible"`` when no
+        policy in Pi_k starts with it).
 
         **Degenerate admissible sets.**  Extreme environment trajectories can leave ``W_k`` without
         an interior (Chebyshev radius about 0, implicit equalities); interior-point solvers may
@@ -287,8 +265,8 @@ class RowGenerationOCP:
             W = self.scenario.admissible.build(k, o)
         if w_hat is None:
             w_hat = self.scenario.nominal_chooser(W)
-        req = _Request(x, o, k, objective, proposal, extra_rows or set(), points or {}, anchor, fixed_u0)
-        out = self._solve_on(req, W, w_hat)
+        query = _Query(x, o, k, objective, proposal, fixed_u0)
+        out = self._solve_on(query, warm, W, w_hat)
         if out.status in ("solver_error", "max_iterations", "numerical_check_failed") and fixed_u0 is None:
             _, radius = W.chebyshev()
             out.info["chebyshev_radius"] = radius
@@ -302,31 +280,33 @@ class RowGenerationOCP:
                     radius,
                     eps,
                 )
-                retry = self._solve_on(req, inflated, w_hat)
+                retry = self._solve_on(query, warm, inflated, w_hat)
                 retry.info.update(degenerate=True, first_status=out.status, inflation=eps, chebyshev_radius=radius)
                 return retry
         return out
 
-    def _objective(self, req: _Request, H: np.ndarray, f: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    def _objective(
+        self, query: _Query, anchor: np.ndarray | None, H: np.ndarray, f: np.ndarray, scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The master's objective ``theta' H_obj theta + 2 f_obj' theta`` (before scaling by ``scale``)."""
         st = self.structure
-        if req.objective == "filter":
-            if req.proposal is None:
+        if query.objective == "filter":
+            if query.proposal is None:
                 raise ValueError("proposal: expected the proposed input for objective='filter', received None")
             # ||u_0 - a||^2 + eps ||theta_rest - anchor_rest||^2: the regularizer does not involve
             # u_0, so a safe proposal comes back exactly (u_0 = a) and an unsafe one is projected;
             # it makes the rest of the plan unique (the closest to the candidate) and the QP
             # strongly convex.  (Everything is divided by `scale` because the master multiplies by it.)
-            a = np.atleast_1d(np.asarray(req.proposal, float))
+            a = np.atleast_1d(np.asarray(query.proposal, float))
             m = st.m
             eps = self.settings.filter_regularization
-            center = np.zeros(st.n_theta) if req.anchor is None else np.asarray(req.anchor, float)
+            center = np.zeros(st.n_theta) if anchor is None else np.asarray(anchor, float)
             H_obj = np.diag(np.full(st.n_theta, eps / scale))
             f_obj = -(eps / scale) * center
             H_obj[:m, :m] = np.eye(m) / scale
             f_obj[:m] = -a / scale
             return H_obj, f_obj
-        if req.anchor is None or self.settings.anchor <= 0 or not st.n_M:
+        if anchor is None or self.settings.anchor <= 0 or not st.n_M:
             return H, f
         # tiny proximal term on the feedback gains towards a feasible policy (the candidate): the
         # cost does not depend on the gains in most directions, and without an anchor the
@@ -335,15 +315,17 @@ class RowGenerationOCP:
         H_obj, f_obj = H.copy(), f.copy()
         idx = np.arange(st.n_mu, st.n_theta)
         H_obj[idx, idx] += rho
-        f_obj[idx] -= rho * np.asarray(req.anchor)[idx]
+        f_obj[idx] -= rho * np.asarray(anchor)[idx]
         return H_obj, f_obj
 
-    def _working_set(self, req: _Request, labels: list[Hashable]) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    def _working_set(
+        self, query: _Query, warm: WarmStart, labels: list[Hashable]
+    ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
         """The rows dualized in the first master (warm start) and the known points of the others."""
         robust = self._robust_idx
-        wanted = (self._warm or set()) | self._by_time.get(req.k, set()) | req.extra_rows
-        informed = self._warm is not None or req.k in self._by_time or bool(req.extra_rows)
-        if wanted or (informed and req.objective == "mpc"):
+        wanted = (self._warm or set()) | self._by_time.get(query.k, set()) | warm.rows
+        informed = self._warm is not None or query.k in self._by_time or warm.informed
+        if wanted or (informed and query.objective == "mpc"):
             # the rows that were near active.  None of them for the MPC means that its unconstrained
             # optimum was feasible: start from it (one small master, and step 3 adds any row that
             # needs it).  The filter's unconstrained optimum is the raw proposal with an arbitrary
@@ -353,26 +335,26 @@ class RowGenerationOCP:
             # nothing is known about this problem: dualize every row (one master, usually final)
             R = robust.copy()
         lab_index = {labels[j]: int(j) for j in robust}
-        known = {lab_index[key]: w for key, w in req.points.items() if key in lab_index}
+        known = {lab_index[key]: w for key, w in warm.points.items() if key in lab_index}
         return R, known
 
-    def _solve_on(self, req: _Request, W: AdmissibleSet, w_hat: np.ndarray) -> MasterOutcome:
+    def _solve_on(self, query: _Query, warm: WarmStart, W: AdmissibleSet, w_hat: np.ndarray) -> MasterOutcome:
         """Row generation: master QP on the working set, certification of every row, repeat."""
         st = self.structure
-        x, o, k = req.x, req.o, req.k
+        x, o, k = query.x, query.o, query.k
         t0 = time.perf_counter()
         info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
         H, f, c0 = st.cost(x, w_hat)
         scale = 1.0 / max(1.0, c0)
-        H_obj, f_obj = self._objective(req, H, f, scale)
+        H_obj, f_obj = self._objective(query, warm.anchor, H, f, scale)
         d = st.d(x, o)
         labels = self.labels(k)
         robust = self._robust_idx
         Wrows = self.multiplier_rows(W)
-        R, known = self._working_set(req, labels)
+        R, known = self._working_set(query, warm, labels)
         info["warm_rows"] = int(R.size)
         qp_settings = self.settings.qp
-        fixed_u0 = req.fixed_u0
+        fixed_u0 = query.fixed_u0
         if fixed_u0 is not None:
             # a wrong "infeasible" only sends the shield to its projection, which is safe anyway
             # (and a proposal on the boundary of the safe set makes the pinned problem degenerate:
@@ -437,6 +419,12 @@ class RowGenerationOCP:
         info["active_rows"] = self._remember(k, labels, -check.value)
         return MasterOutcome("optimal", theta, st.cost_value(theta, H, f, c0), check, W, w_hat, info)
 
+    def remember(self, k: int, margins: np.ndarray) -> int:
+        """Warm start for the next step from certified lower bounds on every row's margin (all rows,
+        :class:`~dfmpc.ocp.structure.OCPStructure` order) under the policy applied at ``k``, when no QP
+        ran (an answer of the safety filter's slice).  Returns the number of near-active rows."""
+        return self._remember(k, self.labels(k), np.asarray(margins, float)[self._robust_idx])
+
     def _remember(self, k: int, labels: list[Hashable], margins: np.ndarray) -> int:
         """Warm start for the next step: rows that are active or nearly so, under both their
         absolute-time label (the same constraint one step later) and their relative label (the same
@@ -453,15 +441,12 @@ class RowGenerationOCP:
 
 
 @dataclass(frozen=True)
-class _Request:
-    """One solve's inputs besides the admissible set (see :meth:`RowGenerationOCP.solve`)."""
+class _Query:
+    """One solve's problem besides its admissible set and warm start (see :meth:`RowGenerationOCP.solve`)."""
 
     x: np.ndarray
     o: np.ndarray
     k: int
     objective: Objective
     proposal: np.ndarray | None
-    extra_rows: set[Hashable]
-    points: dict[Hashable, np.ndarray]
-    anchor: np.ndarray | None
     fixed_u0: np.ndarray | None

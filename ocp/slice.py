@@ -20,7 +20,10 @@ interval ``[lo, hi]`` (the projection of a convex set), so the exact safety filt
   over the active rows either finds multipliers with ``sum_j y_j grad_j = e_0`` (the end point is
   the exact one) or not (the caller solves the exact QP).
 
-Every answer is exact; the slice only decides how often the QP can be skipped.
+With the proof every answer is exact, and the slice only decides how often the QP can be skipped.
+Without it (``kkt=False``, the certified filter of :class:`~dfmpc.controllers.filter.SafetyFilter`)
+every answer is still a policy certified in ``Pi_k``, on a certified sub-interval
+``[lo', hi'] of [lo, hi]``: safety is the same, only the minimality of the correction is given up.
 """
 
 from __future__ import annotations
@@ -121,6 +124,8 @@ class CandidateSlice:
         points: dict[int, np.ndarray],
         exact_row: Callable[[int], tuple[float, np.ndarray] | None],
         prove: bool = True,
+        kkt: bool = True,
+        offset: bool = False,
     ) -> SliceResult | None:
         """The exact filtered input for the proposal ``a``, or ``None`` when the slice cannot prove it.
 
@@ -129,14 +134,20 @@ class CandidateSlice:
         ``exact_row(j)`` returns ``(exact margin, worst case)`` of robust row ``j`` by LP.  The
         arrays are updated in place when a row is refined.  With ``prove=False`` an end point whose
         KKT certificate fails is returned all the same (``info["proved"] = False``): still a certified
-        policy in ``Pi_k``, the best one on this slice.
+        policy in ``Pi_k``, the best one on this slice; ``kkt=False`` does not compute the certificate
+        at all.  ``offset=True`` also answers when the candidate itself misses the back-off by
+        round-off (its margins in ``[0, backoff)``): both ends of the slice polytope, which then does
+        not contain the candidate, come from two LPs (:meth:`_interval`).
         """
         st = self.structure
         mu_c = np.asarray(mu_c, float)
         s = float(a - mu_c[0])
         slack = margins - self.backoff
-        if np.min(slack[self._rows], initial=np.inf) < 0 or np.min(margins) < 0:
-            return None  # the candidate itself does not keep the back-off: leave it to the QP
+        if np.min(margins) < 0:
+            return None  # the candidate is not certified: leave it to the QP
+        if np.min(slack[self._rows], initial=np.inf) < 0:
+            # the candidate itself does not keep the back-off
+            return self._interval(a, mu_c, slack) if offset else None
         G0 = st.Gam[:, 0]
         # the proposal with the candidate's continuation
         direct = slack - G0 * s
@@ -176,7 +187,11 @@ class CandidateSlice:
             if not moved:
                 break
         else:
-            return None
+            if prove:
+                return None
+            # the rows kept moving: the last end stays certified (refining only raised the margins)
+            left = slack - st.Gam @ dmu
+            active = np.flatnonzero(left <= ACTIVE_TOL)
         # KKT of  max sign*mu_0  over Pi_k  at (mu_c + dmu, M_c)
         cols: list[np.ndarray] = []
         for row in (int(j) for j in active):
@@ -190,7 +205,7 @@ class CandidateSlice:
         target = np.zeros(st.n_theta)
         target[0] = sign
         residual = np.inf
-        if cols:
+        if cols and kkt:
             _, residual = nnls(np.array(cols).T, target)
         if np.min(left) + self.backoff < 0 or (prove and residual > KKT_TOL):
             return None
@@ -203,6 +218,32 @@ class CandidateSlice:
             lp_calls,
             {"kkt_residual": float(residual), "active_rows": int(active.size), "proved": bool(residual <= KKT_TOL)},
         )
+
+    def _interval(self, a: float, mu_c: np.ndarray, slack: np.ndarray) -> SliceResult | None:
+        """Both ends of ``{dmu : Gam dmu <= slack}`` (two LPs), the proposal clipped to them and the
+        policy on the segment between the two end policies; ``None`` when the polytope is empty."""
+        st = self.structure
+        d_lo, d_hi = self._end(slack, -1.0), self._end(slack, 1.0)
+        if d_lo is None or d_hi is None:
+            return None
+        lo, hi = float(mu_c[0] + d_lo[0]), float(mu_c[0] + d_hi[0])
+        if hi < lo:
+            return None
+        u = min(max(float(a), lo), hi)
+        t = 0.0 if hi <= lo else (u - lo) / (hi - lo)
+        mu = mu_c + (1 - t) * d_lo + t * d_hi
+        mu[0] = u
+        left = slack - st.Gam @ (mu - mu_c)
+        if np.min(left) + self.backoff < 0:
+            return None
+        kind = "passed" if u == float(a) else "projected"
+        info = {"interval": (lo, hi), "offset_candidate": True}
+        return SliceResult(kind, np.array([u]), mu, float(np.min(left)) + self.backoff, 2, info)
+
+    def reset(self) -> None:
+        """Forget the LP's basis: the next end starts cold (its answer depends on its data only)."""
+        self._h.clearSolver()
+        self._sign = 0.0
 
 
 def _csc(G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

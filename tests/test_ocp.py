@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from dfmpc.controllers.baselines import OpenLoopRobustMPC
 from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
+from dfmpc.controllers.settings import ControllerSettings
 from dfmpc.ocp.candidate import check_candidate, paper_candidate, realized_input, shift_disturbance_policy
 from dfmpc.ocp.dualized import DualizedOCP
 from dfmpc.ocp.structure import disturbance_from_state_feedback, state_feedback_from_disturbance
@@ -175,10 +176,8 @@ def test_bad_inputs_name_the_field(paper_dfmpc, paper):
 
 
 def test_state_outside_constraints_is_a_status_not_an_exception(paper):
-    from dfmpc.ocp.rowgen import RowGenSettings
-
     x_bad = np.array([-47.0, 8.0])  # ahead of the leader: violates the leader gap
-    sol = DFMPC(paper, settings=RowGenSettings(recovery="none")).solve(x_bad, paper.o0, 0)
+    sol = DFMPC(paper, control=ControllerSettings(recovery="none")).solve(x_bad, paper.o0, 0)
     assert sol.status == "invalid_state" and not sol.feasible
     # with recovery (the default) it solves from the measured state and says so
     sol = DFMPC(paper).solve(x_bad, paper.o0, 0)
@@ -212,11 +211,9 @@ def test_fast_and_reference_agree_on_thirty_states_including_infeasible(paper):
     for x, o, k in [states[i] for i in rng.choice(len(states), size=10, replace=False)]:
         picked.append((x + rng.normal(0.0, [8.0, 3.0]), o, k))  # pushed around: often infeasible
     ref = DualizedOCP(paper, policy="disturbance")
-    from dfmpc.ocp.rowgen import RowGenSettings
-
     # the paper's OCP (an x(k) outside X(o(k)) is infeasible): without the recovery of
-    # RowGenSettings, which solves from such states (tests/test_recovery.py)
-    fast = DFMPC(paper, settings=RowGenSettings(recovery="none"))
+    # ControllerSettings, which solves from such states (tests/test_recovery.py)
+    fast = DFMPC(paper, control=ControllerSettings(recovery="none"))
     tight = {"eps_abs": 1e-11, "eps_rel": 1e-12, "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 1e-12}
     verdicts, genuine = [], 0
     for x, o, k in picked:
@@ -245,7 +242,7 @@ def test_unconstrained_shortcut_is_the_exact_optimum(paper):
     ref = DualizedOCP(paper, policy="disturbance")
     ctrl = DFMPCController(paper)
     plain = DFMPCController(paper)
-    plain.dfmpc.settings.unconstrained_shortcut = False
+    plain.dfmpc.control = ControllerSettings(unconstrained_shortcut=False)
     rng = np.random.default_rng(11)
     steps = 16
     o_traj = episode_set(paper, steps + paper.N).states(random_trajectory(paper, rng, steps=steps + paper.N))

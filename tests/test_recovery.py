@@ -1,4 +1,4 @@
-"""When the humans leave the prediction sets: the DFMPC's recovery (``RowGenSettings.recovery``).
+"""When the humans leave the prediction sets: the DFMPC's recovery (``ControllerSettings.recovery``).
 
 The least widening of an empty ``W_k`` is checked against its Farkas dual, solved here as a separate
 LP; the recovered policies are certified row by row with separate scipy LPs over the widened set.
@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.controllers.settings import ControllerSettings
 from dfmpc.core.errors import ValidationError
-from dfmpc.ocp.rowgen import RowGenSettings
 from scipy.optimize import linprog
 
 
@@ -66,7 +66,7 @@ def test_least_widening_equals_its_farkas_dual(paper):
 
 def run(env, recovery, rng_seed=0):
     base = env.unwrapped
-    ctrl = DFMPCController(base.scenario, settings=RowGenSettings(recovery=recovery))
+    ctrl = DFMPCController(base.scenario, control=ControllerSettings(recovery=recovery))
     ctrl.reset()
     out, done = [], False
     while not done:
@@ -137,7 +137,7 @@ def test_recovery_halves_collisions_with_a_reckless_leader():
         for seed in (100, 102):
             env = reckless_env(seed=seed)
             base = env.unwrapped
-            ctrl = DFMPCController(base.scenario, settings=RowGenSettings(recovery=recovery))
+            ctrl = DFMPCController(base.scenario, control=ControllerSettings(recovery=recovery))
             states, done = [], False
             while not done:
                 x, o, k = base.state
@@ -151,7 +151,7 @@ def test_recovery_halves_collisions_with_a_reckless_leader():
 
 def test_recovery_setting_is_validated():
     with pytest.raises(ValidationError, match="recovery"):
-        RowGenSettings(recovery="pray")
+        ControllerSettings(recovery="pray")
 
 
 def test_margin_input_maximizes_the_smallest_next_margin():

@@ -135,7 +135,7 @@ def test_passed_proposals_are_exact_and_their_plans_are_robustly_feasible(regula
     (tests/independent.py).  With the default regularization nearly every pass is certified; with
     1e-4 the filter lands ~1e-4 away and most passes need the pinned QP.  (The QP path alone: the
     slice path is tested in test_slice.py.)"""
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), slice_filter=False, cache_size=0)
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), mode="exact", slice_filter=False, cache_size=0)
     ctrl = env.controller
     if regularization is not None:
         ctrl.dfmpc.settings.filter_regularization = regularization

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.controllers.filter import SafetyFilter
 from dfmpc.core.polytope import SupportLP
 from dfmpc.ocp.dualized import DualizedOCP
 from dfmpc.ocp.rowgen import RowGenSettings
@@ -39,7 +40,7 @@ def _states(driver: str, seed: int, episodes: int, steps: int):
     """Closed loops of the shield (fast paths on) under random proposals; yields the controller
     just before each step, with the state and the proposal."""
     env = gym.make("dfmpc/Platoon-v0", driver=driver).unwrapped
-    ctrl = DFMPCController(env.scenario, objective="filter")
+    ctrl = SafetyFilter(env.scenario, mode="exact")
     rng = np.random.default_rng(seed)
     for ep in range(episodes):
         env.reset(seed=seed + ep)
@@ -131,7 +132,7 @@ def test_a_wrong_gain_certificate_is_refused(paper, reference):
 
 def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference):
     env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
-    ctrl = DFMPCController(paper, objective="filter")
+    ctrl = SafetyFilter(paper, mode="exact")
     x, o = np.array(paper.x0), np.array(paper.o0)
     lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
     methods = []

@@ -15,6 +15,7 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]   # [m, m/s, m, m/s, m, m/s, steps]
 shield:
   enabled: true
+  mode: certified        # certified (every input certified, fast) | exact (minimal correction)
   # reward shaping - beta |u_0 - a| (0: off).  In docs/experiments/shielded-rl-short, beta 1 cut the
   # agent's own violation rate without the shield from 85 % to 34 % and its interventions from 88 %
   # to 54 % (stage cost behind the shield 1.9x the DFMPC's instead of 1.04x)

@@ -15,6 +15,7 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]
 shield:
   enabled: true
+  mode: certified        # certified (every input certified, fast) | exact (minimal correction)
   # the proposal goes into the replay buffer with the correction penalty beta |u_0 - a|: the agent
   # learns to need the shield less (SAC in docs/experiments/shielded-rl-short: 12 % violations
   # without the shield against 97 % when storing u_0); "applied" stores u_0 instead

@@ -15,6 +15,7 @@ env:
   observation_scale: [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0]
 shield:
   enabled: true
+  mode: certified        # certified (every input certified, fast) | exact (minimal correction)
   # the proposal goes into the replay buffer with the correction penalty beta |u_0 - a|: the agent
   # learns to need the shield less (as for SAC (not measured for TD3)); "applied" stores u_0 instead
   beta: 1.0

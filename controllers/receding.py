@@ -1,0 +1,352 @@
+"""The receding-horizon loop that the DFMPC controller and the safety filter share (Proposition 2).
+
+Every step of a closed loop does the same around its answer:
+
+1. build the shifted candidate of Proposition 2 from the last plan
+   (:func:`~dfmpc.ocp.candidate.shift_disturbance_policy`) and check it row by row over ``W_k``
+   (:func:`~dfmpc.ocp.candidate.check_candidate`); the check is a :class:`CandidateStep`, whose
+   certified policies (:class:`Anchor`) and warm start (:class:`~dfmpc.ocp.warmstart.WarmStart`)
+   the answer builds on;
+2. answer: :meth:`RecedingHorizon._fast` (no QP) or :meth:`RecedingHorizon._solve` (the QP),
+   retried at the first step of an episode, where no certified fallback exists yet;
+3. fall back when the answer failed: the shifted candidate (certified when the assumptions hold),
+   a certified anchor of the step, the minimal-risk input after an assumption failure, or the
+   emergency input.  Every fallback is logged and returned in the :class:`~dfmpc.controllers.base.StepResult`.
+
+:class:`~dfmpc.controllers.dfmpc.DFMPCController` answers with the OCP, and
+:class:`~dfmpc.controllers.filter.SafetyFilter` with the projection of a proposed input; in the
+manner of SB3's ``OnPolicyAlgorithm``, this base holds the loop and the subclasses what differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..core.errors import ValidationError
+from ..core.prediction import AdmissibleSet
+from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shift_disturbance_policy
+from ..ocp.solution import Solution
+from ..ocp.warmstart import COLD, WarmStart
+from .base import StepResult, emergency_input, project_onto_input_set, stop_input, validate_measurement
+
+log = logging.getLogger("dfmpc.controllers")
+
+#: A shifted candidate infeasible by more than this is evidence that the humans left the prediction
+#: sets (Proposition 2 makes it feasible up to floating point otherwise).
+ASSUMPTION_EVIDENCE = 1e-3
+#: Solver statuses worth retrying (a fault of the solver, not a verdict on the problem).
+RETRYABLE = ("injected_fault", "solver_error", "max_iterations", "numerical_check_failed")
+#: Values of :attr:`~dfmpc.controllers.base.StepResult.fallback_kind`.
+FALLBACK_KINDS = ("", "candidate", "candidate-projected", "anchor", "stop", "emergency")
+
+
+@dataclass(frozen=True, eq=False)
+class Anchor:
+    """A policy ``u = mu + M w`` certified in ``Pi_k`` row by row (``check.feasible``), with its check.
+
+    ``source`` says where it comes from: ``"candidate"`` (the shifted candidate of Proposition 2) or
+    ``"first-step:<objective>"`` (:mod:`dfmpc.ocp.first_step`).
+    """
+
+    mu: np.ndarray
+    M: np.ndarray
+    check: CandidateCheck
+    source: str
+    #: LP-duality certificates of its rows on the rows of ``W_k``, when known (first-step policies)
+    multipliers: np.ndarray | None = None
+
+    @property
+    def u0(self) -> float:
+        return float(self.mu[0])
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateStep:
+    """What the candidate check of one step found.
+
+    Attributes
+    ----------
+    candidate:
+        The shifted candidate ``(mu, M)``, or ``None`` at the first step of an episode.
+    checked, feasible, violation:
+        Whether the check ran, its verdict and the candidate's worst row value over ``W_k``
+        (``inf`` when ``W_k`` is empty).
+    check:
+        The full :class:`~dfmpc.ocp.candidate.CandidateCheck` (``None`` when not checked).
+    W:
+        The admissible set the check used (``None`` when it was empty).
+    anchors:
+        Policies certified in ``Pi_k`` at this step: the candidate when feasible, or the first-step
+        policies of the safety filter.
+    warm:
+        The warm start for the step's solve.
+    """
+
+    candidate: tuple[np.ndarray, np.ndarray] | None = None
+    checked: bool = False
+    feasible: bool = True
+    violation: float = float("nan")
+    check: CandidateCheck | None = None
+    W: AdmissibleSet | None = None
+    anchors: tuple[Anchor, ...] = ()
+    warm: WarmStart = field(default=COLD)
+
+
+#: The check of a step whose ``W_k`` turned out empty (the humans left the prediction sets).
+EMPTY = CandidateStep(checked=True, feasible=False, violation=float("inf"))
+
+
+class RecedingHorizon:
+    """The closed loop around a :class:`~dfmpc.controllers.dfmpc.DFMPC` solver (module docstring).
+
+    Parameters
+    ----------
+    dfmpc:
+        The stateless solver.
+    check_candidate:
+        Check the shifted candidate at every step (default ``True``).
+    first_step_retries:
+        Without a certified fallback (the first step of an episode) a solver failure (not an
+        infeasible problem) is retried this many times before the fallback.
+    """
+
+    #: ``"mpc"`` or ``"filter"``: what :meth:`act` answers.
+    objective = "mpc"
+
+    def __init__(self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5) -> None:
+        if isinstance(first_step_retries, bool) or not isinstance(first_step_retries, int) or first_step_retries < 0:
+            raise ValidationError("first_step_retries", "an integer >= 0", first_step_retries)
+        self.dfmpc = dfmpc
+        self.scenario = dfmpc.scenario
+        self.structure = dfmpc.structure
+        self.check_candidate = bool(check_candidate)
+        self.first_step_retries = first_step_retries
+        #: How the last step was answered: "slice", "first_step", "cached_interval", "rowgen",
+        #: "unconstrained", ... or the failed solve's status.
+        self.last_method = ""
+        self._plan: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
+
+    # ------------------------------------------------------------------ episode state
+    def reset(self) -> None:
+        """Start a new episode: forget the plan."""
+        self._plan = None
+        self.dfmpc.reset()
+
+    def episode_state(self) -> Any:
+        """The state the next step builds on (the last plan); see :meth:`restore`."""
+        return self._plan
+
+    def restore(self, state: Any) -> None:
+        """Go back to an :meth:`episode_state` (e.g. to ask several questions at one step)."""
+        self._plan = state
+
+    @property
+    def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The current plan ``(mu, M)`` (the last solution or the fallback policy applied instead)."""
+        return None if self._plan is None else (self._plan[0], self._plan[1])
+
+    # ------------------------------------------------------------------ the step
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
+        """The input at time ``k`` (``proposal``: the policy's input, for the safety filter)."""
+        x, o, k = validate_measurement(self.scenario, x, o, k)
+        t0 = time.perf_counter()
+        a = self._proposal(proposal)
+        candidate = self._candidate(o, k)
+        step = self._check(candidate, x, o, k)
+        sol = self._fast(a, step, x, o, k)
+        retries = 0
+        if sol is not None and sol.status == "empty_admissible_set":
+            # the certified rows held vacuously over an empty W_k (no LP ran to notice)
+            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            step = dataclasses.replace(EMPTY, candidate=candidate)
+            sol = None
+        if sol is None:
+            sol = self._solve(a, step, x, o, k)
+            while not sol.feasible and self._retry(step, sol) and retries < self.first_step_retries:
+                retries += 1
+                log.warning(
+                    "k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)",
+                    k,
+                    sol.status,
+                    retries,
+                    self.first_step_retries,
+                )
+                sol = self._solve(a, step, x, o, k)
+        if sol.feasible and candidate is None:
+            self._remember(x, o, k, a, sol)
+        self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
+        u, fallback, kind = self._apply(sol, step, x, o, k)
+        return StepResult(
+            u=u,
+            status=sol.status,
+            fallback=fallback,
+            candidate_feasible=step.feasible,
+            solution=sol,
+            fallback_kind=kind,
+            candidate_checked=step.checked,
+            candidate_violation=step.violation,
+            solve_time=time.perf_counter() - t0,
+            k=k,
+            info={"retries": retries} if retries else {},
+        )
+
+    def _retry(self, step: CandidateStep, sol: Solution) -> bool:
+        """Retry a failed first solve: no certified fallback exists yet."""
+        return step.candidate is None and not step.anchors and sol.status in RETRYABLE
+
+    def _apply(
+        self, sol: Solution, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int
+    ) -> tuple[np.ndarray, bool, str]:
+        """The applied input, whether it is a fallback, and which (:data:`FALLBACK_KINDS`); updates the plan."""
+        st = self.structure
+        if sol.feasible:
+            assert sol.mu is not None and sol.M is not None
+            self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
+            return np.array(sol.u0), False, ""
+        if self._assumption_failed(sol, step):
+            # the humans left the prediction sets and no certified plan exists: neither the shifted
+            # candidate (its guarantee assumed them inside) nor the emergency input means anything
+            # now; brake to standstill, or keep the largest margin in a moving frame
+            # (ControllerSettings.recovery == "resolve", docs/assumptions.md)
+            u = stop_input(self.scenario, x, o)
+            self._plan = None
+            log.warning("k=%d: solver status %s after an assumption failure: minimal-risk input %s", k, sol.status, u)
+            return u, True, "stop"
+        if step.candidate is not None:
+            mu_c, M_c = step.candidate
+            self._plan = (mu_c, M_c, x, o, k)
+            u = mu_c[: st.m].copy()
+            log.info("k=%d: solver status %s; applying the shifted candidate", k, sol.status)
+            # with recovery, also keep the ego's own speed rows (no braking into reverse)
+            resolve = self.dfmpc.control.recovery == "resolve"
+            u_in = project_onto_input_set(self.scenario, u, x if resolve else None)
+            if np.max(np.abs(u_in - u)) > 1e-9:
+                # only when an assumption failed (a certified candidate keeps U and the speed rows):
+                # its gains react to inputs outside V and can ask for any input, or brake the ego into
+                # reverse; apply the closest input in U that keeps the ego's own speed rows
+                log.warning("k=%d: the candidate's input %s leaves U or the speed rows; applying %s", k, u, u_in)
+                return u_in, True, "candidate-projected"
+            return u, True, "candidate"
+        if step.anchors:
+            # a certified policy of this step (the filter's first-step policy): as good a fallback
+            # as the candidate, and Proposition 2 builds on it from the next step on
+            anchor = step.anchors[0]
+            self._plan = (np.array(anchor.mu), np.array(anchor.M), x, o, k)
+            log.info("k=%d: solver status %s; applying the certified %s policy", k, sol.status, anchor.source)
+            return np.array(anchor.mu[: st.m]), True, "anchor"
+        self._plan = None
+        u = emergency_input(self.scenario)
+        log.warning("k=%d: solver status %s and no candidate: applying the emergency input %s", k, sol.status, u)
+        return u, True, "emergency"
+
+    def _assumption_failed(self, sol: Solution, step: CandidateStep) -> bool:
+        """Did this step find the standing assumption broken (only with ``recovery == "resolve"``)?"""
+        if self.dfmpc.control.recovery != "resolve":
+            return False
+        if sol.status in ("empty_admissible_set", "invalid_state") or sol.info.get("recovery"):
+            return True
+        return bool(step.checked and not step.feasible and step.violation > ASSUMPTION_EVIDENCE)
+
+    # ------------------------------------------------------------------ the candidate
+    def _candidate(self, o: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        if self._plan is None:
+            return None
+        mu, M, x_prev, o_prev, k_prev = self._plan
+        if k != k_prev + 1:
+            return None
+        v = realized_input(self.structure, o_prev, o)
+        return shift_disturbance_policy(self.structure, mu, M, x_prev, v)
+
+    #: Compute the face points of certified rows in the candidate check (the KKT proof of the
+    #: exact filter and the master's cutting planes use them).
+    want_points = True
+
+    def _check(
+        self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int
+    ) -> CandidateStep:
+        """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm start."""
+        if candidate is None or not self.check_candidate:
+            return CandidateStep(candidate=candidate)
+        st = self.structure
+        W = self.dfmpc.admissible_set(k, o)
+        labels = self.dfmpc.ocp.labels(k)
+        mu_c, M_c = candidate
+        chk = check_candidate(
+            st, mu_c, M_c, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels, want_points=self.want_points
+        )
+        if np.any(np.isposinf(chk.margins)):
+            # an LP over W_k was infeasible: W_k is empty, so no environment trajectory is admissible
+            # from o(k) - the humans left the prediction sets.  The rows then hold vacuously; do not
+            # build on them (the solve reports "empty_admissible_set" and the candidate is applied).
+            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            return CandidateStep(candidate=candidate, checked=True, feasible=False, violation=float("inf"))
+        near = np.flatnonzero(chk.margins <= self.dfmpc.control.candidate_band)
+        rows = frozenset(labels[j] for j in near if st.robust[j])
+        points = {labels[j]: w for j, w in chk.points.items()}
+        if not chk.feasible:
+            log.warning(
+                "k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
+                k,
+                chk.max_violation,
+            )
+            warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c))
+            return CandidateStep(candidate, True, False, chk.max_violation, chk, W, (), warm)
+        # certified lower bounds on every row's margin (every row was certified)
+        warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c), margins=chk.margins)
+        anchor = Anchor(mu_c, M_c, chk, "candidate")
+        return CandidateStep(candidate, True, True, chk.max_violation, chk, W, (anchor,), warm)
+
+    # ------------------------------------------------------------------ what subclasses answer
+    def _proposal(self, proposal: Any) -> np.ndarray | None:
+        """The validated proposal (``None`` for the controller, which takes none)."""
+        if proposal is not None:
+            raise ValidationError("proposal", "None (the DFMPC controller takes no proposal)", proposal)
+        return None
+
+    def _fast(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+        """An answer without a QP, or ``None``."""
+        return None
+
+    def _solve(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
+        """The answer by the QP."""
+        raise NotImplementedError
+
+    def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
+        """Keep a first step's answer (called after every successful solve without a candidate)."""
+
+
+class ExactInputCache:
+    """A small FIFO cache keyed by the exact inputs ``(k, x, o)`` of a step (bytes of the floats)."""
+
+    def __init__(self, size: int) -> None:
+        if isinstance(size, bool) or not isinstance(size, int) or size < 0:
+            raise ValidationError("cache_size", "an integer >= 0", size)
+        self.size = size
+        self._items: dict[Hashable, Any] = {}
+
+    @staticmethod
+    def key(x: np.ndarray, o: np.ndarray, k: int) -> Hashable:
+        return (k, x.tobytes(), o.tobytes())
+
+    def get(self, key: Hashable) -> Any:
+        return self._items.get(key) if self.size > 0 else None
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._items
+
+    def put(self, key: Hashable, value: Any) -> None:
+        if self.size <= 0:
+            return
+        self._items[key] = value
+        while len(self._items) > self.size:
+            self._items.pop(next(iter(self._items)))
+
+    def clear(self) -> None:
+        self._items.clear()

@@ -1,0 +1,215 @@
+"""The certified shield (``mode="certified"``) and the first-step policies, checked independently.
+
+Every policy the certified mode applies must keep every robust row over ``W_k``: each row is
+maximised by its own scipy LP over the admissible set written independently in lifted coordinates
+(tests/independent.py), and so is the next step's shifted candidate (Proposition 2).  The
+first-step policies are checked the same way at random starts, and their disk cache is tested for
+damage and for files of other content.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.agents.shield import DFMPCShield
+from dfmpc.controllers import filter as filter_module
+from dfmpc.controllers import receding
+from dfmpc.controllers.filter import SafetyFilter
+from dfmpc.ocp import first_step
+from dfmpc.ocp.candidate import CandidateCheck, shift_disturbance_policy
+from dfmpc.ocp.dualized import DualizedOCP
+from dfmpc.ocp.first_step import StartBox, load_or_compute
+from independent import disturbance_to_state, worst_case_rows
+
+import dfmpc  # noqa: F401  (registers the environment)
+
+#: Rows of an applied policy may reach this (the row back-off is 1e-6; round-off of the LPs).
+ROW_TOL = 1e-7
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    """Each test module run writes its first-step policies into a folder of its own."""
+    monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
+
+
+def _worst(scenario, mu, M, x, o, k) -> float:
+    c, K = disturbance_to_state(scenario, mu, M)
+    return float(np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)))
+
+
+def _shielded_steps(driver: str, seed: int, episodes: int, mode: str = "certified"):
+    """Random proposals from random starts behind the shield; yields ``(x, o, k, info, plan)``
+    after every step (the state the step started from and the plan it applied)."""
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=True), mode=mode)
+    base = env.unwrapped
+    rng = np.random.default_rng(seed)
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        done = False
+        while not done:
+            x, o, k = base.state
+            _, _, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
+            yield env, x, o, k, info, env.controller.plan
+            done = term or trunc
+
+
+@pytest.mark.parametrize("driver,seed", [("uniform", 21), ("adversarial", 22)])
+def test_every_applied_policy_and_the_next_candidate_keep_every_row(paper, driver, seed):
+    """2 x 60 steps: the applied plan is in Pi_k and the shifted candidate is in Pi_{k+1}, by
+    separate LPs; the applied input is the plan's first input; no constraint is violated."""
+    steps = paths = 0
+    used: set[str] = set()
+    prev = None
+    for env, x, o, k, info, plan in _shielded_steps(driver, seed, episodes=2):
+        sh = info["shield"]
+        assert sh["mode"] == "certified" and not sh["fallback"] and info["cost"] == 0.0
+        mu, M = plan
+        assert mu[0] == sh["applied"][0]
+        assert _worst(paper, mu, M, x, o, k) <= ROW_TOL
+        if prev is not None and k == prev[2] + 1:
+            # Proposition 2: the previous plan, shifted with the realized input, is feasible now
+            x_p, o_p, k_p, mu_p, M_p = prev
+            v = np.linalg.pinv(paper.S) @ (o - paper.T @ o_p)
+            mu_c, M_c = shift_disturbance_policy(env.controller.structure, mu_p, M_p, x_p, v)
+            assert _worst(paper, mu_c, M_c, x, o, k) <= ROW_TOL
+        prev = (x, o, k, np.array(mu), np.array(M))
+        used.add(sh["path"])
+        paths += sh["path"] in ("slice", "first_step")
+        steps += 1
+    assert steps == 60
+    assert {"slice", "first_step"} <= used and paths >= 0.8 * steps
+
+
+def test_certified_interval_lies_inside_the_exact_one_and_mostly_equals_it(paper):
+    """At states of a certified closed loop, the certified answers to proposals beyond either end
+    of U lie inside the reference's exact interval (every robust row dualized, cvxpy + PIQP), and
+    at most k > 0 states they are its ends."""
+    ref = DualizedOCP(paper)
+    tight = {"eps_abs": 1e-10, "eps_rel": 1e-11, "eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-11}
+    backoff = 1e-6
+    ratios = []
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True))
+    ctrl, base = env.controller, env.unwrapped
+    rng = np.random.default_rng(3)
+    env.reset(seed=31)
+    for _ in range(16):
+        x, o, k = base.state
+        state = ctrl.episode_state()
+        ends = []
+        for far in (-7.0, 5.0):
+            ctrl.restore(state)
+            ends.append(float(ctrl.act(x, o, k, proposal=[far]).u[0]))
+        ctrl.restore(state)
+        lo, hi = ref.u0_interval(x, o, k, margin=backoff, **tight)
+        assert lo - 1e-6 <= ends[0] <= ends[1] <= hi + 1e-6, (k, ends, (lo, hi))
+        if k > 0:
+            ratios.append((ends[1] - ends[0]) / max(hi - lo, 1e-12))
+        env.step(rng.uniform(-1, 1, size=1))
+    assert np.median(ratios) >= 0.99, ratios
+
+
+def test_first_step_policies_are_robust_at_random_starts(paper):
+    """The policies computed once for the start box keep every row at random starts of the box
+    (separate LPs), and a start outside the box is not answered from them."""
+    env = gym.make("dfmpc/Platoon-v0", randomize_initial_state=True).unwrapped
+    low, high = env.initial_range
+    box = StartBox.around(paper.x0, paper.o0, low, high)
+    filt = SafetyFilter(paper, start_box=box)
+    policies = filt.first_step_policies
+    assert policies is not None and [p.name for p in policies.policies] == list(filter_module.FIRST_STEP)
+    rng = np.random.default_rng(0)
+    for seed in range(4):
+        env.reset(seed=seed)
+        x, o, _ = env.state
+        delta = box.offset(x, o)
+        assert delta is not None
+        for pol in policies.policies:
+            mu, M = pol.at(delta)
+            assert _worst(paper, mu, M, x, o, 0) <= ROW_TOL
+        res = filt.act(x, o, 0, proposal=[float(rng.uniform(-6, 4))])
+        assert res.solution.info["method"] == "first_step"
+        filt.reset()
+    # outside the box: the exact path answers
+    x_out = np.array(paper.x0) + np.array([2.5, 0.0])
+    assert box.offset(x_out, paper.o0) is None
+    res = filt.act(x_out, paper.o0, 0, proposal=[1.0])
+    assert res.solution.info["method"] != "first_step" and not res.fallback
+    assert _worst(paper, res.solution.mu, res.solution.M, x_out, np.array(paper.o0), 0) <= ROW_TOL
+
+
+def test_without_the_certification_the_independent_check_fails(paper, monkeypatch):
+    """Mutation test: a check that certifies nothing (every row 'holds' with margin 1) lets the
+    certified mode apply policies that the independent LPs reject; the tests above would fail."""
+
+    def trusting(structure, mu, M, x, o, W, **kwargs):
+        n = structure.n_rows
+        return CandidateCheck(True, -1.0, np.ones(n), 0, np.asarray(mu[:1]), {}, np.ones(n, dtype=bool))
+
+    monkeypatch.setattr(receding, "check_candidate", trusting)
+    monkeypatch.setattr(filter_module, "check_candidate", trusting)
+    worst = max(_worst(paper, *plan, x, o, k) for _, x, o, k, _, plan in _shielded_steps("adversarial", 5, episodes=1))
+    assert worst > 1e-3
+
+
+def test_shield_info_names_mode_and_path_and_exact_mode_projects(paper):
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), mode="exact")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.ones(1))
+    sh = info["shield"]
+    assert sh["mode"] == "exact" and sh["path"] in ("first_step", "rowgen", "cached_interval")
+    assert sh["intervened"]
+    with pytest.raises(ValueError, match="mode"):
+        DFMPCShield(gym.make("dfmpc/Platoon-v0"), mode="fast")
+
+
+def test_a_failed_first_solve_falls_back_to_the_certified_first_step_policy(paper, caplog):
+    """With every solve failing (fault injection), the first step applies the certified first-step
+    policy (logged) instead of the emergency input, and the chain of candidates stays safe."""
+    env = DFMPCShield(
+        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True), fault_rate=1.0, fault_seed=0
+    )
+    rng = np.random.default_rng(1)
+    env.reset(seed=2)
+    kinds = []
+    done = False
+    with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
+        while not done:
+            _, _, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
+            kinds.append(info["shield"]["fallback_kind"])
+            assert info["cost"] == 0.0
+            done = term or trunc
+    assert kinds[0] == "anchor" and set(kinds[1:]) == {"candidate"}
+    assert any("applying the certified first-step" in m for m in caplog.messages)
+
+
+# ----------------------------------------------------------------------------- the disk cache
+def test_first_step_cache_is_reused_refused_for_other_content_and_recomputed_when_damaged(paper, tmp_path, caplog):
+    st = SafetyFilter(paper).structure
+    box = StartBox(paper.x0, paper.o0, -np.full(6, 0.5), np.full(6, 0.5))
+    fresh = load_or_compute(st, box, ("mpc",), folder=tmp_path)
+    files = list(tmp_path.glob("first-step-*.npz"))
+    assert len(files) == 1 and fresh.policies
+    again = load_or_compute(st, box, ("mpc",), folder=tmp_path)
+    assert again.compute_time == 0.0 and np.array_equal(again.policies[0].L, fresh.policies[0].L)
+    # another box (other content) has another key and never reads this file
+    other = StartBox(paper.x0, paper.o0, -np.full(6, 0.4), np.full(6, 0.4))
+    key_other = first_step.content_key(st, other, ("mpc",), 1e-6)
+    assert key_other != fresh.key
+    with pytest.raises(first_step.CacheError, match="content key"):
+        first_step.load(files[0], key_other, st)
+    # a damaged file: a clear warning and a recompute, never a policy read from it
+    files[0].write_bytes(b"not a zip file")
+    with caplog.at_level(logging.WARNING, logger="dfmpc.ocp"):
+        repaired = load_or_compute(st, box, ("mpc",), folder=tmp_path)
+    assert "unreadable" in caplog.text and repaired.compute_time > 0
+    assert np.allclose(repaired.policies[0].mu, fresh.policies[0].mu)
+    # a readable file with a corrupted policy is refused too
+    data = dict(np.load(files[0]))
+    data["mu0"] = np.full_like(data["mu0"], np.nan)
+    np.savez(files[0], **data)
+    with pytest.raises(first_step.CacheError, match="malformed"):
+        first_step.load(files[0], fresh.key, st)
