@@ -183,7 +183,14 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
 
 # ----------------------------------------------------------------------------- environment
 def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
-    """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial)."""
+    """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial).
+
+    It also limits BLAS to one thread in the process that builds it (a ``SubprocVecEnv`` worker):
+    the shield's linear algebra is small, and threads of parallel environments compete for the cores."""
+    from threadpoolctl import threadpool_limits
+
+    if not _BLAS_LIMITS:
+        _BLAS_LIMITS.append(threadpool_limits(limits=1, user_api="blas"))
     # (importing any dfmpc module imports the package, which registers the environment)
     env = gym.make(
         "dfmpc/Platoon-v0",
@@ -197,6 +204,9 @@ def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | Non
 
         env = DFMPCShield(env, mode=shield.mode, beta=shield.beta)
     return ScaledObservation(env, env_cfg.observation_scale)
+
+
+_BLAS_LIMITS: list[Any] = []  # kept alive: the limit lasts as long as its object
 
 
 def make_env_fn(cfg: TrainConfig) -> Any:

@@ -202,9 +202,8 @@ class AdmissibleSet:
         """Rows of this set with the given keys (keys that do not exist here are skipped)."""
         return self.rows_present(keys)[0]
 
-    def rows_present(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(rows, present)``: the rows of this set with the given keys (:meth:`row_keys`), and which
-        keys exist here."""
+    def row_index(self, keys: np.ndarray) -> np.ndarray:
+        """The row of this set with each key (:meth:`row_keys`), ``-1`` where there is none."""
         table = self._table
         assert table is not None
         keys = np.asarray(keys, dtype=int).reshape(-1, 3)
@@ -214,6 +213,12 @@ class AdmissibleSet:
         valid &= (idx >= 0) & (idx < table.shape[2])
         rows = np.full(keys.shape[0], -1)
         rows[valid] = table[stage[valid], kind[valid], idx[valid]]
+        return rows
+
+    def rows_present(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, present)``: the rows of this set with the given keys (:meth:`row_keys`), and which
+        keys exist here."""
+        rows = self.row_index(keys)
         present = rows >= 0
         return rows[present], present
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import nnls
 
 from .polytope import lp_max
@@ -126,6 +127,38 @@ class WorstCaseOracle:
         represented = bool(np.max(np.abs(residual), initial=0.0) <= 1e-9 * (1.0 + float(np.max(np.abs(a)))))
         return float(W.q[rows] @ lam + W.box_bound(residual)), rows, represented
 
+    def _dual_bounds(
+        self, W: AdmissibleSet, A: np.ndarray, rows: np.ndarray, labels: list[Hashable]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_dual_bound` for the rows ``rows`` of ``A`` at once (``inf`` where nothing is
+        stored): one lookup of every stored key and two sparse products."""
+        n = rows.size
+        bounds = np.full(n, np.inf)
+        represented = np.zeros(n, dtype=bool)
+        owners, keys, lams = [], [], []
+        for i, j in enumerate(rows):
+            stored = self._duals.get(labels[int(j)])
+            if stored is not None and stored[1].size:
+                owners.append(np.full(stored[1].size, i))
+                keys.append(stored[0])
+                lams.append(stored[1])
+        if not owners:
+            return bounds, represented
+        owner = np.concatenate(owners)
+        idx = W.row_index(np.concatenate(keys))
+        lam = np.concatenate(lams)
+        here = idx >= 0
+        S = sp.csr_matrix((lam[here], (owner[here], idx[here])), shape=(n, W.P.shape[0]))
+        sub = A[rows]
+        residual = sub - S @ W.P
+        has = np.zeros(n, dtype=bool)
+        has[np.unique(owner)] = True
+        b_box = np.sum(np.maximum(residual * W.lower, residual * W.upper), axis=1)
+        bounds[has] = (S @ W.q + b_box)[has]
+        scale = 1.0 + np.max(np.abs(sub), axis=1)
+        represented[has] = (np.max(np.abs(residual), axis=1) <= 1e-9 * scale)[has]
+        return bounds, represented
+
     def _lp(self, W: AdmissibleSet, a: np.ndarray, key: Hashable | None) -> tuple[str, float, np.ndarray | None]:
         """``max_W a @ w`` by HiGHS; keeps the row's active set and multipliers under ``key``."""
         status, vmax, w, lam = W.support_lp().maximize_with_dual(a)
@@ -147,19 +180,9 @@ class WorstCaseOracle:
     def exact_row(
         self, W: AdmissibleSet, a: np.ndarray, b: float, key: Hashable | None = None
     ) -> tuple[float, np.ndarray] | None:
-        """``(b - max_W a @ w, maximiser)``: the exact margin of one row, or ``None`` when its LP does
-        not end optimal.  The stored multipliers of ``key`` are tried first: when the point of ``W``
-        where their rows are active attains their bound, that bound is the maximum and no LP runs.
-        Keeps the row's certificate under ``key``."""
-        a = np.asarray(a, float)
-        stored = self._duals.get(key) if (key is not None and self.use_cache) else None
-        if stored is not None:
-            bound, S, _ = self._dual_bound(W, a, stored)
-            if S.size and np.isfinite(bound):
-                pt = self._face_point(W, S)
-                if pt is not None and a @ pt >= bound - EXACT_TOL * (1.0 + abs(bound)):
-                    return float(b - bound), pt
-        status, value, w = self._lp(W, a, key)
+        """``(b - max_W a @ w, maximiser)`` by LP: the exact margin of one row, or ``None`` when the LP
+        does not end optimal.  Keeps the row's certificate under ``key``."""
+        status, value, w = self._lp(W, np.asarray(a, float), key)
         return None if status != "optimal" or w is None else (float(b - value), w)
 
     def _certificate(
@@ -233,23 +256,26 @@ class WorstCaseOracle:
         for jb in np.flatnonzero(settled):
             method[jb] = "box"
 
-        for j_ in np.flatnonzero(~settled):
+        todo = np.flatnonzero(~settled)
+        dual_bound = np.full(n, np.inf)
+        represented_rows = np.zeros(n, dtype=bool)
+        if self.use_cache and labels is not None and not exact and todo.size:
+            dual_bound[todo], represented_rows[todo] = self._dual_bounds(W, A, todo, labels)
+        for j_ in todo:
             j = int(j_)
             a, bj = A[j], b[j]
             key = labels[j] if labels is not None else None
             if self.use_cache and key is not None and not exact:
-                stored = self._duals.get(key)
-                represented = False
-                if stored is not None:
-                    bound, S, represented = self._dual_bound(W, a, stored)
-                    if bound <= bj + self.tol:
-                        ok[j], value[j], method[j] = True, bound - bj, "dual"
-                        if want_points and S.size:
-                            pt = self._face_point(W, S)
-                            if pt is not None:
-                                witness[j] = pt
-                                is_exact[j] = a @ pt - bj >= value[j] - EXACT_TOL * (1.0 + abs(bj))
-                        continue
+                represented = bool(represented_rows[j])
+                if dual_bound[j] <= bj + self.tol:
+                    ok[j], value[j], method[j] = True, dual_bound[j] - bj, "dual"
+                    if want_points:
+                        S = W.rows_of_keys(self._duals[key][0])
+                        pt = self._face_point(W, S) if S.size else None
+                        if pt is not None:
+                            witness[j] = pt
+                            is_exact[j] = a @ pt - bj >= value[j] - EXACT_TOL * (1.0 + abs(bj))
+                    continue
                 if key in self._cache and not represented:
                     S = W.rows_of_keys(self._cache[key])
                     if S.size:

@@ -234,7 +234,9 @@ def bench_shield(
     )
     env.controller.first_step_policies  # noqa: B018  (computed or loaded before the clock)
     base: Any = env.unwrapped
-    mpc = DFMPCController(base.scenario) if proposals == "safe" else None
+    # the DFMPC's own input at the shielded state (the stateless solver: the shield's input, not its
+    # own, is applied, so a closed-loop controller's candidate would not follow the state)
+    mpc = DFMPC(base.scenario) if proposals == "safe" else None
     rng = np.random.default_rng(seed)
     per_k: dict[int, list[float]] = {}
     paths: dict[str, int] = {}
@@ -242,15 +244,13 @@ def bench_shield(
     n = interventions = violations = fallbacks = 0
     for ep in range(episodes):
         env.reset(seed=seed + ep)
-        if mpc is not None:
-            mpc.reset()
         done = False
         while not done:
             x, o, k = base.state
             if mpc is None:
                 action = rng.uniform(-1, 1, size=1)
             else:
-                action = base.physical_to_action(mpc.act(x, o, k).u)
+                action = base.physical_to_action(mpc.solve(x, o, k).u0)
             t0 = time.perf_counter()
             _, _, term, trunc, info = env.step(action)
             dt = time.perf_counter() - t0
@@ -296,7 +296,7 @@ def _interval(
 
 
 def bench_conservatism(
-    episodes: int, seed: int, drivers: tuple[str, ...] = ("uniform", "adversarial")
+    episodes: int, seed: int, drivers: tuple[str, ...] = ("uniform", "adversarial"), starts: int = 0
 ) -> dict[str, Any]:
     """How much of the exact safe interval the certified mode keeps, on the states of certified
     closed loops with random proposals from random starts.
@@ -306,7 +306,8 @@ def bench_conservatism(
     (certified) and ``[lo, hi]`` (exact).  Reported per ``k = 0`` and ``k > 0``: the width ratio
     ``(hi' - lo') / (hi - lo)`` (p50, p10, minimum), how often each end is exact, and the share of
     the steps' random proposals where the certified input differs from the exact one by more than
-    1e-3 m/s^2.  Every applied input is also checked to lie in the exact interval.
+    1e-3 m/s^2.  Every applied input is also checked to lie in the exact interval.  ``starts`` more
+    random initial states add to the ``k = 0`` sample (an episode has one first step).
     """
     import gymnasium as gym
 
@@ -345,6 +346,19 @@ def bench_conservatism(
                 differs[group].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
                 outside += int(u < lo_e - 1e-6 or u > hi_e + 1e-6)
                 done = term or trunc
+        for i in range(starts if d == 0 else 0):
+            env.reset(seed=seed + 500_000 + i)
+            exact.reset()
+            x, o, k = base.state
+            state = cert.episode_state()
+            lo_c, hi_c = _interval(cert, state, x, o, k, far)
+            lo_e, hi_e = _interval(exact, state, x, o, k, far)
+            width = hi_e - lo_e
+            ratios["k0"].append(1.0 if width <= 1e-9 else (hi_c - lo_c) / width)
+            ends_exact["k0"] += [abs(lo_c - lo_e) <= 1e-6, abs(hi_c - hi_e) <= 1e-6]
+            a = float(rng.uniform(float(box[0][0]), float(box[1][0])))
+            u = min(max(a, lo_c), hi_c)
+            differs["k0"].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
         env.close()
     out: dict[str, Any] = {"drivers": list(drivers), "episodes_per_driver": episodes, "outside_exact": outside}
     for group in ratios:
@@ -486,7 +500,7 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
             _print_shield(sh)
         result["shield"] = rows
     if "conservatism" in parts:
-        cons = bench_conservatism(1 if quick else 4, seed)
+        cons = bench_conservatism(1 if quick else 4, seed, starts=6 if quick else 40)
         result["conservatism"] = cons
         for group in ("k0", "k>0"):
             c = cons[group]

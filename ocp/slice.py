@@ -145,9 +145,20 @@ class CandidateSlice:
         slack = margins - self.backoff
         if np.min(margins) < 0:
             return None  # the candidate is not certified: leave it to the QP
+        lp_calls = 0
+        if offset:
+            # rows below the back-off whose margin is only a bound: their exact margins first
+            short = [int(j) for j in self._rows[slack[self._rows] < 0] if st.robust[j] and not exact[j]]
+            for j in short:
+                got = exact_row(j)
+                lp_calls += 1
+                if got is None:
+                    return None
+                margins[j], exact[j], points[j] = got[0], True, got[1]
+            slack = margins - self.backoff
         if np.min(slack[self._rows], initial=np.inf) < 0:
             # the candidate itself does not keep the back-off
-            return self._interval(a, mu_c, slack) if offset else None
+            return self._interval(a, mu_c, slack, lp_calls) if offset else None
         G0 = st.Gam[:, 0]
         # the proposal with the candidate's continuation
         direct = slack - G0 * s
@@ -156,7 +167,6 @@ class CandidateSlice:
             mu[0] = a
             return SliceResult("passed", np.array([a]), mu, float(np.min(direct)) + self.backoff)
         sign = 1.0 if s > 0 else -1.0
-        lp_calls = 0
         for _ in range(3):
             dmu = self._end(slack, sign)
             if dmu is None:
@@ -219,7 +229,7 @@ class CandidateSlice:
             {"kkt_residual": float(residual), "active_rows": int(active.size), "proved": bool(residual <= KKT_TOL)},
         )
 
-    def _interval(self, a: float, mu_c: np.ndarray, slack: np.ndarray) -> SliceResult | None:
+    def _interval(self, a: float, mu_c: np.ndarray, slack: np.ndarray, lp_calls: int = 0) -> SliceResult | None:
         """Both ends of ``{dmu : Gam dmu <= slack}`` (two LPs), the proposal clipped to them and the
         policy on the segment between the two end policies; ``None`` when the polytope is empty."""
         st = self.structure
@@ -238,7 +248,7 @@ class CandidateSlice:
             return None
         kind = "passed" if u == float(a) else "projected"
         info = {"interval": (lo, hi), "offset_candidate": True}
-        return SliceResult(kind, np.array([u]), mu, float(np.min(left)) + self.backoff, 2, info)
+        return SliceResult(kind, np.array([u]), mu, float(np.min(left)) + self.backoff, lp_calls + 2, info)
 
     def reset(self) -> None:
         """Forget the LP's basis: the next end starts cold (its answer depends on its data only)."""
