@@ -162,7 +162,7 @@ class SafetyFilter(RecedingHorizon):
                 oracle=self.dfmpc.ocp.oracle,
                 labels=labels,
                 want_points=self.want_points,
-                multipliers=pol.multipliers if self.mode == "certified" else None,
+                multipliers=pol.multipliers,
             )
             if chk.feasible and np.all(np.isfinite(chk.margins)):
                 out.append(Anchor(mu, M, chk, f"first-step:{pol.name}", pol.multipliers))
@@ -180,6 +180,8 @@ class SafetyFilter(RecedingHorizon):
         step = super()._check(candidate, x, o, k)
         if candidate is not None or k != 0 or self._slice is None:
             return step
+        if self.mode == "exact" and self._cache.get(self._cache.key(x, o, k)) is not None:
+            return step  # the exact interval of this start is known
         anchors = self._first_step_anchors(x, o)
         if not anchors:
             return step
