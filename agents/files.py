@@ -9,15 +9,30 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
 from ..core.errors import ValidationError
 
 
-def out_dir(path: str | Path, field: str = "--out") -> Path:
-    """Create the output folder; an unwritable one is a :class:`ValidationError` naming ``field``."""
+def out_dir(path: str | Path, field: str = "--out", resume: bool = False, overwrite: bool = False) -> Path:
+    """Create the output folder; an unwritable one is a :class:`ValidationError` naming ``field``.
+
+    A folder that already holds files is refused (nothing is lost or mixed without a word) unless
+    ``resume`` (the command continues what is there) or ``overwrite`` (the command replaces its own
+    results there; other files stay) is given.  :func:`clear` removes a command's own outputs.
+    """
     out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValidationError(field, "a folder", str(out), "it is a file")
+    if out.is_dir() and not resume and not overwrite and any(not p.name.startswith(".") for p in out.iterdir()):
+        raise ValidationError(
+            field,
+            "an empty or new folder",
+            str(out),
+            "it holds results: give --resume to continue them or --overwrite to replace them",
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"
@@ -26,6 +41,16 @@ def out_dir(path: str | Path, field: str = "--out") -> Path:
     except OSError as exc:
         raise ValidationError(field, "a writable directory", str(out), exc.strerror or str(exc)) from None
     return out
+
+
+def clear(out: Path, names: tuple[str, ...]) -> None:
+    """Remove the files and folders ``names`` of ``out`` (a command's own outputs, on ``--overwrite``)."""
+    for name in names:
+        target = out / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists() or target.is_symlink():
+            target.unlink()
 
 
 def write_atomic(path: str | Path, content: str | bytes | Callable[[Path], Any]) -> Path:

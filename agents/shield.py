@@ -52,13 +52,6 @@ log = logging.getLogger("dfmpc.shield")
 INTERVENTION_THRESHOLD = 1e-6
 
 
-def _to_action(base: Any, u: np.ndarray) -> np.ndarray:
-    """Normalised action of the physical input ``u`` in float64 (inverse of the env's affine map)."""
-    zero = np.asarray(base.action_to_physical(np.zeros_like(u)), float)
-    one = np.asarray(base.action_to_physical(np.ones_like(u)), float)
-    return (np.asarray(u, float) - zero) / (one - zero)
-
-
 class DFMPCShield(gym.Wrapper):
     """Predictive safety filter around a ``dfmpc/Platoon-v0`` environment.
 
@@ -187,7 +180,7 @@ class DFMPCShield(gym.Wrapper):
         base: Any = self.env.unwrapped
         # float64 on purpose: a float32 round trip would move the applied input by ~1e-7 m/s^2,
         # enough to erase the solver's safety margin on active constraints
-        inner_action = np.clip(_to_action(base, applied), -1.0, 1.0)
+        inner_action = np.clip(base.physical_to_action(applied, exact=True), -1.0, 1.0)
         note = (
             f"shield: proposed {float(sinfo['proposed'][0]):+.2f} -> applied {float(applied[0]):+.2f} m/s^2"
             + ("  (corrected)" if sinfo["intervened"] else "  (passed)"),

@@ -33,13 +33,15 @@ import yaml
 
 from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
-from .callbacks import AtomicCheckpointCallback, SafetyLogCallback, save_atomic
+from .callbacks import AtomicCheckpointCallback, SafetyLogCallback
 from .files import write_atomic
 from .lagrangian import CostPenalty, LagrangianCallback, LagrangianSection
 from .learners import learner_class
 from .saved import ScaledObservation, save_agent
 
 ALGOS = ("ppo", "sac", "td3")
+#: What ``dfmpc train`` writes into ``--out`` (removed first by ``--overwrite``).
+TRAIN_OUTPUTS = ("model.zip", "config.yaml", "episodes.csv", "checkpoints", "tb", "run.json", "state.json")
 
 
 # ----------------------------------------------------------------------------- config
@@ -238,6 +240,8 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
     state = read_checkpoint(ckpt_dir) if resume else None
     if state is not None:
         _check_same_run(out, cfg)
+    elif resume:
+        print(f"dfmpc train: --resume, but {ckpt_dir} holds no checkpoint: training from step 0", flush=True)
     write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
     # the Lagrangian penalty sits outside Monitor: the episode log keeps the environment's own reward
@@ -307,13 +311,15 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
             reset_num_timesteps=state is None,
         )
     except KeyboardInterrupt:
+        # Ctrl-C: a full resumable checkpoint of where the run is (the episode in progress is lost)
         interrupted = True
-        save_atomic(model, ckpt_dir / "last.zip")  # the resumable state stays the last checkpoint's
-    else:
-        checkpoint.save()  # the end of a run is a checkpoint too: it can be trained on (--resume)
+    checkpoint.save()  # the end of a run is a checkpoint too: it can be trained on (--resume)
     wall = wall_before + time.perf_counter() - t0
     save_agent(model, out / "model.zip", agent_meta(cfg, int(model.num_timesteps)))
-    venv.close()
+    try:
+        venv.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError):  # workers already ended by the Ctrl-C
+        pass
     summary = summarize(csv_path)
     if lagrangian is not None:
         summary["lagrangian_multiplier"] = lagrangian.multiplier
@@ -401,7 +407,11 @@ def train_from_cli(args: argparse.Namespace) -> int:
         shield_mode=args.shield_mode,
         vec_env=args.vec_env,
     )
-    out = _out_dir(args.out)
+    out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
+    if args.overwrite and not args.resume:
+        from .files import clear
+
+        clear(out, TRAIN_OUTPUTS)  # a new run: no old TensorBoard events or checkpoints mixed in
     steps = f"{cfg.total_timesteps} steps"
     if cfg.algo == "ppo":  # PPO learns from whole rollouts: SB3 rounds the budget up to them
         rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
@@ -416,6 +426,13 @@ def train_from_cli(args: argparse.Namespace) -> int:
     summary = train(cfg, out, resume=args.resume)
     if summary.get("resumed_from") is not None:
         print(f"resumed from the checkpoint at {summary['resumed_from']} steps")
+    if summary.get("interrupted"):
+        print(
+            f"interrupted at {summary['timesteps']} steps: checkpoint written to {out / 'checkpoints'}; continue with "
+            f"dfmpc train --algo {cfg.algo} --out {out} --resume (and the same options)",
+            flush=True,
+        )
+        return 130
     print(
         f"done in {summary['wall_time_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s): "
         f"{summary.get('episodes', 0)} episodes, {summary.get('violations', 0)} violating steps, "

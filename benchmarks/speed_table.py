@@ -44,6 +44,8 @@ def table(bench: dict, short: bool = False) -> str:
         )
     for sh in bench.get("shield", []) if isinstance(bench.get("shield"), list) else []:
         mode = sh.get("mode", "exact")
+        if short and (not sh["fast_paths"] or (sh["proposals"] == "random") != sh["randomize_initial_state"]):
+            continue  # the README keeps random proposals from random starts and safe ones from the fixed start
         name = (
             f"shield ({mode}), {sh['proposals']} proposals, "
             f"{'random' if sh['randomize_initial_state'] else 'fixed'} start"
@@ -62,13 +64,15 @@ def table(bench: dict, short: bool = False) -> str:
                 f"| certified width / exact width, {label}: p50 / p10 / min | {c['width_ratio_p50']:.4f} / "
                 f"{c['width_ratio_p10']:.4f} / {c['width_ratio_min']:.4f} ({c['states']} states) |"
             )
+            if short:
+                break  # the README keeps k > 0
         diff = [cons[g]["differs_share"] * cons[g]["states"] for g in ("k0", "k>0")]
         total = cons["k0"]["states"] + cons["k>0"]["states"]
         lines.append(
             f"| steps where the certified input differs from the exact one by > 1e-3 m/s² | "
             f"{100 * sum(diff) / max(total, 1):.1f} % |"
         )
-    for row in bench.get("ppo", []) or []:
+    for row in (bench.get("ppo", []) or [])[: 1 if short else None]:
         lines.append(
             f"| PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} process(es) [min] | "
             f"{row['seconds'] / 60:.1f} ({row['steps_per_s']:.0f} steps/s) |"

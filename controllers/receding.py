@@ -279,7 +279,16 @@ class RecedingHorizon:
         labels = self.dfmpc.ocp.labels(k)
         mu_c, M_c = candidate
         chk = check_candidate(
-            st, mu_c, M_c, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=labels, want_points=self.want_points
+            st,
+            mu_c,
+            M_c,
+            x,
+            o,
+            W,
+            oracle=self.dfmpc.ocp.oracle,
+            labels=labels,
+            want_points=self.want_points,
+            exact_above=-0.5 * self.dfmpc.settings.backoff,
         )
         if np.any(np.isposinf(chk.margins)):
             # an LP over W_k was infeasible: W_k is empty, so no environment trajectory is admissible

@@ -37,10 +37,18 @@ def _scenario_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _out_dir(path: str) -> Path:
+def _out_dir(args: argparse.Namespace) -> Path:
+    """``--out`` of a command: a non-empty folder needs ``--resume`` (where the command has it) or
+    ``--overwrite``."""
     from .agents.files import out_dir
 
-    return out_dir(path)
+    return out_dir(args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite))
+
+
+def _overwrite_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--overwrite", action="store_true", help="write into a non-empty --out, replacing this command's results there"
+    )
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -78,14 +86,14 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .experiments.bench import run_bench
 
-    run_bench(quick=args.quick, out=_out_dir(args.out), scenario=args.config, seed=args.seed, include=args.include)
+    run_bench(quick=args.quick, out=_out_dir(args), scenario=args.config, seed=args.seed, include=args.include)
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments.reproduce import reproduce
 
-    summary = reproduce(out=_out_dir(args.out), scenario=args.config, grid=args.grid)
+    summary = reproduce(out=_out_dir(args), scenario=args.config, grid=args.grid)
     return 0 if summary.get("all_claims_hold", False) else 1
 
 
@@ -110,7 +118,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_soak(args: argparse.Namespace) -> int:
     from .experiments.soak import soak
 
-    out = _out_dir(args.out)
+    out = _out_dir(args)
     s = soak(
         episodes=args.episodes,
         drivers=args.drivers.split(","),
@@ -215,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_arg(p)
     p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/bench.json")
+    _overwrite_arg(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
         "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
@@ -223,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
     p.add_argument("--out", required=True, metavar="DIR", help="figures, summary.json and claims.json")
+    _overwrite_arg(p)
     _scenario_option(p)
     p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
     p.set_defaults(func=cmd_reproduce)
@@ -271,6 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
+    _overwrite_arg(p)
     p.add_argument(
         "--resume",
         action="store_true",
@@ -300,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
+    _overwrite_arg(p)
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -331,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="observations.csv, scenarios/, tradeoff.*")
+    _overwrite_arg(p)
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)
 
@@ -354,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/episodes.jsonl and DIR/soak.json")
+    _overwrite_arg(p)
     p.set_defaults(func=cmd_soak)
 
     p = _sub(
@@ -384,6 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
+    _overwrite_arg(p)
     p.set_defaults(func=cmd_experiment)
 
     p = _sub(
@@ -400,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
     p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     p.set_defaults(func=cmd_video)
     return parser
 

@@ -391,9 +391,14 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             a = np.clip(a, -1.0, 1.0)
         return self._u_mid + self._u_half * a
 
-    def physical_to_action(self, u: Any) -> np.ndarray:
-        """Normalized action of a physical ego acceleration ``u`` [m/s^2] (inverse of the affine map)."""
-        return ((np.asarray(u, float) - self._u_mid) / self._u_half).astype(np.float32)
+    def physical_to_action(self, u: Any, exact: bool = False) -> np.ndarray:
+        """Normalized action of a physical ego acceleration ``u`` [m/s^2] (inverse of the affine map),
+        in float32 like the action space; ``exact=True`` keeps float64, which :meth:`step` maps back to
+        ``u`` to a few ulp.  A controller's input must go through ``exact=True``: the float32 round trip
+        moves it by up to about 3e-7 m/s^2, which over a few steps exceeds the 1e-6 margin that the
+        robust policies keep, and the next shifted candidate (Proposition 2) is then infeasible."""
+        a = (np.asarray(u, float) - self._u_mid) / self._u_half
+        return a if exact else a.astype(np.float32)
 
     # ------------------------------------------------------------------ state for controllers
     @property

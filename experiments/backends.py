@@ -15,6 +15,25 @@ from typing import Any, Callable, Iterable
 from ..core.errors import ValidationError
 
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+#: Seconds between a worker's checks that its parent is alive.
+PARENT_POLL_S = 0.5
+
+
+def end_with_parent(parent: int | None = None) -> None:
+    """Start a daemon thread that ends this process when ``parent`` (default: the current parent)
+    is gone: a killed command does not leave its workers running (the process pool's initializer)."""
+    import threading
+    import time
+
+    parent = os.getppid() if parent is None else parent
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="dfmpc-parent-watch", daemon=True).start()
 
 
 def run_tasks(
@@ -54,7 +73,11 @@ def run_tasks(
                 os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
             try:
                 with ProcessPoolExecutor(
-                    max_workers=jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1 if fresh else None
+                    max_workers=jobs,
+                    mp_context=mp.get_context("spawn"),
+                    max_tasks_per_child=1 if fresh else None,
+                    initializer=end_with_parent,
+                    initargs=(os.getpid(),),
                 ) as pool:
                     futures = [pool.submit(fn, t) for t in tasks]
                     for fut in as_completed(futures):

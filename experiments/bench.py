@@ -250,7 +250,7 @@ def bench_shield(
             if mpc is None:
                 action = rng.uniform(-1, 1, size=1)
             else:
-                action = base.physical_to_action(mpc.solve(x, o, k).u0)
+                action = base.physical_to_action(mpc.solve(x, o, k).u0, exact=True)
             t0 = time.perf_counter()
             _, _, term, trunc, info = env.step(action)
             dt = time.perf_counter() - t0

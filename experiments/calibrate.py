@@ -163,7 +163,7 @@ def observe(
         while not done:
             x, o, k = base.state
             if ctrl is not None:
-                action = base.physical_to_action(ctrl.act(x, o, k).u)
+                action = base.physical_to_action(ctrl.act(x, o, k).u, exact=True)
             elif controller == "random":
                 action = rng.uniform(-1, 1, 1).astype(np.float32)
             else:
@@ -442,7 +442,7 @@ def calibrate_from_cli(args: argparse.Namespace) -> int:
             raise ValidationError("--quantiles", "numbers in (0, 1]", q)
     rows = calibrate(
         args.driver,
-        out_dir(args.out),
+        out_dir(args.out, overwrite=args.overwrite),
         quantiles,
         episodes=args.episodes,
         eval_episodes=args.eval_episodes,

@@ -248,7 +248,7 @@ class EpisodeRunner:
                 if spec.base == "clairvoyant":
                     ctrl.mpc.future = base.future_inputs
                 res = ctrl.act(x, o, k)
-                action = base.physical_to_action(res.u)
+                action = base.physical_to_action(res.u, exact=True)  # float64: the plan's input exactly
                 if not spec.shield:
                     times.append(res.solve_time)
                     infeasible += int(res.status != "optimal")
@@ -262,7 +262,7 @@ class EpisodeRunner:
                 action = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
             else:  # brake: full deceleration
                 action = -np.ones(env.action_space.shape, dtype=np.float32)
-            obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
+            obs, reward, terminated, truncated, info = env.step(action)
             steps += 1
             ret += float(reward)
             cost += float(info["stage_cost"])  # l(x_k, u_k) of the step
@@ -639,7 +639,13 @@ def evaluate(
     if jobs < 1:
         raise ValidationError("--jobs", "an integer >= 1", jobs)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"seed": seed, "scenario": str(scenario), "steps": steps, "random_start": random_start}
+    settings = {
+        "seed": seed,
+        "scenario": str(scenario),
+        "scenario_sha256": scenario_sha256(scenario),
+        "steps": steps,
+        "random_start": random_start,
+    }
     if resume:
         _check_same_settings(out / "run.json", settings)
     write_atomic(out / "run.json", json.dumps({**settings, "finished": None}, indent=2))
@@ -686,6 +692,16 @@ def evaluate(
     return rows
 
 
+def scenario_sha256(scenario: str) -> str:
+    """SHA-256 of a scenario's content (its resolved configuration), not of its name or path."""
+    import hashlib
+
+    from ..core.scenario import load_scenario
+
+    text = json.dumps(load_scenario(scenario).to_dict(), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _check_same_settings(path: Path, settings: dict[str, Any]) -> None:
     """A resumed evaluation keeps the settings its episodes were run with (seed, scenario,
     episode length, random start): else the resumed table would mix two evaluations."""
@@ -727,7 +743,7 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
         parse_controller(c)
     for d in drivers:
         parse_driver_spec(d, "--drivers")
-    out = _out_dir(args.out)
+    out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
     t0 = time.perf_counter()
     rows = evaluate(
         controllers,

@@ -669,11 +669,28 @@ def run_experiment(
     return info
 
 
+#: What ``dfmpc experiment`` writes into ``--out`` (removed first by ``--overwrite``).
+EXPERIMENT_OUTPUTS = (
+    "runs",
+    "evaluation",
+    "curves.csv",
+    "training.json",
+    "training.md",
+    "summary.json",
+    "summary.md",
+    "experiment.json",
+)
+
+
 def experiment_from_cli(args: argparse.Namespace) -> int:
     from ..agents.files import out_dir
 
     load_experiment(args.config)  # validate before creating the folder
-    out = out_dir(args.out)
+    out = out_dir(args.out, resume=args.resume or args.report, overwrite=args.overwrite)
+    if args.overwrite and not (args.resume or args.report):
+        from ..agents.files import clear
+
+        clear(out, EXPERIMENT_OUTPUTS)  # a new grid: no earlier runs or episodes mixed in
     info = run_experiment(
         args.config,
         out,

@@ -232,7 +232,14 @@ def soak(
             from concurrent.futures import ProcessPoolExecutor
 
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            from .backends import end_with_parent
+
+            with ProcessPoolExecutor(
+                max_workers=jobs,
+                mp_context=mp.get_context("spawn"),
+                initializer=end_with_parent,
+                initargs=(os.getpid(),),
+            ) as pool:
                 for rec in pool.map(_episode, tasks, chunksize=8):
                     keep(rec)
     finally:

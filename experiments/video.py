@@ -46,7 +46,7 @@ def _policy(spec: Any, env: Any, seed: int) -> Any:
         if spec.base == "clairvoyant":
             ctrl.mpc.future = base.future_inputs
         x, o, k = base.state
-        return np.asarray(base.physical_to_action(ctrl.act(x, o, k).u), dtype=np.float32)
+        return base.physical_to_action(ctrl.act(x, o, k).u, exact=True)
 
     return act
 
@@ -144,6 +144,8 @@ def record_episode(
 
 def video_from_cli(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise ValidationError("--out", "a new file", str(out), "it exists: give --overwrite to replace it")
     t = record_episode(args.controller, args.driver, out, seed=args.seed, steps=args.steps, strip=args.strip)
     print(
         f"{t['steps']} steps, {t['violations']} violating, {t['interventions']} corrected by the shield -> "

@@ -133,6 +133,7 @@ def check_candidate(
     labels: list | None = None,
     want_points: bool = True,
     multipliers: np.ndarray | None = None,
+    exact_above: float | None = None,
 ) -> CandidateCheck:
     """Is the policy ``(mu, M)`` feasible for the OCP at ``(x, o)`` over ``W``?
 
@@ -143,6 +144,9 @@ def check_candidate(
     ``multipliers`` (shape ``(rows, rows of W)``, ``>= 0``) are candidate LP-duality certificates, one
     row per constraint row: weak duality bounds row ``j``'s worst case by
     ``q' lam_j + max_box (a_j - P' lam_j)' w``, and only the rows they do not prove go to the oracle.
+    Certified values are upper bounds; ``exact_above`` makes every robust row whose bound is above it
+    exact (one LP each), so that the reported ``max_violation`` is the exact worst row whenever it
+    is above that threshold (a certified bound can be looser than the back-off the rows keep).
     """
     st = structure
     sc = st.scenario
@@ -174,6 +178,14 @@ def check_candidate(
         is_exact[robust] = chk.exact
         lp_calls += chk.lp_calls
         points = {int(robust[i]): w for i, w in chk.witness.items()}
+        if exact_above is not None:
+            rows_all = np.flatnonzero(st.robust)
+            loose = rows_all[(values[rows_all] > exact_above) & ~is_exact[rows_all] & np.isfinite(values[rows_all])]
+            for j in loose:
+                got = oracle.exact_row(W, A[j], float(b[j]), None if labels is None else labels[j])
+                lp_calls += 1
+                if got is not None:
+                    values[j], is_exact[j], points[int(j)] = -got[0], True, got[1]
     worst = float(max(np.max(values), np.max(-state_margin)))
     feasible = bool(worst <= tol)
     u0 = np.asarray(mu[: st.m], float).copy()

@@ -141,9 +141,9 @@ def _interrupt_at(monkeypatch, steps):
 
 
 def test_resumed_sac_continues_from_its_checkpoint(tmp_path, monkeypatch):
-    """Interrupted at step 100 with a checkpoint at 60, the run resumes from step 60: the episode
-    log keeps the two episodes before it, the replay buffer its 60 transitions, and the run ends
-    at its budget with one row per episode."""
+    """Interrupted (Ctrl-C) at step 100, the run writes a resumable checkpoint there (the one at 60
+    is replaced) and resumes from step 100: the episode log keeps the three episodes before it, the
+    replay buffer its 100 transitions, and the run ends at its budget with one row per episode."""
     import json
     import pickle
 
@@ -153,32 +153,33 @@ def test_resumed_sac_continues_from_its_checkpoint(tmp_path, monkeypatch):
     assert first["interrupted"] and first["timesteps"] == 100
     ckpt = tmp_path / "checkpoints"
     state = json.loads((ckpt / "state.json").read_text())
-    assert state["timesteps"] == 60 and state["episodes"] == 2 and state["buffer"] == "buffer-60.pkl"
+    assert state["timesteps"] == 100 and state["episodes"] == 3 and state["buffer"] == "buffer-100.pkl"
     before = read_episodes(tmp_path / "episodes.csv")
-    assert len(before) == 3  # the episode that ended at step 90, after the checkpoint
-    with open(ckpt / "buffer-60.pkl", "rb") as fh:
-        buffer60 = pickle.load(fh)
-    assert buffer60.size() == 60
+    assert len(before) == 3  # the episode that ended at step 90
+    with open(ckpt / "buffer-100.pkl", "rb") as fh:
+        buffer100 = pickle.load(fh)
+    assert buffer100.size() == 99  # the transition of the interrupted step is not stored
 
     monkeypatch.undo()
     second = train(cfg, tmp_path, progress_bar=False, resume=True)
-    assert second["resumed_from"] == 60 and second["timesteps"] == 150 and not second["interrupted"]
+    assert second["resumed_from"] == 100 and second["timesteps"] == 150 and not second["interrupted"]
     rows = read_episodes(tmp_path / "episodes.csv")
-    assert rows[:2] == before[:2]  # kept as written
-    assert [int(r["episode"]) for r in rows] == [0, 1, 2, 3, 4]
-    assert [int(r["timesteps"]) for r in rows] == [30, 60, 90, 120, 150]
+    assert rows[:3] == before  # kept as written
+    # the resumed run starts a fresh episode at step 100 (the one in progress at the Ctrl-C is lost)
+    assert [int(r["episode"]) for r in rows] == [0, 1, 2, 3]
+    assert [int(r["timesteps"]) for r in rows] == [30, 60, 90, 130]
     assert second["wall_time_s"] > state["wall_time_s"] > 0.0  # the time before the checkpoint counts
-    assert second["episodes"] == 5
-    # the end of the resumed run is a checkpoint, with the first 60 transitions unchanged
+    assert second["episodes"] == 4
+    # the end of the resumed run is a checkpoint, with the first 100 transitions unchanged
     state = json.loads((ckpt / "state.json").read_text())
-    assert state["timesteps"] == 150 and state["episodes"] == 5
+    assert state["timesteps"] == 150 and state["episodes"] == 4
     assert sorted(p.name for p in ckpt.glob("buffer-*")) == ["buffer-150.pkl"]
     with open(ckpt / "buffer-150.pkl", "rb") as fh:
         buffer150 = pickle.load(fh)
-    assert buffer150.size() == 150
-    np.testing.assert_array_equal(buffer150.observations[:60], buffer60.observations[:60])
-    np.testing.assert_array_equal(buffer150.actions[:60], buffer60.actions[:60])
-    assert not np.array_equal(buffer150.observations[60:150], np.zeros_like(buffer150.observations[60:150]))
+    assert buffer150.size() == 149
+    np.testing.assert_array_equal(buffer150.observations[:99], buffer100.observations[:99])
+    np.testing.assert_array_equal(buffer150.actions[:99], buffer100.actions[:99])
+    assert not np.array_equal(buffer150.observations[99:149], np.zeros_like(buffer150.observations[99:149]))
 
 
 def test_resumed_lagrangian_keeps_its_multiplier(tmp_path, monkeypatch):

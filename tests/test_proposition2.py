@@ -1,0 +1,117 @@
+"""Proposition 2 in floating point, checked with separate LPs along closed loops.
+
+The shifted candidate of a plan that keeps every row with margin ``m`` over ``W_k`` keeps every
+state and input row with margin at least ``m`` over ``W_(k+1)`` (in exact arithmetic: the realized
+input drops out of the rows, and ``W_(k+1)`` is ``W_k`` given it).  Here every candidate of several
+closed loops is maximised row by row over the admissible set written independently in lifted
+coordinates (tests/independent.py), and compared with the plan it comes from.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.agents.shield import DFMPCShield
+from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller
+from independent import disturbance_to_state, worst_case_rows
+
+import dfmpc  # noqa: F401  (registers the environment)
+
+#: How much of a plan's margin on a row its candidate may lose here, relative to ``1 + |margin|``: the
+#: round-off of the lifted LPs of this check (72 variables with equality constraints, scipy's
+#: HiGHS), which measure up to 2e-8 on the time-to-collision rows.  The project's own LPs in ``W_k`` coordinates measure
+#: it below 1e-13 on the same closed loops (docs/reliability.md).
+LOSS_TOL = 5e-8
+BACKOFF = 1e-6
+
+
+def _rows(scenario, mu, M, x, o, k) -> np.ndarray:
+    c, K = disturbance_to_state(scenario, mu, M)
+    return worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)
+
+
+def _closed_loop(kind: str, driver: str, seed: int, steps: int):
+    """``(x, o, k, plan)`` before every step of one episode from a random start (``plan``: the
+    policy applied at that step), for the DFMPC (``"dfmpc"``) or a random policy behind the shield
+    (``"certified"`` / ``"exact"``)."""
+    env = gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=True)
+    rng = np.random.default_rng(seed)
+    if kind == "dfmpc":
+        base = env.unwrapped
+        ctrl = DFMPCController(base.scenario)
+        base.reset(seed=seed)
+        for _ in range(steps):
+            x, o, k = base.state
+            res = ctrl.act(x, o, k)
+            yield x, o, k, ctrl.plan
+            base.step(base.physical_to_action(res.u, exact=True))
+        return
+    shield = DFMPCShield(env, mode=kind)
+    base = shield.unwrapped
+    shield.reset(seed=seed)
+    for _ in range(steps):
+        x, o, k = base.state
+        shield.step(rng.uniform(-1, 1, size=1))
+        yield x, o, k, shield.controller.plan
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["dfmpc", "certified", "exact"])
+@pytest.mark.parametrize("driver", ["uniform", "adversarial", "vertex"])
+def test_the_candidate_keeps_the_plans_margin_along_closed_loops(paper, kind, driver):
+    """13 steps (k = 0..12: the last prediction steps reach the target region O(N) and the first
+    steps leave it behind), every plan and every candidate row by row.
+
+    * Every applied plan keeps the back-off, to HiGHS's primal feasibility tolerance (1e-7) of the
+      slice LPs that place it.
+    * The candidate's state and input rows that the plan had (the same constraint, one step later)
+      keep the plan's margin to ``LOSS_TOL``: in exact arithmetic they keep it exactly, so what is
+      lost is the LPs' round-off.
+    * Its other rows (the terminal set and the appended last step, which rest on the invariance of
+      ``X_f`` and on Assumption 3, not on the plan's margin) are feasible.
+    """
+    from dfmpc.ocp.candidate import shift_disturbance_policy
+    from dfmpc.ocp.structure import OCPStructure
+
+    struct = OCPStructure(paper)
+    prev = None
+    lost = 0.0
+    for x, o, k, plan in _closed_loop(kind, driver, 40 + len(driver), steps=13):
+        rows = _rows(paper, *plan, x, o, k)
+        assert rows.max() <= -BACKOFF + 1e-7, (k, rows.max())
+        if prev is not None:
+            x_p, o_p, k_p, (mu_p, M_p), rows_p = prev
+            v = np.linalg.pinv(paper.S) @ (o - paper.T @ o_p)
+            cand = _rows(paper, *shift_disturbance_policy(struct, mu_p, M_p, x_p, v), x, o, k)
+            before = dict(zip(struct.labels(k_p), rows_p))
+            for label, info, value in zip(struct.labels(k), struct.info, cand):
+                if info.group != "terminal" and label in before:
+                    lost = max(lost, (value - before[label]) / (1.0 + abs(before[label])))
+                    assert value <= before[label] + LOSS_TOL * (1.0 + abs(before[label])), (
+                        k,
+                        label,
+                        value,
+                        before[label],
+                    )
+                else:
+                    assert value <= LOSS_TOL, (k, label, value)
+        prev = (x, o, k, (np.array(plan[0]), np.array(plan[1])), rows)
+    assert lost <= LOSS_TOL
+
+
+def test_evaluate_applies_the_controllers_input_exactly():
+    """Regression: evaluate's runner sent the DFMPC's input through a float32 action, which moved
+    it by up to 3e-7 m/s^2; over a few steps that ate the 1e-6 back-off of the plan, and the shifted
+    candidate of episode 12 of ``--seed 777 --random-start`` (uniform) was infeasible at one step
+    (worst row 1.5e-7).  With the input applied exactly, every checked candidate is feasible."""
+    seed = episode_seed(777, "uniform", 12)
+    assert seed == 941190334
+    rec = EpisodeRunner("paper", None, True).run(parse_controller("dfmpc"), "uniform", 12, seed)
+    assert rec["candidate_checked"] == 29 and rec["candidate_feasible"] == 29
+    assert rec["violations"] == 0 and rec["fallbacks"] == 0
+    env = gym.make("dfmpc/Platoon-v0").unwrapped
+    u = np.array([2.7512345678901234])
+    assert env.action_to_physical(env.physical_to_action(u, exact=True))[0] == pytest.approx(u[0], abs=1e-15)
+    assert abs(float(env.action_to_physical(env.physical_to_action(u))[0]) - u[0]) > 1e-8  # the float32 trip
