@@ -168,6 +168,10 @@ class DFMPC:
         self.ocp.forget()
         self._widened = None
 
+    def forget_widened(self) -> None:
+        """Forget the widened ``W_k`` of the last recovery (its HiGHS model keeps a basis)."""
+        self._widened = None
+
     def solve(
         self,
         x: Any,
@@ -479,6 +483,12 @@ class DFMPCController(RecedingHorizon):
 
     def _solve(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
         return self.dfmpc.solve(x, o, k, warm=step.warm)
+
+    def _caches(self) -> dict[str, Any]:
+        return {"first_steps": self._cache.items()}
+
+    def _set_caches(self, caches: dict[str, Any]) -> None:
+        self._cache.set_items(caches.get("first_steps", {}))
 
     def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
         key = self._cache.key(x, o, k)

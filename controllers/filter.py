@@ -202,7 +202,14 @@ class SafetyFilter(RecedingHorizon):
     def reset(self) -> None:
         super().reset()
         if self._slice is not None:
-            self._slice.reset()
+            self._slice.reset()  # the slice LP starts every episode from no basis
+
+    def _caches(self) -> dict[str, Any]:
+        return {"intervals": self._cache.items(), "seen": self._seen.items()}
+
+    def _set_caches(self, caches: dict[str, Any]) -> None:
+        self._cache.set_items(caches.get("intervals", {}))
+        self._seen.set_items(caches.get("seen", {}))
 
     def _proposal(self, proposal: Any) -> np.ndarray:
         if proposal is None:

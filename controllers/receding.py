@@ -139,6 +139,25 @@ class RecedingHorizon:
         self._plan = None
         self.dfmpc.reset()
 
+    def warm_state(self) -> Any:
+        """A copy of everything a solve may carry over from earlier episodes (the solver's working
+        sets and certificates, the exact-input caches).  :meth:`set_warm_state` puts it back, so that
+        an episode started from it does the same work, bit for bit, whatever ran before."""
+        return self.dfmpc.ocp.warm_state(), self._caches()
+
+    def set_warm_state(self, state: Any) -> None:
+        ocp_state, caches = state
+        self.dfmpc.ocp.set_warm_state(ocp_state)
+        self.dfmpc.forget_widened()
+        self._set_caches(caches)
+
+    def _caches(self) -> dict[str, Any]:
+        """The subclass's caches that outlive an episode (see :meth:`warm_state`)."""
+        return {}
+
+    def _set_caches(self, caches: dict[str, Any]) -> None:
+        pass
+
     def episode_state(self) -> Any:
         """The state the next step builds on (the last plan); see :meth:`restore`."""
         return self._plan
@@ -359,3 +378,10 @@ class ExactInputCache:
 
     def clear(self) -> None:
         self._items.clear()
+
+    def items(self) -> dict[Hashable, Any]:
+        """A copy of the entries (oldest first)."""
+        return dict(self._items)
+
+    def set_items(self, items: dict[Hashable, Any]) -> None:
+        self._items = dict(items)

@@ -164,10 +164,10 @@ class WorstCaseOracle:
         status, vmax, w, lam = W.support_lp().maximize_with_dual(a)
         if status == "optimal" and w is not None and key is not None and self.use_cache:
             active = np.flatnonzero(W.q - W.P @ w <= self.active_tol * (1.0 + np.abs(W.q)))
-            self._cache[key] = W.row_keys(active)
+            self._cache[key] = _frozen(W.row_keys(active))
             if lam is not None:
                 pos = np.flatnonzero(lam > 0)
-                self._duals[key] = (W.row_keys(pos), lam[pos].copy())
+                self._duals[key] = (_frozen(W.row_keys(pos)), _frozen(lam[pos].copy()))
         return status, vmax, w
 
     def seed(self, W: AdmissibleSet, labels: list[Hashable], multipliers: np.ndarray) -> None:
@@ -175,7 +175,7 @@ class WorstCaseOracle:
         as if their LPs had found them (they are verified like any stored multiplier)."""
         for key, lam in zip(labels, np.asarray(multipliers, float)):
             pos = np.flatnonzero(lam > 0)
-            self._duals[key] = (W.row_keys(pos), lam[pos].copy())
+            self._duals[key] = (_frozen(W.row_keys(pos)), _frozen(lam[pos].copy()))
 
     def exact_row(
         self, W: AdmissibleSet, a: np.ndarray, b: float, key: Hashable | None = None
@@ -306,6 +306,12 @@ class WorstCaseOracle:
             else:
                 value[j], ok[j] = np.inf, False
         return RowCheck(ok, value, is_exact, witness, method, lp_calls)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only: stored certificates are shared by copies of the cache, never changed."""
+    a.setflags(write=False)
+    return a
 
 
 def exact_row_maxima(W: AdmissibleSet, A: np.ndarray, b: np.ndarray) -> np.ndarray:

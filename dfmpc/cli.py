@@ -426,25 +426,9 @@ def _version() -> str:
     return f"dfmpc {__version__}"
 
 
-def single_threaded_blas() -> None:
-    """One BLAS thread in this process and in the workers it starts.  The package's linear algebra
-    is small (tens to hundreds of unknowns), where BLAS threads cost more than they give, and they
-    compete with parallel environments and evaluation workers for the cores."""
-    import os
-
-    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(name, "1")
-    from threadpoolctl import threadpool_limits
-
-    global _BLAS_LIMIT
-    _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
-
-
-_BLAS_LIMIT: Any = None
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     from .core.errors import DFMPCError
+    from .experiments.backends import single_threaded_blas
 
     single_threaded_blas()
 

@@ -173,6 +173,9 @@ class EpisodeRunner:
     Public for the benchmarks that time episodes one by one (``benchmarks/bench_episodes.py``)."""
 
     def __init__(self, scenario: str, steps: int | None, random_start: bool = False) -> None:
+        from .backends import single_threaded_blas
+
+        single_threaded_blas()  # the records must not depend on the BLAS thread count of the process
         self.scenario_name = scenario
         self.steps = steps
         self.random_start = random_start
@@ -218,7 +221,7 @@ class EpisodeRunner:
                 # warm the solver caches with one fixed episode and keep that state: every episode
                 # then starts from it (cold starts cost ~0.5 s per episode; identical in every worker)
                 self._episode(spec, env, ctrl, WARMUP_SEED, None)
-                warm = [ocp.warm_state() for ocp in _solvers(ctrl, env)]
+                warm = [loop.warm_state() for loop in _solvers(ctrl, env)]
             self._cache[key] = (env, ctrl, warm)
         return self._cache[key]
 
@@ -306,23 +309,19 @@ class EpisodeRunner:
 
 
 def _solvers(ctrl: Any, env: Any) -> list[Any]:
-    """The row-generation OCPs behind a controller and a shield (they carry warm-start caches)."""
-    out = []
-    for obj in (ctrl, getattr(env, "controller", None)):
-        dfm = getattr(obj, "dfmpc", None)
-        if dfm is not None:
-            out.append(dfm.ocp)
-    return out
+    """The closed loops behind a controller and a shield that carry state across episodes
+    (working sets, certificates, exact-input caches: :meth:`RecedingHorizon.warm_state`)."""
+    return [obj for obj in (ctrl, getattr(env, "controller", None)) if hasattr(obj, "warm_state")]
 
 
 def _fresh(ctrl: Any, env: Any, warm: list[Any] | None) -> None:
-    """Put every solver in the same state before each episode, so that an episode's numbers do
+    """Put every solver in the same state before each episode, so that an episode's records do
     not depend on which episodes ran before it in this worker (``--jobs``/Ray determinism)."""
     for obj in (ctrl, getattr(env, "controller", None)):
         if obj is not None and not isinstance(obj, str) and hasattr(obj, "reset"):
             obj.reset()
-    for ocp, state in zip(_solvers(ctrl, env), warm or []):
-        ocp.set_warm_state(state)
+    for loop, state in zip(_solvers(ctrl, env), warm or []):
+        loop.set_warm_state(state)
 
 
 #: Seed of the warm-up episode each worker runs once per (controller, driver) before evaluating.

@@ -53,7 +53,9 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
 
     from ..agents.shield import DFMPCShield
     from ..controllers.dfmpc import DFMPCController
+    from .backends import single_threaded_blas
 
+    single_threaded_blas()  # the records must not depend on the BLAS thread count of the process
     mode, driver, seed, fault_rate, steps, random_start = task
     t_start = time.perf_counter()
     key = (mode, driver, fault_rate, steps, random_start)
@@ -75,62 +77,22 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
             env = base
             scenario = base.unwrapped.scenario  # type: ignore[attr-defined]
             ctrl = DFMPCController(scenario, fault_rate=fault_rate, fault_seed=seed)
-        _CACHE[key] = (env, ctrl, handler)
-    env, ctrl, handler = _CACHE[key]
+        loop = ctrl if ctrl is not None else env.controller
+        # one fixed warm-up episode without faults, and its solver state kept: every episode starts
+        # from it, so that its record does not depend on the episodes before it in this worker
+        rate, loop.dfmpc.faults.rate = loop.dfmpc.faults.rate, 0.0
+        _run(env, ctrl, WARMUP_SEED, _counts())
+        loop.dfmpc.faults.rate = rate
+        _CACHE[key] = (env, ctrl, handler, loop.warm_state())
+    env, ctrl, handler, warm = _CACHE[key]
     logged_before = handler.fallbacks
-    if ctrl is not None:
-        ctrl.dfmpc.faults.rng = np.random.default_rng(seed)
-        ctrl.reset()
-    else:
-        env.controller.dfmpc.faults.rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    out: dict[str, Any] = {
-        "mode": mode,
-        "driver": driver,
-        "seed": seed,
-        "steps": 0,
-        "violations": 0,
-        "max_violation": 0.0,
-        "fallbacks": 0,
-        "solver_failures": 0,
-        "candidate_checked": 0,
-        "candidate_feasible": 0,
-        "max_candidate_violation": None,  # the largest worst row of a checked candidate (None: none)
-        "random_start": random_start,
-        "paths": {},  # the shield's answers by info["shield"]["path"]
-    }
-    done = False
-    while not done:
-        base = env.unwrapped
-        if ctrl is None:
-            action = rng.uniform(-1.0, 1.0, size=1)
-        else:
-            x, o, k = base.state
-            res = ctrl.act(x, o, k)
-            action = (np.asarray(res.u) - base.action_to_physical(np.zeros(1))) / (
-                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1))
-            )
-        _, _, term, trunc, info = env.step(action)
-        out["steps"] += 1
-        out["violations"] += int(info["cost"] > 0)
-        out["max_violation"] = max(out["max_violation"], float(info["constraint_violation"]))
-        if ctrl is None:
-            sh = info["shield"]
-            status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
-            out["paths"][sh["path"]] = out["paths"].get(sh["path"], 0) + 1
-            cand_value = float(sh.get("candidate_violation", float("nan")))
-        else:
-            status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
-            cand_value = float(res.candidate_violation)
-        if checked and np.isfinite(cand_value):  # the worst row of the shifted candidate (<= 1e-7 when feasible)
-            prev = out["max_candidate_violation"]
-            out["max_candidate_violation"] = cand_value if prev is None else max(prev, cand_value)
-        out["fallbacks"] += int(fallback)
-        out["solver_failures"] += int(status not in ("optimal", "recovered"))
-        out["candidate_checked"] += int(checked)
-        out["candidate_feasible"] += int(checked and cand)
-        done = term or trunc
+    loop = ctrl if ctrl is not None else env.controller
+    loop.reset()
+    loop.set_warm_state(warm)
+    loop.dfmpc.faults.rng = np.random.default_rng(seed)
+    loop.dfmpc.faults.calls = 0
+    out: dict[str, Any] = {"mode": mode, "driver": driver, "seed": seed, "random_start": random_start, **_counts()}
+    _run(env, ctrl, seed, out)
     out["logged_fallbacks"] = handler.fallbacks - logged_before
     out["seconds"] = time.perf_counter() - t_start
     return out
@@ -325,3 +287,59 @@ def _sum_paths(items: Any) -> dict[str, int]:
         for k, v in paths.items():
             out[k] = out.get(k, 0) + int(v)
     return out
+
+
+def _counts() -> dict[str, Any]:
+    return {
+        "steps": 0,
+        "violations": 0,
+        "max_violation": 0.0,
+        "fallbacks": 0,
+        "solver_failures": 0,
+        "candidate_checked": 0,
+        "candidate_feasible": 0,
+        "max_candidate_violation": None,  # the largest worst row of a checked candidate (None: none)
+        "paths": {},  # the shield's answers by info["shield"]["path"]
+    }
+
+
+#: Seed of the warm-up episode of each worker and (controller, driver) before its soak episodes.
+WARMUP_SEED = 0x5EED
+
+
+def _run(env: Any, ctrl: Any, seed: int, out: dict[str, Any]) -> None:
+    """One episode of a random policy behind the shield (``ctrl is None``) or of the DFMPC; adds
+    its counts to ``out``."""
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    done = False
+    while not done:
+        base = env.unwrapped
+        if ctrl is None:
+            action = rng.uniform(-1.0, 1.0, size=1)
+        else:
+            x, o, k = base.state
+            res = ctrl.act(x, o, k)
+            action = (np.asarray(res.u) - base.action_to_physical(np.zeros(1))) / (
+                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1))
+            )
+        _, _, term, trunc, info = env.step(action)
+        out["steps"] += 1
+        out["violations"] += int(info["cost"] > 0)
+        out["max_violation"] = max(out["max_violation"], float(info["constraint_violation"]))
+        if ctrl is None:
+            sh = info["shield"]
+            status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
+            out["paths"][sh["path"]] = out["paths"].get(sh["path"], 0) + 1
+            cand_value = float(sh.get("candidate_violation", float("nan")))
+        else:
+            status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
+            cand_value = float(res.candidate_violation)
+        if checked and np.isfinite(cand_value):  # the worst row of the shifted candidate (<= 1e-7 when feasible)
+            prev = out["max_candidate_violation"]
+            out["max_candidate_violation"] = cand_value if prev is None else max(prev, cand_value)
+        out["fallbacks"] += int(fallback)
+        out["solver_failures"] += int(status not in ("optimal", "recovered"))
+        out["candidate_checked"] += int(checked)
+        out["candidate_feasible"] += int(checked and cand)
+        done = term or trunc

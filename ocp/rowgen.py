@@ -24,7 +24,6 @@ first master has no dualized row at all and step 3 adds the rows that need it.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import logging
 import time
@@ -140,12 +139,16 @@ class RowGenerationOCP:
         self.oracle.clear()
 
     def warm_state(self) -> Any:
-        """A copy of every warm-start cache (working sets, supports, certificates)."""
-        return copy.deepcopy((self._warm, self._by_time, self.oracle.state()))
+        """A copy of every warm-start cache (working sets, supports, certificates).  Their entries are
+        never changed in place (a solve replaces them), so copies of the containers suffice."""
+        warm = None if self._warm is None else frozenset(self._warm)
+        return warm, {k: frozenset(v) for k, v in self._by_time.items()}, self.oracle.state()
 
     def set_warm_state(self, state: Any) -> None:
         """Restore :meth:`warm_state`: later solves then do exactly the same work as after it."""
-        self._warm, self._by_time, oracle_state = copy.deepcopy(state)
+        warm, by_time, oracle_state = state
+        self._warm = None if warm is None else set(warm)
+        self._by_time = {k: set(v) for k, v in by_time.items()}
         self.oracle.set_state(oracle_state)
 
     def labels(self, k: int) -> list[Hashable]:
