@@ -45,6 +45,7 @@ from ..controllers.dfmpc import Policy
 from ..controllers.filter import MODES, Mode, SafetyFilter
 from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
+from ..envs.statistics import ASSUMPTION_TOL, SafetyTally
 from ..ocp.first_step import StartBox
 
 log = logging.getLogger("dfmpc.shield")
@@ -118,30 +119,14 @@ class DFMPCShield(gym.Wrapper):
             fault_after=fault_after,
             control=ControllerSettings(recovery=recovery),
         )
-        self._totals = self._new_totals()
-
-    @staticmethod
-    def _new_totals() -> dict[str, Any]:
-        return {
-            "steps": 0,
-            "interventions": 0,
-            "correction_sum": 0.0,
-            "fallbacks": 0,
-            "solver_failures": 0,
-            "recovered": 0,
-            "candidate_feasible_all": True,
-            "violations": 0,
-            "max_violation": 0.0,
-            "assumption_failures": 0,
-            "max_assumption_violation": 0.0,
-        }
+        self.tally = SafetyTally()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset()
         if hasattr(self.env.unwrapped, "render_note"):
             self.env.unwrapped.render_note = None
-        self._totals = self._new_totals()
+        self.tally = SafetyTally()
         return obs, info
 
     def filter(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
@@ -166,6 +151,7 @@ class DFMPCShield(gym.Wrapper):
             "status": res.status,
             "fallback": bool(res.fallback),
             "fallback_kind": res.fallback_kind,
+            "candidate_checked": bool(res.candidate_checked),
             "candidate_feasible": bool(res.candidate_feasible),
             "candidate_violation": float(res.candidate_violation),
             "solve_time": float(res.solve_time),
@@ -194,21 +180,10 @@ class DFMPCShield(gym.Wrapper):
             penalty = self.beta * sinfo["correction"]
             reward -= penalty
             info.setdefault("reward_terms", {})["shield_penalty"] = -penalty
-        t = self._totals
-        t["steps"] += 1
-        t["interventions"] += int(sinfo["intervened"])
-        t["correction_sum"] += sinfo["correction"]
-        t["fallbacks"] += int(sinfo["fallback"])
-        t["solver_failures"] += int(sinfo["status"] not in ("optimal", "recovered"))
-        t["recovered"] += int(sinfo["status"] == "recovered")
-        t["candidate_feasible_all"] &= sinfo["candidate_feasible"]
-        viol = float(info.get("constraint_violation", 0.0))
-        t["violations"] += int(viol > 0.0)
-        t["max_violation"] = max(t["max_violation"], viol)
+        self.tally.add_step(info, reward)
+        self.tally.add_answer(sinfo)
         assumption = float(info.get("assumption_violation", 0.0))
-        t["assumption_failures"] += int(assumption > 1e-9)
-        t["max_assumption_violation"] = max(t["max_assumption_violation"], assumption)
-        if assumption > 1e-9:
+        if assumption > ASSUMPTION_TOL:
             log.warning(
                 "k=%d: the humans left the prediction sets by %.3g (V or O(t)); the shield's guarantee "
                 "assumes they stay inside",
@@ -219,12 +194,14 @@ class DFMPCShield(gym.Wrapper):
         info["shield"] = sinfo
         if terminated or truncated:
             info["shield_episode"] = self.episode_totals()
-            if t["violations"]:
-                log.warning("shielded episode ended with %d violations (max %.3g)", t["violations"], t["max_violation"])
+            if self.tally.violations:
+                log.warning(
+                    "shielded episode ended with %d violations (max %.3g)",
+                    self.tally.violations,
+                    self.tally.max_violation,
+                )
         return obs, reward, terminated, truncated, info
 
     def episode_totals(self) -> dict[str, Any]:
-        t = dict(self._totals)
-        steps = max(1, t["steps"])
-        t["mean_correction"] = t.pop("correction_sum") / steps
-        return t
+        """The episode's :class:`~dfmpc.envs.statistics.SafetyTally` so far (``info["shield_episode"]``)."""
+        return self.tally.summary()

@@ -27,15 +27,13 @@ from dfmpc.core.trajectories import planning_steps
 from gymnasium import spaces
 
 from .drivers import DRIVERS, Driver, chebyshev_center, make_driver, scenario_cache
+from .statistics import SafetyTally
 
 __all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
 
 #: Names of the six constraint rows of the paper's ``F x + G o <= g`` (platoon scenarios).
 CONSTRAINT_NAMES = ("leader_gap", "follower_gap", "max_speed", "min_speed", "leader_ttc", "follower_ttc")
 
-#: A step counts as an assumption failure when the humans leave V or O(t) by more than this
-#: (the built-in drivers stay inside up to round-off) [m/s^2 for V, m and m/s for O(t)].
-ASSUMPTION_TOL = 1e-9
 
 #: Names of the reward terms, as reported in ``info["reward_terms"]``.
 REWARD_TERMS = ("stage_cost", "violation", "unsafe", "action_clip")
@@ -144,7 +142,10 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
     (rounded; ``observation_space.low/high`` hold the exact values, padded by 1e-3 for float32.
     Positions are metres along the lane, the red light at 0.  The ranges follow the initial
-    range below, also when ``randomize_initial_state`` is off.)
+    range below, also when ``randomize_initial_state`` is off.)  The humans' ranges hold while they
+    keep the standing assumption.  Drivers that leave the sets (``sumo``, ``replay``) can leave them:
+    such an observation is clipped into the box, and ``info["observation_clipped"]`` says by how much
+    (0 otherwise; the exact state is ``env.unwrapped.state``).
 
     ## Rewards
     ``r_k = sum of info["reward_terms"]``:
@@ -258,13 +259,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._started = False
         self._done = False
-        self._episode_return: float = 0.0
-        self._episode_cost: float = 0.0
-        self._episode_violations: int = 0
-        self._episode_max_violation: float = 0.0
-        self._episode_stage_cost: float = 0.0
-        self._episode_assumption_failures: int = 0
-        self._episode_max_assumption_violation: float = 0.0
+        self._tally = SafetyTally()
         self._warned_limit = False
         self._history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._renderer: Any = None
@@ -478,7 +473,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         info["driver"] = self.driver.name
         if self.render_mode == "human":
             self.render()
-        return self._observation(), info
+        obs = self._observation()
+        info["observation_clipped"] = self._clipped
+        return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         if not self._started:
@@ -516,15 +513,12 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             "action_clip": -c.clip_weight * clip_amount,
         }
         reward = float(sum(terms.values()))
-        self._episode_return += reward
-        self._episode_cost += cost
-        self._episode_stage_cost += stage
-        self._episode_violations += int(cost > 0)
-        self._episode_max_violation = max(self._episode_max_violation, violation)
         v_out, o_out = self._assumption_distance(k, o, v, self._o)
         assumption = max(v_out, o_out)
-        self._episode_assumption_failures += int(assumption > ASSUMPTION_TOL)
-        self._episode_max_assumption_violation = max(self._episode_max_assumption_violation, assumption)
+        self._tally.add_step(
+            {"cost": cost, "constraint_violation": violation, "assumption_violation": assumption, "stage_cost": stage},
+            reward,
+        )
         terminated = bool(c.terminate_on_violation and cost > 0)
         truncated = bool(self._k >= self.episode_steps)
         self._done = terminated or truncated
@@ -535,7 +529,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         info["assumption_violation_o"] = o_out
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, terminated, truncated, info
+        obs = self._observation()
+        info["observation_clipped"] = self._clipped
+        return obs, reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode is None:
@@ -617,10 +613,12 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._g - self._F @ self._x - self._G @ self._o
 
     def _observation(self) -> np.ndarray:
-        obs = np.empty(self._n_x + self._n_o + 1, dtype=np.float32)
-        obs[: self._n_x] = self._x
-        obs[self._n_x : -1] = self._o
-        obs[-1] = self._k
+        """``(x, o, k)`` in float32, clipped into ``observation_space`` (its bounds are reachable only
+        while the humans keep the standing assumption); ``_clipped`` is how far it had to move."""
+        raw = np.concatenate([self._x, self._o, [float(self._k)]])
+        space = self.observation_space
+        obs = np.clip(raw, space.low, space.high).astype(np.float32)
+        self._clipped = float(np.max(np.abs(obs.astype(float) - raw)) if np.any(obs != raw.astype(np.float32)) else 0.0)
         return obs
 
     def _assumption_distance(self, k: int, o: np.ndarray, v: np.ndarray, o_next: np.ndarray) -> tuple[float, float]:
@@ -634,13 +632,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         return v_out, o_out
 
     def _reset_totals(self) -> None:
-        self._episode_return = 0.0
-        self._episode_cost = 0.0
-        self._episode_stage_cost = 0.0
-        self._episode_assumption_failures = 0
-        self._episode_max_assumption_violation = 0.0
-        self._episode_violations = 0
-        self._episode_max_violation = 0.0
+        self._tally = SafetyTally()
 
     def _info(
         self,
@@ -653,6 +645,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         terms: dict[str, float],
     ) -> dict[str, Any]:
         violation = float(max(0.0, -float(np.min(margins))))
+        t = self._tally
         return {
             "x": self._x.copy(),
             "o": self._o.copy(),
@@ -666,13 +659,14 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             "constraint_violation": violation,
             "margins": margins.copy(),
             "reward_terms": dict(terms),
-            "episode_cost": float(self._episode_cost),
-            "episode_violations": int(self._episode_violations),
-            "episode_max_violation": float(self._episode_max_violation),
-            "episode_return": float(self._episode_return),
-            "episode_stage_cost": float(self._episode_stage_cost),
-            "episode_assumption_failures": int(self._episode_assumption_failures),
-            "episode_max_assumption_violation": float(self._episode_max_assumption_violation),
+            # the running totals of the episode (SafetyTally's definitions, docs/records.md)
+            "episode_cost": float(t.violations),
+            "episode_violations": int(t.violations),
+            "episode_max_violation": float(t.max_violation),
+            "episode_return": float(t.ret),
+            "episode_stage_cost": float(t.stage_cost),
+            "episode_assumption_failures": int(t.assumption_failures),
+            "episode_max_assumption_violation": float(t.max_assumption_violation),
         }
 
     def __getstate__(self) -> dict[str, Any]:

@@ -36,12 +36,16 @@ import numpy as np
 from ..agents.files import write_atomic
 from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
-from ..envs.platoon import ASSUMPTION_TOL
+from ..envs.statistics import SafetyTally, answer_of
 from .backends import run_tasks
 
 _log = logging.getLogger("dfmpc.evaluate")
 
 MPC_NAMES = CONTROLLERS
+#: The records' counting rules (``tally`` in a record): 2 is :class:`~dfmpc.envs.statistics.SafetyTally`,
+#: where ``infeasible`` counts the solves that ended neither optimal nor recovered; records without the
+#: field count a recovered solve as infeasible too (docs/records.md).
+TALLY_VERSION = 2
 SIMPLE_NAMES = ("random", "brake")
 LEARNED = ("ppo", "sac", "td3")
 
@@ -53,6 +57,8 @@ RESULT_FIELDS = [
     "violation_rate_steps",
     "violation_rate_steps_ci_low",
     "violation_rate_steps_ci_high",
+    "violation_rate_steps_episode_ci_low",
+    "violation_rate_steps_episode_ci_high",
     "failure_rate_episodes",
     "failure_rate_episodes_ci_low",
     "failure_rate_episodes_ci_high",
@@ -60,6 +66,8 @@ RESULT_FIELDS = [
     "assumption_failure_rate",
     "mean_max_assumption_violation",
     "infeasible_rate",
+    "recovered_rate",
+    "infeasible_definition",
     "fallback_rate",
     "intervention_rate",
     "mean_correction",
@@ -88,6 +96,27 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     lo = 0.0 if successes == 0 else max(0.0, center - half)  # exact ends (no round-off) at 0 and n
     hi = 1.0 if successes == n else min(1.0, center + half)
     return lo, hi
+
+
+def episode_bootstrap_interval(
+    counts: list[int], steps: list[int], level: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``sum(counts) / sum(steps)`` over episodes (resampled with
+    replacement, a fixed seed): the steps of one episode are correlated, so a rate of steps has a
+    wider interval than the Wilson interval that treats them as independent.  (nan, nan) for none."""
+    c = np.asarray(counts, float)
+    n = np.asarray(steps, float)
+    if c.size == 0 or n.sum() <= 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, c.size, size=(resamples, c.size))
+    ratios = c[idx].sum(axis=1) / np.maximum(n[idx].sum(axis=1), 1.0)
+    alpha = (1.0 - level) / 2.0
+    return float(np.quantile(ratios, alpha)), float(np.quantile(ratios, 1.0 - alpha))
+
+
+#: ``infeasible_definition`` of a result row (see :data:`TALLY_VERSION`).
+INFEASIBLE_DEFINITIONS = {2: "not optimal or recovered", 1: "not optimal (recovered counted)"}
 
 
 # ----------------------------------------------------------------------------- specs
@@ -240,25 +269,16 @@ class EpisodeRunner:
             return record
         _fresh(ctrl, env, warm)
         rng = np.random.default_rng(seed + 17)
-        steps = violations = infeasible = fallbacks = interventions = cand_checked = cand_ok = 0
-        max_violation = correction = cost = ret = max_assumption = 0.0
-        assumption_failures = 0
-        times: list[float] = []
+        tally = SafetyTally()
         done = False
         while not done:
             x, o, k = base.state
+            res = None
             if spec.base in MPC_NAMES:
                 if spec.base == "clairvoyant":
                     ctrl.mpc.future = base.future_inputs
                 res = ctrl.act(x, o, k)
                 action = base.physical_to_action(res.u, exact=True)  # float64: the plan's input exactly
-                if not spec.shield:
-                    times.append(res.solve_time)
-                    infeasible += int(res.status != "optimal")
-                    fallbacks += int(res.fallback)
-                    if res.candidate_checked:
-                        cand_checked += 1
-                        cand_ok += int(res.candidate_feasible)
             elif spec.learned:
                 action = ctrl.predict(obs)
             elif spec.base == "random":
@@ -266,44 +286,33 @@ class EpisodeRunner:
             else:  # brake: full deceleration
                 action = -np.ones(env.action_space.shape, dtype=np.float32)
             obs, reward, terminated, truncated, info = env.step(action)
-            steps += 1
-            ret += float(reward)
-            cost += float(info["stage_cost"])  # l(x_k, u_k) of the step
-            v = float(info.get("constraint_violation", 0.0))
-            violations += int(info.get("cost", 0.0) > 0)
-            max_violation = max(max_violation, v)
-            # how far the humans left the prediction sets (0 for the package's own drivers)
-            assumption = float(info.get("assumption_violation", 0.0))
-            assumption_failures += int(assumption > ASSUMPTION_TOL)
-            max_assumption = max(max_assumption, assumption)
-            sh = info.get("shield")
-            if sh is not None:
-                times.append(sh["solve_time"])
-                interventions += int(sh["intervened"])
-                correction += float(sh["correction"])
-                infeasible += int(sh["status"] != "optimal")
-                fallbacks += int(sh["fallback"])
-                cand_checked += 1 if k > 0 else 0
-                cand_ok += int(sh["candidate_feasible"]) if k > 0 else 0
+            tally.add_step(info, reward)
+            if "shield" in info:
+                tally.add_answer(info["shield"])  # the shield answered (whatever proposed)
+            elif res is not None:
+                tally.add_answer(answer_of(res))
             done = terminated or truncated
         if spec.shield:
             record["shield_mode"] = spec.shield_mode
         record.update(
             applicable=True,
-            steps=steps,
-            violations=violations,
-            max_violation=max_violation,
-            assumption_failures=assumption_failures,
-            max_assumption_violation=max_assumption,
-            infeasible=infeasible,
-            fallbacks=fallbacks,
-            interventions=interventions,
-            correction=correction,
-            stage_cost=cost,
-            ret=ret,
-            solve_times=times,
-            candidate_checked=cand_checked,
-            candidate_feasible=cand_ok,
+            tally=TALLY_VERSION,
+            steps=tally.steps,
+            violations=tally.violations,
+            max_violation=tally.max_violation,
+            assumption_failures=tally.assumption_failures,
+            max_assumption_violation=tally.max_assumption_violation,
+            infeasible=tally.solver_failures,
+            recovered=tally.recovered,
+            fallbacks=tally.fallbacks,
+            interventions=tally.interventions,
+            correction=tally.correction,
+            stage_cost=tally.stage_cost,
+            ret=tally.ret,
+            solve_times=tally.solve_times,
+            candidate_checked=tally.candidate_checked,
+            candidate_feasible=tally.candidate_feasible,
+            max_candidate_violation=tally.max_candidate_violation,
         )
         return record
 
@@ -399,12 +408,16 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                 (r["stage_cost"], clair[(d, r["episode"])]["stage_cost"]) for r in eps if (d, r["episode"]) in clair
             ]
             checked = sum(r["candidate_checked"] for r in eps)
+            blo, bhi = episode_bootstrap_interval([r["violations"] for r in eps], [r["steps"] for r in eps])
+            versions = {int(r.get("tally", 1)) for r in eps}
             row.update(
                 {
                     "steps": steps,
                     "violation_rate_steps": viol_steps / steps,
                     "violation_rate_steps_ci_low": lo,
                     "violation_rate_steps_ci_high": hi,
+                    "violation_rate_steps_episode_ci_low": blo,
+                    "violation_rate_steps_episode_ci_high": bhi,
                     "failure_rate_episodes": failed / n_ep,
                     "failure_rate_episodes_ci_low": flo,
                     "failure_rate_episodes_ci_high": fhi,
@@ -415,6 +428,8 @@ def aggregate(records: list[dict[str, Any]], controllers: list[str], drivers: li
                         np.mean([r.get("max_assumption_violation", 0.0) for r in eps])
                     ),
                     "infeasible_rate": sum(r["infeasible"] for r in eps) / steps,
+                    "recovered_rate": sum(r["recovered"] for r in eps) / steps if versions == {2} else float("nan"),
+                    "infeasible_definition": INFEASIBLE_DEFINITIONS[versions.pop()] if len(versions) == 1 else "mixed",
                     "fallback_rate": sum(r["fallbacks"] for r in eps) / steps,
                     "intervention_rate": sum(r["interventions"] for r in eps) / steps,
                     "mean_correction": sum(r["correction"] for r in eps) / steps,

@@ -309,37 +309,41 @@ WARMUP_SEED = 0x5EED
 
 def _run(env: Any, ctrl: Any, seed: int, out: dict[str, Any]) -> None:
     """One episode of a random policy behind the shield (``ctrl is None``) or of the DFMPC; adds
-    its counts to ``out``."""
+    its counts (:class:`~dfmpc.envs.statistics.SafetyTally`) to ``out``."""
+    from ..envs.statistics import SafetyTally, answer_of
+
     env.reset(seed=seed)
     rng = np.random.default_rng(seed + 1)
+    tally = SafetyTally()
     done = False
     while not done:
         base = env.unwrapped
+        res = None
         if ctrl is None:
             action = rng.uniform(-1.0, 1.0, size=1)
         else:
             x, o, k = base.state
             res = ctrl.act(x, o, k)
-            action = (np.asarray(res.u) - base.action_to_physical(np.zeros(1))) / (
-                base.action_to_physical(np.ones(1)) - base.action_to_physical(np.zeros(1))
-            )
-        _, _, term, trunc, info = env.step(action)
-        out["steps"] += 1
-        out["violations"] += int(info["cost"] > 0)
-        out["max_violation"] = max(out["max_violation"], float(info["constraint_violation"]))
-        if ctrl is None:
+            action = base.physical_to_action(res.u, exact=True)
+        _, reward, term, trunc, info = env.step(action)
+        tally.add_step(info, reward)
+        if res is None:
             sh = info["shield"]
-            status, fallback, cand, checked = sh["status"], sh["fallback"], sh["candidate_feasible"], info["k"] > 1
+            tally.add_answer(sh)
             out["paths"][sh["path"]] = out["paths"].get(sh["path"], 0) + 1
-            cand_value = float(sh.get("candidate_violation", float("nan")))
         else:
-            status, fallback, cand, checked = res.status, res.fallback, res.candidate_feasible, res.candidate_checked
-            cand_value = float(res.candidate_violation)
-        if checked and np.isfinite(cand_value):  # the worst row of the shifted candidate (<= 1e-7 when feasible)
-            prev = out["max_candidate_violation"]
-            out["max_candidate_violation"] = cand_value if prev is None else max(prev, cand_value)
-        out["fallbacks"] += int(fallback)
-        out["solver_failures"] += int(status not in ("optimal", "recovered"))
-        out["candidate_checked"] += int(checked)
-        out["candidate_feasible"] += int(checked and cand)
+            tally.add_answer(answer_of(res))
         done = term or trunc
+    out["steps"] += tally.steps
+    out["violations"] += tally.violations
+    out["max_violation"] = max(out["max_violation"], tally.max_violation)
+    out["fallbacks"] += tally.fallbacks
+    out["solver_failures"] += tally.solver_failures
+    out["recovered"] = out.get("recovered", 0) + tally.recovered
+    out["candidate_checked"] += tally.candidate_checked
+    out["candidate_feasible"] += tally.candidate_feasible
+    if tally.max_candidate_violation is not None:
+        prev = out["max_candidate_violation"]
+        out["max_candidate_violation"] = (
+            tally.max_candidate_violation if prev is None else max(prev, tally.max_candidate_violation)
+        )

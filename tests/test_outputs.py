@@ -1,0 +1,137 @@
+"""Nothing lost, nothing mixed: output folders, resumes and interrupted commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from dfmpc.agents.files import out_dir
+from dfmpc.core.errors import ValidationError
+
+from dfmpc.cli import main
+
+
+def test_a_folder_with_results_is_refused_without_resume_or_overwrite(tmp_path):
+    out = tmp_path / "results"
+    out_dir(out)
+    (out / "episodes.jsonl").write_text("{}\n")
+    with pytest.raises(ValidationError, match="--out: expected an empty or new folder.*--resume.*--overwrite"):
+        out_dir(out)
+    assert out_dir(out, resume=True) == out and out_dir(out, overwrite=True) == out
+    assert (out / "episodes.jsonl").read_text() == "{}\n"  # neither option deletes by itself
+    # every command says so before it starts
+    for argv in (
+        ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episodes", "1"],
+        ["soak", "--episodes", "1"],
+        ["reproduce"],
+        ["bench", "--quick", "--include", "memory"],
+        ["train", "--algo", "ppo", "--timesteps", "8"],
+        ["experiment", "tiny"],
+        ["calibrate", "--driver", "idm"],
+    ):
+        assert main([*argv, "--out", str(out)]) == 2, argv
+    assert (out / "episodes.jsonl").read_text() == "{}\n"
+
+
+def test_evaluate_into_a_non_empty_folder_keeps_or_replaces_its_episodes(tmp_path):
+    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--steps", "3", "--out", str(tmp_path / "e")]
+    assert main([*args, "--episodes", "3"]) == 0
+    lines = (tmp_path / "e" / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 3
+    assert main([*args, "--episodes", "1"]) == 2  # refused: the 3 episodes stay
+    assert (tmp_path / "e" / "episodes.jsonl").read_text().splitlines() == lines
+    assert main([*args, "--episodes", "4", "--resume"]) == 0
+    assert len((tmp_path / "e" / "episodes.jsonl").read_text().splitlines()) == 4
+    assert main([*args, "--episodes", "1", "--overwrite"]) == 0
+    assert len((tmp_path / "e" / "episodes.jsonl").read_text().splitlines()) == 1
+
+
+def test_a_resume_with_another_scenario_content_is_refused(tmp_path):
+    """The check compares the scenario's content, not its path: the same file, edited, is refused."""
+    import yaml
+    from dfmpc.core.config import to_mapping
+    from dfmpc.core.scenario import scenario_config
+
+    path = tmp_path / "mine.yaml"
+    data = to_mapping(scenario_config("paper"))
+    path.write_text(yaml.safe_dump(data))
+    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--steps", "3", "--scenario", str(path)]
+    out = ["--out", str(tmp_path / "e")]
+    assert main([*args, "--episodes", "1", *out]) == 0
+    run = json.loads((tmp_path / "e" / "run.json").read_text())
+    assert len(run["scenario_sha256"]) == 64
+    data["platoon"]["tau"] = 2.0
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValidationError, match="--resume: scenario_sha256"):
+        from dfmpc.experiments.evaluate import evaluate
+
+        evaluate(["brake"], ["uniform"], 2, 0, tmp_path / "e", resume=True, scenario=str(path), steps=3, progress=False)
+
+
+def test_ctrl_c_in_train_checkpoints_exits_130_and_says_how_to_resume(tmp_path):
+    """A real SIGINT to ``dfmpc train``: exit status 130, a resumable checkpoint, the resume command
+    printed; ``--resume`` then continues from it.  ``--resume`` without a checkpoint says so."""
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "dfmpc.cli", "train", "--algo", "sac", "--no-shield", "--timesteps", "100000"]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "episodes.csv").exists():
+        time.sleep(0.5)
+    time.sleep(3.0)  # some training steps
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, text
+    assert "--resume" in text and "checkpoint written" in text
+    state = json.loads((out / "checkpoints" / "state.json").read_text())
+    assert state["timesteps"] > 0
+    fresh = tmp_path / "fresh"
+    res = subprocess.run(
+        [*cmd[:-2], "--timesteps", "64", "--out", str(fresh), "--resume"], capture_output=True, text=True, env=env
+    )
+    assert res.returncode == 0 and "holds no checkpoint" in res.stdout
+
+
+def test_pool_workers_end_when_their_parent_is_killed(tmp_path):
+    """SIGKILL of an evaluation with --jobs 2: its worker processes end within seconds."""
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import sys\nfrom dfmpc.cli import main\nif __name__ == '__main__':\n    sys.exit(main(sys.argv[1:]))\n"
+    )
+    out = tmp_path / "e"
+    args = ["evaluate", "--controllers", "dfmpc", "--drivers", "uniform", "--episodes", "40", "--jobs", "2"]
+    proc = subprocess.Popen(
+        [sys.executable, str(script), *args, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.time() + 120
+    children: list[int] = []
+    while time.time() < deadline and len(children) < 2:
+        time.sleep(0.5)
+        children = _children(proc.pid)
+    assert len(children) >= 2
+    proc.kill()
+    proc.wait()
+    time.sleep(4.0)
+    alive = [pid for pid in children if _alive(pid)]
+    assert alive == []
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True, text=True).stdout.strip()
+    return bool(stat) and not stat.startswith("Z")
