@@ -114,6 +114,16 @@ def project_onto_input_set(scenario: Scenario, u: np.ndarray, x: np.ndarray | No
         return u + least_distance_point(U.H, U.h - U.H @ u, field="U")
 
 
+def brake_input(scenario: Scenario, x: np.ndarray) -> np.ndarray:
+    """The ``brake`` policy of the evaluation: decelerate to standstill and hold (``u = -v / dt`` within
+    ``U`` and the ego's speed rows, never into reverse); the input closest to zero for scenarios that
+    are not a platoon."""
+    if not scenario.is_platoon:
+        return emergency_input(scenario)
+    x = np.asarray(x, float)
+    return project_onto_input_set(scenario, np.array([-x[1] / scenario.dt]), x)
+
+
 def stop_input(scenario: Scenario, x: np.ndarray, o: np.ndarray | None = None) -> np.ndarray:
     """The minimal-risk input when no certified plan exists because an assumption failed.
 

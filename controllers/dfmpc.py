@@ -494,3 +494,17 @@ class DFMPCController(RecedingHorizon):
         key = self._cache.key(x, o, k)
         if key not in self._cache:
             self._cache.put(key, sol)
+
+
+def first_step_solve(scenario: Scenario | str = "paper") -> dict[str, Any]:
+    """The DFMPC's solve at ``k = 0`` from the scenario's initial state, as plain data
+    (``status``, ``feasible``, ``objective``, ``u0``): ``dfmpc check`` and the evaluation's
+    pre-flight ask it, since the assumptions can hold while this problem has no solution."""
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    sol = DFMPC(sc).solve(sc.x0, sc.o0, 0)
+    return {
+        "status": sol.status,
+        "feasible": bool(sol.feasible),
+        "objective": float(sol.objective) if sol.feasible else None,
+        "u0": [float(u) for u in sol.u0] if sol.feasible else None,
+    }

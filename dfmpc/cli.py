@@ -52,16 +52,25 @@ def _overwrite_arg(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    from .controllers.dfmpc import first_step_solve
     from .core.checks import check_assumptions
     from .core.scenario import load_scenario
 
     scenario = load_scenario(args.config)
     report = check_assumptions(scenario)
+    first = first_step_solve(scenario)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(), "first_step": first}, indent=2))
     else:
         print(report.format())
-    return 0 if report.holds else 1
+        print(
+            f"[{'holds ' if first['feasible'] else 'FAILS '}] the OCP from the scenario's initial state at k = 0: "
+            f"{first['status']}"
+            + (f", J* = {first['objective']:.6g}, u_0 = {first['u0']}" if first["feasible"] else "")
+        )
+        if report.holds and not first["feasible"]:
+            print("The assumptions hold, but the DFMPC has no solution from this initial state.")
+    return 0 if report.holds and first["feasible"] else 1
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
@@ -253,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="train behind the shield (default: the YAML's shield.enabled)",
     )
-    p.add_argument("--no-shield", dest="shield", action="store_false", help="train without the shield")
+    p.add_argument("--no-shield", dest="shield", action="store_false", default=None, help="train without the shield")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
     p.add_argument("--config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)")

@@ -41,6 +41,7 @@ import numpy as np
 import yaml
 
 from ..agents.files import write_atomic
+from ..controllers.base import brake_input
 from ..core.config import load_yaml
 from ..core.errors import ValidationError
 from .provenance import source_commit
@@ -166,9 +167,9 @@ def observe(
                 action = base.physical_to_action(ctrl.act(x, o, k).u, exact=True)
             elif controller == "random":
                 action = rng.uniform(-1, 1, 1).astype(np.float32)
-            else:
-                action = -np.ones(1, np.float32)
-            _, _, term, trunc, info = env.step(np.asarray(action, np.float32))
+            else:  # brake: decelerate to standstill and hold
+                action = base.physical_to_action(brake_input(sc, x), exact=True)
+            _, _, term, trunc, info = env.step(action)
             rows.append((ep, int(k), o.copy(), np.asarray(info["v"], float).copy()))
             done = term or trunc
     env.close()

@@ -34,6 +34,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..agents.files import write_atomic
+from ..controllers.base import brake_input
 from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
 from ..envs.statistics import SafetyTally, answer_of
@@ -283,8 +284,8 @@ class EpisodeRunner:
                 action = ctrl.predict(obs)
             elif spec.base == "random":
                 action = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
-            else:  # brake: full deceleration
-                action = -np.ones(env.action_space.shape, dtype=np.float32)
+            else:  # brake: decelerate to standstill and hold
+                action = base.physical_to_action(brake_input(base.scenario, x), exact=True)
             obs, reward, terminated, truncated, info = env.step(action)
             tally.add_step(info, reward)
             if "shield" in info:
@@ -648,10 +649,7 @@ def evaluate(
 
     for d in drivers:
         parse_driver_spec(d, "--drivers")
-    if episodes < 1:
-        raise ValidationError("--episodes", "an integer >= 1", episodes)
-    if jobs < 1:
-        raise ValidationError("--jobs", "an integer >= 1", jobs)
+    check_inputs(episodes, jobs, scenario)
     out.mkdir(parents=True, exist_ok=True)
     settings = {
         "seed": seed,
@@ -706,6 +704,25 @@ def evaluate(
     return rows
 
 
+def check_inputs(episodes: int, jobs: int, scenario: str) -> None:
+    """What an evaluation checks before it writes anything: the counts, and that the DFMPC's OCP has a
+    solution from the scenario's initial state (the assumptions can hold while it has none)."""
+    from ..controllers.dfmpc import first_step_solve
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValidationError("--episodes", "an integer >= 1", episodes)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValidationError("--jobs", "an integer >= 1", jobs)
+    first = first_step_solve(scenario)
+    if not first["feasible"]:
+        raise ValidationError(
+            "--scenario",
+            "a scenario whose OCP has a solution from its initial state at k = 0",
+            f"{scenario} (status {first['status']})",
+            "see dfmpc check; every episode would run on fallbacks",
+        )
+
+
 def scenario_sha256(scenario: str) -> str:
     """SHA-256 of a scenario's content (its resolved configuration), not of its name or path."""
     import hashlib
@@ -757,6 +774,7 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
         parse_controller(c)
     for d in drivers:
         parse_driver_spec(d, "--drivers")
+    check_inputs(args.episodes, args.jobs, args.config)
     out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
     t0 = time.perf_counter()
     rows = evaluate(

@@ -35,8 +35,10 @@ def _policy(spec: Any, env: Any, seed: int) -> Any:
         return lambda obs: agent.predict(obs)
     if spec.base == "random":
         return lambda obs: rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
-    if spec.base == "brake":
-        return lambda obs: -np.ones(env.action_space.shape, dtype=np.float32)
+    if spec.base == "brake":  # decelerate to standstill and hold
+        from ..controllers.base import brake_input
+
+        return lambda obs: base.physical_to_action(brake_input(base.scenario, base.state[0]), exact=True)
     from ..controllers.baselines import make_controller
 
     ctrl = make_controller(spec.base, base.scenario)

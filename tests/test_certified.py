@@ -213,3 +213,23 @@ def test_first_step_cache_is_reused_refused_for_other_content_and_recomputed_whe
     np.savez(files[0], **data)
     with pytest.raises(first_step.CacheError, match="malformed"):
         first_step.load(files[0], fresh.key, st)
+
+
+def test_twenty_percent_injected_faults_on_the_certified_mode_are_safe_and_logged():
+    """Faults on every path of the certified shield (the slices and first-step policies count as
+    solves): 0 violations, and every fallback is logged."""
+    from dfmpc.experiments.soak import soak
+
+    s = soak(
+        episodes=12,
+        drivers=["uniform", "adversarial", "vertex"],
+        fault_rate=0.2,
+        seed=4,
+        shield_modes=("certified",),
+        random_start=True,
+        steps=12,
+        progress=False,
+    )
+    assert s["episodes"] == 12 and s["violations"] == 0
+    assert s["fallbacks"] > 10 and s["fallbacks"] == s["logged_fallbacks"]
+    assert s["solver_failures"] == s["fallbacks"]  # every fault was answered by a logged fallback

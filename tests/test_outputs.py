@@ -135,3 +135,25 @@ def _alive(pid: int) -> bool:
         return False
     stat = subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True, text=True).stdout.strip()
     return bool(stat) and not stat.startswith("Z")
+
+
+def test_check_solves_from_the_initial_state_and_evaluate_refuses_before_writing(tmp_path, capsys):
+    """A 12 m gap between the humans: every assumption holds, but the OCP has no solution at k = 0.
+    ``dfmpc check`` says so and exits 1 (it said "All assumptions hold" and 0); ``evaluate`` refuses
+    before it creates --out.  The paper scenario passes, also with --json."""
+    import yaml
+    from dfmpc.core.config import replace_path, to_mapping
+    from dfmpc.core.scenario import scenario_config
+
+    path = tmp_path / "gap12.yaml"
+    path.write_text(yaml.safe_dump(to_mapping(replace_path(scenario_config("paper"), "platoon.driving.gap", 12.0))))
+    assert main(["check", str(path)]) == 1
+    text = capsys.readouterr().out
+    assert "All assumptions hold" in text and "no solution from this initial state" in text
+    assert main(["check", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["first_step"]["feasible"] and report["first_step"]["u0"][0] > 2.7
+    out = tmp_path / "never"
+    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episodes", "1", "--scenario", str(path)]
+    assert main([*args, "--out", str(out)]) == 2
+    assert "k = 0" in capsys.readouterr().err and not out.exists()

@@ -88,3 +88,18 @@ def test_observations_outside_the_space_are_clipped_and_flagged():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert env.observation_space.contains(obs)
+
+
+def test_brake_decelerates_to_standstill_and_holds():
+    """The evaluation's ``brake`` is a real brake: no reverse, standstill held (it was full
+    deceleration, which drove backwards to about -172 m/s)."""
+    from dfmpc.controllers.base import brake_input
+
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
+    env.reset(seed=0)
+    speeds = []
+    for _ in range(30):
+        x, _, _ = env.state
+        env.step(env.physical_to_action(brake_input(env.scenario, x), exact=True))
+        speeds.append(float(env.state[0][1]))
+    assert min(speeds) >= 0.0 and speeds[-1] == 0.0 and speeds[2:] == [0.0] * 28  # 8 m/s: -6, then -2 m/s^2

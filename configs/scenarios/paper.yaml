@@ -15,12 +15,12 @@ platoon:
   min_ttc_gap: 5.0       # gap left after tau at constant speeds [m]    (paper)
   max_speed: 12.0        # ego v_x <= [m/s]                             (paper)
   min_speed: -0.05       # ego v_x >= [m/s]                             (paper)
-  accel: [-6.0, 4.0]     # ego input set U [m/s^2]    (SCENARIO.md; [-3, 2] is infeasible at k = 0)
+  accel: [-6.0, 4.0]     # ego input set U [m/s^2]    (project default; the paper gives none. [-3, 2] is feasible at k = 0 too)
   human_accel: [-2.0, 1.0]  # V for each human-driven vehicle [m/s^2]    (paper)
   target_time: null      # first step of the target region; null = N (paper)
   driving:               # O(t) for t <= N - 1
     speed: [0.0, 12.0]   # both human-driven vehicles [m/s]
-    gap: 20.0            # p_o1 - p_o2 >= [m]   (SCENARIO.md; the paper's 12 m is infeasible)
+    gap: 20.0            # p_o1 - p_o2 >= [m]   (project default; the paper's 12 m has no solution at k = 0, 16 m has)
     ttc_factor: 2.5      # (p_o1 - p_o2) + 2.5 tau (v_o1 - v_o2) >= gap   (paper)
     max_speed_difference: 4.0  # |v_o1 - v_o2| <= [m/s]   (SCENARIO.md)
   target:                # O(t) for t >= N: Assumption 3 with X_f
