@@ -127,11 +127,24 @@ class Agent:
     meta: dict[str, Any]
     path: str
 
-    def predict(self, observation: Any, deterministic: bool = True) -> np.ndarray:
-        """The (normalised) action for a raw observation of ``dfmpc/Platoon-v0``."""
-        obs = (np.asarray(observation, dtype=np.float32) / self.observation_scale).astype(np.float32)
-        action, _ = self.model.predict(obs, deterministic=deterministic)
-        return np.asarray(action, dtype=np.float32)
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """``(action, state)`` for a raw observation of ``dfmpc/Platoon-v0`` (one, or a batch of
+        them), as SB3's ``predict`` returns them; the action is normalised to ``[-1, 1]``."""
+        raw = np.asarray(observation, dtype=np.float64)
+        n = self.observation_scale.size
+        if raw.shape[-1:] != (n,) or raw.ndim > 2:
+            raise ValidationError("observation", f"an array of shape ({n},) or (batch, {n})", raw.shape)
+        if not np.all(np.isfinite(raw)):
+            raise ValidationError("observation", "finite values (no NaN or inf)", observation)
+        obs = (raw / self.observation_scale).astype(np.float32)
+        action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        return np.asarray(action, dtype=np.float32), state
 
     def wrap(self, env: gym.Env) -> ScaledObservation:
         """``env`` with the observation scaling this agent was trained with."""
@@ -145,8 +158,13 @@ def load_agent(path: str | Path, algo: str | None = None, observation_scale: Any
     """Load a saved agent (a ``model.zip`` or the folder holding one).
 
     ``algo`` (``"ppo"``, ``"sac"``, ``"td3"``; default: the saved one) must match the model.
-    ``observation_scale`` overrides the saved scaling; it is required for a model that carries
-    none (no ``dfmpc.json`` inside, no ``config.yaml`` next to it).
+    ``observation_scale`` overrides the saved scaling.  A model that carries none (no ``dfmpc.json``
+    inside, no ``config.yaml`` next to it: a model you saved with SB3 yourself) is taken to have been
+    trained on the environment's raw observations (scale 1, logged); pass ``observation_scale=``
+    if it saw scaled ones.
+
+    Loading unpickles parts of the zip, as SB3's ``load`` does: a ``model.zip`` from an untrusted
+    source can run code on your machine.  Load only models you trust.
     """
     p = Path(path)
     if p.is_dir():
@@ -174,16 +192,17 @@ def load_agent(path: str | Path, algo: str | None = None, observation_scale: Any
 
             scale = ((yaml.safe_load(cfg.read_text()) or {}).get("env") or {}).get("observation_scale")
             meta = {"algo": chosen, "observation_scale": scale, "source": str(cfg)}
-    if scale is None:
-        raise ValidationError(
-            "observation_scale",
-            "the scaling the model was trained with (dfmpc.json inside model.zip, a config.yaml next to "
-            "it, or observation_scale=...)",
-            f"none found for {p}",
-        )
     from stable_baselines3 import PPO, SAC, TD3
 
     cls: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[chosen]
     model = cls.load(str(p), device="cpu")
     n_obs = model.observation_space.shape
+    if scale is None:  # a plain SB3 model: trained on the raw observations
+        import logging
+
+        logging.getLogger("dfmpc.agents").info(
+            "%s carries no observation scaling: taken as trained on raw observations (observation_scale=1)", p
+        )
+        scale = [1.0] * int(np.prod(n_obs))
+        meta = {"algo": chosen, "observation_scale": scale, "source": "default (raw observations)"}
     return Agent(chosen, model, _check_scale(scale, n_obs, "observation_scale"), meta, str(p))

@@ -169,6 +169,16 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
         cfg = dataclasses.replace(cfg, vec_env="subproc")  # --n-envs N: one process per environment
     if overrides.get("driver") is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, driver=str(overrides["driver"])))
+    if overrides.get("scenario") is not None:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, scenario=str(overrides["scenario"])))
+    elif path is not None:
+        # a relative scenario path in a training YAML is relative to that YAML, not to the current folder
+        scen = Path(cfg.env.scenario)
+        if cfg.env.scenario.endswith((".yaml", ".yml")) and not scen.is_absolute():
+            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, scenario=str(Path(path).parent / scen)))
+    from ..core.scenario import scenario_config
+
+    scenario_config(cfg.env.scenario)  # a missing file or unknown name is an error now, before any file is written
     from ..envs.drivers import DRIVERS
 
     if cfg.env.driver not in DRIVERS:  # checked here, before any file is written
@@ -404,6 +414,7 @@ def train_from_cli(args: argparse.Namespace) -> int:
         shield=args.shield,
         driver=args.driver,
         n_envs=args.n_envs,
+        scenario=args.scenario,
         shield_mode=args.shield_mode,
         vec_env=args.vec_env,
     )

@@ -267,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
     p.add_argument("--config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)")
     p.add_argument(
+        "--scenario",
+        default=None,
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path (default: the training YAML's env.scenario)",
+    )
+    p.add_argument(
         "--driver",
         default=None,
         help="human driver: uniform, idm, adversarial, vertex, paper-A, paper-B (default: the YAML's)",
@@ -423,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
     p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
+    p.add_argument(
+        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
+    )
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
     p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     p.set_defaults(func=cmd_video)

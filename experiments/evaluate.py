@@ -154,7 +154,17 @@ def _shield_options(raw: str, tail: str) -> dict[str, str]:
     return options
 
 
-def parse_controller(text: str) -> ControllerSpec:
+def parse_controller(text: str, field: str = "--controllers") -> ControllerSpec:
+    """A controller spec (the module docstring lists them); errors name ``field``."""
+    try:
+        return _parse_controller(text)
+    except ValidationError as exc:
+        if field == "--controllers":
+            raise
+        raise ValidationError(field, exc.expected, exc.received, exc.hint) from None
+
+
+def _parse_controller(text: str) -> ControllerSpec:
     raw = text.strip()
     core, sep, tail = raw.rpartition("+shield")
     shield = bool(sep)
@@ -172,6 +182,10 @@ def parse_controller(text: str) -> ControllerSpec:
             model = model / "model.zip"
         if not model.is_file():
             raise ValidationError("--controllers", "an existing SB3 model file (model.zip)", str(model))
+        import zipfile
+
+        if not zipfile.is_zipfile(model):
+            raise ValidationError("--controllers", "an SB3 model zip file", f"{model} (not a zip file)")
         from ..agents.saved import saved_algo
 
         saved = saved_algo(model)
@@ -351,7 +365,7 @@ class _LearnedPolicy:
         pass
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
-        return self.agent.predict(obs, deterministic=True)
+        return self.agent.predict(obs, deterministic=True)[0]
 
 
 _RUNNER: EpisodeRunner | None = None

@@ -32,7 +32,7 @@ def _policy(spec: Any, env: Any, seed: int) -> Any:
         from ..agents.saved import load_agent
 
         agent = load_agent(spec.path, algo=spec.base)
-        return lambda obs: agent.predict(obs)
+        return lambda obs: agent.predict(obs)[0]
     if spec.base == "random":
         return lambda obs: rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
     if spec.base == "brake":  # decelerate to standstill and hold
@@ -68,7 +68,7 @@ def record_episode(
 
     from .evaluate import parse_controller
 
-    spec = parse_controller(controller)
+    spec = parse_controller(controller, "--controller")
     suffix = out.suffix.lower()
     if suffix not in FORMATS:
         raise ValidationError("--out", f"a file ending in one of {list(FORMATS)}", str(out))
@@ -76,7 +76,7 @@ def record_episode(
         raise ValidationError("--strip", "an integer >= 0", strip)
     from ..agents.files import out_dir
 
-    out_dir(out.parent, "--out")
+    out_dir(out.parent, "--out", overwrite=True)  # the folder may hold other files; the file is checked by the CLI
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
     kwargs: dict[str, Any] = {"scenario": scenario, "driver": driver, "render_mode": "rgb_array"}
     if steps is not None:
@@ -148,7 +148,9 @@ def video_from_cli(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise ValidationError("--out", "a new file", str(out), "it exists: give --overwrite to replace it")
-    t = record_episode(args.controller, args.driver, out, seed=args.seed, steps=args.steps, strip=args.strip)
+    t = record_episode(
+        args.controller, args.driver, out, seed=args.seed, steps=args.steps, strip=args.strip, scenario=args.scenario
+    )
     print(
         f"{t['steps']} steps, {t['violations']} violating, {t['interventions']} corrected by the shield -> "
         + ", ".join(t["files"])

@@ -52,7 +52,7 @@ def test_model_zip_carries_its_scaling_and_moves_alone(sac_run, tmp_path):
     env = gym.make("dfmpc/Platoon-v0")
     obs, _ = env.reset(seed=5)
     by_hand, _ = agent.model.predict((obs / np.array([50, 5, 50, 5, 50, 5, 10], np.float32)), deterministic=True)
-    assert np.allclose(agent.predict(obs), by_hand)
+    assert np.allclose(agent.predict(obs)[0], by_hand)
     unscaled, _ = agent.model.predict(obs, deterministic=True)
     assert not np.allclose(unscaled, by_hand)  # the scaling matters, so carrying it matters
     # the wrapper applies the same scaling to an environment
@@ -74,14 +74,22 @@ def test_wrong_prefix_and_missing_scaling_are_clear_errors(sac_run, tmp_path):
     assert parse_controller(f"sac:{sac_run}+shield").path == str(sac_run / "model.zip")
     with pytest.raises(ValidationError, match="algo.*'sac'"):
         load_agent(sac_run, algo="td3")
-    # a model saved by SB3 itself: no dfmpc.json, no config.yaml -> the scaling must be given
+    # a model saved by SB3 itself: no dfmpc.json, no config.yaml -> taken as trained on raw
+    # observations (the documented default), or the scaling given
     agent = load_agent(sac_run)
     bare = tmp_path / "bare.zip"
     agent.model.save(str(bare))
     assert read_meta(bare) is None and saved_algo(bare) == "sac"  # detected from SB3's own data
-    with pytest.raises(ValidationError, match="observation_scale.*none found"):
-        load_agent(bare)
-    assert np.allclose(load_agent(bare, observation_scale=[1.0] * 7).observation_scale, 1.0)
+    plain = load_agent(bare)
+    assert np.array_equal(plain.observation_scale, np.ones(7, np.float32))
+    obs = np.array([-60.0, 8.0, -45.5, 8.0, -75.5, 8.0, 0.0], np.float32)
+    action, state = plain.predict(obs)  # SB3's (action, state)
+    assert state is None and np.array_equal(action, plain.model.predict(obs, deterministic=True)[0])
+    with pytest.raises(ValidationError, match="observation.*shape"):
+        plain.predict(obs[:5])
+    with pytest.raises(ValidationError, match="observation.*finite"):
+        plain.predict(np.full(7, np.nan))
+    assert np.allclose(load_agent(bare, observation_scale=[2.0] * 7).observation_scale, 2.0)
     with pytest.raises(ValidationError, match="observation_scale.*7 entries"):
         load_agent(bare, observation_scale=[1.0] * 3)
     # an older dfmpc model: its config.yaml next to it still gives the scaling

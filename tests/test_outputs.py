@@ -157,3 +157,28 @@ def test_check_solves_from_the_initial_state_and_evaluate_refuses_before_writing
     args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episodes", "1", "--scenario", str(path)]
     assert main([*args, "--out", str(out)]) == 2
     assert "k = 0" in capsys.readouterr().err and not out.exists()
+
+
+def test_scenario_options_of_train_and_video_and_paths_relative_to_the_training_yaml(tmp_path):
+    import yaml
+    from dfmpc.agents.train import load_train_config
+    from dfmpc.core.config import to_mapping
+    from dfmpc.core.scenario import scenario_config
+
+    folder = tmp_path / "cfg"
+    folder.mkdir()
+    (folder / "mine.yaml").write_text(yaml.safe_dump(to_mapping(scenario_config("paper"))))
+    train_yaml = folder / "train.yaml"
+    data = yaml.safe_load(open(__import__("dfmpc.agents.train", fromlist=["x"]).default_config_path("ppo")))
+    data["env"]["scenario"] = "mine.yaml"  # relative to the YAML, not to the current folder
+    train_yaml.write_text(yaml.safe_dump(data))
+    cfg = load_train_config("ppo", str(train_yaml))
+    assert cfg.env.scenario == str(folder / "mine.yaml")
+    assert load_train_config("ppo", str(train_yaml), scenario="paper").env.scenario == "paper"
+    with pytest.raises(Exception, match="scenario"):
+        load_train_config("ppo", scenario="no-such-scenario")
+    out = tmp_path / "v.gif"
+    args = ["video", "--controller", "brake", "--driver", "uniform", "--steps", "2", "--out", str(out)]
+    assert main([*args, "--scenario", str(folder / "mine.yaml")]) == 0 and out.is_file()
+    assert main(args) == 2  # the file exists now
+    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
