@@ -325,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
     )
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
+    p.add_argument(
+        "--quiet", action="store_true", help="no log lines of the episodes (solver fallbacks, humans outside the sets)"
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
     _overwrite_arg(p)
     _scenario_option(p)

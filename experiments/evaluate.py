@@ -83,6 +83,31 @@ RESULT_FIELDS = [
 ]
 
 
+class _LineCollector(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage())
+
+
+class _captured_logs:
+    """Collect the ``dfmpc`` loggers' warnings of a block instead of printing them."""
+
+    def __enter__(self) -> list[str]:
+        self.logger = logging.getLogger("dfmpc")
+        self.handler = _LineCollector()
+        self.propagate = self.logger.propagate
+        self.logger.addHandler(self.handler)
+        self.logger.propagate = False
+        return self.handler.lines
+
+    def __exit__(self, *exc: Any) -> None:
+        self.logger.removeHandler(self.handler)
+        self.logger.propagate = self.propagate
+
+
 # ----------------------------------------------------------------------------- statistics
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion (95 % by default); (nan, nan) for n = 0."""
@@ -270,9 +295,14 @@ class EpisodeRunner:
         return self._cache[key]
 
     def run(self, spec: ControllerSpec, driver: str, episode: int, seed: int) -> dict[str, Any]:
+        """One episode's record.  The package's log lines of the episode (solver fallbacks, the humans
+        leaving the sets) are not printed here: they travel in ``record["_log"]`` to the process that
+        shows the progress bar, which prints them with the episode's controller, driver and number."""
         env, ctrl, warm = self.get(spec, driver)
         record: dict[str, Any] = {"controller": spec.text, "driver": driver, "episode": episode, "seed": seed}
-        record.update(self._episode(spec, env, ctrl, seed, warm))
+        with _captured_logs() as lines:
+            record.update(self._episode(spec, env, ctrl, seed, warm))
+        record["_log"] = lines
         return record
 
     def _episode(self, spec: ControllerSpec, env: Any, ctrl: Any, seed: int, warm: list[Any] | None) -> dict[str, Any]:
@@ -653,6 +683,7 @@ def evaluate(
     ray_address: str | None = None,
     progress: bool = True,
     random_start: bool = False,
+    quiet: bool = False,
 ) -> list[dict[str, Any]]:
     """Run the evaluation; returns the result rows (also written to ``out``).  ``random_start``
     draws every episode's initial state from the environment's initial range (from the episode's
@@ -690,8 +721,13 @@ def evaluate(
         for i in range(episodes)
         if (s.text, d, i) not in done
     ]
+    from tqdm.auto import tqdm
+
     with open(log_path, "a") as log:
         for rec in _execute(tasks, jobs, backend, ray_address, progress, total=len(tasks)):
+            for line in rec.pop("_log", []):
+                if not quiet:  # through the progress bar, with the episode it comes from
+                    tqdm.write(f"{rec['controller']} | {rec['driver']} | episode {rec['episode']}: {line}")
             log.write(json.dumps(rec, default=float) + "\n")
             log.flush()
             os.fsync(log.fileno())
@@ -728,7 +764,7 @@ def check_inputs(episodes: int, jobs: int, scenario: str) -> None:
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValidationError("--jobs", "an integer >= 1", jobs)
     first = first_step_solve(scenario)
-    if not first["feasible"]:
+    if first["status"] in ("infeasible", "empty_admissible_set", "invalid_state"):  # verdicts, not solver trouble
         raise ValidationError(
             "--scenario",
             "a scenario whose OCP has a solution from its initial state at k = 0",
@@ -804,6 +840,7 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
         steps=args.steps,
         ray_address=args.ray_address,
         random_start=args.random_start,
+        quiet=args.quiet,
     )
     print(results_markdown(rows))
     print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out}/results.{{csv,json,md}}")

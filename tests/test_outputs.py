@@ -182,3 +182,28 @@ def test_scenario_options_of_train_and_video_and_paths_relative_to_the_training_
     assert main([*args, "--scenario", str(folder / "mine.yaml")]) == 0 and out.is_file()
     assert main(args) == 2  # the file exists now
     assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
+
+
+def test_evaluate_log_lines_name_their_episode_and_quiet_silences_them(tmp_path, capsys):
+    """Solver warnings come through the progress bar with controller, driver and episode (every solve
+    made to fail: the first step warns of its retries and of the emergency input)."""
+    import dfmpc.controllers.dfmpc as dfm
+    from dfmpc.experiments.evaluate import evaluate
+
+    real = dfm.DFMPC.__init__
+
+    def faulty(self, *a, **kw):
+        kw.setdefault("fault_rate", 1.0)  # every solve fails: the first step retries and warns
+        real(self, *a, **kw)
+
+    try:
+        dfm.DFMPC.__init__ = faulty  # type: ignore[method-assign]
+        evaluate(["dfmpc"], ["uniform"], 1, 0, tmp_path / "a", steps=6, progress=False)
+        loud = capsys.readouterr()
+        evaluate(["dfmpc"], ["uniform"], 1, 0, tmp_path / "b", steps=6, progress=False, quiet=True)
+        quiet = capsys.readouterr()
+    finally:
+        dfm.DFMPC.__init__ = real  # type: ignore[method-assign]
+    lines = [ln for ln in (loud.out + loud.err).splitlines() if "episode 0:" in ln]
+    assert lines and all(ln.startswith("dfmpc | uniform | episode 0: k=") for ln in lines)
+    assert "episode 0:" not in quiet.out + quiet.err
