@@ -631,6 +631,7 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     ax.set_xticklabels([_label(c) for c in controllers], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("closed-loop stage cost  sum l(x_k, u_k)")
     ax.set_yscale("log")
+    ax.set_title(f"per episode, all drivers pooled ({', '.join(drivers)})", fontsize=9)
     fig.tight_layout()
     _save(fig, out / "costs.png")
     plt.close(fig)

@@ -66,6 +66,18 @@ from .backends import run_tasks
 from .provenance import source_commit
 
 CURVE_METRICS = ("return", "stage_cost", "violations", "intervention_rate", "mean_correction")
+#: The range of each metric: a t-interval over a few seeds is clipped to it (a rate below 0, a
+#: return above 0 or a negative cost cannot be).  Returns are sums of non-positive rewards.
+CURVE_RANGES = {
+    "return": (-math.inf, 0.0),
+    "stage_cost": (0.0, math.inf),
+    "violations": (0.0, math.inf),
+    "intervention_rate": (0.0, 1.0),
+    "mean_correction": (0.0, math.inf),
+}
+#: Line styles and markers of the variants (identical curves stay visible over each other).
+_STYLES = ("-", "--", ":", "-.")
+_MARKERS = ("o", "s", "^", "v", "D", "x")
 CURVE_LABELS = {
     "return": "episode return",
     "stage_cost": "stage cost  sum l(x_k, u_k)",
@@ -293,8 +305,11 @@ def binned(episodes: list[dict[str, float]], every: int, total: int) -> dict[str
     return out
 
 
-def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
-    """Mean and 95 % Student-t interval over the finite ``values`` (seeds); (nan, nan, nan, n) for none."""
+def mean_ci(
+    values: np.ndarray, bounds: tuple[float, float] = (-math.inf, math.inf)
+) -> tuple[float, float, float, int]:
+    """Mean and 95 % Student-t interval over the finite ``values`` (seeds), the interval clipped to
+    the quantity's range ``bounds``; (nan, nan, nan, n) for none."""
     from scipy import stats
 
     v = np.asarray(values, float)
@@ -306,7 +321,7 @@ def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
     if n == 1:
         return m, float("nan"), float("nan"), 1
     h = float(stats.t.ppf(0.975, n - 1) * np.std(v, ddof=1) / math.sqrt(n))
-    return m, m - h, m + h, n
+    return m, max(m - h, bounds[0]), min(m + h, bounds[1]), n
 
 
 def learning_curves(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
@@ -322,7 +337,7 @@ def learning_curves(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
             steps = per_seed[0]["step"]
             for b, step in enumerate(steps):
                 for m in CURVE_METRICS:
-                    mean, lo, hi, n = mean_ci(np.array([p[m][b] for p in per_seed]))
+                    mean, lo, hi, n = mean_ci(np.array([p[m][b] for p in per_seed]), CURVE_RANGES[m])
                     rows.append(
                         {
                             "variant": variant,
@@ -360,7 +375,17 @@ def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) ->
                 y = np.array([r["mean"] for r in sel], float)
                 lo = np.array([r["ci_low"] for r in sel], float)
                 hi = np.array([r["ci_high"] for r in sel], float)
-                ax.plot(x, y, color=colors(c % 10), label=variant, lw=1.4, marker="o", ms=2.5)
+                ax.plot(
+                    x,
+                    y,
+                    color=colors(c % 10),
+                    label=variant,
+                    lw=1.4,
+                    ls=_STYLES[c % len(_STYLES)],
+                    marker=_MARKERS[c % len(_MARKERS)],
+                    ms=3,
+                    markevery=(c % 3, 3),  # offset markers: two identical curves both show
+                )
                 ax.fill_between(x, lo, hi, color=colors(c % 10), alpha=0.2, lw=0)
             ax.set_title(CURVE_LABELS[m], fontsize=9)
             ax.set_xlabel("training steps", fontsize=8)
@@ -531,7 +556,7 @@ def training_table(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
                 for eps, end in zip(per_seed, ends):
                     vals = [e[m] for e in eps if e["timesteps"] > end - cfg.curve_every and math.isfinite(e[m])]
                     means.append(float(np.mean(vals)) if vals else float("nan"))
-                mean, lo, hi, _ = mean_ci(np.array(means))
+                mean, lo, hi, _ = mean_ci(np.array(means), CURVE_RANGES[m])
                 row[m], row[f"{m}_ci_low"], row[f"{m}_ci_high"] = mean, lo, hi
             rows.append(row)
     return rows

@@ -284,3 +284,15 @@ def test_training_table_by_hand(grid):
         assert row["stage_cost_ci_high"] == pytest.approx(np.mean(cost) + half)
     assert rows["ppo-shield"]["train_violation_rate"] == 0.0
     assert "| ppo-shield | uniform | 60 | 2 | 0.00 % |" in (out / "training.md").read_text()
+
+
+def test_curve_intervals_stay_in_the_quantitys_range():
+    """A t-interval over 2 seeds is wide: clipped to [0, 1] for a rate, <= 0 for a return, >= 0 for
+    a cost (it drew intervention rates above 1 and returns above 0)."""
+    from dfmpc.experiments.experiment import CURVE_RANGES, mean_ci
+
+    m, lo, hi, n = mean_ci(np.array([0.95, 1.0]), CURVE_RANGES["intervention_rate"])
+    assert n == 2 and m == 0.975 and 0.0 <= lo < m < hi == 1.0
+    assert mean_ci(np.array([-1.0, -0.01]), CURVE_RANGES["return"])[2] == 0.0
+    assert mean_ci(np.array([0.01, 3.0]), CURVE_RANGES["mean_correction"])[1] == 0.0
+    assert mean_ci(np.array([0.01, 3.0]))[1] < 0  # unclipped without a range

@@ -214,3 +214,34 @@ def test_resume_refuses_a_changed_config(tmp_path):
     summary = train(longer, tmp_path, progress_bar=False, resume=True)
     assert summary["resumed_from"] == 60 and summary["timesteps"] == 90
     assert [int(r["timesteps"]) for r in read_episodes(tmp_path / "episodes.csv")] == [30, 60, 90]
+
+
+def test_the_lagrangian_multiplier_reaches_the_learners_reward(tmp_path, monkeypatch):
+    """PPO-Lagrangian: from the second rollout on, the reward PPO stores is the environment's reward
+    minus the multiplier times the step's cost (it fails if ``set_multiplier`` stops reaching the
+    wrapper the learner sees).  In ``dfmpc experiment tiny`` (4 rollouts of 128 steps, 2 epochs)
+    this reaches the rewards of rollouts 2-4, but the policy moves too little in 3 updates to change
+    a violation count: plain PPO and PPO-Lagrangian then draw the same violation curves."""
+    from dfmpc.agents import lagrangian
+    from dfmpc.agents.lagrangian import LagrangianSection
+
+    cfg = small(load_train_config("ppo", timesteps=90, seed=4, shield=False))
+    cfg = dataclasses.replace(cfg, lagrangian=LagrangianSection(cost_limit=0.0, lr=0.1))
+    seen: list[tuple[int, float, float, float]] = []  # (rollout step, stored reward, env reward, penalty)
+    real = lagrangian.LagrangianCallback._on_step
+
+    def watch(self):
+        for info, r in zip(self.locals["infos"], self.locals["rewards"]):
+            env_reward = sum(info["reward_terms"].values())
+            seen.append((self.num_timesteps, float(r), float(env_reward), float(info["lagrangian_penalty"])))
+        return real(self)
+
+    monkeypatch.setattr(lagrangian.LagrangianCallback, "_on_step", watch)
+    summary = train(cfg, tmp_path, progress_bar=False)
+    assert summary["lagrangian_updates"] == 3 and summary["lagrangian_multiplier"] > 0
+    first = [s for s in seen if s[0] <= 30]
+    later = [s for s in seen if s[0] > 30]
+    assert all(p == 0.0 for *_, p in first)  # the multiplier starts at 0
+    assert any(p < 0 for *_, p in later)  # then the violating steps are penalised
+    for _, stored, env_reward, penalty in seen:
+        assert stored == pytest.approx(env_reward + penalty, rel=1e-6)  # the VecEnv keeps float32
