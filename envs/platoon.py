@@ -252,6 +252,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
         low, high = self._observation_bounds()
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
+        self._obs_low, self._obs_high = self.observation_space.low, self.observation_space.high
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(self._m,), dtype=np.float32)
 
         self._x = np.array(s.x0, float)
@@ -616,8 +617,8 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         """``(x, o, k)`` in float32, clipped into ``observation_space`` (its bounds are reachable only
         while the humans keep the standing assumption); ``_clipped`` is how far it had to move."""
         raw = np.concatenate([self._x, self._o, [float(self._k)]])
-        space = self.observation_space
-        obs = np.clip(raw, space.low, space.high).astype(np.float32)
+        low, high = self._obs_low, self._obs_high
+        obs = np.clip(raw, low, high).astype(np.float32)
         self._clipped = float(np.max(np.abs(obs.astype(float) - raw)) if np.any(obs != raw.astype(np.float32)) else 0.0)
         return obs
 

@@ -305,9 +305,7 @@ def binned(episodes: list[dict[str, float]], every: int, total: int) -> dict[str
     return out
 
 
-def mean_ci(
-    values: np.ndarray, bounds: tuple[float, float] = (-math.inf, math.inf)
-) -> tuple[float, float, float, int]:
+def mean_ci(values: np.ndarray, bounds: tuple[float, float] = (-math.inf, math.inf)) -> tuple[float, float, float, int]:
     """Mean and 95 % Student-t interval over the finite ``values`` (seeds), the interval clipped to
     the quantity's range ``bounds``; (nan, nan, nan, n) for none."""
     from scipy import stats

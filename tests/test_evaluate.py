@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 from dfmpc.core.errors import ValidationError
 from dfmpc.experiments.evaluate import evaluate, parse_controller, read_records, wilson_interval
@@ -207,12 +206,17 @@ def test_random_start_draws_each_episodes_initial_state(tmp_path):
     with pytest.raises(ValidationError, match="random_start"):
         evaluate(["brake"], ["idm"], 4, 0, tmp_path / "False", steps=5, progress=False, random_start=True, resume=True)
     assert len(read_records(tmp_path / "False" / "episodes.jsonl")) == 3
+    from dfmpc.controllers.base import brake_input
+
     env = gym.make("dfmpc/Platoon-v0", driver="idm", episode_steps=5, randomize_initial_state=True)
+    base = env.unwrapped
     for i, recorded in enumerate(costs[True]):
         env.reset(seed=episode_seed(0, "idm", i))
         total, done = 0.0, False
-        while not done:
-            _, _, term, trunc, info = env.step(-np.ones(1, np.float32))
+        while not done:  # brake: decelerate to standstill and hold
+            _, _, term, trunc, info = env.step(
+                base.physical_to_action(brake_input(base.scenario, base.state[0]), exact=True)
+            )
             total += info["stage_cost"]
             done = term or trunc
         assert total == pytest.approx(recorded, rel=1e-12)

@@ -74,10 +74,10 @@ def test_learning_curves_recomputed_by_hand(grid):
     for variant in ("ppo-shield", "ppo-lagrangian"):
         logs = [_episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in (0, 1)]
         for end in (30, 60):
-            for metric, get in (
-                ("violations", lambda r: float(r["violations"])),
-                ("intervention_rate", lambda r: int(r["interventions"]) / int(r["length"])),
-                ("stage_cost", lambda r: float(r["stage_cost"])),
+            for metric, get, lowest, highest in (
+                ("violations", lambda r: float(r["violations"]), 0.0, math.inf),
+                ("intervention_rate", lambda r: int(r["interventions"]) / int(r["length"]), 0.0, 1.0),
+                ("stage_cost", lambda r: float(r["stage_cost"]), 0.0, math.inf),
             ):
                 per_seed = [np.mean([get(r) for r in log if end - 30 < int(r["timesteps"]) <= end]) for log in logs]
                 m = np.mean(per_seed)
@@ -86,8 +86,9 @@ def test_learning_curves_recomputed_by_hand(grid):
                     r for r in rows if r["variant"] == variant and r["metric"] == metric and int(r["step"]) == end
                 )
                 assert float(row["mean"]) == pytest.approx(m, rel=1e-9, abs=1e-12)
-                assert float(row["ci_low"]) == pytest.approx(m - h, rel=1e-9, abs=1e-12)
-                assert float(row["ci_high"]) == pytest.approx(m + h, rel=1e-9, abs=1e-12)
+                # the t-interval, clipped to the quantity's range (a count or a cost is >= 0, a rate <= 1)
+                assert float(row["ci_low"]) == pytest.approx(max(m - h, lowest), rel=1e-9, abs=1e-12)
+                assert float(row["ci_high"]) == pytest.approx(min(m + h, highest), rel=1e-9, abs=1e-12)
     shield_viol = [r for r in rows if r["variant"] == "ppo-shield" and r["metric"] == "violations"]
     assert all(float(r["mean"]) == 0.0 for r in shield_viol)
     lag_viol = [r for r in rows if r["variant"] == "ppo-lagrangian" and r["metric"] == "violations"]

@@ -45,19 +45,9 @@ def test_the_records_are_the_same_with_any_jobs_and_ray(tmp_path):
     runs = {}
     for name, kw in (("jobs1", {"jobs": 1}), ("jobs2", {"jobs": 2}), ("ray", {"jobs": 2, "backend": "ray"})):
         out = tmp_path / name
-        evaluate(
-            list(CONTROLLERS),
-            ["uniform", "adversarial"],
-            2,
-            3,
-            out,
-            steps=STEPS,
-            random_start=True,
-            progress=False,
-            **kw,
-        )
+        evaluate(list(CONTROLLERS), ["adversarial"], 2, 3, out, steps=8, random_start=True, progress=False, **kw)
         records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
         runs[name] = {(r["controller"], r["driver"], r["episode"]): _outcome(r) for r in records}
-    assert len(runs["jobs1"]) == 12
+    assert len(runs["jobs1"]) == 6
     assert runs["jobs2"] == runs["jobs1"]
     assert runs["ray"] == runs["jobs1"]

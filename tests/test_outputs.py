@@ -207,3 +207,21 @@ def test_evaluate_log_lines_name_their_episode_and_quiet_silences_them(tmp_path,
     lines = [ln for ln in (loud.out + loud.err).splitlines() if "episode 0:" in ln]
     assert lines and all(ln.startswith("dfmpc | uniform | episode 0: k=") for ln in lines)
     assert "episode 0:" not in quiet.out + quiet.err
+
+
+def test_small_front_door_errors_say_the_right_thing(tmp_path, capsys):
+    """A model file that is not a zip is a clear error (it was a BadZipFile traceback); the video's
+    errors name --controller (they named --controllers); --no-shield's help shows no default."""
+    from dfmpc.experiments.evaluate import parse_controller
+
+    fake = tmp_path / "model.zip"
+    fake.write_text("not a zip")
+    with pytest.raises(ValidationError, match=r"--controllers: expected an SB3 model zip file.*not a zip"):
+        parse_controller(f"ppo:{fake}")
+    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
+    assert "--controller:" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    line = next(ln for ln in text.splitlines() if "--no-shield" in ln and "without" in ln)
+    assert "default" not in line
