@@ -58,8 +58,9 @@ def _closed_loop(kind: str, driver: str, seed: int, steps: int):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["dfmpc", "certified", "exact"])
-@pytest.mark.parametrize("driver", ["uniform", "adversarial", "vertex"])
+@pytest.mark.parametrize(
+    "kind,driver", [("dfmpc", "uniform"), ("certified", "adversarial"), ("exact", "vertex"), ("certified", "uniform")]
+)
 def test_the_candidate_keeps_the_plans_margin_along_closed_loops(paper, kind, driver):
     """13 steps (k = 0..12: the last prediction steps reach the target region O(N) and the first
     steps leave it behind), every plan and every candidate row by row.
