@@ -1,7 +1,7 @@
 """Error types and validation helpers shared by every layer.
 
 Every bad input raises an error that names the field, the value that was expected and the
-value that was received (see STYLE.md, "Errors").  Solver failures are *not* errors: they are
+value that was received (docs/bad-input.md lists them).  Solver failures are *not* errors: they are
 statuses, and the caller picks the fallback.
 """
 

@@ -494,7 +494,7 @@ NominalChooser = Callable[[AdmissibleSet], np.ndarray]
 
 
 def min_norm_nominal(W: AdmissibleSet) -> np.ndarray:
-    """Default nominal environment inputs: the admissible ``w`` with the smallest norm (SCENARIO.md)."""
+    """Default nominal environment inputs: the admissible ``w`` with the smallest norm (docs/scenario.md)."""
     return W.min_norm_point()
 
 

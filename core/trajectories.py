@@ -13,7 +13,7 @@ the benchmarks and the tests, so that all of them draw from the same distributio
 
 * :func:`random_trajectory` / :func:`sample_admissible`: approximately uniform on ``W_ep``;
 * :func:`vertex_trajectory`: a random vertex of ``W_ep``;
-* :func:`paper_environment`: SCENARIO.md's extreme environments A and B.
+* :func:`paper_environment`: the extreme environments A and B of docs/scenario.md.
 
 The set math the samplers need is public here too: :func:`chebyshev_center`,
 :func:`analytic_center`, :func:`pull_inside` and :func:`lp_over`, with a per-scenario cache
@@ -445,7 +445,7 @@ def vertex_trajectory(
 ) -> np.ndarray:
     """An extreme admissible trajectory: the LP maximiser of a standard Gaussian direction (a vertex of W_ep).
 
-    Such trajectories can make later admissible sets lower-dimensional (SCENARIO.md); they are the
+    Such trajectories can make later admissible sets lower-dimensional (docs/scenario.md); they are the
     degenerate test cases of the controller.  HiGHS round-off (about 1e-12) is removed by moving
     towards the Chebyshev centre just enough to satisfy every row (:func:`pull_inside`).  The
     environment's ``vertex`` driver draws exactly this.
@@ -497,7 +497,7 @@ def paper_environment(
     margin: float = 0.0,
     o0: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Input sequence of SCENARIO.md's environment ``"A"`` or ``"B"`` from ``o0`` (default: the scenario's).
+    """Input sequence of docs/scenario.md's environment ``"A"`` or ``"B"`` from ``o0`` (default: the scenario's).
 
     * A: the follower (vehicle 2) as far ahead as admissible at ``k = at`` (default 5);
     * B: the leader (vehicle 1) as far back as admissible at ``k = at``.

@@ -248,7 +248,7 @@ class PaperOptions:
 
 
 class _PaperDriver(PlannedDriver):
-    """SCENARIO.md's environments A and B (:func:`dfmpc.core.trajectories.paper_environment`).
+    """The environments A and B of docs/scenario.md (:func:`dfmpc.core.trajectories.paper_environment`).
 
     The rest of the trajectory is the least-norm continuation; plans are cached per scenario and
     initial state, since they involve no randomness.
@@ -293,7 +293,7 @@ class VertexDriver(PlannedDriver):
 
     The draw of :func:`dfmpc.core.trajectories.vertex_trajectory` (a vertex of ``W_ep``).
     Such trajectories can make the admissible sets of later steps lower-dimensional, the
-    degenerate case a controller must survive (SCENARIO.md).  HiGHS round-off (about 1e-12) is
+    degenerate case a controller must survive (docs/scenario.md).  HiGHS round-off (about 1e-12) is
     removed by moving towards the Chebyshev centre just enough to satisfy every row.
     """
 

@@ -110,7 +110,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     (vehicle 1), the controlled ego, and a human-driven follower (vehicle 2), all double
     integrators with ``dt = 1 s`` simulated exactly.  The ego must keep 6 m to both neighbours,
     a time-to-collision gap (tau = 1.5 s), and ``-0.05 <= v_x <= 12`` (paper, section 4, and
-    SCENARIO.md).  The goal is the origin ``x = (0, 0)``.  The humans follow a driver model
+    docs/scenario.md).  The goal is the origin ``x = (0, 0)``.  The humans follow a driver model
     (``driver``) whose inputs stay in the prediction sets ``V`` and states in ``O(t)``.
 
     ## Action Space

@@ -221,7 +221,7 @@ def solve_qp(P, c, A=None, b=None, G=None, h=None, lo=None, hi=None, settings: Q
             break
         if result.status == "infeasible":
             # interior-point methods can misreport infeasibility on degenerate but feasible
-            # problems (SPEED-NOTES.md): confirm with an exact LP feasibility check
+            # problems (docs/scenario.md, degenerate admissible sets): confirm with an exact LP feasibility check
             if confirm_infeasible(A, b, G, h, lo, hi):
                 attempts.append("HiGHS feasibility LP: infeasible")
                 result.attempts = attempts

@@ -44,7 +44,7 @@ def test_paper_environments(paper, controller, which):
     controller.reset()
     x, log = run_closed_loop(paper, controller, o_traj)
     assert_run(paper, x, log)
-    assert all(r.status == "optimal" for r, _ in log)  # SCENARIO.md: solvable at every step
+    assert all(r.status == "optimal" for r, _ in log)  # docs/scenario.md: solvable at every step
 
 
 def test_twenty_random_admissible_environments(paper, controller):

@@ -29,3 +29,19 @@ def test_relative_links_resolve(page):
 
 def test_readme_is_under_10k_characters():
     assert len((ROOT / "README.md").read_text()) < 10_000
+
+
+def test_files_named_in_code_and_configs_exist():
+    """Every ``*.md`` a module, test or config names is a file of the project (the project stands
+    alone: no pointer to documents its users do not have)."""
+    # pointers to documents: a path under docs/, or a page named in capitals (like README.md);
+    # files a command writes (results.md, training.md) are outputs, not pointers
+    named = re.compile(r"(?<![\w/.-])(docs/[\w/.-]+\.md|[A-Z][A-Z_-]+\.md)\b")
+    missing = []
+    for path in [*ROOT.glob("*/*.py"), *ROOT.glob("configs/**/*.yaml")]:
+        if "build" in path.parts:
+            continue
+        for name in named.findall(path.read_text()):
+            if not any((base / name).exists() for base in (ROOT, ROOT / "docs", path.parent)):
+                missing.append(f"{path.relative_to(ROOT)}: {name}")
+    assert not missing, missing

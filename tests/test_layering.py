@@ -1,4 +1,4 @@
-"""The layers import only the layers below them (STYLE.md)."""
+"""The layers import only the layers below them (the README's Layout)."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ import ast  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-#: folder -> (import name, the layers it may import); STYLE.md's house, drawn in the README's Layout
+#: folder -> (import name, the layers it may import); the house of the README's Layout
 LAYERS = {
     "core": ("dfmpc.core", {"dfmpc.core"}),
     "ocp": ("dfmpc.ocp", {"dfmpc.core", "dfmpc.ocp"}),

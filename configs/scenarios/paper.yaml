@@ -1,10 +1,10 @@
 # The platoon of the paper's section 4 ("Simulation example") with the project defaults of
-# SCENARIO.md for the numbers the paper leaves open.  Units in brackets.
+# docs/scenario.md for the numbers the paper leaves open.  Units in brackets.
 name: paper
 kind: platoon
 description: >-
   Ego vehicle between a human-driven leader (vehicle 1) and follower (vehicle 2) approaching a
-  red light; SCENARIO.md defaults.
+  red light; the project's defaults (docs/scenario.md).
 horizon: 12              # N [steps]
 episode_steps: 30        # default length of a dfmpc/Platoon-v0 episode [steps]
 nominal: min-norm        # nominal environment trajectory: smallest-norm admissible inputs
@@ -22,7 +22,7 @@ platoon:
     speed: [0.0, 12.0]   # both human-driven vehicles [m/s]
     gap: 20.0            # p_o1 - p_o2 >= [m]   (project default; the paper's 12 m has no solution at k = 0, 16 m has)
     ttc_factor: 2.5      # (p_o1 - p_o2) + 2.5 tau (v_o1 - v_o2) >= gap   (paper)
-    max_speed_difference: 4.0  # |v_o1 - v_o2| <= [m/s]   (SCENARIO.md)
+    max_speed_difference: 4.0  # |v_o1 - v_o2| <= [m/s]   (project default, docs/scenario.md)
   target:                # O(t) for t >= N: Assumption 3 with X_f
     leader_position_min: 12.0    # p_o1 >= [m]
     leader_speed: [0.0, 12.0]    # [m/s]
