@@ -12,8 +12,8 @@ Outputs in ``--out DIR``: ``model.zip``, ``config.yaml`` (the resolved config), 
 ``checkpoint_every`` steps, see ``--resume``) and TensorBoard logs in ``tb/`` with the ``safety/``
 scalars.
 
-``torch.set_num_threads(1)`` is the default (SAC/TD3 are ~5x slower with more threads on a
-2-core machine) and the device is the CPU.
+``torch.set_num_threads(1)`` is the default (SAC/TD3 are several times slower with more threads
+on a machine with few cores, docs/records.md) and the device is the CPU.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The closed-loop controller interface shared by DFMPC and the baselines.
 
-``solve(x, o, k) -> Solution`` is stateless; :class:`RecedingHorizonController` adds the state a
+``solve(x, o, k) -> Solution`` is stateless; :class:`~dfmpc.controllers.receding.RecedingHorizon` adds the state a
 closed loop needs: the last plan, the candidate check of every step and the fallback.
 
 Fallback (paper, Proposition 2): when the solver fails at time ``k``, the shifted candidate built
@@ -38,7 +38,11 @@ class StepResult:
     fallback:
         ``True`` when ``u`` is not the optimal input of this step (candidate or emergency input).
     fallback_kind:
-        ``""``, ``"candidate"`` or ``"emergency"``.
+        ``""`` (no fallback) or one of :data:`~dfmpc.controllers.receding.FALLBACK_KINDS`: ``"candidate"``
+        (the shifted candidate), ``"candidate-projected"`` (it, projected onto ``U`` and the speed rows
+        after an assumption failure), ``"anchor"`` (a certified first-step policy of the safety
+        filter), ``"stop"`` (the minimal-risk input after an assumption failure) or ``"emergency"``
+        (no certified input at all).
     candidate_feasible:
         Whether the shifted candidate from the previous step is feasible now (Proposition 2);
         ``True`` at the first step of an episode (nothing to check) and for controllers that do

@@ -11,6 +11,9 @@ Subcommands (each imports its layer lazily)::
     dfmpc soak --episodes 10000 ...        soak run of the shield with a random policy
     dfmpc experiment CONFIG --out DIR      a training grid: learning curves, baselines, evaluation
     dfmpc video --controller ... --out F   one rendered episode as a GIF, MP4 or frame strip
+    dfmpc calibrate --driver D --out DIR   prediction sets fitted to a driver; the trade-off of set widths
+
+A non-empty --out needs --resume (continue it) or --overwrite (replace this command's results).
 """
 
 from __future__ import annotations

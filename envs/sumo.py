@@ -110,8 +110,8 @@ class SumoOptions:
     """
 
     model: str = "Krauss"  # SUMO carFollowModel: Krauss, IDM or EIDM
-    # SUMO's driver imperfection in [0, 1] (0: perfect driving).  SUMO applies it to Krauss only:
-    # IDM and EIDM gave identical accelerations for 0 and 0.5 (measured, seed 5, 30 steps)
+    # SUMO's driver imperfection in [0, 1] (0: perfect driving).  SUMO applies it to Krauss only
+    # (docs/assumptions.md: IDM and EIDM drive the same for every sigma)
     sigma: float = 0.5
     accel: float = 2.6  # [m/s^2]
     decel: float = 4.5  # [m/s^2], the comfortable deceleration

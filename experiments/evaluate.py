@@ -288,7 +288,7 @@ class EpisodeRunner:
             warm: list[Any] = []
             if _solvers(ctrl, env):
                 # warm the solver caches with one fixed episode and keep that state: every episode
-                # then starts from it (cold starts cost ~0.5 s per episode; identical in every worker)
+                # then starts from it (warm, and the same in every worker)
                 self._episode(spec, env, ctrl, WARMUP_SEED, None)
                 warm = [loop.warm_state() for loop in _solvers(ctrl, env)]
             self._cache[key] = (env, ctrl, warm)

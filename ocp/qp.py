@@ -152,9 +152,9 @@ def _cvxpy(P, c, A, b, G, h, lo, hi, name: str) -> QPResult:  # type: ignore[no-
 CONFIRM_TIME_LIMIT = 2.0
 
 
-#: HiGHS's algorithm for that LP.  Its interior-point method (IPX) decides the recovery masters of
-#: 6,000 variables in 0.7-1.8 s, where its dual simplex had not decided after 20 s
-#: (docs/assumptions.md, "Speed under assumption failures").
+#: HiGHS's algorithm for that LP: its interior-point method (IPX) decides the large recovery masters
+#: where its dual simplex does not within the time limit (docs/assumptions.md, "Speed under
+#: assumption failures").
 CONFIRM_METHOD = "highs-ipm"
 
 
