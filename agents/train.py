@@ -435,8 +435,12 @@ def train_from_cli(args: argparse.Namespace) -> int:
         f"{steps}, driver {cfg.env.driver}, seed {cfg.seed}, {cfg.n_envs} env(s) ({cfg.vec_env}) -> {out}"
     )
     summary = train(cfg, out, resume=args.resume)
-    if summary.get("resumed_from") is not None:
-        print(f"resumed from the checkpoint at {summary['resumed_from']} steps")
+    resumed = summary.get("resumed_from")
+    if resumed is not None and resumed >= cfg.total_timesteps:
+        print(f"the run in {out} has trained {resumed} steps already: nothing to do (a larger --timesteps trains on)")
+        return 0
+    if resumed is not None:
+        print(f"resumed from the checkpoint at {resumed} steps")
     if summary.get("interrupted"):
         print(
             f"interrupted at {summary['timesteps']} steps: checkpoint written to {out / 'checkpoints'}; continue with "

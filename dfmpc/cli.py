@@ -63,7 +63,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     report = check_assumptions(scenario)
     first = first_step_solve(scenario)
     if args.json:
-        print(json.dumps({**report.to_dict(), "first_step": first}, indent=2))
+        # "holds": the assumptions; "passes": they hold and the OCP has a solution at k = 0 (the exit code)
+        passes = bool(report.holds and first["feasible"])
+        print(json.dumps({**report.to_dict(), "first_step": first, "passes": passes}, indent=2))
     else:
         print(report.format())
         print(
@@ -72,7 +74,11 @@ def cmd_check(args: argparse.Namespace) -> int:
             + (f", J* = {first['objective']:.6g}, u_0 = {first['u0']}" if first["feasible"] else "")
         )
         if report.holds and not first["feasible"]:
-            print("The assumptions hold, but the DFMPC has no solution from this initial state.")
+            print(
+                "The assumptions hold, but the DFMPC has no solution from this initial state: the sets "
+                "leave the ego no robust input (try a wider gap between the humans, a narrower V or a "
+                "wider U; docs/scenario.md)."
+            )
     return 0 if report.holds and first["feasible"] else 1
 
 

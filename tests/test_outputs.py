@@ -152,7 +152,7 @@ def test_check_solves_from_the_initial_state_and_evaluate_refuses_before_writing
     assert "All assumptions hold" in text and "no solution from this initial state" in text
     assert main(["check", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["first_step"]["feasible"] and report["first_step"]["u0"][0] > 2.7
+    assert report["first_step"]["feasible"] and report["first_step"]["u0"][0] > 2.7 and report["passes"]
     out = tmp_path / "never"
     args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episodes", "1", "--scenario", str(path)]
     assert main([*args, "--out", str(out)]) == 2
