@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .files import write_atomic
+from ..core.files import write_atomic
 
 EPISODE_FIELDS = [
     "episode",

@@ -71,7 +71,7 @@ def save_agent(model: Any, path: str | Path, meta: dict[str, Any]) -> None:
 
     ``meta`` must hold ``algo`` and ``observation_scale``; everything else is kept as given.
     """
-    from .files import write_atomic
+    from ..core.files import write_atomic
 
     if meta.get("algo") not in ALGOS:
         raise ValidationError("meta.algo", f"one of {list(ALGOS)}", meta.get("algo"))

@@ -33,8 +33,9 @@ import yaml
 
 from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
+from ..core.files import write_atomic
+from ..core.threads import single_threaded_blas
 from .callbacks import AtomicCheckpointCallback, SafetyLogCallback
-from .files import write_atomic
 from .lagrangian import CostPenalty, LagrangianCallback, LagrangianSection
 from .learners import learner_class
 from .saved import ScaledObservation, save_agent
@@ -179,7 +180,7 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
     from ..core.scenario import scenario_config
 
     scenario_config(cfg.env.scenario)  # a missing file or unknown name is an error now, before any file is written
-    from ..envs.drivers import DRIVERS
+    from ..envs.registry import DRIVERS
 
     if cfg.env.driver not in DRIVERS:  # checked here, before any file is written
         raise ValidationError("driver", f"one of {sorted(DRIVERS)}", cfg.env.driver)
@@ -199,10 +200,7 @@ def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | Non
 
     It also limits BLAS to one thread in the process that builds it (a ``SubprocVecEnv`` worker):
     the shield's linear algebra is small, and threads of parallel environments compete for the cores."""
-    from threadpoolctl import threadpool_limits
-
-    if not _BLAS_LIMITS:
-        _BLAS_LIMITS.append(threadpool_limits(limits=1, user_api="blas"))
+    single_threaded_blas()
     # (importing any dfmpc module imports the package, which registers the environment)
     env = gym.make(
         "dfmpc/Platoon-v0",
@@ -216,9 +214,6 @@ def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | Non
 
         env = DFMPCShield(env, mode=shield.mode, beta=shield.beta)
     return ScaledObservation(env, env_cfg.observation_scale)
-
-
-_BLAS_LIMITS: list[Any] = []  # kept alive: the limit lasts as long as its object
 
 
 def make_env_fn(cfg: TrainConfig) -> Any:
@@ -404,11 +399,11 @@ def summarize(csv_path: Path) -> dict[str, Any]:
 
 
 def train_from_cli(args: argparse.Namespace) -> int:
-    from .files import out_dir as _out_dir
+    from ..core.files import out_dir as _out_dir
 
     cfg = load_train_config(
         args.algo,
-        args.config,
+        args.train_config,
         timesteps=args.timesteps,
         seed=args.seed,
         shield=args.shield,
@@ -420,7 +415,7 @@ def train_from_cli(args: argparse.Namespace) -> int:
     )
     out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
     if args.overwrite and not args.resume:
-        from .files import clear
+        from ..core.files import clear
 
         clear(out, TRAIN_OUTPUTS)  # a new run: no old TensorBoard events or checkpoints mixed in
     steps = f"{cfg.total_timesteps} steps"

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from dfmpc.agents.files import write_json
+from dfmpc.core.files import write_json
 from dfmpc.experiments.bench import percentiles
 
 

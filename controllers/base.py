@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -74,6 +74,36 @@ class StepResult:
             f"candidate_checked={self.candidate_checked}, candidate_feasible={self.candidate_feasible}, "
             f"solve_time={self.solve_time:.4f})"
         )
+
+
+#: ``StepResult.status`` of a controller that solves nothing (a policy, random inputs, the brake):
+#: the safety tally counts no solver answer for such a step.
+NO_SOLVE = "no_solve"
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What drives the ego in a closed loop: the DFMPC and its baselines
+    (:func:`~dfmpc.controllers.baselines.make_controller`), the safety filter, and the learned,
+    random and braking policies of :mod:`dfmpc.agents.specs`.
+
+    ``reset`` starts an episode (``seed`` seeds what draws at random; solvers ignore it), ``act``
+    returns the input for the measured ``(x, o, k)``; ``proposal`` is the input a safety filter
+    corrects (other controllers ignore it).  A controller that decides in the environment's
+    normalised action space puts that action in ``StepResult.info["action"]``, which the closed
+    loop applies as it is.
+    """
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult: ...
+
+
+def unsolved_step(u: Any, k: int, info: dict[str, Any] | None = None) -> StepResult:
+    """The :class:`StepResult` of a controller that solves nothing (status :data:`NO_SOLVE`)."""
+    u = np.asarray(u, float).reshape(-1)
+    sol = Solution(status=NO_SOLVE, feasible=True, u0=u, objective=float("nan"), solve_time=0.0, k=k)
+    return StepResult(u=u, status=NO_SOLVE, fallback=False, candidate_feasible=True, solution=sol, k=k, info=info or {})
 
 
 def validate_measurement(scenario: Scenario, x: Any, o: Any, k: Any) -> tuple[np.ndarray, np.ndarray, int]:

@@ -31,7 +31,7 @@ from ..core.scenario import Scenario, load_scenario
 from ..ocp.qp import QPSettings, solve_qp
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure
-from .base import StepResult, emergency_input, validate_measurement
+from .base import Controller, StepResult, emergency_input, validate_measurement
 from .dfmpc import DFMPC, DFMPCController
 
 
@@ -311,7 +311,7 @@ class BaselineController:
         self.structure = OCPStructure(self.scenario, feedback=False)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         self._plan: tuple[np.ndarray, np.ndarray, int] | None = None
         if hasattr(self.mpc, "reset"):
             self.mpc.reset()
@@ -349,7 +349,7 @@ class BaselineController:
         )
 
 
-def make_controller(name: str, scenario: Scenario | str = "paper", **kwargs: Any) -> Any:
+def make_controller(name: str, scenario: Scenario | str = "paper", **kwargs: Any) -> Controller:
     """Closed-loop controller by name: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``,
     ``clairvoyant``, ``multistage`` (with keyword options of the class)."""
     sc = _scenario(scenario)

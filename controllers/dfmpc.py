@@ -159,7 +159,7 @@ class DFMPC:
     def N(self) -> int:
         return self.structure.N
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         """Forget the warm-start working set of the previous step (certificate cache is kept)."""
         self.ocp.reset_warm_start()
 

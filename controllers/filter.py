@@ -199,7 +199,7 @@ class SafetyFilter(RecedingHorizon):
         return CandidateStep(candidate=None, check=best.check, W=W, anchors=anchors, warm=warm)
 
     # ------------------------------------------------------------------ episode state
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         super().reset()
         if self._slice is not None:
             self._slice.reset()  # the slice LP starts every episode from no basis

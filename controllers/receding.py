@@ -31,6 +31,7 @@ import numpy as np
 
 from ..core.errors import ValidationError
 from ..core.prediction import AdmissibleSet
+from ..core.threads import single_threaded_blas
 from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shift_disturbance_policy
 from ..ocp.solution import Solution
 from ..ocp.warmstart import COLD, WarmStart
@@ -121,6 +122,7 @@ class RecedingHorizon:
     objective = "mpc"
 
     def __init__(self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5) -> None:
+        single_threaded_blas()  # results must not depend on the process's BLAS thread count
         if isinstance(first_step_retries, bool) or not isinstance(first_step_retries, int) or first_step_retries < 0:
             raise ValidationError("first_step_retries", "an integer >= 0", first_step_retries)
         self.dfmpc = dfmpc
@@ -134,7 +136,7 @@ class RecedingHorizon:
         self._plan: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
 
     # ------------------------------------------------------------------ episode state
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         """Start a new episode: forget the plan."""
         self._plan = None
         self.dfmpc.reset()

@@ -516,6 +516,9 @@ def load_scenario(source: "str | Path | Mapping[str, Any] | ScenarioConfig" = "p
 
     Keyword overrides use dotted keys with ``__`` or ``.``: ``load_scenario("paper", horizon=8)``.
     """
+    from .threads import single_threaded_blas
+
+    single_threaded_blas()  # results must not depend on the process's BLAS thread count (core/threads.py)
     config = scenario_config(source)
     for key, value in overrides.items():
         config = replace_path(config, key.replace("__", "."), value)

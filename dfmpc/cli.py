@@ -25,25 +25,53 @@ from pathlib import Path
 from typing import Any, Sequence
 
 
+class _Deprecated(argparse.Action):
+    """An old spelling of an option (kept for one release): stores the value under the new option's
+    ``dest`` and warns once, naming the new spelling."""
+
+    def __init__(self, option_strings: list[str], dest: str, new: str = "", **kwargs: Any) -> None:
+        self.new = new
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+    ) -> None:
+        import warnings
+
+        warnings.warn(
+            f"{option} is deprecated and will be removed in the next release: use {self.new}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        print(f"dfmpc: warning: {option} is deprecated, use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def _deprecated(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
+    p.add_argument(old, dest=dest, action=_Deprecated, new=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", nargs="?", default="paper", help="built-in scenario name or YAML path (default: paper)")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path (default: paper)",
+    )
 
 
 def _scenario_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--scenario",
-        "--config",
-        dest="config",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path",
+        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
     )
+    _deprecated(p, "--config", "--scenario", "scenario")
 
 
 def _out_dir(args: argparse.Namespace) -> Path:
     """``--out`` of a command: a non-empty folder needs ``--resume`` (where the command has it) or
     ``--overwrite``."""
-    from .agents.files import out_dir
+    from .core.files import out_dir
 
     return out_dir(args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite))
 
@@ -59,7 +87,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from .core.checks import check_assumptions
     from .core.scenario import load_scenario
 
-    scenario = load_scenario(args.config)
+    scenario = load_scenario(args.scenario)
     report = check_assumptions(scenario)
     first = first_step_solve(scenario)
     if args.json:
@@ -88,7 +116,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     from .controllers.dfmpc import DFMPC
     from .core.scenario import load_scenario
 
-    scenario = load_scenario(args.config)
+    scenario = load_scenario(args.scenario)
     sol = DFMPC(scenario, policy=args.policy, method=args.method).solve(scenario.x0, scenario.o0, args.k)
     out = {
         "status": sol.status,
@@ -104,14 +132,14 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .experiments.bench import run_bench
 
-    run_bench(quick=args.quick, out=_out_dir(args), scenario=args.config, seed=args.seed, include=args.include)
+    run_bench(quick=args.quick, out=_out_dir(args), scenario=args.scenario, seed=args.seed, include=args.include)
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments.reproduce import reproduce
 
-    summary = reproduce(out=_out_dir(args), scenario=args.config, grid=args.grid)
+    summary = reproduce(out=_out_dir(args), scenario=args.scenario, grid=args.grid)
     return 0 if summary.get("all_claims_hold", False) else 1
 
 
@@ -177,9 +205,10 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 EVALUATE_HELP = """\
 Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, multistage,
-random (uniform actions), brake (full deceleration), ppo:PATH, sac:PATH, td3:PATH (a saved SB3
-model.zip); append +shield to any of them to run it behind the DFMPC shield, e.g.
-random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
+random (uniform actions), brake (decelerate to standstill and hold), ppo:PATH, sac:PATH, td3:PATH
+(a saved SB3 model.zip); dfmpc and open-loop-rmpc take settings as name:key=value, e.g.
+dfmpc:recovery=none; append +shield (+shield:mode=exact for the exact projection) to any of them
+to run it behind the DFMPC shield, e.g. random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
 paper-A, paper-B, sumo (the [sumo] extra), replay (recorded CommonRoad trajectories, the [replay]
 extra; with --scenario car-following), each optionally with options as name:key=value:..., e.g.
 sumo:model=IDM:sigma=0.5 or replay:path=DIR:pair=0.  Episode i of a driver has the same seed for
@@ -274,7 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-shield", dest="shield", action="store_false", default=None, help="train without the shield")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
-    p.add_argument("--config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)")
+    p.add_argument(
+        "--train-config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)"
+    )
+    _deprecated(p, "--config", "--train-config", "train_config")
     p.add_argument(
         "--scenario",
         default=None,
@@ -406,7 +438,16 @@ def build_parser() -> argparse.ArgumentParser:
         "seeds), then evaluate every agent with and without the shield next to the DFMPC.\n"
         "Built-in experiments: tiny, shielded-rl-short, shielded-rl (configs/experiments/).",
     )
-    p.add_argument("config", metavar="CONFIG", help="built-in experiment name or experiment YAML path")
+    p.add_argument(
+        "experiment",
+        nargs="?",
+        default=None,
+        metavar="EXPERIMENT",
+        help="built-in experiment name or experiment YAML path",
+    )
+    p.add_argument(
+        "--experiment", dest="experiment_option", default=None, metavar="EXPERIMENT", help="the same, as an option"
+    )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
     p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")

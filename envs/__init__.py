@@ -4,8 +4,9 @@ Imports the set math (:mod:`dfmpc.core`) only, never the OCP or the controllers.
 (pygame, highway-env) and plotting (matplotlib) are imported when first used.
 """
 
-from .drivers import DRIVERS, Driver, make_driver
+from .drivers import Driver
 from .platoon import CONSTRAINT_NAMES, REWARD_TERMS, PlatoonEnv, PlatoonEnvConfig
+from .registry import DRIVERS, DriverSpec, make_driver
 from .sumo import SumoDriver, SumoOptions, sumo_available
 
 __all__ = [
@@ -13,6 +14,7 @@ __all__ = [
     "DRIVERS",
     "REWARD_TERMS",
     "Driver",
+    "DriverSpec",
     "PlatoonEnv",
     "PlatoonEnvConfig",
     "SumoDriver",

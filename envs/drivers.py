@@ -24,13 +24,11 @@ All randomness comes from the generator passed to :meth:`Driver.reset` (the envi
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from dfmpc.core.config import from_mapping
-from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.core.errors import ValidationError
 from dfmpc.core.prediction import AdmissibleSet
 from dfmpc.core.scenario import Scenario
 from dfmpc.core.trajectories import (
@@ -46,7 +44,6 @@ from dfmpc.core.trajectories import (
 )
 
 __all__ = [
-    "DRIVERS",
     "AdversarialDriver",
     "Driver",
     "IDMDriver",
@@ -56,8 +53,6 @@ __all__ = [
     "VertexDriver",
     "admissible_set",
     "closest_viable",
-    "make_driver",
-    "parse_driver_spec",
 ]
 
 # ----------------------------------------------------------------------------- set math (from the core)
@@ -578,71 +573,3 @@ class AdversarialDriver(ReactiveDriver):
             if margin < worst_value:
                 worst_value, result = margin, candidate
         return result
-
-
-# ----------------------------------------------------------------------------- registry
-DRIVERS: dict[str, type[Driver]] = {
-    UniformDriver.name: UniformDriver,
-    PaperADriver.name: PaperADriver,
-    PaperBDriver.name: PaperBDriver,
-    VertexDriver.name: VertexDriver,
-    IDMDriver.name: IDMDriver,
-    AdversarialDriver.name: AdversarialDriver,
-}
-
-
-def _register_optional() -> None:
-    # the SUMO and replay drivers live in their own modules (they import this one); SUMO and
-    # commonroad-io are imported only when such a driver is used, so the registry works without the
-    # [sumo] and [replay] extras
-    from .replay import ReplayDriver
-    from .sumo import SumoDriver
-
-    DRIVERS[SumoDriver.name] = SumoDriver
-    DRIVERS[ReplayDriver.name] = ReplayDriver
-
-
-_register_optional()
-
-
-def parse_driver_spec(text: str, field: str = "driver") -> tuple[str, dict[str, Any]]:
-    """``"name"`` or ``"name:key=value:key=value"`` (e.g. ``"sumo:model=IDM:sigma=0.5"``) to
-    ``(name, options)``; values are read as YAML scalars (numbers, booleans, strings).  The driver
-    and its options are validated (a :class:`ValidationError` or :class:`ConfigError` names ``field``
-    or ``driver_options.<key>``)."""
-    import yaml
-
-    if not isinstance(text, str) or not text.strip():
-        raise ValidationError(field, "a driver name, optionally with :key=value options", text)
-    name, *parts = [p.strip() for p in text.strip().split(":")]
-    if name not in DRIVERS:
-        raise ValidationError(field, f"one of {sorted(DRIVERS)} (optionally with :key=value options)", text)
-    options: dict[str, Any] = {}
-    for part in parts:
-        key, sep, value = part.partition("=")
-        if not sep or not key.strip():
-            raise ValidationError(field, "options written as :key=value after the driver name", text, f"at {part!r}")
-        options[key.strip()] = yaml.safe_load(value) if value.strip() else ""
-    make_driver(name, **options)  # validates the options
-    return name, options
-
-
-def make_driver(name: str, **options: Any) -> Driver:
-    """Build the driver ``name`` (a key of :data:`DRIVERS`) with keyword options.
-
-    Unknown names raise :class:`ValidationError` for the field ``driver``; unknown or mistyped
-    options raise :class:`ConfigError` naming ``driver_options.<key>``.
-    """
-    cls = DRIVERS.get(name) if isinstance(name, str) else None
-    if cls is None:
-        raise ValidationError("driver", f"one of {sorted(DRIVERS)}", name)
-    if not options:
-        return cls()
-    if not dataclasses.fields(cls.Options):
-        raise ConfigError(
-            f"driver_options.{next(iter(options))}",
-            f"no options (driver {name!r} takes none)",
-            next(iter(options)),
-            "unknown key",
-        )
-    return cls(from_mapping(cls.Options, options, prefix="driver_options"))

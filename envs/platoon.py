@@ -23,10 +23,12 @@ import numpy as np
 from dfmpc.core.config import from_mapping, replace_path
 from dfmpc.core.errors import ConfigError, ValidationError, as_vector
 from dfmpc.core.scenario import Scenario, ScenarioConfig, load_scenario
+from dfmpc.core.threads import single_threaded_blas
 from dfmpc.core.trajectories import planning_steps
 from gymnasium import spaces
 
-from .drivers import DRIVERS, Driver, chebyshev_center, make_driver, scenario_cache
+from .drivers import Driver, chebyshev_center, scenario_cache
+from .registry import DRIVERS, make_driver
 from .statistics import SafetyTally
 
 __all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
@@ -52,7 +54,7 @@ class PlatoonEnvConfig:
 
     #: Episode length [steps of dt]; ``None``: the scenario's ``episode_steps`` (30 for "paper").
     episode_steps: int | None = None
-    #: Human-driver model, a key of :data:`dfmpc.envs.drivers.DRIVERS`.
+    #: Human-driver model, a key of :data:`dfmpc.envs.registry.DRIVERS`.
     driver: str = "uniform"
     #: Keyword options of the driver (for example ``{"burn_in": 100}`` for ``uniform``).
     driver_options: dict[str, Any] = field(default_factory=dict)
@@ -219,6 +221,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         **overrides: Any,
     ) -> None:
         super().__init__()
+        single_threaded_blas()  # results must not depend on the process's BLAS thread count
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValidationError("render_mode", f"None or one of {self.metadata['render_modes']}", render_mode)
         self.render_mode = render_mode
@@ -613,12 +616,17 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     def _margins(self) -> np.ndarray:
         return self._g - self._F @ self._x - self._G @ self._o
 
+    def observation_of(self, x: Any, o: Any, k: int) -> np.ndarray:
+        """The observation of the state ``(x, o, k)``: float32, clipped into ``observation_space``
+        (what :meth:`step` returns in that state)."""
+        raw = np.concatenate([np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), [float(k)]])
+        return np.clip(raw, self._obs_low, self._obs_high).astype(np.float32)
+
     def _observation(self) -> np.ndarray:
         """``(x, o, k)`` in float32, clipped into ``observation_space`` (its bounds are reachable only
         while the humans keep the standing assumption); ``_clipped`` is how far it had to move."""
         raw = np.concatenate([self._x, self._o, [float(self._k)]])
-        low, high = self._obs_low, self._obs_high
-        obs = np.clip(raw, low, high).astype(np.float32)
+        obs = self.observation_of(self._x, self._o, self._k)
         self._clipped = float(np.max(np.abs(obs.astype(float) - raw)) if np.any(obs != raw.astype(np.float32)) else 0.0)
         return obs
 

@@ -13,23 +13,11 @@ import os
 from typing import Any, Callable, Iterable
 
 from ..core.errors import ValidationError
+from ..core.threads import single_threaded_blas
+
+__all__ = ["WORKER_ENV", "end_with_parent", "run_tasks", "single_threaded_blas"]
 
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
-_BLAS_LIMIT: list[Any] = []
-
-
-def single_threaded_blas() -> None:
-    """One BLAS thread in this process and in the workers it starts.  The package's linear algebra
-    is small (tens to hundreds of unknowns), where BLAS threads cost more than they give, compete
-    with parallel workers for the cores, and make results depend on the thread count (a threaded
-    reduction sums in another order): with one thread an episode's record is the same in every
-    process."""
-    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(name, "1")
-    if not _BLAS_LIMIT:
-        from threadpoolctl import threadpool_limits
-
-        _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))
 
 
 #: Seconds between a worker's checks that its parent is alive.

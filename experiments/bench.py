@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from ..agents.files import write_json
 from ..controllers import rollout
 from ..controllers.base import StepResult
 from ..controllers.dfmpc import DFMPC, DFMPCController
 from ..core.errors import ValidationError
+from ..core.files import write_json
 from ..core.scenario import Scenario, load_scenario
 from ..core.trajectories import episode_set, random_trajectory
 from ..ocp.dualized import DualizedOCP

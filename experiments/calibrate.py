@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..agents.files import write_atomic
 from ..controllers.base import brake_input
 from ..core.config import load_yaml
 from ..core.errors import ValidationError
+from ..core.files import write_atomic
 from .provenance import source_commit
 
 #: the target region's rows that ``--fit-target`` widens
@@ -141,7 +141,7 @@ def observe(
     from tqdm import tqdm
 
     from ..controllers.baselines import make_controller
-    from ..envs.drivers import parse_driver_spec
+    from ..envs.registry import parse_driver_spec
 
     name, options = parse_driver_spec(driver, "--driver")
     env = gym.make(
@@ -432,7 +432,7 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def calibrate_from_cli(args: argparse.Namespace) -> int:
-    from ..agents.files import out_dir
+    from ..core.files import out_dir
 
     try:
         quantiles = [float(q) for q in str(args.quantiles).split(",") if q.strip()]
@@ -449,7 +449,7 @@ def calibrate_from_cli(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         controller=args.controller,
         seed=args.seed,
-        scenario=args.config,
+        scenario=args.scenario,
         eval_steps=args.eval_steps,
         fit_target=args.fit_target,
         random_start=args.random_start,

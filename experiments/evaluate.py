@@ -5,9 +5,10 @@ for every controller, so rows are paired.  Every episode starts from a fresh sol
 the numbers do not depend on how episodes are spread over workers (``--jobs``, ``--backend ray``).
 
 Controllers: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``,
-``random``, ``brake``, ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH`` (saved SB3 models), and any of
-them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`; ``+shield:mode=exact`` for
-the exact projection, the certified mode by default).  The clairvoyant MPC
+``random``, ``brake``, ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH`` (saved SB3 models), ``dfmpc`` and
+``open-loop-rmpc`` with settings (``dfmpc:recovery=none``), and any of them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`; ``+shield:mode=exact`` for
+the exact projection, the certified mode by default).  Specs are parsed once
+(:mod:`dfmpc.agents.specs`) and the workers receive them as :class:`EpisodeTask`.  The clairvoyant MPC
 needs the true future, which only planned drivers have; with reactive drivers (``idm``,
 ``adversarial``) its rows are empty and marked ``not applicable``.
 
@@ -29,14 +30,16 @@ import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..agents.files import write_atomic
-from ..controllers.base import brake_input
+from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller
+from ..controllers.base import NO_SOLVE, Controller
 from ..controllers.baselines import CONTROLLERS
 from ..core.errors import ValidationError
+from ..core.files import write_atomic
+from ..envs.registry import DriverSpec
 from ..envs.statistics import SafetyTally, answer_of
 from .backends import run_tasks
 
@@ -47,8 +50,7 @@ MPC_NAMES = CONTROLLERS
 #: where ``infeasible`` counts the solves that ended neither optimal nor recovered; records without the
 #: field count a recovered solve as infeasible too (docs/records.md).
 TALLY_VERSION = 2
-SIMPLE_NAMES = ("random", "brake")
-LEARNED = ("ppo", "sac", "td3")
+SIMPLE_NAMES = SIMPLE
 
 RESULT_FIELDS = [
     "controller",
@@ -147,89 +149,6 @@ INFEASIBLE_DEFINITIONS = {2: "not optimal or recovered", 1: "not optimal (recove
 
 # ----------------------------------------------------------------------------- specs
 #: Options of ``+shield`` and their values.
-SHIELD_OPTIONS = {"mode": ("certified", "exact")}
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    text: str
-    base: str
-    path: str | None
-    shield: bool
-    #: the shield's mode (``+shield:mode=...``; certified by default)
-    shield_mode: str = "certified"
-
-    @property
-    def learned(self) -> bool:
-        return self.base in LEARNED
-
-
-def _shield_options(raw: str, tail: str) -> dict[str, str]:
-    """The ``:key=value`` options after ``+shield``."""
-    options: dict[str, str] = {}
-    for item in (t for t in tail.split(":") if t) if tail else ():
-        key, eq, value = item.partition("=")
-        if not eq or key not in SHIELD_OPTIONS:
-            raise ValidationError(
-                "--controllers", f"+shield options as key=value with keys {sorted(SHIELD_OPTIONS)}", raw
-            )
-        if value not in SHIELD_OPTIONS[key]:
-            raise ValidationError("--controllers", f"+shield:{key}= one of {list(SHIELD_OPTIONS[key])}", raw)
-        options[key] = value
-    return options
-
-
-def parse_controller(text: str, field: str = "--controllers") -> ControllerSpec:
-    """A controller spec (the module docstring lists them); errors name ``field``."""
-    try:
-        return _parse_controller(text)
-    except ValidationError as exc:
-        if field == "--controllers":
-            raise
-        raise ValidationError(field, exc.expected, exc.received, exc.hint) from None
-
-
-def _parse_controller(text: str) -> ControllerSpec:
-    raw = text.strip()
-    core, sep, tail = raw.rpartition("+shield")
-    shield = bool(sep)
-    if not shield:
-        core, tail = raw, ""
-    elif tail and not tail.startswith(":"):
-        raise ValidationError("--controllers", "'+shield' at the end, optionally with ':mode=certified|exact'", raw)
-    mode = _shield_options(raw, tail).get("mode", "certified")
-    base, _, path = core.partition(":")
-    if base in LEARNED:
-        if not path:
-            raise ValidationError("--controllers", f"'{base}:PATH' with the path of a saved model", raw)
-        model = Path(path)
-        if model.is_dir():
-            model = model / "model.zip"
-        if not model.is_file():
-            raise ValidationError("--controllers", "an existing SB3 model file (model.zip)", str(model))
-        import zipfile
-
-        if not zipfile.is_zipfile(model):
-            raise ValidationError("--controllers", "an SB3 model zip file", f"{model} (not a zip file)")
-        from ..agents.saved import saved_algo
-
-        saved = saved_algo(model)
-        if saved is not None and saved != base:
-            raise ValidationError(
-                "--controllers", f"'{saved}:{path}' ({model} is a {saved.upper()} model)", raw, "wrong algorithm prefix"
-            )
-        return ControllerSpec(raw, base, str(model), shield, mode)
-    if path:
-        raise ValidationError("--controllers", f"no ':' after '{base}'", raw)
-    if base not in MPC_NAMES + SIMPLE_NAMES:
-        raise ValidationError(
-            "--controllers",
-            f"one of {list(MPC_NAMES + SIMPLE_NAMES)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield",
-            raw,
-        )
-    return ControllerSpec(raw, base, None, shield, mode)
-
-
 def episode_seed(seed: int, driver: str, episode: int) -> int:
     """Seed of episode ``episode`` of ``driver``: the same for every controller (paired rows)."""
     return int((seed * 1_000_003 + zlib.crc32(driver.encode()) * 7919 + episode) % (2**31 - 1))
@@ -250,15 +169,12 @@ class EpisodeRunner:
         self.random_start = random_start
         self._cache: dict[tuple[str, str], Any] = {}
 
-    def _env(self, spec: ControllerSpec, driver: str) -> Any:
+    def _env(self, spec: ControllerSpec, driver: DriverSpec) -> Any:
         import gymnasium as gym
 
-        from ..envs.drivers import parse_driver_spec
-
-        name, options = parse_driver_spec(driver, "--drivers")
-        kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": name}
-        if options:
-            kwargs["driver_options"] = options
+        kwargs: dict[str, Any] = {"scenario": self.scenario_name, "driver": driver.name}
+        if driver.options:
+            kwargs["driver_options"] = driver.kwargs
         if self.steps is not None:
             kwargs["episode_steps"] = self.steps
         if self.random_start:
@@ -270,21 +186,13 @@ class EpisodeRunner:
             env = DFMPCShield(env, mode=spec.shield_mode)  # type: ignore[arg-type]
         return env
 
-    def _controller(self, spec: ControllerSpec, env: Any) -> Any:
-        from ..controllers.baselines import make_controller
-
-        scenario = env.unwrapped.scenario
-        if spec.base in MPC_NAMES:
-            return make_controller(spec.base, scenario)
-        if spec.learned:
-            return _LearnedPolicy(spec)
-        return spec.base
-
-    def get(self, spec: ControllerSpec, driver: str) -> tuple[Any, Any, list[Any]]:
-        key = (spec.text, driver)
+    def get(self, spec: ControllerSpec | str, driver: DriverSpec | str) -> tuple[Any, Controller, list[Any]]:
+        """The environment, controller and warm solver state of a cell (built once per worker)."""
+        spec, driver = parse_controller(spec), DriverSpec.parse(driver, "--drivers")
+        key = (spec.text, str(driver))
         if key not in self._cache:
             env = self._env(spec, driver)
-            ctrl = self._controller(spec, env)
+            ctrl = build_controller(spec, env)
             warm: list[Any] = []
             if _solvers(ctrl, env):
                 # warm the solver caches with one fixed episode and keep that state: every episode
@@ -294,47 +202,40 @@ class EpisodeRunner:
             self._cache[key] = (env, ctrl, warm)
         return self._cache[key]
 
-    def run(self, spec: ControllerSpec, driver: str, episode: int, seed: int) -> dict[str, Any]:
+    def run(self, spec: ControllerSpec | str, driver: DriverSpec | str, episode: int, seed: int) -> dict[str, Any]:
         """One episode's record.  The package's log lines of the episode (solver fallbacks, the humans
         leaving the sets) are not printed here: they travel in ``record["_log"]`` to the process that
         shows the progress bar, which prints them with the episode's controller, driver and number."""
+        spec, driver = parse_controller(spec), DriverSpec.parse(driver, "--drivers")
         env, ctrl, warm = self.get(spec, driver)
-        record: dict[str, Any] = {"controller": spec.text, "driver": driver, "episode": episode, "seed": seed}
+        record: dict[str, Any] = {"controller": spec.text, "driver": str(driver), "episode": episode, "seed": seed}
         with _captured_logs() as lines:
             record.update(self._episode(spec, env, ctrl, seed, warm))
         record["_log"] = lines
         return record
 
-    def _episode(self, spec: ControllerSpec, env: Any, ctrl: Any, seed: int, warm: list[Any] | None) -> dict[str, Any]:
+    def _episode(
+        self, spec: ControllerSpec, env: Any, ctrl: Controller, seed: int, warm: list[Any] | None
+    ) -> dict[str, Any]:
         base = env.unwrapped
         record: dict[str, Any] = {}
         obs, _ = env.reset(seed=seed)
         if spec.base == "clairvoyant" and base.future_inputs(0) is None:
             record.update(applicable=False)
             return record
-        _fresh(ctrl, env, warm)
-        rng = np.random.default_rng(seed + 17)
+        _fresh(ctrl, env, warm, seed + POLICY_SEED_OFFSET)
         tally = SafetyTally()
         done = False
         while not done:
             x, o, k = base.state
-            res = None
-            if spec.base in MPC_NAMES:
-                if spec.base == "clairvoyant":
-                    ctrl.mpc.future = base.future_inputs
-                res = ctrl.act(x, o, k)
-                action = base.physical_to_action(res.u, exact=True)  # float64: the plan's input exactly
-            elif spec.learned:
-                action = ctrl.predict(obs)
-            elif spec.base == "random":
-                action = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
-            else:  # brake: decelerate to standstill and hold
-                action = base.physical_to_action(brake_input(base.scenario, x), exact=True)
+            res = ctrl.act(x, o, k)
+            # a policy's own action as it is; a controller's input exactly (float64, not float32)
+            action = res.info["action"] if "action" in res.info else base.physical_to_action(res.u, exact=True)
             obs, reward, terminated, truncated, info = env.step(action)
             tally.add_step(info, reward)
             if "shield" in info:
                 tally.add_answer(info["shield"])  # the shield answered (whatever proposed)
-            elif res is not None:
+            elif res.status != NO_SOLVE:
                 tally.add_answer(answer_of(res))
             done = terminated or truncated
         if spec.shield:
@@ -368,53 +269,54 @@ def _solvers(ctrl: Any, env: Any) -> list[Any]:
     return [obj for obj in (ctrl, getattr(env, "controller", None)) if hasattr(obj, "warm_state")]
 
 
-def _fresh(ctrl: Any, env: Any, warm: list[Any] | None) -> None:
+def _fresh(ctrl: Controller, env: Any, warm: list[Any] | None, seed: int | None = None) -> None:
     """Put every solver in the same state before each episode, so that an episode's records do
-    not depend on which episodes ran before it in this worker (``--jobs``/Ray determinism)."""
-    for obj in (ctrl, getattr(env, "controller", None)):
-        if obj is not None and not isinstance(obj, str) and hasattr(obj, "reset"):
-            obj.reset()
+    not depend on which episodes ran before it in this worker (``--jobs``/Ray determinism);
+    ``seed`` seeds what the controller draws at random."""
+    ctrl.reset(seed)
+    shield = getattr(env, "controller", None)
+    if shield is not None:
+        shield.reset()
     for loop, state in zip(_solvers(ctrl, env), warm or []):
         loop.set_warm_state(state)
 
 
 #: Seed of the warm-up episode each worker runs once per (controller, driver) before evaluating.
 WARMUP_SEED = 0x5EED
+#: A policy that draws (``random``) is seeded with the episode's seed plus this, so that its draws
+#: are not the environment's.
+POLICY_SEED_OFFSET = 17
 
 
-class _LearnedPolicy:
-    """A saved agent (:func:`~dfmpc.agents.saved.load_agent`: its own observation scaling)."""
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode of an evaluation, as a worker receives it (specs, not text)."""
 
-    def __init__(self, spec: ControllerSpec) -> None:
-        from ..agents.saved import load_agent
-
-        assert spec.path is not None
-        self.agent = load_agent(spec.path, algo=spec.base)
-
-    def reset(self) -> None:
-        pass
-
-    def predict(self, obs: np.ndarray) -> np.ndarray:
-        return self.agent.predict(obs, deterministic=True)[0]
+    controller: ControllerSpec
+    driver: DriverSpec
+    episode: int
+    seed: int
+    scenario: str
+    steps: int | None
+    random_start: bool
 
 
 _RUNNER: EpisodeRunner | None = None
 
 
-def _worker(task: tuple[str, str, int, int, str, int | None, bool]) -> dict[str, Any]:
+def _worker(task: EpisodeTask) -> dict[str, Any]:
     global _RUNNER
-    spec_text, driver, episode, seed, scenario, steps, random_start = task
     import torch
 
     torch.set_num_threads(1)
     if (
         _RUNNER is None
-        or _RUNNER.scenario_name != scenario
-        or _RUNNER.steps != steps
-        or _RUNNER.random_start != random_start
+        or _RUNNER.scenario_name != task.scenario
+        or _RUNNER.steps != task.steps
+        or _RUNNER.random_start != task.random_start
     ):
-        _RUNNER = EpisodeRunner(scenario, steps, random_start)
-    return _RUNNER.run(parse_controller(spec_text), driver, episode, seed)
+        _RUNNER = EpisodeRunner(task.scenario, task.steps, task.random_start)
+    return _RUNNER.run(task.controller, task.driver, task.episode, task.seed)
 
 
 # ----------------------------------------------------------------------------- aggregation
@@ -648,7 +550,10 @@ def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, 
     ax.set_xscale("log")
     ax.set_xlabel("solve time per step [ms]")
     ax.set_ylabel("steps")
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    else:  # no controller of this evaluation solves anything (random, brake, agents without the shield)
+        ax.text(0.5, 0.5, "no solver ran", transform=ax.transAxes, ha="center", va="center")
     fig.tight_layout()
     _save(fig, out / "solve_times.png")
     plt.close(fig)
@@ -671,8 +576,8 @@ def _save(fig: Any, path: Path) -> None:
 
 # ----------------------------------------------------------------------------- driver
 def evaluate(
-    controllers: list[str],
-    drivers: list[str],
+    controllers: Sequence[str | ControllerSpec],
+    drivers: Sequence[str | DriverSpec],
     episodes: int,
     seed: int,
     out: Path,
@@ -691,10 +596,8 @@ def evaluate(
     seed) instead of the scenario's fixed one: without it a deterministic driver (SUMO's Krauss
     with ``sigma`` 0, IDM) repeats one episode."""
     specs = [parse_controller(c) for c in controllers]
-    from ..envs.drivers import parse_driver_spec
-
-    for d in drivers:
-        parse_driver_spec(d, "--drivers")
+    driver_specs = [DriverSpec.parse(d, "--drivers") for d in drivers]
+    names = [str(d) for d in driver_specs]
     check_inputs(episodes, jobs, scenario)
     out.mkdir(parents=True, exist_ok=True)
     settings = {
@@ -716,11 +619,11 @@ def evaluate(
         log_path.unlink()
     done = {(r["controller"], r["driver"], r["episode"]) for r in records}
     tasks = [
-        (s.text, d, i, episode_seed(seed, d, i), scenario, steps, random_start)
+        EpisodeTask(s, d, i, episode_seed(seed, str(d), i), scenario, steps, random_start)
         for s in specs
-        for d in drivers
+        for d in driver_specs
         for i in range(episodes)
-        if (s.text, d, i) not in done
+        if (s.text, str(d), i) not in done
     ]
     from tqdm.auto import tqdm
 
@@ -733,9 +636,9 @@ def evaluate(
             log.flush()
             os.fsync(log.fileno())
             records.append(rec)
-    keys = {(s.text, d, i) for s in specs for d in drivers for i in range(episodes)}
+    keys = {(s.text, d, i) for s in specs for d in names for i in range(episodes)}
     records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
-    rows = aggregate(records, [s.text for s in specs], drivers)
+    rows = aggregate(records, [s.text for s in specs], names)
     for row in rows:
         if row["identical_episodes"]:
             _log.warning("%s on %s: %s", row["controller"], row["driver"], row["note"])
@@ -747,7 +650,7 @@ def evaluate(
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "controllers": [s.text for s in specs],
         "shield_modes": {s.text: s.shield_mode for s in specs if s.shield},
-        "drivers": drivers,
+        "drivers": names,
         "episodes": episodes,
         **settings,
     }
@@ -815,17 +718,12 @@ def _execute(
 
 
 def evaluate_from_cli(args: argparse.Namespace) -> int:
-    from ..agents.files import out_dir as _out_dir
+    from ..core.files import out_dir as _out_dir
 
-    controllers = [c for c in args.controllers.split(",") if c.strip()]
-    drivers = [d for d in args.drivers.split(",") if d.strip()]
-    from ..envs.drivers import parse_driver_spec
-
-    for c in controllers:  # validate before any work (missing model files, typos)
-        parse_controller(c)
-    for d in drivers:
-        parse_driver_spec(d, "--drivers")
-    check_inputs(args.episodes, args.jobs, args.config)
+    # parsed (and validated) once, before any work: missing model files, typos
+    controllers = [parse_controller(c) for c in args.controllers.split(",") if c.strip()]
+    drivers = [DriverSpec.parse(d, "--drivers") for d in args.drivers.split(",") if d.strip()]
+    check_inputs(args.episodes, args.jobs, args.scenario)
     out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
     t0 = time.perf_counter()
     rows = evaluate(
@@ -837,7 +735,7 @@ def evaluate_from_cli(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         backend=args.backend,
         resume=args.resume,
-        scenario=args.config,
+        scenario=args.scenario,
         steps=args.steps,
         ray_address=args.ray_address,
         random_start=args.random_start,

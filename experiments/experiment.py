@@ -59,9 +59,9 @@ from typing import Any, Optional
 
 import numpy as np
 
-from ..agents.files import write_atomic, write_json
 from ..core.config import from_mapping, load_yaml, to_mapping
 from ..core.errors import ConfigError, ValidationError
+from ..core.files import write_atomic, write_json
 from .backends import run_tasks
 from .provenance import source_commit
 
@@ -172,7 +172,7 @@ def read_experiment_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dic
 def load_experiment(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment YAML (every variant's training config is built and checked)."""
     cfg = from_mapping(ExperimentConfig, read_experiment_yaml(path))
-    from ..envs.drivers import DRIVERS
+    from ..envs.registry import DRIVERS
 
     if cfg.timesteps < 1:
         raise ConfigError("timesteps", "an integer >= 1", cfg.timesteps)
@@ -357,7 +357,7 @@ def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..agents.files import write_atomic as _w
+    from ..core.files import write_atomic as _w
 
     drivers = list(cfg.drivers)
     fig, axes = plt.subplots(
@@ -706,16 +706,21 @@ EXPERIMENT_OUTPUTS = (
 
 
 def experiment_from_cli(args: argparse.Namespace) -> int:
-    from ..agents.files import out_dir
+    from ..core.errors import ValidationError
+    from ..core.files import out_dir
 
-    load_experiment(args.config)  # validate before creating the folder
+    name = args.experiment_option or args.experiment
+    if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
+        got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
+        raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
+    load_experiment(name)  # validate before creating the folder
     out = out_dir(args.out, resume=args.resume or args.report, overwrite=args.overwrite)
     if args.overwrite and not (args.resume or args.report):
-        from ..agents.files import clear
+        from ..core.files import clear
 
         clear(out, EXPERIMENT_OUTPUTS)  # a new grid: no earlier runs or episodes mixed in
     info = run_experiment(
-        args.config,
+        name,
         out,
         jobs=args.jobs,
         backend=args.backend,

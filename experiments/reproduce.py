@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from ..agents.files import write_atomic, write_json
 from ..controllers import rollout
 from ..controllers.baselines import MultistageMPC, OpenLoopRobustMPC
 from ..controllers.dfmpc import DFMPC, DFMPCController
+from ..core.files import write_atomic, write_json
 from ..core.polytope import Polytope
 from ..core.scenario import Scenario, load_scenario
 from ..core.trajectories import episode_set, paper_environment, planning_steps

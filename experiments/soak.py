@@ -155,7 +155,7 @@ def soak(
     if out is not None:
         # one line per finished episode (flush + fsync): an interrupted soak keeps its episodes and
         # continues with resume=True (a torn last line is dropped)
-        from ..agents.files import write_atomic
+        from ..core.files import write_atomic
         from .evaluate import read_records
 
         out.mkdir(parents=True, exist_ok=True)

@@ -18,37 +18,23 @@ from typing import Any
 
 import numpy as np
 
-from ..agents.files import write_atomic
 from ..core.errors import ValidationError
+from ..core.files import write_atomic
 
 FORMATS = (".gif", ".mp4", ".png")
 
 
 def _policy(spec: Any, env: Any, seed: int) -> Any:
-    """``env -> action`` for a controller spec of ``dfmpc evaluate``."""
-    rng = np.random.default_rng(seed + 17)
+    """``obs -> action`` of a controller spec of ``dfmpc evaluate`` (:func:`~dfmpc.agents.specs.build_controller`)."""
+    from ..agents.specs import build_controller
+
     base = env.unwrapped
-    if spec.learned:
-        from ..agents.saved import load_agent
-
-        agent = load_agent(spec.path, algo=spec.base)
-        return lambda obs: agent.predict(obs)[0]
-    if spec.base == "random":
-        return lambda obs: rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
-    if spec.base == "brake":  # decelerate to standstill and hold
-        from ..controllers.base import brake_input
-
-        return lambda obs: base.physical_to_action(brake_input(base.scenario, base.state[0]), exact=True)
-    from ..controllers.baselines import make_controller
-
-    ctrl = make_controller(spec.base, base.scenario)
-    ctrl.reset()
+    ctrl = build_controller(spec, env)
+    ctrl.reset(seed + 17)  # a random policy's draws are not the environment's
 
     def act(obs: Any) -> np.ndarray:
-        if spec.base == "clairvoyant":
-            ctrl.mpc.future = base.future_inputs
-        x, o, k = base.state
-        return base.physical_to_action(ctrl.act(x, o, k).u, exact=True)
+        res = ctrl.act(*base.state)
+        return res.info["action"] if "action" in res.info else base.physical_to_action(res.u, exact=True)
 
     return act
 
@@ -74,7 +60,7 @@ def record_episode(
         raise ValidationError("--out", f"a file ending in one of {list(FORMATS)}", str(out))
     if strip < 0:
         raise ValidationError("--strip", "an integer >= 0", strip)
-    from ..agents.files import out_dir
+    from ..core.files import out_dir
 
     out_dir(out.parent, "--out", overwrite=True)  # the folder may hold other files; the file is checked by the CLI
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")

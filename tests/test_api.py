@@ -78,3 +78,36 @@ def test_cli_help_describes_every_option(capsys):
         main(["evaluate", "--help"])
     text = capsys.readouterr().out
     assert "+shield" in text and "brake" in text and "(default: 200)" in text
+
+
+def test_one_meaning_per_flag_name_and_old_spellings_warn(capsys):
+    """``--scenario`` is a scenario everywhere, ``--train-config`` a training YAML, ``EXPERIMENT`` /
+    ``--experiment`` an experiment; ``--config`` still works for one release, with a warning."""
+    from dfmpc.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["evaluate", "--controllers", "dfmpc", "--scenario", "my.yaml", "--out", "x"])
+    assert args.scenario == "my.yaml" and not hasattr(args, "config")
+    args = parser.parse_args(["train", "--algo", "ppo", "--train-config", "t.yaml", "--scenario", "s", "--out", "x"])
+    assert (args.train_config, args.scenario) == ("t.yaml", "s")
+    args = parser.parse_args(["experiment", "--experiment", "tiny", "--out", "x"])
+    assert (args.experiment, args.experiment_option) == (None, "tiny")
+    assert parser.parse_args(["check", "my.yaml"]).scenario == "my.yaml"
+    with pytest.warns(DeprecationWarning, match="--config is deprecated.*--scenario"):
+        args = parser.parse_args(["evaluate", "--controllers", "dfmpc", "--config", "old.yaml", "--out", "x"])
+    assert args.scenario == "old.yaml"
+    with pytest.warns(DeprecationWarning, match="--train-config"):
+        args = parser.parse_args(["train", "--algo", "ppo", "--config", "t.yaml", "--out", "x"])
+    assert args.train_config == "t.yaml"
+    assert "use --train-config" in capsys.readouterr().err
+    assert "--config" not in parser._subparsers._group_actions[0].choices["evaluate"].format_help()
+
+
+def test_experiment_names_one_experiment(tmp_path, capsys):
+    from dfmpc.cli import main
+
+    assert main(["experiment", "--out", str(tmp_path / "a")]) == 2
+    assert main(["experiment", "tiny", "--experiment", "shielded-rl", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "EXPERIMENT" in err and "tiny and --experiment shielded-rl" in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -157,7 +157,7 @@ CASES = [
     ),
     (
         "unwritable output directory",
-        lambda t: __import__("dfmpc.agents.files", fromlist=["x"]).out_dir(_unwritable(t)),
+        lambda t: __import__("dfmpc.core.files", fromlist=["x"]).out_dir(_unwritable(t)),
         ValidationError,
         r"^--out: expected a writable directory",
     ),
@@ -207,7 +207,7 @@ def test_nan_action_in_the_environment_raises_value_error():
 
 def test_unwritable_output_directory_as_root_uses_a_file_in_the_way(tmp_path):
     """Root can write anywhere; an existing *file* where the directory should be still fails."""
-    from dfmpc.agents.files import out_dir
+    from dfmpc.core.files import out_dir
 
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -57,6 +57,7 @@ def test_calibrate_writes_checked_scenarios_that_contain_the_observations(tmp_pa
         assert (tmp_path / name).stat().st_size > 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
 def test_calibrate_evaluates_the_fitted_scenario(tmp_path):
     """The trade-off columns come from dfmpc evaluate on the fitted scenario (one short episode)."""
@@ -95,6 +96,7 @@ def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
     assert isinstance(rows[-1]["check_passes"], bool)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
 def test_random_start_observes_distinct_episodes_of_a_deterministic_driver(tmp_path):
     """SUMO's IDM is deterministic: from the fixed start every observed episode is the same; with

@@ -57,6 +57,7 @@ def _shielded_steps(driver: str, seed: int, episodes: int, mode: str = "certifie
             done = term or trunc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("driver,seed", [("uniform", 21), ("adversarial", 22)])
 def test_every_applied_policy_and_the_next_candidate_keep_every_row(paper, driver, seed):
     """2 x 60 steps: the applied plan is in Pi_k and the shifted candidate is in Pi_{k+1}, by
@@ -84,6 +85,7 @@ def test_every_applied_policy_and_the_next_candidate_keep_every_row(paper, drive
     assert {"slice", "first_step"} <= used and paths >= 0.8 * steps
 
 
+@pytest.mark.slow
 def test_certified_interval_lies_inside_the_exact_one_and_mostly_equals_it(paper):
     """At states of a certified closed loop, the certified answers to proposals beyond either end
     of U lie inside the reference's exact interval (every robust row dualized, cvxpy + PIQP), and
@@ -141,6 +143,7 @@ def test_first_step_policies_are_robust_at_random_starts(paper):
     assert _worst(paper, res.solution.mu, res.solution.M, x_out, np.array(paper.o0), 0) <= ROW_TOL
 
 
+@pytest.mark.slow
 def test_without_the_certification_the_independent_check_fails(paper, monkeypatch):
     """Mutation test: a check that certifies nothing (every row 'holds' with margin 1) lets the
     certified mode apply policies that the independent LPs reject; the tests above would fail."""

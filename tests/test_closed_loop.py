@@ -47,6 +47,7 @@ def test_paper_environments(paper, controller, which):
     assert all(r.status == "optimal" for r, _ in log)  # docs/scenario.md: solvable at every step
 
 
+@pytest.mark.slow
 def test_twenty_random_admissible_environments(paper, controller):
     rng = np.random.default_rng(2024)
     W = episode_set(paper, STEPS + paper.N)

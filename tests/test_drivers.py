@@ -14,7 +14,8 @@ from dfmpc.core.errors import ConfigError, ValidationError
 from dfmpc.core.polytope import Polytope
 from dfmpc.core.scenario import load_scenario
 from dfmpc.core.trajectories import episode_set, planning_steps, state_functional
-from dfmpc.envs.drivers import DRIVERS, admissible_set, make_driver
+from dfmpc.envs.drivers import admissible_set
+from dfmpc.envs.registry import DRIVERS, make_driver
 from scipy.optimize import linprog
 
 EPISODE = 30
@@ -95,17 +96,23 @@ def check_episodes(scenario, horizon, name, episodes):
 
 
 # ----------------------------------------------------------------------------- drivers stay in their sets
+@pytest.mark.parametrize("name", ["uniform", "paper-A", "paper-B", "vertex", "idm", "adversarial"])
+def test_every_in_set_driver_stays_in_its_sets_10_episodes(scenario, horizon, name):
+    check_episodes(scenario, horizon, name, 10)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["uniform", "paper-A", "paper-B", "vertex"])
 def test_planned_drivers_stay_in_sets_500_episodes(scenario, horizon, name):
     check_episodes(scenario, horizon, name, 500)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["idm", "adversarial"])
 def test_reactive_drivers_stay_in_sets_50_episodes(scenario, horizon, name):
     check_episodes(scenario, horizon, name, 50)
 
 
-@pytest.mark.slow
 @pytest.mark.sweep
 @pytest.mark.parametrize("name", ["idm", "adversarial"])
 def test_reactive_drivers_stay_in_sets_500_episodes(scenario, horizon, name):

@@ -99,6 +99,7 @@ def assert_same_records(a, b):
                 assert ra[key] == rb[key], key
 
 
+@pytest.mark.slow
 def test_two_jobs_give_the_same_numbers(serial, tmp_path):
     out1, rows1 = serial
     rows2 = evaluate(CONTROLLERS, DRIVERS, episodes=2, seed=0, out=tmp_path, jobs=2, steps=STEPS, progress=False)
@@ -137,6 +138,7 @@ def test_clairvoyant_is_not_applicable_to_reactive_drivers(tmp_path):
     assert planned["episodes"] == 1 and planned["cost_ratio_to_clairvoyant"] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_ray_backend_local_mode(tmp_path, serial):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install -e '.[ray]'); backend not tested")
     out1, rows1 = serial

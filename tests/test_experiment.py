@@ -127,6 +127,7 @@ def test_resume_keeps_finished_runs(grid):
     assert json.loads((out / "summary.json").read_text()) == json.loads(summary)
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_curves(grid, tmp_path):
     """The unshielded variant again, on a local Ray cluster with 2 workers: the same curves as the
     local run (each run gets a fresh process with one BLAS thread on either backend).  The
@@ -224,6 +225,7 @@ def test_extends_overrides_the_parents_keys(tmp_path):
         load_experiment(tmp_path / "orphan.yaml")
 
 
+@pytest.mark.slow
 def test_stages_train_every_run_on_from_its_checkpoint(tmp_path, capsys):
     """``until=30`` trains every run to 30 steps and evaluates nothing; the resumed call trains
     on from each run's checkpoint at 30 to 60 and evaluates.  The episode of the first stage is

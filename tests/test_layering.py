@@ -139,3 +139,58 @@ def test_every_layer_imports_only_the_layers_below_it(folder):
             if layer is not None and private and module != own:
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports the private {private} of {module}")
     assert not bad, "\n".join(bad)
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_cycles_finds_a_circle_and_only_circles():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_module_imports_itself_through_others():
+    """No import circle between the project's modules, counting imports inside functions too (the
+    drivers' registration once imported sumo.py and replay.py, which import drivers.py)."""
+    graph: dict[str, set[str]] = {}
+    for folder, (package, _) in [*LAYERS.items(), ("dfmpc", ("dfmpc", set()))]:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            sub = path.relative_to(ROOT / folder).with_suffix("").parts
+            own = ".".join((package, *sub)).removesuffix(".__init__")
+            context = own if sub[-1] == "__init__" else own.rsplit(".", 1)[0]
+            deps = set()
+            for module, names, _line in _imports(path, context):
+                if module.startswith("dfmpc"):
+                    deps |= {module} | {f"{module}.{n}" for n in names}
+            graph[own] = deps
+    graph = {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+    assert _cycles(graph) == []

@@ -10,8 +10,8 @@ import sys
 import time
 
 import pytest
-from dfmpc.agents.files import out_dir
 from dfmpc.core.errors import ValidationError
+from dfmpc.core.files import out_dir
 
 from dfmpc.cli import main
 
@@ -73,6 +73,7 @@ def test_a_resume_with_another_scenario_content_is_refused(tmp_path):
         evaluate(["brake"], ["uniform"], 2, 0, tmp_path / "e", resume=True, scenario=str(path), steps=3, progress=False)
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_train_checkpoints_exits_130_and_says_how_to_resume(tmp_path):
     """A real SIGINT to ``dfmpc train``: exit status 130, a resumable checkpoint, the resume command
     printed; ``--resume`` then continues from it.  ``--resume`` without a checkpoint says so."""

@@ -78,6 +78,7 @@ def run(env, recovery, rng_seed=0):
     return out, info
 
 
+@pytest.mark.slow
 def test_recovery_solves_on_the_widened_set_and_certifies_every_row():
     none, _ = run(reckless_env(), "none")
     resolve, _ = run(reckless_env(), "resolve")
@@ -129,12 +130,15 @@ def overlaps(steps_info):
     return sum(int(o[0] < x[0] or x[0] < o[2]) for x, o in steps_info)
 
 
+@pytest.mark.slow
 def test_recovery_halves_collisions_with_a_reckless_leader():
-    """Measured in docs/assumptions.md on 6 episodes; here on 2: fewer collision steps with recovery."""
+    """docs/assumptions.md's claim on its 6 episodes (seeds 100..105, a leader braking at -3 m/s^2
+    to standstill, outside V): the re-solve on the widened set at least halves the DFMPC's
+    collision steps (counted here from the states, not from the controller's records)."""
     counts = {}
     for recovery in ("none", "resolve"):
         n = 0
-        for seed in (100, 102):
+        for seed in range(100, 106):
             env = reckless_env(seed=seed)
             base = env.unwrapped
             ctrl = DFMPCController(base.scenario, control=ControllerSettings(recovery=recovery))
@@ -146,7 +150,7 @@ def test_recovery_halves_collisions_with_a_reckless_leader():
                 done = term or trunc
             n += overlaps(states)
         counts[recovery] = n
-    assert counts["resolve"] < counts["none"], counts
+    assert counts["none"] > 0 and 2 * counts["resolve"] <= counts["none"], counts
 
 
 def test_recovery_setting_is_validated():

@@ -175,7 +175,6 @@ def test_shield_with_injected_faults_stays_safe(driver):
     assert fallbacks > 0
 
 
-@pytest.mark.slow
 @pytest.mark.sweep
 def test_two_hundred_episodes_with_twenty_percent_faults():
     """Issue 8: 20 % injected failures, DFMPC and the shield, 200 episodes across drivers: 0 violations."""

@@ -205,17 +205,40 @@ def test_shield_fallback_on_solver_failure_keeps_safety():
 
 
 def test_shield_works_in_sb3_vec_envs():
+    """In SB3's vector envs (in-process and one process per env) every env steps exactly as the
+    same shielded env stepped alone from the seed SB3 gives it (seed + index): same observations,
+    rewards and applied inputs, interventions included."""
     import functools
 
-    from dfmpc.agents.train import EnvSection, ShieldSection, build_env, make_env_fn  # noqa: F401
+    from dfmpc.agents.train import EnvSection, ShieldSection, build_env
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fn = functools.partial(build_env, EnvSection(driver="uniform"), ShieldSection(enabled=True))
+    actions = np.random.default_rng(3).uniform(-1, 1, size=(6, 2, 1)).astype(np.float32)
+    alone = []
+    for i in range(2):
+        env = fn()
+        obs, _ = env.reset(seed=10 + i)
+        steps = [(obs, None, None, None)]
+        for a in actions[:, i]:
+            obs, r, *_, info = env.step(a)
+            steps.append((obs, r, info["shield"]["applied"], info["shield"]["intervened"]))
+        alone.append(steps)
+        env.close()
+    assert any(s[3] for steps in alone for s in steps[1:]) and not all(s[3] for s in alone[0][1:])
     for cls in (DummyVecEnv, SubprocVecEnv):
-        venv = make_vec_env(fn, n_envs=2, seed=0, vec_env_cls=cls)
-        venv.reset()
-        for _ in range(3):
-            obs, rew, done, infos = venv.step(np.zeros((2, 1), np.float32))
-            assert all("shield" in i for i in infos)
+        venv = make_vec_env(fn, n_envs=2, seed=10, vec_env_cls=cls)
+        obs = venv.reset()
+        for i in range(2):
+            np.testing.assert_array_equal(obs[i], alone[i][0][0])
+        for t, a in enumerate(actions, start=1):
+            obs, rew, done, infos = venv.step(a)
+            assert not done.any()
+            for i in range(2):
+                np.testing.assert_array_equal(obs[i], alone[i][t][0])
+                assert rew[i] == pytest.approx(alone[i][t][1], rel=1e-6)
+                np.testing.assert_array_equal(infos[i]["shield"]["applied"], alone[i][t][2])
+                assert infos[i]["shield"]["intervened"] == alone[i][t][3]
+                assert infos[i]["constraint_violation"] == 0.0
         venv.close()

@@ -53,6 +53,7 @@ def _states(driver: str, seed: int, episodes: int, steps: int):
             env.step(env.physical_to_action(res.u))
 
 
+@pytest.mark.slow
 def test_shield_applies_the_exact_projection_at_sampled_and_boundary_proposals(paper, reference):
     """>= 30 states, uniform and adversarial drivers: the random proposal and proposals at, just
     inside and just outside both reference ends.  The fast paths must answer a good share."""
@@ -79,6 +80,7 @@ def test_shield_applies_the_exact_projection_at_sampled_and_boundary_proposals(p
     assert methods["rowgen"] > 0  # the QP path still answers where the slice cannot prove it
 
 
+@pytest.mark.slow
 def test_slice_plans_are_in_the_policy_set(paper):
     """Every plan accepted by the slice (passed or projected) keeps every robust row, maximised by
     its own LP over the independently lifted admissible set; projected ends are KKT points."""
@@ -99,6 +101,7 @@ def test_slice_plans_are_in_the_policy_set(paper):
     assert kinds["passed"] > 0 and kinds["projected"] > 0, kinds
 
 
+@pytest.mark.slow
 def test_a_wrong_gain_certificate_is_refused(paper, reference):
     """Mutation check of the KKT test: with the gain gradients dropped (as if the gains could not
     move), the slice would 'prove' ends that the reference shows too narrow; with the real

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from dfmpc.core.errors import ConfigError, ValidationError
-from dfmpc.envs.drivers import make_driver, parse_driver_spec
+from dfmpc.envs.registry import make_driver, parse_driver_spec
 from dfmpc.envs.sumo import SumoDriver, sumo_available
 
 REASON = sumo_available()

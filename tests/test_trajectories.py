@@ -282,7 +282,7 @@ def test_random_trajectory_from_another_initial_state(paper, horizon):
 
 
 def test_random_trajectory_is_the_uniform_drivers_draw(paper, horizon):
-    from dfmpc.envs.drivers import make_driver
+    from dfmpc.envs.registry import make_driver
 
     driver = make_driver("uniform")
     for seed, o0 in ((0, paper.o0), (1, paper.o0 + O_SHIFT)):
@@ -356,7 +356,7 @@ def test_paper_environment_from_another_initial_state(paper, horizon):
     _, states_b = integrate(paper, o0, plans["B"])
     assert states_a[5, 2] > states_b[5, 2] and states_b[5, 0] < states_a[5, 0]
     # the paper drivers replay exactly these plans
-    from dfmpc.envs.drivers import make_driver
+    from dfmpc.envs.registry import make_driver
 
     for which in ("A", "B"):
         driver = make_driver(f"paper-{which}")

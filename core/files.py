@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Callable
 
-from ..core.errors import ValidationError
+from .errors import ValidationError
 
 
 def out_dir(path: str | Path, field: str = "--out", resume: bool = False, overwrite: bool = False) -> Path:

@@ -1,0 +1,253 @@
+"""Controller specs (``"dfmpc:recovery=none"``, ``"ppo:runs/ppo+shield:mode=exact"``), parsed once,
+and the :class:`~dfmpc.controllers.base.Controller` each one builds.
+
+A spec is ``BASE[:OPTIONS][+shield[:mode=certified|exact]]``:
+
+* ``BASE`` is an MPC of :data:`~dfmpc.controllers.baselines.CONTROLLERS` (``dfmpc``,
+  ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``), a saved SB3 model
+  ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH``, ``random`` (uniform actions) or ``brake``
+  (decelerate to standstill and hold);
+* ``OPTIONS`` of ``dfmpc`` and ``open-loop-rmpc`` are fields of
+  :class:`~dfmpc.controllers.settings.ControllerSettings` as ``:key=value`` (``dfmpc:recovery=none``);
+* ``+shield`` puts the environment behind :class:`~dfmpc.agents.shield.DFMPCShield`.
+
+:func:`build_controller` turns a spec into one :class:`Controller` for an environment, whatever its
+kind: the MPCs as they are, the clairvoyant MPC told the environment's true future at every step, and
+the learned, random and braking policies adapted to ``act(x, o, k)``.  Those three decide in the
+environment's normalised action space and return that action in ``StepResult.info["action"]``, which
+the closed loop applies unchanged.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controllers.base import Controller, StepResult, brake_input, unsolved_step
+from ..controllers.baselines import CONTROLLERS, make_controller
+from ..controllers.settings import ControllerSettings
+from ..core.config import from_mapping
+from ..core.errors import ValidationError
+
+__all__ = [
+    "LEARNED",
+    "SHIELD_OPTIONS",
+    "SIMPLE",
+    "BrakeController",
+    "ControllerSpec",
+    "LearnedController",
+    "RandomController",
+    "build_controller",
+    "parse_controller",
+]
+
+#: Saved SB3 models, as ``ALGO:PATH``.
+LEARNED = ("ppo", "sac", "td3")
+#: Policies without a model: uniform random actions, and the brake.
+SIMPLE = ("random", "brake")
+#: ``+shield:key=value`` options and their values.
+SHIELD_OPTIONS = {"mode": ("certified", "exact")}
+#: The MPCs that take :class:`ControllerSettings` options.
+_SETTINGS_OPTIONS = ("dfmpc", "open-loop-rmpc")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller of an evaluation, validated once (:func:`parse_controller`).
+
+    ``text`` is the spec as given (the records' ``controller``), ``base`` its kind, ``path`` the model
+    file of a learned one, ``options`` the base's ``:key=value`` settings, ``shield`` and
+    ``shield_mode`` the shield in front of the environment.
+    """
+
+    text: str
+    base: str
+    path: str | None = None
+    shield: bool = False
+    #: the shield's mode (``+shield:mode=...``; certified by default)
+    shield_mode: str = "certified"
+    options: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def learned(self) -> bool:
+        return self.base in LEARNED
+
+    @property
+    def mpc(self) -> bool:
+        return self.base in CONTROLLERS
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def parse_controller(text: str | ControllerSpec, field: str = "--controllers") -> ControllerSpec:
+    """The :class:`ControllerSpec` of ``text`` (the module docstring's grammar); errors name ``field``."""
+    if isinstance(text, ControllerSpec):
+        return text
+    if not isinstance(text, str) or not text.strip():
+        raise ValidationError(field, "a controller spec such as dfmpc or ppo:PATH+shield", text)
+    raw = text.strip()
+    core, sep, tail = raw.rpartition("+shield")
+    shield = bool(sep)
+    if not shield:
+        core, tail = raw, ""
+    elif tail and not tail.startswith(":"):
+        raise ValidationError(field, "'+shield' at the end, optionally with ':mode=certified|exact'", raw)
+    mode = _shield_options(raw, tail, field).get("mode", "certified")
+    base, _, rest = core.partition(":")
+    if base in LEARNED:
+        return ControllerSpec(raw, base, _model_file(raw, base, rest, field), shield, mode)
+    if base not in CONTROLLERS + SIMPLE:
+        raise ValidationError(
+            field, f"one of {list(CONTROLLERS + SIMPLE)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield", raw
+        )
+    options = _options(raw, base, rest, field)
+    return ControllerSpec(raw, base, None, shield, mode, options)
+
+
+def _shield_options(raw: str, tail: str, field: str) -> dict[str, str]:
+    """The ``:key=value`` options after ``+shield``."""
+    options: dict[str, str] = {}
+    for item in (t for t in tail.split(":") if t) if tail else ():
+        key, eq, value = item.partition("=")
+        if not eq or key not in SHIELD_OPTIONS:
+            raise ValidationError(field, f"+shield options as key=value with keys {sorted(SHIELD_OPTIONS)}", raw)
+        if value not in SHIELD_OPTIONS[key]:
+            raise ValidationError(field, f"+shield:{key}= one of {list(SHIELD_OPTIONS[key])}", raw)
+        options[key] = value
+    return options
+
+
+def _options(raw: str, base: str, rest: str, field: str) -> tuple[tuple[str, Any], ...]:
+    """``:key=value`` settings of an MPC (values read as YAML scalars), validated against
+    :class:`ControllerSettings`."""
+    if not rest:
+        return ()
+    if base not in _SETTINGS_OPTIONS:
+        raise ValidationError(field, f"no ':' after '{base}' (only {list(_SETTINGS_OPTIONS)} take options)", raw)
+    import yaml
+
+    options: dict[str, Any] = {}
+    for part in rest.split(":"):
+        key, eq, value = part.partition("=")
+        if not eq or not key.strip():
+            raise ValidationError(field, f"options written as {base}:key=value", raw, f"at {part!r}")
+        options[key.strip()] = yaml.safe_load(value) if value.strip() else ""
+    from_mapping(ControllerSettings, options, prefix=f"{field} {base}")  # validates names and values
+    return tuple(options.items())
+
+
+def _model_file(raw: str, base: str, path: str, field: str) -> str:
+    """The saved model of ``ALGO:PATH`` (a zip file, or a folder holding ``model.zip``) of algorithm ``base``."""
+    if not path:
+        raise ValidationError(field, f"'{base}:PATH' with the path of a saved model", raw)
+    model = Path(path)
+    if model.is_dir():
+        model = model / "model.zip"
+    if not model.is_file():
+        raise ValidationError(field, "an existing SB3 model file (model.zip)", str(model))
+    if not zipfile.is_zipfile(model):
+        raise ValidationError(field, "an SB3 model zip file", f"{model} (not a zip file)")
+    from .saved import saved_algo
+
+    saved = saved_algo(model)
+    if saved is not None and saved != base:
+        raise ValidationError(
+            field, f"'{saved}:{path}' ({model} is a {saved.upper()} model)", raw, "wrong algorithm prefix"
+        )
+    return str(model)
+
+
+# ----------------------------------------------------------------------------- the controllers of specs
+def build_controller(spec: ControllerSpec, env: Any) -> Controller:
+    """The :class:`Controller` of ``spec`` for ``env`` (a ``dfmpc/Platoon-v0``, possibly wrapped)."""
+    base = env.unwrapped
+    if spec.mpc:
+        kwargs: dict[str, Any] = {}
+        if spec.options:
+            kwargs["control"] = from_mapping(ControllerSettings, dict(spec.options), prefix=spec.base)
+        ctrl = make_controller(spec.base, base.scenario, **kwargs)
+        return TrueFuture(ctrl, base) if spec.base == "clairvoyant" else ctrl
+    if spec.learned:
+        from .saved import load_agent
+
+        assert spec.path is not None
+        return LearnedController(load_agent(spec.path, algo=spec.base), base)
+    if spec.base == "random":
+        return RandomController(base)
+    return BrakeController(base)
+
+
+class TrueFuture:
+    """The clairvoyant MPC's closed loop, told the environment's true future inputs before each step."""
+
+    def __init__(self, controller: Any, env: Any) -> None:
+        self.controller, self.env = controller, env
+
+    def __getattr__(self, name: str) -> Any:  # warm_state, set_warm_state, mpc, ...
+        return getattr(self.controller, name)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.controller.reset(seed)
+
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
+        self.controller.mpc.set_future(self.env.future_inputs)
+        result: StepResult = self.controller.act(x, o, k, proposal)
+        return result
+
+
+class _ActionController:
+    """A controller that decides in the environment's normalised action space."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def _step(self, action: Any, k: int) -> StepResult:
+        return unsolved_step(self.env.action_to_physical(action), k, {"action": action})
+
+
+class RandomController(_ActionController):
+    """Uniform random actions in ``[-1, 1]``, drawn from ``reset(seed)``'s generator."""
+
+    def __init__(self, env: Any, seed: int | None = None) -> None:
+        super().__init__(env)
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
+        return self._step(self.rng.uniform(-1.0, 1.0, size=self.env.action_space.shape).astype(np.float32), k)
+
+
+class LearnedController(_ActionController):
+    """A saved agent (:func:`~dfmpc.agents.saved.load_agent`), deterministic, on the observation the
+    environment gives for ``(x, o, k)``."""
+
+    def __init__(self, agent: Any, env: Any) -> None:
+        super().__init__(env)
+        self.agent = agent
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
+        obs = self.env.observation_of(x, o, k)
+        return self._step(self.agent.predict(obs, deterministic=True)[0], k)
+
+
+class BrakeController:
+    """Decelerate to standstill and hold (:func:`~dfmpc.controllers.base.brake_input`)."""
+
+    def __init__(self, env: Any) -> None:
+        self.scenario = env.scenario
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
+        return unsolved_step(brake_input(self.scenario, np.asarray(x, float)), k)

@@ -1,0 +1,104 @@
+"""Controller and driver specs, parsed once, and the one Controller interface they build."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.agents.specs import ControllerSpec, build_controller, parse_controller
+from dfmpc.controllers.base import NO_SOLVE, Controller
+from dfmpc.controllers.baselines import CONTROLLERS, make_controller
+from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.envs.registry import DriverSpec, make_driver
+
+import dfmpc  # noqa: F401  (registers the environment)
+
+
+def test_controller_specs_take_options_like_drivers():
+    spec = parse_controller("dfmpc:recovery=none:widen_margin=0.01+shield:mode=exact")
+    assert (spec.base, spec.shield, spec.shield_mode) == ("dfmpc", True, "exact")
+    assert spec.options == (("recovery", "none"), ("widen_margin", 0.01))
+    assert str(spec) == spec.text == "dfmpc:recovery=none:widen_margin=0.01+shield:mode=exact"
+    env = gym.make("dfmpc/Platoon-v0")
+    ctrl = build_controller(spec, env)
+    assert ctrl.dfmpc.control.recovery == "none" and ctrl.dfmpc.control.widen_margin == 0.01
+    assert build_controller(parse_controller("dfmpc"), env).dfmpc.control.recovery == "resolve"
+    assert parse_controller(spec) is spec  # a spec passes through
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("dfmpc:recovery=pray", "recovery"),
+        ("dfmpc:colour=red", "colour"),
+        ("nominal-mpc:recovery=none", "no ':' after 'nominal-mpc'"),
+        ("dfmpc:recovery", "key=value"),
+        ("random+shield:mode=fast", "mode"),
+        ("ppo", "PATH"),
+        ("mpc", "one of"),
+    ],
+)
+def test_bad_controller_specs_name_what_is_wrong(text, match):
+    with pytest.raises((ValidationError, ConfigError), match=match):
+        parse_controller(text)
+
+
+def test_driver_specs_keep_their_text_and_build_their_driver():
+    spec = DriverSpec.parse("sumo:model=IDM:sigma=0.50")
+    assert spec.name == "sumo" and spec.kwargs == {"model": "IDM", "sigma": 0.5}
+    assert str(spec) == "sumo:model=IDM:sigma=0.50"  # records name the driver as it was given
+    assert spec == DriverSpec.parse("sumo:model=IDM:sigma=0.5")
+    assert type(spec.make()) is type(make_driver("sumo"))
+    with pytest.raises(ValidationError, match="--drivers"):
+        DriverSpec.parse("human", "--drivers")
+    assert pickle.loads(pickle.dumps(spec)) == spec
+
+
+@pytest.mark.parametrize("text", [*CONTROLLERS, "random", "brake"])
+def test_every_spec_builds_a_controller_whose_input_the_env_applies(text):
+    """Every kind satisfies the Controller protocol; a policy's step names its action, whose physical
+    input is the StepResult's ``u``; a solver's step has a solver status."""
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform")
+    env.reset(seed=0)
+    ctrl = build_controller(parse_controller(text), env)
+    assert isinstance(ctrl, Controller)
+    ctrl.reset(5)
+    base = env.unwrapped
+    res = ctrl.act(*base.state)
+    assert np.shape(res.u) == (1,) and np.all(np.isfinite(res.u))
+    if "action" in res.info:
+        assert res.status == NO_SOLVE
+        np.testing.assert_array_equal(res.u, base.action_to_physical(res.info["action"]))
+    elif text == "brake":
+        assert res.status == NO_SOLVE and res.u[0] < 0
+    else:  # the open-loop robust MPC has no solution at k = 0 (the paper's point): emergency input
+        assert res.status == ("infeasible" if text == "open-loop-rmpc" else "optimal")
+    assert base.scenario.U.contains(res.u, tol=1e-9)
+
+
+def test_the_random_policy_is_seeded_by_reset():
+    env = gym.make("dfmpc/Platoon-v0")
+    env.reset(seed=0)
+    ctrl = build_controller(parse_controller("random"), env)
+    draws = []
+    for _ in range(2):
+        ctrl.reset(11)
+        draws.append([ctrl.act(*env.unwrapped.state).info["action"] for _ in range(3)])
+    np.testing.assert_array_equal(draws[0], draws[1])
+    expected = np.random.default_rng(11).uniform(-1, 1, size=(3, 1)).astype(np.float32)
+    np.testing.assert_array_equal(np.array(draws[0]), expected)
+
+
+def test_make_controller_returns_a_controller():
+    for name in CONTROLLERS:
+        assert isinstance(make_controller(name), Controller)
+
+
+def test_workers_receive_specs_not_text():
+    from dfmpc.experiments.evaluate import EpisodeTask
+
+    task = EpisodeTask(parse_controller("brake"), DriverSpec.parse("idm"), 0, 1, "paper", 5, False)
+    assert isinstance(task.controller, ControllerSpec) and isinstance(task.driver, DriverSpec)
+    assert pickle.loads(pickle.dumps(task)) == task
