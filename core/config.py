@@ -16,7 +16,7 @@ from typing import Any, Mapping, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, ValidationError
 
 T = TypeVar("T")
 
@@ -177,3 +177,18 @@ def replace_path(obj: T, dotted: str, value: Any, _prefix: str = "") -> T:
     if isinstance(value, list):
         value = tuple(value)
     return dataclasses.replace(obj, **{head: _convert(value, hints[head], full)})  # type: ignore[type-var]
+
+
+def options_with(cls: type[T], options: T | None, fields: Mapping[str, Any]) -> T:
+    """``options`` (a frozen dataclass of ``cls``, or ``cls()``) with ``fields`` replaced: how the
+    experiment functions take their options object or its fields as keywords.  An unknown field is
+    a :class:`ValidationError` naming it and the known ones."""
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValidationError(unknown[0], f"a field of {cls.__name__}: {sorted(known)}", fields[unknown[0]])
+    if options is None:
+        return cls(**fields)
+    if not isinstance(options, cls):
+        raise ValidationError("options", f"a {cls.__name__}", type(options).__name__)
+    return dataclasses.replace(options, **fields)  # type: ignore[type-var]

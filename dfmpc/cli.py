@@ -34,7 +34,11 @@ class _Deprecated(argparse.Action):
         super().__init__(option_strings, dest, **kwargs)
 
     def __call__(
-        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option: Any = None,
     ) -> None:
         import warnings
 
@@ -48,7 +52,14 @@ class _Deprecated(argparse.Action):
 
 
 def _deprecated(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
-    p.add_argument(old, dest=dest, action=_Deprecated, new=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    p.add_argument(
+        old,
+        dest=dest,
+        action=_Deprecated,
+        new=new,
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+    )
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
@@ -63,7 +74,10 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
 
 def _scenario_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
+        "--scenario",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path",
     )
     _deprecated(p, "--config", "--scenario", "scenario")
 
@@ -73,12 +87,18 @@ def _out_dir(args: argparse.Namespace) -> Path:
     ``--overwrite``."""
     from .core.files import out_dir
 
-    return out_dir(args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite))
+    return out_dir(
+        args.out,
+        resume=bool(getattr(args, "resume", False)),
+        overwrite=bool(args.overwrite),
+    )
 
 
 def _overwrite_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--overwrite", action="store_true", help="write into a non-empty --out, replacing this command's results there"
+        "--overwrite",
+        action="store_true",
+        help="write into a non-empty --out, replacing this command's results there",
     )
 
 
@@ -132,7 +152,13 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .experiments.bench import run_bench
 
-    run_bench(quick=args.quick, out=_out_dir(args), scenario=args.scenario, seed=args.seed, include=args.include)
+    run_bench(
+        quick=args.quick,
+        out=_out_dir(args),
+        scenario=args.scenario,
+        seed=args.seed,
+        include=args.include,
+    )
     return 0
 
 
@@ -150,33 +176,54 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .experiments.evaluate import evaluate_from_cli
+    from .experiments.evaluate import EvaluateOptions, evaluate_command
 
-    return evaluate_from_cli(args)
+    options = EvaluateOptions(
+        episodes=args.episodes,
+        seed=args.seed,
+        scenario=args.scenario,
+        steps=args.steps,
+        random_start=args.random_start,
+        jobs=args.jobs,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        resume=args.resume,
+        quiet=args.quiet,
+    )
+    return evaluate_command(args.controllers, args.drivers, args.out, args.overwrite, options)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .experiments.calibrate import calibrate_from_cli
+    from .experiments.calibrate import CalibrateOptions, calibrate_command
 
-    return calibrate_from_cli(args)
+    options = CalibrateOptions(
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        controller=args.controller,
+        seed=args.seed,
+        scenario=args.scenario,
+        eval_steps=args.eval_steps,
+        fit_target=args.fit_target,
+        random_start=args.random_start,
+    )
+    return calibrate_command(args.driver, args.out, args.overwrite, args.quantiles, options)
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
-    from .experiments.soak import soak
+    from .experiments.soak import SoakOptions, soak
 
-    out = _out_dir(args)
-    s = soak(
+    options = SoakOptions(
         episodes=args.episodes,
-        drivers=args.drivers.split(","),
+        drivers=tuple(d.strip() for d in args.drivers.split(",") if d.strip()),
         fault_rate=args.fault_rate,
         seed=args.seed,
         jobs=args.jobs,
         controller=args.controller,
         shield_modes=tuple(m.strip() for m in args.shield_modes.split(",")),
         random_start=args.random_start,
-        out=out,
-        resume=args.resume,
     )
+    out = _out_dir(args)
+    s = soak(options, out, resume=args.resume)
     untimed = (
         f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)"
         if s["unrecorded_episodes"]
@@ -208,7 +255,8 @@ Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, 
 random (uniform actions), brake (decelerate to standstill and hold), ppo:PATH, sac:PATH, td3:PATH
 (a saved SB3 model.zip); dfmpc and open-loop-rmpc take settings as name:key=value, e.g.
 dfmpc:recovery=none; append +shield (+shield:mode=exact for the exact projection) to any of them
-to run it behind the DFMPC shield, e.g. random+shield or ppo:runs/ppo/model.zip+shield.  Drivers: uniform, idm, adversarial, vertex,
+to run it behind the DFMPC shield, e.g. random+shield or ppo:runs/ppo/model.zip+shield (loading a
+model.zip runs code from it: load only zips you trust).  Drivers: uniform, idm, adversarial, vertex,
 paper-A, paper-B, sumo (the [sumo] extra), replay (recorded CommonRoad trajectories, the [replay]
 extra; with --scenario car-following), each optionally with options as name:key=value:..., e.g.
 sumo:model=IDM:sigma=0.5 or replay:path=DIR:pair=0.  Episode i of a driver has the same seed for
@@ -235,20 +283,14 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         return text
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="dfmpc",
-        description="dfmpc: disturbance-feedback MPC in uncertain environments (robust OCP, platoon env, shield, "
-        "evaluation).",
-    )
-    parser.add_argument("--version", action="version", version=_version())
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_check(sub: Any) -> None:
     p = _sub(sub, "check", "check the paper's assumptions for a scenario")
     _scenario_arg(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_check)
 
+
+def _add_solve(sub: Any) -> None:
     p = _sub(sub, "solve", "solve the OCP once from the scenario's initial state")
     _scenario_arg(p)
     p.add_argument("--k", type=int, default=0, help="time index of the solve")
@@ -266,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_solve)
 
+
+def _add_bench(sub: Any) -> None:
     p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
     _scenario_arg(p)
     p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
@@ -273,17 +317,33 @@ def build_parser() -> argparse.ArgumentParser:
     _overwrite_arg(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
-        "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
+        "--include",
+        default="all",
+        help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory",
     )
     p.set_defaults(func=cmd_bench)
 
+
+def _add_reproduce(sub: Any) -> None:
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
-    p.add_argument("--out", required=True, metavar="DIR", help="figures, summary.json and claims.json")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="figures, summary.json and claims.json",
+    )
     _overwrite_arg(p)
     _scenario_option(p)
-    p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
+    p.add_argument(
+        "--grid",
+        type=int,
+        default=None,
+        help="points per axis of the feasible-region grid",
+    )
     p.set_defaults(func=cmd_reproduce)
 
+
+def _add_train(sub: Any) -> None:
     p = _sub(
         sub,
         "train",
@@ -300,11 +360,25 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="train behind the shield (default: the YAML's shield.enabled)",
     )
-    p.add_argument("--no-shield", dest="shield", action="store_false", default=None, help="train without the shield")
-    p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
+    p.add_argument(
+        "--no-shield",
+        dest="shield",
+        action="store_false",
+        default=None,
+        help="train without the shield",
+    )
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="total environment steps (default: the YAML's)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
     p.add_argument(
-        "--train-config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)"
+        "--train-config",
+        default=None,
+        metavar="YAML",
+        help="training YAML (default: configs/train/<algo>.yaml)",
     )
     _deprecated(p, "--config", "--train-config", "train_config")
     p.add_argument(
@@ -336,7 +410,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="model.zip, config.yaml, episodes.csv, tb/")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="model.zip, config.yaml, episodes.csv, tb/",
+    )
     _overwrite_arg(p)
     p.add_argument(
         "--resume",
@@ -345,6 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_train)
 
+
+def _add_evaluate(sub: Any) -> None:
     p = _sub(
         sub,
         "evaluate",
@@ -353,27 +434,63 @@ def build_parser() -> argparse.ArgumentParser:
         + EVALUATE_HELP,
     )
     p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
-    p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
+    p.add_argument(
+        "--drivers",
+        default="uniform,idm,adversarial,paper-A,paper-B",
+        help="comma-separated drivers",
+    )
     p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
     p.add_argument("--seed", type=int, default=0, help="base seed of the paired episodes")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (same numbers for any value)")
-    p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
-    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="worker processes (same numbers for any value)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=["process", "ray"],
+        default="process",
+        help="local processes or Ray",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="an existing Ray cluster (default: RAY_ADDRESS or local)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="episode length (default: the scenario's)",
+    )
     p.add_argument(
         "--random-start",
         action="store_true",
         help="draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
     )
-    p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
     p.add_argument(
-        "--quiet", action="store_true", help="no log lines of the episodes (solver fallbacks, humans outside the sets)"
+        "--resume",
+        action="store_true",
+        help="skip the episodes already in DIR/episodes.jsonl",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="results.{csv,json,md}, episodes.jsonl, plots")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no log lines of the episodes (solver fallbacks, humans outside the sets)",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="results.{csv,json,md}, episodes.jsonl, plots",
+    )
     _overwrite_arg(p)
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_calibrate(sub: Any) -> None:
     p = _sub(
         sub,
         "calibrate",
@@ -382,15 +499,40 @@ def build_parser() -> argparse.ArgumentParser:
         "each quantile: writes DIR/scenarios/calibrated-q*.yaml, checks them (dfmpc check, DFMPC at\n"
         "k = 0) and evaluates dfmpc and random+shield on held-out seeds (DIR/tradeoff.{csv,md,png}).",
     )
-    p.add_argument("--driver", required=True, help="the observed driver, with options (name:key=value:...)")
-    p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
-    p.add_argument("--episodes", type=int, default=20, help="observed episodes")
-    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
-    p.add_argument("--eval-steps", type=int, default=None, help="evaluation episode length (default: the scenario's)")
     p.add_argument(
-        "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
+        "--driver",
+        required=True,
+        help="the observed driver, with options (name:key=value:...)",
     )
-    p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
+    p.add_argument(
+        "--quantiles",
+        default="0.9,0.99,0.999,1",
+        help="comma-separated shares of steps inside",
+    )
+    p.add_argument("--episodes", type=int, default=20, help="observed episodes")
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=5,
+        help="evaluation episodes per fitted scenario (0: none)",
+    )
+    p.add_argument(
+        "--eval-steps",
+        type=int,
+        default=None,
+        help="evaluation episode length (default: the scenario's)",
+    )
+    p.add_argument(
+        "--controller",
+        default="nominal-mpc",
+        help="the ego while observing (an evaluate controller, random, brake)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="base seed (the evaluation uses held-out seeds)",
+    )
     p.add_argument(
         "--fit-target",
         action="store_true",
@@ -401,14 +543,29 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="observations.csv, scenarios/, tradeoff.*")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="observations.csv, scenarios/, tradeoff.*",
+    )
     _overwrite_arg(p)
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)
 
-    p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
+
+def _add_soak(sub: Any) -> None:
+    p = _sub(
+        sub,
+        "soak",
+        "many shielded random-policy episodes; violations, fallbacks, failures",
+    )
     p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
-    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin")
+    p.add_argument(
+        "--drivers",
+        default="uniform,idm,adversarial,vertex",
+        help="comma-separated drivers, round-robin",
+    )
     p.add_argument(
         "--controller",
         choices=["shield", "dfmpc", "both"],
@@ -420,15 +577,35 @@ def build_parser() -> argparse.ArgumentParser:
         default="certified",
         help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
     )
-    p.add_argument("--random-start", action="store_true", help="draw each episode's initial state from its seed")
-    p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
+    p.add_argument(
+        "--random-start",
+        action="store_true",
+        help="draw each episode's initial state from its seed",
+    )
+    p.add_argument(
+        "--fault-rate",
+        type=float,
+        default=0.0,
+        help="fraction of solves made to fail (seeded)",
+    )
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
-    p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/episodes.jsonl")
-    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/episodes.jsonl and DIR/soak.json")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="skip the episodes already in DIR/episodes.jsonl",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="writes DIR/episodes.jsonl and DIR/soak.json",
+    )
     _overwrite_arg(p)
     p.set_defaults(func=cmd_soak)
 
+
+def _add_experiment(sub: Any) -> None:
     p = _sub(
         sub,
         "experiment",
@@ -446,12 +623,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="built-in experiment name or experiment YAML path",
     )
     p.add_argument(
-        "--experiment", dest="experiment_option", default=None, metavar="EXPERIMENT", help="the same, as an option"
+        "--experiment",
+        dest="experiment_option",
+        default=None,
+        metavar="EXPERIMENT",
+        help="the same, as an option",
     )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
-    p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
-    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
-    p.add_argument("--resume", action="store_true", help="keep finished runs and evaluated episodes in DIR")
+    p.add_argument(
+        "--backend",
+        choices=["process", "ray"],
+        default="process",
+        help="local processes or Ray",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="an existing Ray cluster (default: RAY_ADDRESS or local)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep finished runs and evaluated episodes in DIR",
+    )
     p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
     p.add_argument(
         "--until",
@@ -465,10 +659,17 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="runs/, curves.{csv,png,pdf}, summary.md, ...")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="runs/, curves.{csv,png,pdf}, summary.md, ...",
+    )
     _overwrite_arg(p)
     p.set_defaults(func=cmd_experiment)
 
+
+def _add_video(sub: Any) -> None:
     p = _sub(
         sub,
         "video",
@@ -480,14 +681,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="random+shield", help="one controller, as for evaluate")
     p.add_argument("--driver", default="adversarial", help="human driver")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
-    p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
     p.add_argument(
-        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
+        "--steps",
+        type=int,
+        default=None,
+        help="episode length (default: the scenario's)",
+    )
+    p.add_argument(
+        "--strip",
+        type=int,
+        default=0,
+        help="also write a strip of this many frames (.strip.png)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        metavar="SCENARIO",
+        help="built-in scenario name or scenario YAML path",
     )
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
     p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     p.set_defaults(func=cmd_video)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dfmpc",
+        description="dfmpc: disturbance-feedback MPC in uncertain environments (robust OCP, platoon env, shield, "
+        "evaluation).",
+    )
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_check(sub)
+    _add_solve(sub)
+    _add_bench(sub)
+    _add_reproduce(sub)
+    _add_train(sub)
+    _add_evaluate(sub)
+    _add_calibrate(sub)
+    _add_soak(sub)
+    _add_experiment(sub)
+    _add_video(sub)
     return parser
 
 

@@ -29,11 +29,11 @@ SUMO's do not have: the cost is reported as the mean stage cost.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,7 @@ import numpy as np
 import yaml
 
 from ..controllers.base import brake_input
-from ..core.config import load_yaml
+from ..core.config import load_yaml, options_with
 from ..core.errors import ValidationError
 from ..core.files import write_atomic
 from .provenance import source_commit
@@ -199,52 +199,84 @@ def _write_observations(path: Path, data: dict[str, Any]) -> None:
     write_atomic(path, write)
 
 
+@dataclass(frozen=True)
+class CalibrateOptions:
+    """How a calibration runs (``dfmpc calibrate``'s options but the driver, ``--out`` and the quantiles).
+
+    ``eval_steps`` shortens the evaluation episodes (default: the scenario's length); ``fit_target``
+    widens the target region's rows to the observations too (``dfmpc check`` then decides whether the
+    widened region still meets Assumption 3 with ``X_f``); ``random_start`` draws the initial state of
+    every observed and evaluated episode (``dfmpc evaluate --random-start``): without it a
+    deterministic driver gives one trajectory, however many episodes.
+    """
+
+    episodes: int = 20
+    eval_episodes: int = 5
+    controller: str = "nominal-mpc"
+    seed: int = 0
+    scenario: str = "paper"
+    progress: bool = True
+    eval_steps: int | None = None
+    fit_target: bool = False
+    random_start: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
+            raise ValidationError("--episodes", "an integer >= 1", self.episodes)
+        if isinstance(self.eval_episodes, bool) or not isinstance(self.eval_episodes, int) or self.eval_episodes < 0:
+            raise ValidationError("--eval-episodes", "an integer >= 0", self.eval_episodes)
+
+
 def calibrate(
     driver: str,
     out: Path,
     quantiles: list[float],
-    episodes: int = 20,
-    eval_episodes: int = 5,
-    controller: str = "nominal-mpc",
-    seed: int = 0,
-    scenario: str = "paper",
-    progress: bool = True,
-    eval_steps: int | None = None,
-    fit_target: bool = False,
-    random_start: bool = False,
+    options: CalibrateOptions | None = None,
+    **fields: Any,
 ) -> list[dict[str, Any]]:
-    """Observe, fit, check and evaluate (module docstring); returns the trade-off rows.
-    ``eval_steps`` shortens the evaluation episodes (default: the scenario's length);
-    ``fit_target`` widens the target region's rows to the observations too (``dfmpc check`` then
-    decides whether the widened region still meets Assumption 3 with ``X_f``); ``random_start``
-    draws the initial state of every observed and evaluated episode (``dfmpc evaluate
-    --random-start``): without it a deterministic driver gives one trajectory, however many episodes."""
-    from ..controllers.dfmpc import DFMPC
-    from ..core.checks import check_assumptions
+    """Observe, fit, check and evaluate (module docstring); returns the trade-off rows.  ``options``
+    (or :class:`CalibrateOptions` fields as keywords) say how."""
     from ..core.scenario import load_scenario
-    from .evaluate import evaluate
 
-    if episodes < 1:
-        raise ValidationError("--episodes", "an integer >= 1", episodes)
-    if eval_episodes < 0:
-        raise ValidationError("--eval-episodes", "an integer >= 0", eval_episodes)
-    base_sc = load_scenario(scenario)
-    if not base_sc.is_platoon:
-        raise ValidationError("scenario", "a platoon scenario (its sets have named rows to fit)", scenario)
-    base_map = _base_mapping(scenario)
+    opts = options_with(CalibrateOptions, options, fields)
+    if not load_scenario(opts.scenario).is_platoon:
+        raise ValidationError("scenario", "a platoon scenario (its sets have named rows to fit)", opts.scenario)
+    base_map = _base_mapping(opts.scenario)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    data = observe(driver, controller, episodes, seed, scenario, progress, random_start)
+    data = observe(driver, opts.controller, opts.episodes, opts.seed, opts.scenario, opts.progress, opts.random_start)
     _write_observations(out / "observations.csv", data)
     plat = base_map["platoon"]
     tau, ttc = float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5))
-    values = _row_values(data, tau, ttc, target=fit_target)
-    if fit_target and not np.any(data["target"]):
+    values = _row_values(data, tau, ttc, target=opts.fit_target)
+    if opts.fit_target and not np.any(data["target"]):
         raise ValidationError("--fit-target", "observed steps at or after the target time", "none")
-    # the fitted O(0) must contain the scenario's own initial state (else W_0 is empty)
-    start = {"o": data["o0"][None, :], "v": np.zeros((0, 2)), "driving": np.array([True])}
-    keep = {k: v for k, v in _row_values(start, tau, ttc).items() if not k.startswith("accel")}
-    base_offsets = {
+    fits = _fits(base_map, data, values, quantiles, driver, out, opts)
+    rows = [_assess(label, offsets, path, values, driver, out, opts) for label, offsets, path in fits]
+    write_tradeoff(out, rows)
+    meta = {
+        "driver": driver,
+        "controller": opts.controller,
+        "episodes": opts.episodes,
+        "observed_steps": int(data["t"].size),
+        "driving_steps": int(np.count_nonzero(data["driving"])),
+        "eval_episodes": opts.eval_episodes,
+        "eval_steps": opts.eval_steps,
+        "quantiles": quantiles,
+        "seed": opts.seed,
+        "scenario": opts.scenario,
+        "fit_target": opts.fit_target,
+        "random_start": opts.random_start,
+        "commit": source_commit(),
+        "wall_seconds": time.time() - t0,
+    }
+    write_atomic(out / "calibration.json", json.dumps({"meta": meta, "rows": rows}, indent=2, default=float))
+    return rows
+
+
+def _base_offsets(plat: dict[str, Any], fit_target: bool) -> dict[str, float]:
+    """The rows' offsets of the scenario as it is (the ``base`` row of the trade-off)."""
+    offsets = {
         "accel_max": plat["human_accel"][1],
         "accel_min": -plat["human_accel"][0],
         "speed_max": plat["driving"]["speed"][1],
@@ -255,7 +287,7 @@ def calibrate(
     }
     if fit_target:
         tg = plat["target"]
-        base_offsets.update(
+        offsets.update(
             {
                 "leader_position_min": -tg["leader_position_min"],
                 "leader_speed_max": tg["leader_speed"][1],
@@ -265,76 +297,94 @@ def calibrate(
                 "follower_speed_min": -tg["follower_speed"][0],
             }
         )
-    fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(scenario)))]
+    return offsets
+
+
+def _fits(
+    base_map: dict[str, Any],
+    data: dict[str, np.ndarray],
+    values: dict[str, np.ndarray],
+    quantiles: list[float],
+    driver: str,
+    out: Path,
+    opts: CalibrateOptions,
+) -> list[tuple[str, dict[str, float], Path]]:
+    """``(label, offsets, scenario file)``: the base scenario, then one fitted scenario per quantile
+    (written to ``out/scenarios/``)."""
+    plat = base_map["platoon"]
+    tau, ttc = float(plat.get("tau", 1.5)), float(plat["driving"].get("ttc_factor", 2.5))
+    # the fitted O(0) must contain the scenario's own initial state (else W_0 is empty)
+    start = {"o": data["o0"][None, :], "v": np.zeros((0, 2)), "driving": np.array([True])}
+    keep = {k: v for k, v in _row_values(start, tau, ttc).items() if not k.startswith("accel")}
+    base_offsets = _base_offsets(plat, opts.fit_target)
+    fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(opts.scenario)))]
     (out / "scenarios").mkdir(exist_ok=True)
     for q in quantiles:
         offsets = fit_rows(values, q, keep)
-        for name in TARGET_ROWS if fit_target else ():
+        for name in TARGET_ROWS if opts.fit_target else ():
             # the target rows are only widened: fitted both ways they can collapse (SUMO's leader
             # keeps its 12 m/s after the light: leader_speed fitted to [11.99993, 12], no interior)
             offsets[name] = max(offsets[name], float(base_offsets[name]))
-        mapping = scenario_mapping(base_map, offsets, q, driver)
         path = out / "scenarios" / f"calibrated-q{q:g}.yaml"
-        write_atomic(path, yaml.safe_dump(mapping, sort_keys=False))
+        write_atomic(path, yaml.safe_dump(scenario_mapping(base_map, offsets, q, driver), sort_keys=False))
         fits.append((f"{q:g}", offsets, path))
-    rows = []
-    for label, offsets, path in fits:
-        joint = _least_row_coverage(values, offsets)
-        row: dict[str, Any] = {"quantile": label, "scenario": str(path), "observed_steps_inside": joint}
-        row.update({f"fit_{k}": v for k, v in offsets.items()})
-        try:
-            sc = load_scenario(str(path)) if label != "base" else base_sc
-            report = check_assumptions(sc)
-            row["check_passes"] = bool(report.holds)
-            sol = DFMPC(sc).solve(sc.x0, sc.o0, 0)
-            row["dfmpc_feasible_k0"] = bool(sol.feasible)
-        except Exception as exc:  # noqa: BLE001 - a fitted set may not even build: report why
-            row.update(check_passes=False, dfmpc_feasible_k0=False, note=f"{type(exc).__name__}: {exc}")
-            rows.append(row)
-            continue
-        if eval_episodes and row["dfmpc_feasible_k0"]:
-            try:
-                res = evaluate(
-                    ["dfmpc", "random+shield"],
-                    [driver],
-                    eval_episodes,
-                    seed + 7919,  # held out: not the observation seeds
-                    out / "evaluation" / f"q{label}",
-                    scenario=str(path) if label != "base" else scenario,
-                    progress=progress,
-                    steps=eval_steps,
-                    random_start=random_start,
-                )
-            except ValidationError as exc:  # e.g. no random start fits a tight fitted O(0): say so, go on
-                row["note"] = f"not evaluated: {exc}"
-                rows.append(row)
-                continue
-            for r in res:
-                tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
-                row[f"{tag}_assumption_failure_rate"] = r["assumption_failure_rate"]
-                row[f"{tag}_violation_rate"] = r["violation_rate_steps"]
-                row[f"{tag}_fallback_rate"] = r["fallback_rate"]
-                row[f"{tag}_mean_stage_cost"] = r["mean_stage_cost"]
-        rows.append(row)
-    write_tradeoff(out, rows)
-    meta = {
-        "driver": driver,
-        "controller": controller,
-        "episodes": episodes,
-        "observed_steps": int(data["t"].size),
-        "driving_steps": int(np.count_nonzero(data["driving"])),
-        "eval_episodes": eval_episodes,
-        "eval_steps": eval_steps,
-        "quantiles": quantiles,
-        "seed": seed,
-        "scenario": scenario,
-        "fit_target": fit_target,
-        "random_start": random_start,
-        "commit": source_commit(),
-        "wall_seconds": time.time() - t0,
+    return fits
+
+
+def _assess(
+    label: str,
+    offsets: dict[str, float],
+    path: Path,
+    values: dict[str, np.ndarray],
+    driver: str,
+    out: Path,
+    opts: CalibrateOptions,
+) -> dict[str, Any]:
+    """One trade-off row: the observations a fit covers, its assumption check and k = 0 solve, and
+    (``eval_episodes``) the DFMPC's and the shield's rates on held-out episodes."""
+    from ..controllers.dfmpc import DFMPC
+    from ..core.checks import check_assumptions
+    from ..core.scenario import load_scenario
+    from .evaluate import evaluate
+
+    row: dict[str, Any] = {
+        "quantile": label,
+        "scenario": str(path),
+        "observed_steps_inside": _least_row_coverage(values, offsets),
     }
-    write_atomic(out / "calibration.json", json.dumps({"meta": meta, "rows": rows}, indent=2, default=float))
-    return rows
+    row.update({f"fit_{k}": v for k, v in offsets.items()})
+    scenario = str(path) if label != "base" else opts.scenario
+    try:
+        sc = load_scenario(scenario)
+        row["check_passes"] = bool(check_assumptions(sc).holds)
+        row["dfmpc_feasible_k0"] = bool(DFMPC(sc).solve(sc.x0, sc.o0, 0).feasible)
+    except Exception as exc:  # noqa: BLE001 - a fitted set may not even build: report why
+        row.update(check_passes=False, dfmpc_feasible_k0=False, note=f"{type(exc).__name__}: {exc}")
+        return row
+    if not (opts.eval_episodes and row["dfmpc_feasible_k0"]):
+        return row
+    try:
+        res = evaluate(
+            ["dfmpc", "random+shield"],
+            [driver],
+            opts.eval_episodes,
+            opts.seed + 7919,  # held out: not the observation seeds
+            out / "evaluation" / f"q{label}",
+            scenario=scenario,
+            progress=opts.progress,
+            steps=opts.eval_steps,
+            random_start=opts.random_start,
+        )
+    except ValidationError as exc:  # e.g. no random start fits a tight fitted O(0): say so, go on
+        row["note"] = f"not evaluated: {exc}"
+        return row
+    for r in res:
+        tag = "dfmpc" if r["controller"] == "dfmpc" else "shield"
+        row[f"{tag}_assumption_failure_rate"] = r["assumption_failure_rate"]
+        row[f"{tag}_violation_rate"] = r["violation_rate_steps"]
+        row[f"{tag}_fallback_rate"] = r["fallback_rate"]
+        row[f"{tag}_mean_stage_cost"] = r["mean_stage_cost"]
+    return row
 
 
 def _least_row_coverage(values: dict[str, np.ndarray], offsets: dict[str, float]) -> float:
@@ -431,28 +481,24 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     plt.close(fig)
 
 
-def calibrate_from_cli(args: argparse.Namespace) -> int:
-    from ..core.files import out_dir
-
+def parse_quantiles(text: str) -> list[float]:
+    """``--quantiles``: comma-separated numbers in (0, 1]."""
     try:
-        quantiles = [float(q) for q in str(args.quantiles).split(",") if q.strip()]
+        quantiles = [float(q) for q in str(text).split(",") if q.strip()]
     except ValueError:
-        raise ValidationError("--quantiles", "comma-separated numbers in (0, 1]", args.quantiles) from None
+        raise ValidationError("--quantiles", "comma-separated numbers in (0, 1]", text) from None
     for q in quantiles:
         if not (0.0 < q <= 1.0):
             raise ValidationError("--quantiles", "numbers in (0, 1]", q)
-    rows = calibrate(
-        args.driver,
-        out_dir(args.out, overwrite=args.overwrite),
-        quantiles,
-        episodes=args.episodes,
-        eval_episodes=args.eval_episodes,
-        controller=args.controller,
-        seed=args.seed,
-        scenario=args.scenario,
-        eval_steps=args.eval_steps,
-        fit_target=args.fit_target,
-        random_start=args.random_start,
-    )
-    print((Path(args.out) / "tradeoff.md").read_text())
+    return quantiles
+
+
+def calibrate_command(driver: str, out: str | Path, overwrite: bool, quantiles: str, options: CalibrateOptions) -> int:
+    """``dfmpc calibrate``: the inputs checked before ``out`` is created, then :func:`calibrate`;
+    prints the trade-off table."""
+    from ..core.files import out_dir
+
+    fitted = parse_quantiles(quantiles)
+    rows = calibrate(driver, out_dir(out, overwrite=overwrite), fitted, options)
+    print((Path(out) / "tradeoff.md").read_text())
     return 0 if rows else 1

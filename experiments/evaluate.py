@@ -6,11 +6,12 @@ the numbers do not depend on how episodes are spread over workers (``--jobs``, `
 
 Controllers: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``,
 ``random``, ``brake``, ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH`` (saved SB3 models), ``dfmpc`` and
-``open-loop-rmpc`` with settings (``dfmpc:recovery=none``), and any of them with ``+shield`` (wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`; ``+shield:mode=exact`` for
-the exact projection, the certified mode by default).  Specs are parsed once
-(:mod:`dfmpc.agents.specs`) and the workers receive them as :class:`EpisodeTask`.  The clairvoyant MPC
-needs the true future, which only planned drivers have; with reactive drivers (``idm``,
-``adversarial``) its rows are empty and marked ``not applicable``.
+``open-loop-rmpc`` with settings (``dfmpc:recovery=none``), and any of them with ``+shield``
+(wrapped in :class:`~dfmpc.agents.shield.DFMPCShield`; ``+shield:mode=exact`` for the exact
+projection, the certified mode by default).  Specs are parsed once (:mod:`dfmpc.agents.specs`) and
+the workers receive them as :class:`EpisodeTask`.  The clairvoyant MPC needs the true future, which
+only planned drivers have; with reactive drivers (``idm``, ``adversarial``) its rows are empty and
+marked ``not applicable``.
 
 Outputs (all written atomically): ``results.csv``, ``results.json``, ``results.md``,
 ``episodes.jsonl`` (raw per-episode records; ``--resume`` skips the ones already there),
@@ -19,7 +20,6 @@ Outputs (all written atomically): ``results.csv``, ``results.json``, ``results.m
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -37,6 +37,7 @@ import numpy as np
 from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller
 from ..controllers.base import NO_SOLVE, Controller
 from ..controllers.baselines import CONTROLLERS
+from ..core.config import options_with
 from ..core.errors import ValidationError
 from ..core.files import write_atomic
 from ..envs.registry import DriverSpec
@@ -575,70 +576,111 @@ def _save(fig: Any, path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- driver
+@dataclass(frozen=True)
+class EvaluateOptions:
+    """How an evaluation runs: ``dfmpc evaluate``'s options but the controllers, the drivers and
+    ``--out``.  ``random_start`` draws every episode's initial state from the environment's initial
+    range (from the episode's seed) instead of the scenario's fixed one: without it a deterministic
+    driver (SUMO's Krauss with ``sigma`` 0, IDM) repeats one episode."""
+
+    episodes: int = 10
+    seed: int = 0
+    scenario: str = "paper"
+    #: episode length (default: the scenario's)
+    steps: int | None = None
+    random_start: bool = False
+    jobs: int = 1
+    backend: str = "process"
+    ray_address: str | None = None
+    #: keep the episodes already in ``out`` (the settings must be the same)
+    resume: bool = False
+    progress: bool = True
+    #: do not print the episodes' log lines
+    quiet: bool = False
+
+    def settings(self) -> dict[str, Any]:
+        """What a resumed evaluation must share with the one it continues (``run.json``)."""
+        return {
+            "seed": self.seed,
+            "scenario": str(self.scenario),
+            "scenario_sha256": scenario_sha256(self.scenario),
+            "steps": self.steps,
+            "random_start": self.random_start,
+        }
+
+
 def evaluate(
     controllers: Sequence[str | ControllerSpec],
     drivers: Sequence[str | DriverSpec],
     episodes: int,
     seed: int,
     out: Path,
-    jobs: int = 1,
-    backend: str = "process",
-    resume: bool = False,
-    scenario: str = "paper",
-    steps: int | None = None,
-    ray_address: str | None = None,
-    progress: bool = True,
-    random_start: bool = False,
-    quiet: bool = False,
+    options: EvaluateOptions | None = None,
+    **fields: Any,
 ) -> list[dict[str, Any]]:
-    """Run the evaluation; returns the result rows (also written to ``out``).  ``random_start``
-    draws every episode's initial state from the environment's initial range (from the episode's
-    seed) instead of the scenario's fixed one: without it a deterministic driver (SUMO's Krauss
-    with ``sigma`` 0, IDM) repeats one episode."""
+    """Evaluate every controller on every driver for ``episodes`` paired episodes; returns the result
+    rows (also written to ``out``).  ``options`` (or :class:`EvaluateOptions` fields as keywords)
+    say how."""
+    opts = options_with(EvaluateOptions, options, {**fields, "episodes": episodes, "seed": seed})
     specs = [parse_controller(c) for c in controllers]
     driver_specs = [DriverSpec.parse(d, "--drivers") for d in drivers]
-    names = [str(d) for d in driver_specs]
-    check_inputs(episodes, jobs, scenario)
+    check_inputs(opts.episodes, opts.jobs, opts.scenario)
+    records = _start(out, opts)
+    done = {(r["controller"], r["driver"], r["episode"]) for r in records}
+    tasks = [
+        EpisodeTask(s, d, i, episode_seed(opts.seed, str(d), i), opts.scenario, opts.steps, opts.random_start)
+        for s in specs
+        for d in driver_specs
+        for i in range(opts.episodes)
+        if (s.text, str(d), i) not in done
+    ]
+    records += _collect(tasks, opts, out / "episodes.jsonl")
+    return _finish(out, specs, [str(d) for d in driver_specs], opts, records)
+
+
+def _start(out: Path, opts: EvaluateOptions) -> list[dict[str, Any]]:
+    """``run.json`` (unfinished) and ``episodes.jsonl`` ready to append to; the records already there
+    on ``resume`` (with the same settings; a torn last line dropped)."""
     out.mkdir(parents=True, exist_ok=True)
-    settings = {
-        "seed": seed,
-        "scenario": str(scenario),
-        "scenario_sha256": scenario_sha256(scenario),
-        "steps": steps,
-        "random_start": random_start,
-    }
-    if resume:
+    settings = opts.settings()
+    if opts.resume:
         _check_same_settings(out / "run.json", settings)
     write_atomic(out / "run.json", json.dumps({**settings, "finished": None}, indent=2))
     log_path = out / "episodes.jsonl"
-    records = read_records(log_path) if resume else []
-    if resume:
-        # drop a torn last line of an interrupted run before appending
-        write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
-    elif log_path.exists():
-        log_path.unlink()
-    done = {(r["controller"], r["driver"], r["episode"]) for r in records}
-    tasks = [
-        EpisodeTask(s, d, i, episode_seed(seed, str(d), i), scenario, steps, random_start)
-        for s in specs
-        for d in driver_specs
-        for i in range(episodes)
-        if (s.text, str(d), i) not in done
-    ]
+    if not opts.resume:
+        if log_path.exists():
+            log_path.unlink()
+        return []
+    records = read_records(log_path)
+    write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
+    return records
+
+
+def _collect(tasks: list[EpisodeTask], opts: EvaluateOptions, log_path: Path) -> list[dict[str, Any]]:
+    """Run the tasks; every record is appended to ``log_path`` as it arrives (flushed and synced), its
+    log lines printed through the progress bar with the episode they come from."""
     from tqdm.auto import tqdm
 
+    records = []
     with open(log_path, "a") as log:
-        for rec in _execute(tasks, jobs, backend, ray_address, progress, total=len(tasks)):
+        for rec in _execute(tasks, opts.jobs, opts.backend, opts.ray_address, opts.progress, total=len(tasks)):
             for line in rec.pop("_log", []):
-                if not quiet:  # through the progress bar, with the episode it comes from
+                if not opts.quiet:
                     tqdm.write(f"{rec['controller']} | {rec['driver']} | episode {rec['episode']}: {line}")
             log.write(json.dumps(rec, default=float) + "\n")
             log.flush()
             os.fsync(log.fileno())
             records.append(rec)
-    keys = {(s.text, d, i) for s in specs for d in names for i in range(episodes)}
+    return records
+
+
+def _finish(
+    out: Path, specs: list[ControllerSpec], drivers: list[str], opts: EvaluateOptions, records: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The result rows of this evaluation's episodes, written with its figures and ``run.json``."""
+    keys = {(s.text, d, i) for s in specs for d in drivers for i in range(opts.episodes)}
     records = _dedupe([r for r in records if (r["controller"], r["driver"], r["episode"]) in keys])
-    rows = aggregate(records, [s.text for s in specs], names)
+    rows = aggregate(records, [s.text for s in specs], drivers)
     for row in rows:
         if row["identical_episodes"]:
             _log.warning("%s on %s: %s", row["controller"], row["driver"], row["note"])
@@ -650,9 +692,9 @@ def evaluate(
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "controllers": [s.text for s in specs],
         "shield_modes": {s.text: s.shield_mode for s in specs if s.shield},
-        "drivers": names,
-        "episodes": episodes,
-        **settings,
+        "drivers": drivers,
+        "episodes": opts.episodes,
+        **opts.settings(),
     }
     write_atomic(out / "run.json", json.dumps(run, indent=2))
     return rows
@@ -717,30 +759,17 @@ def _execute(
     return run_tasks(tasks, _worker, jobs, backend, ray_address, desc="episodes", unit="ep", progress=progress)
 
 
-def evaluate_from_cli(args: argparse.Namespace) -> int:
-    from ..core.files import out_dir as _out_dir
+def evaluate_command(controllers: str, drivers: str, out: str | Path, overwrite: bool, options: EvaluateOptions) -> int:
+    """``dfmpc evaluate``: the comma-separated specs parsed (and validated) once, the inputs checked
+    before ``out`` is created, then :func:`evaluate`; prints the table."""
+    from ..core.files import out_dir
 
-    # parsed (and validated) once, before any work: missing model files, typos
-    controllers = [parse_controller(c) for c in args.controllers.split(",") if c.strip()]
-    drivers = [DriverSpec.parse(d, "--drivers") for d in args.drivers.split(",") if d.strip()]
-    check_inputs(args.episodes, args.jobs, args.scenario)
-    out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
+    specs = [parse_controller(c) for c in controllers.split(",") if c.strip()]
+    driver_specs = [DriverSpec.parse(d, "--drivers") for d in drivers.split(",") if d.strip()]
+    check_inputs(options.episodes, options.jobs, options.scenario)
+    folder = out_dir(out, resume=options.resume, overwrite=overwrite)
     t0 = time.perf_counter()
-    rows = evaluate(
-        controllers,
-        drivers,
-        args.episodes,
-        args.seed,
-        out,
-        jobs=args.jobs,
-        backend=args.backend,
-        resume=args.resume,
-        scenario=args.scenario,
-        steps=args.steps,
-        ray_address=args.ray_address,
-        random_start=args.random_start,
-        quiet=args.quiet,
-    )
+    rows = evaluate(specs, driver_specs, options.episodes, options.seed, folder, options)
     print(results_markdown(rows))
-    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {out}/results.{{csv,json,md}}")
+    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {folder}/results.{{csv,json,md}}")
     return 0

@@ -14,10 +14,13 @@ import json
 import logging
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..core.config import options_with
 
 DRIVERS = ("uniform", "idm", "adversarial", "vertex")
 #: Every driver that keeps the standing assumption (the shield's guarantee applies to all of them).
@@ -98,22 +101,67 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
     return out
 
 
+@dataclass(frozen=True)
+class SoakOptions:
+    """What a soak runs (``dfmpc soak``'s options but ``--out`` and ``--resume``).
+
+    ``controller`` is ``"shield"`` (a random policy behind the shield, once per mode of
+    ``shield_modes``), ``"dfmpc"`` or ``"both"``; ``random_start`` draws every episode's initial
+    state; episode ``i`` uses the seed ``1000003 * seed + i``.
+    """
+
+    episodes: int = 10_000
+    drivers: tuple[str, ...] = DRIVERS
+    fault_rate: float = 0.0
+    seed: int = 0
+    jobs: int = 1
+    controller: str = "shield"
+    shield_modes: tuple[str, ...] = ("certified",)
+    random_start: bool = False
+    #: episode length (default: the scenario's)
+    steps: int | None = None
+
+    def __post_init__(self) -> None:
+        from ..core.errors import ValidationError
+
+        if self.controller not in ("shield", "dfmpc", "both"):
+            raise ValidationError("--controller", "one of ['shield', 'dfmpc', 'both']", self.controller)
+        bad = [m for m in self.shield_modes if m not in ("certified", "exact")]
+        if bad or not self.shield_modes:
+            raise ValidationError("--shield-modes", "modes among ['certified', 'exact']", list(self.shield_modes))
+        object.__setattr__(self, "drivers", tuple(self.drivers or DRIVERS))
+        object.__setattr__(self, "shield_modes", tuple(self.shield_modes))
+
+    @property
+    def modes(self) -> list[str]:
+        """The controllers, round-robin: ``shield:<mode>`` for each shield mode and/or ``dfmpc``."""
+        shields = [f"shield:{m}" for m in self.shield_modes]
+        return {"shield": shields, "dfmpc": ["dfmpc"], "both": [*shields, "dfmpc"]}[self.controller]
+
+    def tasks(self) -> list[tuple[str, str, int, float, int | None, bool]]:
+        """Episode ``i``: the ``i``-th controller and driver round-robin, and its seed."""
+        modes, drivers = self.modes, self.drivers
+        return [
+            (
+                modes[i % len(modes)],
+                drivers[(i // len(modes)) % len(drivers)],
+                self.seed * 1_000_003 + i,
+                self.fault_rate,
+                self.steps,
+                self.random_start,
+            )
+            for i in range(self.episodes)
+        ]
+
+
 def soak(
-    episodes: int = 10_000,
-    drivers: list[str] | None = None,
-    fault_rate: float = 0.0,
-    seed: int = 0,
-    jobs: int = 1,
-    controller: str = "shield",
-    shield_modes: tuple[str, ...] = ("certified",),
-    random_start: bool = False,
-    steps: int | None = None,
-    progress: bool = True,
+    options: SoakOptions | None = None,
     out: Path | None = None,
     resume: bool = False,
+    progress: bool = True,
+    **fields: Any,
 ) -> dict[str, Any]:
-    """Run the soak; ``controller`` is ``"shield"`` (random policy behind the shield, once per mode of
-    ``shield_modes``), ``"dfmpc"`` or ``"both"``; ``random_start`` draws every episode's initial state.
+    """Run the soak of ``options`` (or of :class:`SoakOptions` built from ``fields``).
 
     With ``out``, every finished episode is appended to ``out/episodes.jsonl`` and the summary is
     written to ``out/soak.json``; ``resume=True`` skips the episodes already in ``episodes.jsonl``.
@@ -123,162 +171,139 @@ def soak(
     before writing it) are counted in ``unrecorded_episodes``, their per-worker seconds in
     ``unrecorded_episode_seconds``.
     """
-    from tqdm.auto import tqdm
-
-    from ..core.errors import ValidationError
-
-    drivers = list(drivers or DRIVERS)
-    if controller not in ("shield", "dfmpc", "both"):
-        raise ValidationError("--controller", "one of ['shield', 'dfmpc', 'both']", controller)
-    bad = [m for m in shield_modes if m not in ("certified", "exact")]
-    if bad or not shield_modes:
-        raise ValidationError("--shield-modes", "modes among ['certified', 'exact']", list(shield_modes))
-    shields = [f"shield:{m}" for m in shield_modes]
-    modes = {"shield": shields, "dfmpc": ["dfmpc"], "both": [*shields, "dfmpc"]}[controller]
-    tasks = [
-        (
-            modes[i % len(modes)],
-            drivers[(i // len(modes)) % len(drivers)],
-            seed * 1_000_003 + i,
-            fault_rate,
-            steps,
-            random_start,
-        )
-        for i in range(episodes)
-    ]
+    opts = options_with(SoakOptions, options, fields)
+    tasks = opts.tasks()
     t0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    invocations: list[dict[str, Any]] = []
-    records: list[dict[str, Any]] = []
-    log = None
-    resumed = 0
-    if out is not None:
-        # one line per finished episode (flush + fsync): an interrupted soak keeps its episodes and
-        # continues with resume=True (a torn last line is dropped)
-        from ..core.files import write_atomic
-        from .evaluate import read_records
-
-        out.mkdir(parents=True, exist_ok=True)
-        log_path = out / "episodes.jsonl"
-        if resume:
-            records = [r for r in read_records(log_path) if "seed" in r]
-            try:
-                invocations = list(json.loads((out / "soak.json").read_text()).get("invocations", []))
-            except (OSError, ValueError):
-                invocations = []
-            write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
-        elif log_path.exists():
-            log_path.unlink()
-        done = {(r["mode"], r["driver"], r["seed"]) for r in records}
-        tasks = [t for t in tasks if (t[0], t[1], t[2]) not in done]
-        resumed = len(records)
-        log = open(log_path, "a")
+    records, invocations = _previous(out, resume)
+    resumed = len(records)
+    done = {(r["mode"], r["driver"], r["seed"]) for r in records}
+    tasks = [t for t in tasks if (t[0], t[1], t[2]) not in done]
     recorded = sum(int(inv.get("episodes", 0)) for inv in invocations)
     unrecorded = records[: max(0, len(records) - recorded)]
-    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
-
-    def keep(rec: dict[str, Any]) -> None:
-        records.append(rec)
-        if log is not None:
-            log.write(json.dumps(rec, default=float) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
-        bar.update(1)
-
-    try:
-        if jobs == 1:
-            for t in tasks:
-                keep(_episode(t))
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-            from .backends import end_with_parent
-
-            with ProcessPoolExecutor(
-                max_workers=jobs,
-                mp_context=mp.get_context("spawn"),
-                initializer=end_with_parent,
-                initargs=(os.getpid(),),
-            ) as pool:
-                for rec in pool.map(_episode, tasks, chunksize=8):
-                    keep(rec)
-    finally:
-        bar.close()
-        if log is not None:
-            log.close()
+    _run_tasks(tasks, opts.jobs, out, records, progress)
     invocations.append(
-        {"started": started, "wall_time_s": time.perf_counter() - t0, "episodes": len(records) - resumed, "jobs": jobs}
+        {
+            "started": started,
+            "wall_time_s": time.perf_counter() - t0,
+            "episodes": len(records) - resumed,
+            "jobs": opts.jobs,
+        }
     )
-    wall = sum(float(inv["wall_time_s"]) for inv in invocations)
-    checked = sum(r["candidate_checked"] for r in records)
-    summary: dict[str, Any] = {
-        "episodes": len(records),
-        "steps": sum(r["steps"] for r in records),
-        "violations": sum(r["violations"] for r in records),
-        "episodes_with_violation": sum(r["violations"] > 0 for r in records),
-        "max_violation": max((r["max_violation"] for r in records), default=0.0),
-        "fallbacks": sum(r["fallbacks"] for r in records),
-        "logged_fallbacks": sum(r["logged_fallbacks"] for r in records),
-        "solver_failures": sum(r["solver_failures"] for r in records),
-        "candidate_feasible_rate": (sum(r["candidate_feasible"] for r in records) / checked)
-        if checked
-        else float("nan"),
-        "candidate_infeasible_steps": checked - sum(r["candidate_feasible"] for r in records),
-        "candidate_infeasible_episodes": [
-            (r["mode"], r["driver"], r["seed"]) for r in records if r["candidate_checked"] != r["candidate_feasible"]
-        ][:50],
-        "max_candidate_violation": max(
-            (r["max_candidate_violation"] for r in records if r.get("max_candidate_violation") is not None),
-            default=None,
-        ),
-        "violating_episodes": [(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
-        "fault_rate": fault_rate,
-        "drivers": drivers,
-        "modes": modes,
-        "random_start": random_start,
-        "by_mode": {
-            m: {
-                "episodes": sum(r["mode"] == m for r in records),
-                "steps": sum(r["steps"] for r in records if r["mode"] == m),
-                "violations": sum(r["violations"] for r in records if r["mode"] == m),
-                "fallbacks": sum(r["fallbacks"] for r in records if r["mode"] == m),
-                "logged_fallbacks": sum(r["logged_fallbacks"] for r in records if r["mode"] == m),
-                "solver_failures": sum(r["solver_failures"] for r in records if r["mode"] == m),
-                "candidate_infeasible_steps": sum(
-                    r["candidate_checked"] - r["candidate_feasible"] for r in records if r["mode"] == m
-                ),
-                "max_candidate_violation": max(
-                    (
-                        r["max_candidate_violation"]
-                        for r in records
-                        if r["mode"] == m and r.get("max_candidate_violation") is not None
-                    ),
-                    default=None,
-                ),
-                "paths": _sum_paths(r.get("paths", {}) for r in records if r["mode"] == m),
-            }
-            for m in modes
-        },
-        "jobs": jobs,
-        "wall_time_s": wall,
+    summary = {
+        **_totals(records),
+        "fault_rate": opts.fault_rate,
+        "drivers": list(opts.drivers),
+        "modes": opts.modes,
+        "random_start": opts.random_start,
+        "by_mode": {m: _totals([r for r in records if r["mode"] == m], paths=True) for m in opts.modes},
+        "jobs": opts.jobs,
+        "wall_time_s": sum(float(inv["wall_time_s"]) for inv in invocations),
         "resumed_episodes": resumed,
         "invocations": invocations,
         "unrecorded_episodes": len(unrecorded),
         "unrecorded_episode_seconds": sum(float(r.get("seconds", 0.0)) for r in unrecorded),
-        "by_driver": {
-            d: {
-                "episodes": sum(r["driver"] == d for r in records),
-                "violations": sum(r["violations"] for r in records if r["driver"] == d),
-                "fallbacks": sum(r["fallbacks"] for r in records if r["driver"] == d),
-            }
-            for d in drivers
-        },
+        "by_driver": {d: _totals([r for r in records if r["driver"] == d], short=True) for d in opts.drivers},
     }
     if out is not None:
+        from ..core.files import write_atomic
+
         write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))
     return summary
+
+
+def _previous(out: Path | None, resume: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The episodes and invocations already in ``out`` (on ``resume``; a torn last line dropped), and
+    ``out/episodes.jsonl`` made ready to append to."""
+    if out is None:
+        return [], []
+    from ..core.files import write_atomic
+    from .evaluate import read_records
+
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "episodes.jsonl"
+    if not resume:
+        if log_path.exists():
+            log_path.unlink()
+        return [], []
+    records = [r for r in read_records(log_path) if "seed" in r]
+    try:
+        invocations = list(json.loads((out / "soak.json").read_text()).get("invocations", []))
+    except (OSError, ValueError):
+        invocations = []
+    write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
+    return records, invocations
+
+
+def _run_tasks(tasks: list[Any], jobs: int, out: Path | None, records: list[dict[str, Any]], progress: bool) -> None:
+    """Run ``tasks`` on ``jobs`` processes; each finished episode is appended to ``records`` and to
+    ``out/episodes.jsonl`` (one line, flushed and synced: an interrupted soak keeps its episodes)."""
+    from tqdm.auto import tqdm
+
+    log = open(out / "episodes.jsonl", "a") if out is not None else None
+    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
+    try:
+        for rec in _episodes(tasks, jobs):
+            records.append(rec)
+            if log is not None:
+                log.write(json.dumps(rec, default=float) + "\n")
+                log.flush()
+                os.fsync(log.fileno())
+            bar.update(1)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+
+
+def _episodes(tasks: list[Any], jobs: int) -> Any:
+    if jobs == 1:
+        yield from map(_episode, tasks)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .backends import end_with_parent
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    with ProcessPoolExecutor(
+        max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=end_with_parent, initargs=(os.getpid(),)
+    ) as pool:
+        yield from pool.map(_episode, tasks, chunksize=8)
+
+
+def _totals(records: list[dict[str, Any]], paths: bool = False, short: bool = False) -> dict[str, Any]:
+    """The sums of a set of episode records (all of them, one mode's, or one driver's: ``short``)."""
+    total = {
+        "episodes": len(records),
+        "violations": sum(r["violations"] for r in records),
+        "fallbacks": sum(r["fallbacks"] for r in records),
+    }
+    if short:
+        return total
+    checked = sum(r["candidate_checked"] for r in records)
+    feasible = sum(r["candidate_feasible"] for r in records)
+    worst = [r["max_candidate_violation"] for r in records if r.get("max_candidate_violation") is not None]
+    total.update(
+        steps=sum(r["steps"] for r in records),
+        logged_fallbacks=sum(r["logged_fallbacks"] for r in records),
+        solver_failures=sum(r["solver_failures"] for r in records),
+        candidate_infeasible_steps=checked - feasible,
+        max_candidate_violation=max(worst, default=None),
+    )
+    if paths:
+        total["paths"] = _sum_paths(r.get("paths", {}) for r in records)
+        return total
+    total.update(
+        episodes_with_violation=sum(r["violations"] > 0 for r in records),
+        max_violation=max((r["max_violation"] for r in records), default=0.0),
+        candidate_feasible_rate=feasible / checked if checked else float("nan"),
+        candidate_infeasible_episodes=[
+            (r["mode"], r["driver"], r["seed"]) for r in records if r["candidate_checked"] != r["candidate_feasible"]
+        ][:50],
+        violating_episodes=[(r["mode"], r["driver"], r["seed"]) for r in records if r["violations"]][:50],
+    )
+    return total
 
 
 def _sum_paths(items: Any) -> dict[str, int]:

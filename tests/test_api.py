@@ -111,3 +111,32 @@ def test_experiment_names_one_experiment(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "EXPERIMENT" in err and "tiny and --experiment shielded-rl" in err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_experiment_functions_take_an_options_object_or_its_fields(tmp_path):
+    """``evaluate``/``soak``/``calibrate`` take one frozen options object (the CLI builds it) or its
+    fields as keywords; an unknown field names itself and the known ones, before anything is written."""
+    import dataclasses
+
+    from dfmpc.core.config import options_with
+    from dfmpc.experiments.calibrate import CalibrateOptions
+    from dfmpc.experiments.evaluate import EvaluateOptions, evaluate
+    from dfmpc.experiments.soak import SoakOptions, soak
+
+    with pytest.raises(ValidationError, match="colour.*a field of EvaluateOptions"):
+        evaluate(["brake"], ["idm"], 1, 0, tmp_path / "e", colour="red")
+    assert not (tmp_path / "e").exists()
+    with pytest.raises(ValidationError, match="a field of SoakOptions"):
+        soak(episodes=1, mode="fast")
+    with pytest.raises(ValidationError, match="--controller"):
+        SoakOptions(controller="agent")
+    with pytest.raises(ValidationError, match="--eval-episodes"):
+        CalibrateOptions(eval_episodes=-1)
+    base = EvaluateOptions(jobs=2, random_start=True)
+    assert options_with(EvaluateOptions, base, {"seed": 4}) == dataclasses.replace(base, seed=4)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        base.jobs = 1  # type: ignore[misc]
+    assert SoakOptions(drivers=["idm"], shield_modes=["exact", "certified"]).modes == [
+        "shield:exact",
+        "shield:certified",
+    ]
