@@ -20,6 +20,51 @@ __all__ = ["WORKER_ENV", "end_with_parent", "run_tasks", "single_threaded_blas"]
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
 
 
+def progress_bar(total: int, desc: str, unit: str, enabled: bool = True) -> Any:
+    """A tqdm bar on a terminal; when stderr is a file or a pipe (a log), a plain line at every tenth of
+    the work instead of tqdm's carriage returns, which such a log cannot show."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    if enabled and not sys.stderr.isatty():
+        return LineProgress(total, desc, unit)
+    return tqdm(total=total, desc=desc, unit=unit, disable=not enabled)
+
+
+class LineProgress:
+    """Progress for logs: ``desc: done/total unit (p %), elapsed`` at every tenth of the work and at the end."""
+
+    def __init__(self, total: int, desc: str, unit: str) -> None:
+        import time
+
+        self.total, self.desc, self.unit, self.n = int(total), desc, unit, 0
+        self._t0, self._next = time.perf_counter(), 0.1
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        if self.total and self.n / self.total >= self._next - 1e-12:
+            self._say()
+            while self._next <= self.n / self.total + 1e-12:
+                self._next += 0.1
+
+    def _say(self) -> None:
+        import sys
+        import time
+
+        pct = 100.0 * self.n / self.total if self.total else 100.0
+        elapsed = time.perf_counter() - self._t0
+        print(
+            f"{self.desc}: {self.n}/{self.total} {self.unit} ({pct:.0f} %), {elapsed:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def close(self) -> None:
+        if self.total and self.n < self.total:
+            self._say()
+
+
 #: Seconds between a worker's checks that its parent is alive.
 PARENT_POLL_S = 0.5
 
@@ -57,11 +102,9 @@ def run_tasks(
     ``backend="ray"`` uses an existing cluster at ``address`` (or ``RAY_ADDRESS``), else a local
     one with ``jobs`` CPUs.  Without ``fresh``, ``jobs=1`` runs in this process.
     """
-    from tqdm.auto import tqdm
-
     if not tasks:
         return
-    bar = tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress)
+    bar = progress_bar(len(tasks), desc, unit, progress)
     try:
         if backend == "ray":
             yield from _ray(tasks, fn, jobs, address, fresh, bar)

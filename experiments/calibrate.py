@@ -138,10 +138,10 @@ def observe(
     """Run the driver with the ego controller; every step's ``(t, o_t, v_t)``; ``random_start``
     draws each episode's initial state (a deterministic driver otherwise repeats one episode)."""
     import gymnasium as gym
-    from tqdm import tqdm
 
     from ..controllers.baselines import make_controller
     from ..envs.registry import parse_driver_spec
+    from .backends import progress_bar
 
     name, options = parse_driver_spec(driver, "--driver")
     env = gym.make(
@@ -156,7 +156,8 @@ def observe(
     ctrl = make_controller(controller, sc) if controller not in ("random", "brake") else None
     rng = np.random.default_rng(seed)
     rows: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-    for ep in tqdm(range(episodes), desc="observe", unit="ep", disable=not progress):
+    bar = progress_bar(episodes, "observe", "ep", progress)
+    for ep in range(episodes):
         env.reset(seed=seed * 1_000_003 + ep)
         if ctrl is not None:
             ctrl.reset()
@@ -172,6 +173,8 @@ def observe(
             _, _, term, trunc, info = env.step(action)
             rows.append((ep, int(k), o.copy(), np.asarray(info["v"], float).copy()))
             done = term or trunc
+        bar.update(1)
+    bar.close()
     env.close()
     t = np.array([r[1] for r in rows])
     target = sc.N if getattr(sc, "target_time", None) is None else int(sc.target_time)

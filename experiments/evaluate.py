@@ -441,7 +441,23 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def results_markdown(rows: list[dict[str, Any]]) -> str:
+#: The columns of the table ``dfmpc evaluate`` prints (results.md has them all).
+SHORT_COLUMNS = (
+    "controller",
+    "driver",
+    "episodes",
+    "violation_rate_steps",
+    "failure_rate_episodes",
+    "fallback_rate",
+    "intervention_rate",
+    "mean_stage_cost",
+    "solve_time_p50_ms",
+)
+
+
+def results_markdown(rows: list[dict[str, Any]], short: bool = False) -> str:
+    """The result rows as a Markdown table with its notes; ``short``: the columns of
+    :data:`SHORT_COLUMNS`, without the notes (the command prints those as warnings)."""
     cols = [
         ("controller", "controller"),
         ("driver", "driver"),
@@ -461,6 +477,8 @@ def results_markdown(rows: list[dict[str, Any]]) -> str:
         ("solve_time_p95_ms", "solve p95 [ms]"),
         ("candidate_feasible_rate", "candidate feasible"),
     ]
+    if short:
+        cols = [(key, head) for key, head in cols if key in SHORT_COLUMNS]
     lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         cells = []
@@ -476,7 +494,7 @@ def results_markdown(rows: list[dict[str, Any]]) -> str:
                 cells.append(_fmt(r[key]))
         lines.append("| " + " | ".join(cells) + " |")
     notes = [f"- {r['controller']} on {r['driver']}: {r['note']}" for r in rows if r.get("note")]
-    if notes:
+    if notes and not short:
         lines += ["", "Notes:", *notes]
     return "\n".join(lines) + "\n"
 
@@ -770,6 +788,6 @@ def evaluate_command(controllers: str, drivers: str, out: str | Path, overwrite:
     folder = out_dir(out, resume=options.resume, overwrite=overwrite)
     t0 = time.perf_counter()
     rows = evaluate(specs, driver_specs, options.episodes, options.seed, folder, options)
-    print(results_markdown(rows))
-    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {folder}/results.{{csv,json,md}}")
+    print(results_markdown(rows, short=True))
+    print(f"{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {folder}/results.{{csv,json,md}} (every column)")
     return 0

@@ -238,10 +238,10 @@ def _previous(out: Path | None, resume: bool) -> tuple[list[dict[str, Any]], lis
 def _run_tasks(tasks: list[Any], jobs: int, out: Path | None, records: list[dict[str, Any]], progress: bool) -> None:
     """Run ``tasks`` on ``jobs`` processes; each finished episode is appended to ``records`` and to
     ``out/episodes.jsonl`` (one line, flushed and synced: an interrupted soak keeps its episodes)."""
-    from tqdm.auto import tqdm
+    from .backends import progress_bar
 
     log = open(out / "episodes.jsonl", "a") if out is not None else None
-    bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress)
+    bar = progress_bar(len(tasks), "soak", "ep", progress)
     try:
         for rec in _episodes(tasks, jobs):
             records.append(rec)

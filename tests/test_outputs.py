@@ -226,3 +226,37 @@ def test_small_front_door_errors_say_the_right_thing(tmp_path, capsys):
     text = capsys.readouterr().out
     line = next(ln for ln in text.splitlines() if "--no-shield" in ln and "without" in ln)
     assert "default" not in line
+
+
+def test_progress_in_a_log_is_lines_not_carriage_returns(tmp_path):
+    """With stderr redirected (a log file, a pipe) the progress is a plain line at every tenth of the
+    work: tqdm's carriage returns would pile up in one unreadable line."""
+    import contextlib
+    import io
+
+    from dfmpc.experiments.backends import LineProgress
+
+    bar = LineProgress(20, "episodes", "ep")
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        for _ in range(20):
+            bar.update(1)
+        bar.close()
+    lines = err.getvalue().splitlines()
+    assert len(lines) == 10 and lines[0].startswith("episodes: 2/20 ep (10 %)") and "20/20 ep (100 %)" in lines[-1]
+    run = subprocess.run(
+        [sys.executable, "-m", "dfmpc.cli", "soak", "--episodes", "2", "--out", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "\r" not in run.stderr and "soak: 2/2 ep (100 %)" in run.stderr
+
+
+def test_the_printed_table_is_short_and_results_md_has_every_column(tmp_path):
+    from dfmpc.experiments.evaluate import SHORT_COLUMNS, evaluate, results_markdown
+
+    rows = evaluate(["brake"], ["idm"], 2, 0, tmp_path / "e", steps=3, progress=False)
+    short = results_markdown(rows, short=True).splitlines()
+    assert short[0].count("|") == len(SHORT_COLUMNS) + 1 and "Notes:" not in "\n".join(short)
+    full = (tmp_path / "e" / "results.md").read_text()
+    assert "Notes:" in full and "candidate feasible" in full  # brake on idm: identical episodes
