@@ -138,6 +138,9 @@ class SupportLP:
         lp.a_matrix_.index_ = A.indices.astype(np.int32)
         lp.a_matrix_.value_ = A.data
         lp.sense_ = highspy.ObjSense.kMaximize
+        # tolerances below HiGHS's default 1e-7: the values certify rows that keep a 1e-6 back-off
+        model.setOptionValue("primal_feasibility_tolerance", 1e-9)
+        model.setOptionValue("dual_feasibility_tolerance", 1e-9)
         model.passModel(lp)
         self._model = model
         self._cols = np.arange(n, dtype=np.int32)

@@ -160,8 +160,20 @@ class WorstCaseOracle:
         return bounds, represented
 
     def _lp(self, W: AdmissibleSet, a: np.ndarray, key: Hashable | None) -> tuple[str, float, np.ndarray | None]:
-        """``max_W a @ w`` by HiGHS; keeps the row's active set and multipliers under ``key``."""
+        """``max_W a @ w`` by HiGHS, certified from above; keeps the row's active set and multipliers
+        under ``key``.
+
+        HiGHS stops at an optimum to its tolerances: its primal value ``a @ w`` can lie below the
+        maximum (measured: 1.0e-6 below, from a warm basis, on a row whose support is 5.6), which is
+        the size of the back-off that accepted policies keep.  The value returned is therefore the
+        larger of that primal value and the weak-duality bound of HiGHS's own multipliers
+        (``q' lam`` plus the box bound of the residual ``a - P' lam``): an upper bound on the
+        maximum, so that a margin computed from it is never optimistic."""
         status, vmax, w, lam = W.support_lp().maximize_with_dual(a)
+        if status == "optimal" and lam is not None:
+            upper = float(W.q @ lam + W.box_bound(a - W.P.T @ lam))
+            if np.isfinite(upper):
+                vmax = max(vmax, upper)
         if status == "optimal" and w is not None and key is not None and self.use_cache:
             active = np.flatnonzero(W.q - W.P @ w <= self.active_tol * (1.0 + np.abs(W.q)))
             self._cache[key] = _frozen(W.row_keys(active))

@@ -116,3 +116,61 @@ def test_evaluate_applies_the_controllers_input_exactly():
     u = np.array([2.7512345678901234])
     assert env.action_to_physical(env.physical_to_action(u, exact=True))[0] == pytest.approx(u[0], abs=1e-15)
     assert abs(float(env.action_to_physical(env.physical_to_action(u))[0]) - u[0]) > 1e-8  # the float32 trip
+
+
+def test_exact_lp_margins_are_never_optimistic(paper):
+    """The oracle's "exact" row values are HiGHS maxima certified from above (weak duality with its
+    multipliers): a margin computed from them is at most the true margin, which a separate LP with
+    tight tolerances computes here, over the admissible sets of random states and random rows."""
+    from dfmpc.core.worstcase import WorstCaseOracle
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(4)
+    oracle = WorstCaseOracle(tol=1e-9)
+    for trial in range(6):
+        o = paper.o0 + rng.uniform(-0.3, 0.3, size=paper.o0.shape)
+        k = int(rng.integers(0, 4))
+        W = paper.admissible.build(k, o)
+        for _ in range(5):
+            a = rng.normal(size=W.dim) * rng.uniform(0.1, 10.0)
+            b = float(rng.normal())
+            got = oracle.exact_row(W, a, b, key=("t", trial))
+            assert got is not None
+            tight = linprog(
+                -a,
+                A_ub=W.P,
+                b_ub=W.q,
+                bounds=(None, None),
+                method="highs-ds",
+                options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+            )
+            assert tight.status == 0
+            assert got[0] <= b + tight.fun + 1e-9 * (1 + abs(tight.fun)), (got[0], b + tight.fun)
+
+
+@pytest.mark.slow
+def test_the_exact_shields_plans_keep_the_back_off_in_the_soaks_closest_episode():
+    """Episode (shield:exact, paper-B, seed 2723) of the 5,040-episode soak: its plan at k = 8 lost the
+    whole 1e-6 back-off (a row at +2.4e-9 by the independent lifted LP, the next candidate's worst row
+    -6.65e-10), because HiGHS's "exact" maximum of that row was 1.0e-6 short and the slice moved onto
+    it.  With maxima certified from above every applied plan keeps at least half the back-off."""
+    from dfmpc.experiments import soak as soak_module
+
+    rec = soak_module._episode(("shield:exact", "paper-B", 2723, 0.0, None, True))
+    assert rec["violations"] == 0 and rec["candidate_feasible"] == rec["candidate_checked"] == 29
+    assert rec["max_candidate_violation"] <= -5e-7
+    env, _, _, warm = soak_module._CACHE[("shield:exact", "paper-B", 0.0, None, True)]
+    loop = env.controller
+    loop.reset()
+    loop.set_warm_state(warm)
+    env.reset(seed=2723)
+    rng = np.random.default_rng(2723 + 1)
+    sc = env.unwrapped.scenario
+    worst = []
+    for _ in range(12):
+        x, o, k = env.unwrapped.state
+        env.step(rng.uniform(-1.0, 1.0, size=1))
+        mu, M, *_ = loop._plan
+        c, K = disturbance_to_state(sc, mu, M)
+        worst.append(float(np.max(worst_case_rows(sc, sc.terminal.X_f, c, K, x, o, k))))
+    assert max(worst) <= -5e-7, worst
