@@ -149,6 +149,21 @@ def test_exact_lp_margins_are_never_optimistic(paper):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("driver, seed", [("vertex", 3103), ("paper-A", 1677)])
+def test_the_soaks_infeasible_candidate_is_gone(driver, seed):
+    """Episodes of the 5,040-episode soak at 7693118 (docs/soak-both-modes/before-fix-7693118): in
+    (shield:exact, vertex, 3103) a shifted candidate was infeasible by 2.0e-7 (above the 1e-7
+    tolerance), in (paper-A, 1677) one kept only 1.2e-7 of its 1e-6 back-off; both from plans built
+    on HiGHS maxima that were short of the true ones.  With maxima certified from above, every
+    candidate keeps at least half the back-off."""
+    from dfmpc.experiments import soak as soak_module
+
+    rec = soak_module._episode(("shield:exact", driver, seed, 0.0, None, True))
+    assert rec["violations"] == 0 and rec["candidate_feasible"] == rec["candidate_checked"] == 29
+    assert rec["max_candidate_violation"] <= -5e-7
+
+
+@pytest.mark.slow
 def test_the_exact_shields_plans_keep_the_back_off_in_the_soaks_closest_episode():
     """Episode (shield:exact, paper-B, seed 2723) of the 5,040-episode soak: its plan at k = 8 lost the
     whole 1e-6 back-off (a row at +2.4e-9 by the independent lifted LP, the next candidate's worst row
