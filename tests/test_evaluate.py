@@ -130,12 +130,27 @@ def test_resume_after_an_interruption_gives_the_same_results(serial, tmp_path):
 
 
 def test_clairvoyant_is_not_applicable_to_reactive_drivers(tmp_path):
+    """The clairvoyant MPC needs the true future (planned drivers only); the other rows' cost ratio is
+    their mean stage cost over the clairvoyant's on the same paired episodes, recomputed here."""
     rows = evaluate(
-        ["clairvoyant"], ["adversarial", "paper-B"], episodes=1, seed=0, out=tmp_path, steps=STEPS, progress=False
+        ["clairvoyant", "dfmpc"],
+        ["adversarial", "paper-B"],
+        episodes=1,
+        seed=0,
+        out=tmp_path,
+        steps=STEPS,
+        progress=False,
     )
-    reactive, planned = rows
+    cell = {(r["controller"], r["driver"]): r for r in rows}
+    reactive = cell["clairvoyant", "adversarial"]
     assert reactive["episodes"] == 0 and "not applicable" in reactive["note"]
-    assert planned["episodes"] == 1 and planned["cost_ratio_to_clairvoyant"] == pytest.approx(1.0)
+    assert math.isnan(cell["dfmpc", "adversarial"]["cost_ratio_to_clairvoyant"])
+    records = {(r["controller"], r["driver"]): r for r in read_records(tmp_path / "episodes.jsonl")}
+    clair, mine = records["clairvoyant", "paper-B"], records["dfmpc", "paper-B"]
+    assert clair["applicable"] and clair["steps"] == STEPS
+    ratio = cell["dfmpc", "paper-B"]["cost_ratio_to_clairvoyant"]
+    assert ratio == pytest.approx(mine["stage_cost"] / clair["stage_cost"], rel=1e-12)
+    assert mine["stage_cost"] != clair["stage_cost"]  # two controllers, two closed loops
 
 
 @pytest.mark.slow

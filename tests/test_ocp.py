@@ -179,9 +179,11 @@ def test_state_outside_constraints_is_a_status_not_an_exception(paper):
     x_bad = np.array([-47.0, 8.0])  # ahead of the leader: violates the leader gap
     sol = DFMPC(paper, control=ControllerSettings(recovery="none")).solve(x_bad, paper.o0, 0)
     assert sol.status == "invalid_state" and not sol.feasible
-    # with recovery (the default) it solves from the measured state and says so
+    # with recovery (the default) it solves from the measured state and says so: 4.5 m inside the
+    # leader's gap no robust policy exists even then (the QP's verdict, not the state check's)
     sol = DFMPC(paper).solve(x_bad, paper.o0, 0)
-    assert sol.status != "invalid_state"
+    assert sol.status == "infeasible" and not sol.feasible and np.isnan(sol.u0).all()
+    assert sol.info["method"] == "rowgen" and sol.info["rounds"] >= 1
     # by how much: the leader is 1.5 m ahead, the paper asks for 6 m
     assert sol.info["recovery"]["invalid_state"] == pytest.approx(6.0 - (paper.o0[0] - x_bad[0]))
 

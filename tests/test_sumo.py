@@ -78,9 +78,15 @@ def test_seeded_deterministic_and_sigma_matters():
     perfect = make_env(model="Krauss", sigma=0.0)
     p1, _ = rollout(perfect, seed=11)
     p2, _ = rollout(perfect, seed=12)
+    # with sigma = 0 the humans are deterministic: only the (seeded) random ego changes between
+    # seeds, so replaying seed 11's ego inputs under seed 12 gives seed 11's humans exactly
+    ego = [perfect.unwrapped.physical_to_action(s[3]["u"], exact=True) for s in p1]
+    p3, _ = rollout(perfect, seed=12, actions=lambda k: ego[k])
     perfect.close()
-    # with sigma = 0 only the (seeded) random ego changes between seeds: replay its inputs
-    assert not np.array_equal(np.array([s[2] for s in p1]), va)
+    v1, v2, v3 = (np.array([s[2] for s in r]) for r in (p1, p2, p3))
+    assert np.array_equal(v1, v3)
+    assert not np.array_equal(v1, v2)  # another ego, other reactions
+    assert not np.array_equal(v1, va)  # sigma matters
 
 
 ENGINES_SCRIPT = """
