@@ -45,3 +45,20 @@ def test_files_named_in_code_and_configs_exist():
             if not any((base / name).exists() for base in (ROOT, ROOT / "docs", path.parent)):
                 missing.append(f"{path.relative_to(ROOT)}: {name}")
     assert not missing, missing
+
+
+def test_the_readmes_speed_table_is_generated_from_the_committed_bench():
+    """README's Speed block is what benchmarks/speed_table.py makes of docs/bench/bench.json (whose
+    ``machine.commit`` names the code it measured): no figure in the front door without its file."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("speed_table", ROOT / "benchmarks" / "speed_table.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    bench = json.loads((ROOT / "docs" / "bench" / "bench.json").read_text())
+    block = re.search(r"<!-- speed:begin -->\n(.*?)\n<!-- speed:end -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None
+    assert block.group(1) == module.table(bench, short=True)
+    assert f"Commit `{bench['machine']['commit']}`" in block.group(1)
