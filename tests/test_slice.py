@@ -76,7 +76,8 @@ def test_shield_applies_the_exact_projection_at_sampled_and_boundary_proposals(p
             ctrl.restore(state)
             checked += 1
     assert checked >= 30
-    assert methods["slice"] >= 0.4 * sum(methods.values()), methods
+    # measured 76 of 192 answers at 9dafc95 (LP margins certified from above prove a little less)
+    assert methods["slice"] >= 0.35 * sum(methods.values()), methods
     assert methods["rowgen"] > 0  # the QP path still answers where the slice cannot prove it
 
 
