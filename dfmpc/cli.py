@@ -102,6 +102,15 @@ def _overwrite_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _options(cls: Any, args: argparse.Namespace, **given: Any) -> Any:
+    """A command's options object: every field of ``cls`` that the command's parser has, from ``args``
+    (``given`` for those that need parsing first)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{**{n: getattr(args, n) for n in names if hasattr(args, n)}, **given})
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from .controllers.dfmpc import first_step_solve
     from .core.checks import check_assumptions
@@ -178,49 +187,25 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .experiments.evaluate import EvaluateOptions, evaluate_command
 
-    options = EvaluateOptions(
-        episodes=args.episodes,
-        seed=args.seed,
-        scenario=args.scenario,
-        steps=args.steps,
-        random_start=args.random_start,
-        jobs=args.jobs,
-        backend=args.backend,
-        ray_address=args.ray_address,
-        resume=args.resume,
-        quiet=args.quiet,
-    )
+    options = _options(EvaluateOptions, args)
     return evaluate_command(args.controllers, args.drivers, args.out, args.overwrite, options)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .experiments.calibrate import CalibrateOptions, calibrate_command
 
-    options = CalibrateOptions(
-        episodes=args.episodes,
-        eval_episodes=args.eval_episodes,
-        controller=args.controller,
-        seed=args.seed,
-        scenario=args.scenario,
-        eval_steps=args.eval_steps,
-        fit_target=args.fit_target,
-        random_start=args.random_start,
-    )
+    options = _options(CalibrateOptions, args)
     return calibrate_command(args.driver, args.out, args.overwrite, args.quantiles, options)
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
     from .experiments.soak import SoakOptions, soak
 
-    options = SoakOptions(
-        episodes=args.episodes,
+    options = _options(
+        SoakOptions,
+        args,
         drivers=tuple(d.strip() for d in args.drivers.split(",") if d.strip()),
-        fault_rate=args.fault_rate,
-        seed=args.seed,
-        jobs=args.jobs,
-        controller=args.controller,
         shield_modes=tuple(m.strip() for m in args.shield_modes.split(",")),
-        random_start=args.random_start,
     )
     out = _out_dir(args)
     s = soak(options, out, resume=args.resume)
