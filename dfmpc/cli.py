@@ -94,6 +94,12 @@ def _out_dir(args: argparse.Namespace) -> Path:
     )
 
 
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--ray-address`` of the commands that run tasks in parallel."""
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help="local processes or Ray")
+    p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
+
+
 def _overwrite_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--overwrite",
@@ -432,17 +438,7 @@ def _add_evaluate(sub: Any) -> None:
         default=1,
         help="worker processes (same numbers for any value)",
     )
-    p.add_argument(
-        "--backend",
-        choices=["process", "ray"],
-        default="process",
-        help="local processes or Ray",
-    )
-    p.add_argument(
-        "--ray-address",
-        default=None,
-        help="an existing Ray cluster (default: RAY_ADDRESS or local)",
-    )
+    _backend_args(p)
     p.add_argument(
         "--steps",
         type=int,
@@ -615,17 +611,7 @@ def _add_experiment(sub: Any) -> None:
         help="the same, as an option",
     )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
-    p.add_argument(
-        "--backend",
-        choices=["process", "ray"],
-        default="process",
-        help="local processes or Ray",
-    )
-    p.add_argument(
-        "--ray-address",
-        default=None,
-        help="an existing Ray cluster (default: RAY_ADDRESS or local)",
-    )
+    _backend_args(p)
     p.add_argument(
         "--resume",
         action="store_true",
