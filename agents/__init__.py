@@ -2,7 +2,8 @@
 wrapper, SB3 training and its callbacks, saved agents with their observation scaling, the
 Lagrangian baseline (the experiments the CLI runs are in :mod:`dfmpc.experiments`).
 
-``DFMPCShield`` and ``DFMPCPolicy`` are imported lazily so that ``import dfmpc.agents`` stays cheap.
+The shields (``DFMPCShield`` and its baselines ``NominalShield`` and ``CBFShield``, built by name with
+``make_shield``) and ``DFMPCPolicy`` are imported lazily so that ``import dfmpc.agents`` stays cheap.
 """
 
 from __future__ import annotations
@@ -12,6 +13,9 @@ from typing import Any
 
 _EXPORTS = {
     "DFMPCShield": "dfmpc.agents.shield",
+    "NominalShield": "dfmpc.agents.shield",
+    "CBFShield": "dfmpc.agents.shield",
+    "make_shield": "dfmpc.agents.shield",
     "DFMPCPolicy": "dfmpc.agents.policy",
     "load_agent": "dfmpc.agents.saved",
     "save_agent": "dfmpc.agents.saved",

@@ -1,4 +1,22 @@
-"""``DFMPCShield``: the DFMPC as a safety shield over any policy (predictive safety filter).
+"""Safety shields over any policy: ``DFMPCShield`` (the DFMPC as a predictive safety filter) and
+the baselines it is compared with, ``NominalShield`` and ``CBFShield``; :func:`make_shield` builds one
+by name (the ``+shield:filter=...`` of a controller spec).
+
+* ``filter="dfmpc"`` (:class:`DFMPCShield`): the robust shield below, in either mode, and with
+  ``action="replace"`` the DFMPC's own input instead of the projection whenever the proposal is
+  unsafe (Krasowski et al., TMLR 2023, compare projection, replacement and masking).
+* ``filter="nominal"`` (:class:`NominalShield`): a nominal predictive safety filter in the manner of
+  Wabersich & Zeilinger: the proposal projected onto the first inputs of plans that keep every row
+  along the nominal environment prediction only (:class:`~dfmpc.controllers.baselines.NominalMPC`).
+* ``filter="cbf"`` (:class:`CBFShield`): a one-step robust control-barrier-function QP with the
+  humans' worst-case accelerations in ``V`` (:class:`~dfmpc.controllers.cbf.RobustCBFFilter`).
+
+The two baselines keep no guarantee (they ignore either the spread of the predictions or what comes
+after the next step); they are here to measure what the robust shield buys.  All shields write the
+same ``info["shield"]`` keys (below; ``filter`` and ``action`` say which shield answered, and the
+candidate keys stay unchecked for the baselines, which have no shifted candidate).
+
+``DFMPCShield``:
 
 The wrapper hands every proposed action to a :class:`~dfmpc.controllers.filter.SafetyFilter` over
 the DFMPC's robust policy set ``Pi_k`` and applies the filtered input.  Two modes:
@@ -19,8 +37,9 @@ The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not
 Works inside SB3's ``DummyVecEnv`` and ``SubprocVecEnv`` (guard the script with
 ``if __name__ == "__main__":`` for the latter).
 
-``info["shield"]`` at every step: ``mode``, ``path`` (what answered: ``"slice"``, ``"first_step"``,
-``"cached_interval"``, ``"unconstrained"``, ``"rowgen"`` - the QP -, or ``"fallback:<kind>"``),
+``info["shield"]`` at every step: ``filter``, ``action``, ``mode``, ``path`` (what answered:
+``"slice"``, ``"first_step"``, ``"cached_interval"``, ``"unconstrained"``, ``"rowgen"`` - the QP -,
+``"replaced"`` (the DFMPC's own input), ``"nominal-filter"``, ``"cbf"``, or ``"fallback:<kind>"``),
 ``intervened`` (``|u_0 - a| > 1e-6``), ``correction`` ``|u_0 - a|`` [m/s^2], ``proposed``,
 ``applied`` [m/s^2], ``status``, ``fallback``, ``fallback_kind``, ``candidate_feasible``,
 ``candidate_violation`` (the shifted candidate's worst row over ``W_k``, NaN when not checked),
@@ -41,6 +60,9 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from ..controllers.base import Controller, StepResult
+from ..controllers.baselines import BaselineController, NominalMPC
+from ..controllers.cbf import RobustCBFFilter
 from ..controllers.dfmpc import Policy
 from ..controllers.filter import MODES, Mode, SafetyFilter
 from ..controllers.settings import ControllerSettings
@@ -51,45 +73,33 @@ from ..ocp.first_step import StartBox
 log = logging.getLogger("dfmpc.shield")
 
 INTERVENTION_THRESHOLD = 1e-6
+#: The shields by name (:func:`make_shield`, ``+shield:filter=...``).
+FILTERS = ("dfmpc", "nominal", "cbf")
+#: What the DFMPC shield applies to an unsafe proposal: its projection, or the DFMPC's own input.
+ACTIONS = ("project", "replace")
 
 
-class DFMPCShield(gym.Wrapper):
-    """Predictive safety filter around a ``dfmpc/Platoon-v0`` environment.
+class Shield(gym.Wrapper):
+    """A safety filter between a policy and a ``dfmpc/Platoon-v0`` environment (the base of the shields).
+
+    A subclass sets :attr:`controller`: a :class:`~dfmpc.controllers.base.Controller` whose
+    ``act(x, o, k, proposal)`` returns the input to apply for the proposed input.  The base turns the
+    policy's normalised action into that proposal, applies the answer, writes ``info["shield"]`` and
+    keeps the episode's :class:`~dfmpc.envs.statistics.SafetyTally`.
 
     Parameters
     ----------
     env:
         The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
-    mode:
-        ``"certified"`` (default) or ``"exact"`` (module docstring).
     beta:
         Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
-    solver, policy, slice_filter, cache_size, first_step_cache, fault_rate, fault_seed, fault_after:
-        Passed to :class:`~dfmpc.controllers.filter.SafetyFilter` (in the exact mode ``slice_filter``
-        and ``cache_size`` choose how often the exact answer is found without a QP; they never change
-        it).
-    recovery:
-        What happens when the humans leave the prediction sets (``ControllerSettings.recovery``):
-        ``"resolve"`` (default) solves from the measured state on the least widening of an empty
-        ``W_k``; ``"none"`` leaves such steps to the fallback.  ``info["shield"]["recovery"]`` says
-        what was done (docs/assumptions.md).
     """
 
-    def __init__(
-        self,
-        env: gym.Env,
-        mode: Mode = "certified",
-        beta: float = 0.0,
-        solver: str = "PIQP",
-        policy: Policy = "disturbance",
-        slice_filter: bool = True,
-        cache_size: int = 64,
-        first_step_cache: Any = None,
-        fault_rate: float = 0.0,
-        fault_seed: int | None = None,
-        fault_after: int = 0,
-        recovery: str = "resolve",
-    ) -> None:
+    #: ``info["shield"]["filter"]``
+    filter_name = "shield"
+    controller: Controller
+
+    def __init__(self, env: gym.Env, beta: float = 0.0) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
         for attr in ("scenario", "state", "initial_range", "action_to_physical", "physical_to_action"):
@@ -99,26 +109,9 @@ class DFMPCShield(gym.Wrapper):
                 )
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
             raise ValidationError("beta", "a finite number >= 0", beta)
-        if mode not in MODES:
-            raise ValidationError("mode", f"one of {list(MODES)}", mode)
         self.beta = float(beta)
-        self.mode: Mode = mode
-        sc = base.scenario
-        low, high = base.initial_range
-        self.controller = SafetyFilter(
-            sc,
-            mode=mode,
-            start_box=StartBox.around(sc.x0, sc.o0, low, high),
-            first_step_cache=first_step_cache,
-            policy=policy,
-            solver=solver,
-            slice_filter=slice_filter,
-            cache_size=cache_size,
-            fault_rate=fault_rate,
-            fault_seed=fault_seed,
-            fault_after=fault_after,
-            control=ControllerSettings(recovery=recovery),
-        )
+        self.mode = "-"
+        self.action = "project"
         self.tally = SafetyTally()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -137,11 +130,13 @@ class DFMPCShield(gym.Wrapper):
         base: Any = self.env.unwrapped
         proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), dtype=float).reshape(-1)
         x, o, k = base.state
-        res = self.controller.act(x, o, k, proposal=proposed)
+        res = self._answer(x, o, k, proposed)
         applied = np.asarray(res.u, float).reshape(-1)
         correction = float(np.linalg.norm(applied - proposed))
         path = f"fallback:{res.fallback_kind}" if res.fallback else str(res.solution.info.get("method", res.status))
         info = {
+            "filter": self.filter_name,
+            "action": self.action,
             "mode": self.mode,
             "path": path,
             "intervened": bool(correction > INTERVENTION_THRESHOLD),
@@ -160,6 +155,10 @@ class DFMPCShield(gym.Wrapper):
             "recovery": dict(res.solution.info.get("recovery", {})) if res.solution is not None else {},
         }
         return applied, info
+
+    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:
+        """The controller's answer to the proposed input [m/s^2]."""
+        return self.controller.act(x, o, k, proposal=proposed)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         applied, sinfo = self.filter(action)
@@ -205,3 +204,122 @@ class DFMPCShield(gym.Wrapper):
     def episode_totals(self) -> dict[str, Any]:
         """The episode's :class:`~dfmpc.envs.statistics.SafetyTally` so far (``info["shield_episode"]``)."""
         return self.tally.summary()
+
+
+class DFMPCShield(Shield):
+    """Predictive safety filter around a ``dfmpc/Platoon-v0`` environment (module docstring).
+
+    Parameters
+    ----------
+    env:
+        The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
+    mode:
+        ``"certified"`` (default) or ``"exact"`` (module docstring).
+    beta:
+        Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
+    action:
+        ``"project"`` (default): apply the filtered input; ``"replace"``: when the proposal is unsafe
+        (the mode's filter moves it), apply the DFMPC's own input instead, whose policy becomes the
+        plan that the next step's candidate shifts.  The guarantee is the same (that policy is in
+        ``Pi_k``); a step costs one DFMPC solve more whenever it intervenes.  Should that solve fail,
+        the filtered input is applied (path ``"replace-failed"``).
+    solver, policy, slice_filter, cache_size, first_step_cache, fault_rate, fault_seed, fault_after:
+        Passed to :class:`~dfmpc.controllers.filter.SafetyFilter` (in the exact mode ``slice_filter``
+        and ``cache_size`` choose how often the exact answer is found without a QP; they never change
+        it).
+    recovery:
+        What happens when the humans leave the prediction sets (``ControllerSettings.recovery``):
+        ``"resolve"`` (default) solves from the measured state on the least widening of an empty
+        ``W_k``; ``"none"`` leaves such steps to the fallback.  ``info["shield"]["recovery"]`` says
+        what was done (docs/assumptions.md).
+    """
+
+    filter_name = "dfmpc"
+    controller: SafetyFilter
+
+    def __init__(
+        self,
+        env: gym.Env,
+        mode: Mode = "certified",
+        beta: float = 0.0,
+        solver: str = "PIQP",
+        policy: Policy = "disturbance",
+        slice_filter: bool = True,
+        cache_size: int = 64,
+        first_step_cache: Any = None,
+        fault_rate: float = 0.0,
+        fault_seed: int | None = None,
+        fault_after: int = 0,
+        recovery: str = "resolve",
+        action: str = "project",
+    ) -> None:
+        super().__init__(env, beta)
+        if mode not in MODES:
+            raise ValidationError("mode", f"one of {list(MODES)}", mode)
+        if action not in ACTIONS:
+            raise ValidationError("action", f"one of {list(ACTIONS)}", action)
+        self.mode: Mode = mode  # type: ignore[assignment]
+        self.action = action
+        base: Any = env.unwrapped
+        sc = base.scenario
+        low, high = base.initial_range
+        self.controller = SafetyFilter(
+            sc,
+            mode=mode,
+            start_box=StartBox.around(sc.x0, sc.o0, low, high),
+            first_step_cache=first_step_cache,
+            policy=policy,
+            solver=solver,
+            slice_filter=slice_filter,
+            cache_size=cache_size,
+            fault_rate=fault_rate,
+            fault_seed=fault_seed,
+            fault_after=fault_after,
+            control=ControllerSettings(recovery=recovery),
+        )
+
+    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:
+        res = self.controller.act(x, o, k, proposal=proposed)
+        if self.action != "replace" or res.fallback:
+            return res
+        if float(np.linalg.norm(np.asarray(res.u, float) - proposed)) <= INTERVENTION_THRESHOLD:
+            return res
+        return self.controller.replace(res, x, o, k)
+
+
+class NominalShield(Shield):
+    """The nominal predictive safety filter (module docstring) around a ``dfmpc/Platoon-v0``
+    environment; ``solver`` is the QP solver (PIQP by default)."""
+
+    filter_name = "nominal"
+
+    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP") -> None:
+        super().__init__(env, beta)
+        self.controller = BaselineController(NominalMPC(env.unwrapped.scenario, solver=solver))  # type: ignore[attr-defined]
+
+
+class CBFShield(Shield):
+    """The robust CBF filter (module docstring) around a ``dfmpc/Platoon-v0`` environment; ``gamma``
+    is the barriers' decay rate in ``(0, 1]`` (:class:`~dfmpc.controllers.cbf.RobustCBFFilter`)."""
+
+    filter_name = "cbf"
+
+    def __init__(self, env: gym.Env, beta: float = 0.0, gamma: float = 0.5, solver: str = "PIQP") -> None:
+        super().__init__(env, beta)
+        self.controller = RobustCBFFilter(env.unwrapped.scenario, gamma=gamma, solver=solver)  # type: ignore[attr-defined]
+
+
+def make_shield(
+    env: gym.Env, filter: str = "dfmpc", mode: str = "certified", action: str = "project", **kwargs: Any
+) -> Shield:
+    """The shield ``filter`` (one of :data:`FILTERS`) around ``env``; ``mode`` and ``action`` belong to
+    the DFMPC shield (the baselines have one mode and only project), ``kwargs`` go to the class."""
+    if filter not in FILTERS:
+        raise ValidationError("filter", f"one of {list(FILTERS)}", filter)
+    if filter == "dfmpc":
+        return DFMPCShield(env, mode=mode, action=action, **kwargs)  # type: ignore[arg-type]
+    if mode not in ("-", "certified") or action != "project":
+        raise ValidationError(
+            "filter", "dfmpc for mode or action options (the baselines have one mode and project)", filter
+        )
+    return NominalShield(env, **kwargs) if filter == "nominal" else CBFShield(env, **kwargs)

@@ -1,7 +1,7 @@
 """Controller specs (``"dfmpc:recovery=none"``, ``"ppo:runs/ppo+shield:mode=exact"``), parsed once,
 and the :class:`~dfmpc.controllers.base.Controller` each one builds.
 
-A spec is ``BASE[:OPTIONS][+shield[:mode=certified|exact]]``:
+A spec is ``BASE[:OPTIONS][+shield[:filter=F][:mode=M][:action=A]]``:
 
 * ``BASE`` is an MPC of :data:`~dfmpc.controllers.baselines.CONTROLLERS` (``dfmpc``,
   ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``), a saved SB3 model
@@ -9,7 +9,11 @@ A spec is ``BASE[:OPTIONS][+shield[:mode=certified|exact]]``:
   (decelerate to standstill and hold);
 * ``OPTIONS`` of ``dfmpc`` and ``open-loop-rmpc`` are fields of
   :class:`~dfmpc.controllers.settings.ControllerSettings` as ``:key=value`` (``dfmpc:recovery=none``);
-* ``+shield`` puts the environment behind :class:`~dfmpc.agents.shield.DFMPCShield`.
+* ``+shield`` puts the environment behind a shield (:func:`~dfmpc.agents.shield.make_shield`):
+  ``filter=dfmpc`` (default, :class:`~dfmpc.agents.shield.DFMPCShield`), ``nominal`` (a nominal
+  predictive safety filter) or ``cbf`` (a robust CBF filter); the DFMPC shield takes
+  ``mode=certified|exact`` and ``action=project|replace`` (the DFMPC's own input for an unsafe
+  proposal).
 
 :func:`build_controller` turns a spec into one :class:`Controller` for an environment, whatever its
 kind: the MPCs as they are, the clairvoyant MPC told the environment's true future at every step, and
@@ -32,6 +36,7 @@ from ..controllers.baselines import CONTROLLERS, make_controller
 from ..controllers.settings import ControllerSettings
 from ..core.config import from_mapping
 from ..core.errors import ValidationError
+from .shield import ACTIONS, FILTERS, make_shield
 
 __all__ = [
     "LEARNED",
@@ -43,14 +48,15 @@ __all__ = [
     "RandomController",
     "build_controller",
     "parse_controller",
+    "shield_env",
 ]
 
 #: Saved SB3 models, as ``ALGO:PATH``.
 LEARNED = ("ppo", "sac", "td3")
 #: Policies without a model: uniform random actions, and the brake.
 SIMPLE = ("random", "brake")
-#: ``+shield:key=value`` options and their values.
-SHIELD_OPTIONS = {"mode": ("certified", "exact")}
+#: ``+shield:key=value`` options and their values (the first is the default).
+SHIELD_OPTIONS = {"filter": FILTERS, "mode": ("certified", "exact"), "action": ACTIONS}
 #: The MPCs that take :class:`ControllerSettings` options.
 _SETTINGS_OPTIONS = ("dfmpc", "open-loop-rmpc")
 
@@ -60,17 +66,21 @@ class ControllerSpec:
     """One controller of an evaluation, validated once (:func:`parse_controller`).
 
     ``text`` is the spec as given (the records' ``controller``), ``base`` its kind, ``path`` the model
-    file of a learned one, ``options`` the base's ``:key=value`` settings, ``shield`` and
-    ``shield_mode`` the shield in front of the environment.
+    file of a learned one, ``options`` the base's ``:key=value`` settings, ``shield``,
+    ``shield_filter``, ``shield_mode`` and ``shield_action`` the shield in front of the environment.
     """
 
     text: str
     base: str
     path: str | None = None
     shield: bool = False
-    #: the shield's mode (``+shield:mode=...``; certified by default)
+    #: the DFMPC shield's mode (``+shield:mode=...``; certified by default; ``"-"`` for the baselines)
     shield_mode: str = "certified"
     options: tuple[tuple[str, Any], ...] = ()
+    #: which shield (``+shield:filter=...``; the DFMPC's by default)
+    shield_filter: str = "dfmpc"
+    #: the DFMPC shield's answer to an unsafe proposal (``+shield:action=...``)
+    shield_action: str = "project"
 
     @property
     def learned(self) -> bool:
@@ -96,17 +106,20 @@ def parse_controller(text: str | ControllerSpec, field: str = "--controllers") -
     if not shield:
         core, tail = raw, ""
     elif tail and not tail.startswith(":"):
-        raise ValidationError(field, "'+shield' at the end, optionally with ':mode=certified|exact'", raw)
-    mode = _shield_options(raw, tail, field).get("mode", "certified")
+        raise ValidationError(field, "'+shield' at the end, optionally with ':key=value' options", raw)
+    shield_opts = _shield_options(raw, tail, field)
+    mode, filt, action = (shield_opts.get(key, SHIELD_OPTIONS[key][0]) for key in ("mode", "filter", "action"))
+    mode = mode if filt == "dfmpc" else "-"  # the baselines' single mode
     base, _, rest = core.partition(":")
     if base in LEARNED:
-        return ControllerSpec(raw, base, _model_file(raw, base, rest, field), shield, mode)
+        path = _model_file(raw, base, rest, field)
+        return ControllerSpec(raw, base, path, shield, mode, shield_filter=filt, shield_action=action)
     if base not in CONTROLLERS + SIMPLE:
         raise ValidationError(
             field, f"one of {list(CONTROLLERS + SIMPLE)} or ppo:PATH/sac:PATH/td3:PATH, optionally +shield", raw
         )
     options = _options(raw, base, rest, field)
-    return ControllerSpec(raw, base, None, shield, mode, options)
+    return ControllerSpec(raw, base, None, shield, mode, options, filt, action)
 
 
 def _shield_options(raw: str, tail: str, field: str) -> dict[str, str]:
@@ -119,6 +132,10 @@ def _shield_options(raw: str, tail: str, field: str) -> dict[str, str]:
         if value not in SHIELD_OPTIONS[key]:
             raise ValidationError(field, f"+shield:{key}= one of {list(SHIELD_OPTIONS[key])}", raw)
         options[key] = value
+    if options.get("filter", "dfmpc") != "dfmpc" and ({"mode", "action"} & set(options)):
+        raise ValidationError(
+            field, "+shield:mode= and +shield:action= only with filter=dfmpc (the baselines project)", raw
+        )
     return options
 
 
@@ -180,6 +197,13 @@ def build_controller(spec: ControllerSpec, env: Any) -> Controller:
     if spec.base == "random":
         return RandomController(base)
     return BrakeController(base)
+
+
+def shield_env(spec: ControllerSpec, env: Any) -> Any:
+    """``env`` behind the shield of ``spec`` (unchanged when ``spec`` has none)."""
+    if not spec.shield:
+        return env
+    return make_shield(env, filter=spec.shield_filter, mode=spec.shield_mode, action=spec.shield_action)
 
 
 class TrueFuture:

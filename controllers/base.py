@@ -42,7 +42,9 @@ class StepResult:
         (the shifted candidate), ``"candidate-projected"`` (it, projected onto ``U`` and the speed rows
         after an assumption failure), ``"anchor"`` (a certified first-step policy of the safety
         filter), ``"stop"`` (the minimal-risk input after an assumption failure) or ``"emergency"``
-        (no certified input at all).
+        (no certified input at all); the baselines add ``"previous-plan"`` (the shifted open-loop
+        sequence, :class:`~dfmpc.controllers.baselines.BaselineController`) and ``"cbf-slack"`` (the
+        CBF filter's relaxed problem, :mod:`dfmpc.controllers.cbf`).
     candidate_feasible:
         Whether the shifted candidate from the previous step is feasible now (Proposition 2);
         ``True`` at the first step of an episode (nothing to check) and for controllers that do

@@ -28,7 +28,7 @@ from scipy.optimize import linprog
 from ..core.errors import EmptySetError, ValidationError
 from ..core.prediction import AdmissibleSet
 from ..core.scenario import Scenario, load_scenario
-from ..ocp.qp import QPSettings, solve_qp
+from ..ocp.qp import QPResult, QPSettings, solve_qp
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure
 from .base import Controller, StepResult, emergency_input, validate_measurement
@@ -60,18 +60,30 @@ class _SequenceMPC:
         self.qp = QPSettings(solver=solver.upper(), fallbacks=("CLARABEL",))
 
     def _solve_along(
-        self, x: np.ndarray, o: np.ndarray, k: int, w: np.ndarray, t0: float, info: dict[str, Any] | None = None
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        w: np.ndarray,
+        t0: float,
+        info: dict[str, Any] | None = None,
+        proposal: np.ndarray | None = None,
     ) -> Solution:
-        """min J along ``w`` s.t. every row holds along ``w`` (one trajectory)."""
+        """min J along ``w`` s.t. every row holds along ``w`` (one trajectory).  With a ``proposal``
+        the objective is the safety filter's ``||u_0 - a||^2 + eps ||u_rest||^2`` instead of ``J``
+        (the solution's ``objective`` is then that value)."""
         st = self.structure
         m = self.scenario.m
-        H, f, c0 = st.cost(x, w)
+        H, f, c0 = st.cost(x, w) if proposal is None else self._filter_cost(proposal)
         scale = 1.0 / max(1.0, c0)
         d = st.d(x, o)
         # rows along w: d + Gam u + Sw w <= 0 with u = mu
         G = st.Gam
         h = -d - st.Sw @ w - self.backoff
-        res = solve_qp(2 * scale * H, 2 * scale * f, None, None, G, h, None, None, self.qp)
+        if proposal is not None and m == 1:
+            res = _project_first_input(G, h, float(proposal[0]))
+        else:
+            res = solve_qp(2 * scale * H, 2 * scale * f, None, None, G, h, None, None, self.qp)
         elapsed = time.perf_counter() - t0
         if not res.ok:
             return Solution.failure(res.status, m, elapsed, k, info=info or {})
@@ -95,14 +107,57 @@ class _SequenceMPC:
             info=dict(info or {}, iterations=res.iterations, solver=res.solver),
         )
 
+    #: Weight of ``||u_rest||^2`` in the filter's objective: it only makes the minimiser unique.
+    filter_regularization = 1e-8
+
+    def _filter_cost(self, proposal: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(H, f, c0)`` of ``||u_0 - a||^2 + eps ||u_rest||^2`` in the sequence ``mu``."""
+        m, n = self.scenario.m, self.structure.N * self.scenario.m
+        a = np.asarray(proposal, float).reshape(m)
+        H = self.filter_regularization * np.eye(n)
+        H[:m, :m] = np.eye(m)
+        f = np.zeros(n)
+        f[:m] = -a
+        return H, f, float(a @ a)
+
+
+def _project_first_input(G: np.ndarray, h: np.ndarray, a: float) -> QPResult:
+    """The filter's problem for a single input, exactly: the first inputs of ``{mu : G mu <= h}`` form
+    an interval, whose ends are two HiGHS LPs, and the answer is ``a`` clipped to it (with a plan that
+    starts with it).  An interior-point QP stops short of an end by up to ``sqrt(eps)`` when the
+    proposal sits on it (the objective's pull vanishes there), which would count a safe proposal
+    at the bound of ``U`` as an intervention."""
+    n = G.shape[1]
+    e0 = np.zeros(n)
+    e0[0] = 1.0
+    ends = []
+    for sign in (1.0, -1.0):
+        lp = linprog(sign * e0, A_ub=G, b_ub=h, bounds=(None, None), method="highs")
+        if lp.status != 0:
+            return QPResult("infeasible" if lp.status == 2 else "solver_error", None, 0, 0.0, "HiGHS")
+        ends.append(np.asarray(lp.x))
+    lo, hi = float(ends[0][0]), float(ends[1][0])
+    if a <= lo:
+        return QPResult("optimal", ends[0], 0, 0.0, "HiGHS")
+    if a >= hi:
+        return QPResult("optimal", ends[1], 0, 0.0, "HiGHS")
+    # a inside: the segment between the two ends' plans passes through u_0 = a (the set is convex)
+    t = (a - lo) / (hi - lo)
+    mu = (1 - t) * ends[0] + t * ends[1]
+    mu[0] = a
+    return QPResult("optimal", mu, 0, 0.0, "HiGHS")
+
 
 class NominalMPC(_SequenceMPC):
     """MPC that trusts the nominal prediction: constraints only along ``o_hat`` (not robust)."""
 
     name = "nominal-mpc"
 
-    def solve(self, x: Any, o: Any, k: int = 0) -> Solution:
+    def solve(self, x: Any, o: Any, k: int = 0, proposal: Any = None) -> Solution:
+        """The nominal MPC's plan; with a ``proposal`` (an input [m/s^2]) the nominal predictive safety
+        filter's instead: the plan closest to it in ``u_0`` that keeps every row along ``o_hat``."""
         x, o, k = validate_measurement(self.scenario, x, o, k)
+        a = None if proposal is None else _proposal(self.scenario, proposal)
         t0 = time.perf_counter()
         W = self.scenario.admissible.build(k, o)
         try:
@@ -115,7 +170,15 @@ class NominalMPC(_SequenceMPC):
                 k,
                 reason="no admissible environment trajectory from o(k)",
             )
-        return self._solve_along(x, o, k, w_hat, t0)
+        info = {"method": "nominal-filter" if a is not None else "nominal-mpc"}
+        return self._solve_along(x, o, k, w_hat, t0, info, proposal=a)
+
+
+def _proposal(scenario: Scenario, proposal: Any) -> np.ndarray:
+    a = np.asarray(proposal, dtype=float).reshape(-1)
+    if a.shape != (scenario.m,) or not np.all(np.isfinite(a)):
+        raise ValidationError("proposal", f"{scenario.m} finite input value(s)", proposal)
+    return a
 
 
 class ClairvoyantMPC(_SequenceMPC):
@@ -303,7 +366,9 @@ def _l1_projection(W: AdmissibleSet, target: np.ndarray) -> np.ndarray | None:
 
 
 class BaselineController:
-    """Closed loop around any ``solve(x, o, k)`` baseline with the documented fallback."""
+    """Closed loop around any ``solve(x, o, k)`` baseline with the documented fallback.  A
+    ``proposal`` given to :meth:`act` goes to ``solve(x, o, k, proposal=...)`` (the MPCs that filter
+    one: :class:`NominalMPC`)."""
 
     def __init__(self, mpc: Any) -> None:
         self.mpc = mpc
@@ -319,7 +384,7 @@ class BaselineController:
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
-        sol = self.mpc.solve(x, o, k)
+        sol = self.mpc.solve(x, o, k) if proposal is None else self.mpc.solve(x, o, k, proposal=proposal)
         m = self.scenario.m
         if sol.feasible:
             assert sol.mu is not None

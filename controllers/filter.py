@@ -26,6 +26,7 @@ logged, as in :class:`~dfmpc.controllers.receding.RecedingHorizon`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -41,6 +42,7 @@ from ..ocp.first_step import FirstStepPolicies, StartBox, load_or_compute
 from ..ocp.slice import CandidateSlice, SliceResult
 from ..ocp.solution import Solution
 from ..ocp.warmstart import WarmStart
+from .base import StepResult, validate_measurement
 from .dfmpc import DFMPC, Policy
 from .receding import Anchor, CandidateStep, ExactInputCache, RecedingHorizon
 
@@ -218,6 +220,28 @@ class SafetyFilter(RecedingHorizon):
         if a.shape != (self.structure.m,) or not np.all(np.isfinite(a)):
             raise ValidationError("proposal", f"a finite input of shape ({self.structure.m},)", a)
         return a
+
+    def replace(self, result: StepResult, x: Any, o: Any, k: int) -> StepResult:
+        """The DFMPC's own input instead of the filtered ``result`` of this step (the shield's
+        ``action="replace"``): the DFMPC's policy becomes the plan that the next step's candidate
+        shifts.  It lies in the same ``Pi_k``, so Proposition 2 holds as for the projection.  When the
+        DFMPC's solve fails, ``result`` stands (its policy stays the plan) and says so in
+        ``solution.info["replace"]``."""
+        x, o, k = validate_measurement(self.scenario, x, o, k)
+        t0 = time.perf_counter()
+        sol = self.dfmpc.solve(x, o, k)
+        elapsed = time.perf_counter() - t0
+        if not sol.feasible or sol.mu is None or sol.M is None:
+            log.info("k=%d: the DFMPC's solve for the replacement ended %s; the filtered input stands", k, sol.status)
+            assert result.solution is not None
+            info = {**result.solution.info, "method": "replace-failed", "replace": sol.status}
+            solution = Solution(**{**result.solution.__dict__, "info": info})
+            return dataclasses.replace(result, solution=solution, solve_time=result.solve_time + elapsed)
+        self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
+        solution = Solution(**{**sol.__dict__, "info": {**sol.info, "method": "replaced"}})
+        return dataclasses.replace(
+            result, u=np.array(sol.u0), status=sol.status, solution=solution, solve_time=result.solve_time + elapsed
+        )
 
     # ------------------------------------------------------------------ answers without a QP
     def _fast(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:

@@ -34,7 +34,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller
+from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller, shield_env
 from ..controllers.base import NO_SOLVE, Controller
 from ..controllers.baselines import CONTROLLERS
 from ..core.config import options_with
@@ -180,12 +180,7 @@ class EpisodeRunner:
             kwargs["episode_steps"] = self.steps
         if self.random_start:
             kwargs["randomize_initial_state"] = True
-        env = gym.make("dfmpc/Platoon-v0", **kwargs)
-        if spec.shield:
-            from ..agents.shield import DFMPCShield
-
-            env = DFMPCShield(env, mode=spec.shield_mode)  # type: ignore[arg-type]
-        return env
+        return shield_env(spec, gym.make("dfmpc/Platoon-v0", **kwargs))
 
     def get(self, spec: ControllerSpec | str, driver: DriverSpec | str) -> tuple[Any, Controller, list[Any]]:
         """The environment, controller and warm solver state of a cell (built once per worker)."""
@@ -241,6 +236,8 @@ class EpisodeRunner:
             done = terminated or truncated
         if spec.shield:
             record["shield_mode"] = spec.shield_mode
+            if spec.shield_filter != "dfmpc" or spec.shield_action != "project":
+                record.update(shield_filter=spec.shield_filter, shield_action=spec.shield_action)
         record.update(
             applicable=True,
             tally=TALLY_VERSION,

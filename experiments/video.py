@@ -67,11 +67,9 @@ def record_episode(
     kwargs: dict[str, Any] = {"scenario": scenario, "driver": driver, "render_mode": "rgb_array"}
     if steps is not None:
         kwargs["episode_steps"] = steps
-    env: Any = gym.make("dfmpc/Platoon-v0", **kwargs)
-    if spec.shield:
-        from ..agents.shield import DFMPCShield
+    from ..agents.specs import shield_env
 
-        env = DFMPCShield(env, mode=spec.shield_mode)  # type: ignore[arg-type]
+    env: Any = shield_env(spec, gym.make("dfmpc/Platoon-v0", **kwargs))
     if suffix == ".mp4":
         try:
             import moviepy  # noqa: F401  (RecordVideo's writer)
