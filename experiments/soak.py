@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core.config import options_with
+from .provenance import source_commit
 
 DRIVERS = ("uniform", "idm", "adversarial", "vertex")
 #: Every driver that keeps the standing assumption (the shield's guarantee applies to all of them).
@@ -188,9 +189,14 @@ def soak(
             "wall_time_s": time.perf_counter() - t0,
             "episodes": len(records) - resumed,
             "jobs": opts.jobs,
+            "commit": source_commit(),
         }
     )
+    commits = sorted({str(inv["commit"]) for inv in invocations if "commit" in inv})
     summary = {
+        # the code of the last invocation; `commits` lists every invocation's (resumes may mix them)
+        "commit": invocations[-1]["commit"],
+        "commits": commits,
         **_totals(records),
         "fault_rate": opts.fault_rate,
         "drivers": list(opts.drivers),
