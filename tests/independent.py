@@ -137,3 +137,226 @@ def random_admissible_lifted(scenario, k, o_k, rng):  # type: ignore[no-untyped-
     o = np.vstack([o_k, z[: N * n_o].reshape(N, n_o)])
     v = z[N * n_o :].reshape(N, m_o)
     return o, v
+
+
+# ----------------------------------------------------------------------------- the robust OCP, dualized here
+class RobustLP:
+    """The robust OCP's feasible set Pi_k for state-feedback policies (c, K), written independently:
+    every row of :func:`policy_rows_state_form` (affine in the policy) is dualized against the lifted
+    admissible set of :func:`lifted_admissible_set` (LP duality: max{a'z : A_ub z <= b_ub, A_eq z = b_eq}
+    <= r  iff  some lam >= 0, nu have A_ub'lam + A_eq'nu = a and b_ub'lam + b_eq'nu <= r).
+
+    Variables ``y = (p, lam_1, nu_1, lam_2, nu_2, ...)`` with ``p`` the free entries of (c, K) (K block
+    lower triangular, blocks K_(t,l) for l <= t).  The affine maps are found by evaluating the rows
+    at p = 0 and at every unit vector, so nothing of the library's structure is reused.
+    """
+
+    def __init__(self, scenario, x, o_k, k: int):  # type: ignore[no-untyped-def]
+        import scipy.sparse as sp
+
+        sc = scenario
+        self.sc, self.x, self.o_k, self.k = sc, np.asarray(x, float), np.asarray(o_k, float), k
+        N, m, n_o = sc.N, sc.m, sc.T.shape[0]
+        self.N, self.m, self.n_o = N, m, n_o
+        slots: list[tuple[str, int, int]] = [("c", i, 0) for i in range(N * m)]
+        for t in range(N):
+            for r in range(t * m, (t + 1) * m):
+                slots += [("K", r, col) for col in range((t + 1) * n_o)]
+        self.slots = slots
+        n_p = len(slots)
+        Xf = sc.terminal.X_f
+
+        def rows_at(p: np.ndarray):  # type: ignore[no-untyped-def]
+            c, K = self.policy(p)
+            return policy_rows_state_form(sc, Xf.H, Xf.h, c, K, self.x, self.o_k)
+
+        base = rows_at(np.zeros(n_p))
+        coef0 = np.array([r[0] for r in base])
+        const0 = np.array([r[1] for r in base])
+        bound = np.array([r[2] for r in base])
+        dcoef = np.zeros((n_p,) + coef0.shape)
+        dconst = np.zeros((n_p, len(base)))
+        for i in range(n_p):
+            e = np.zeros(n_p)
+            e[i] = 1.0
+            rows = rows_at(e)
+            dcoef[i] = np.array([r[0] for r in rows]) - coef0
+            dconst[i] = np.array([r[1] for r in rows]) - const0
+        Aeq, beq, Aub, bub, *_ = lifted_admissible_set(sc, k, self.o_k)
+        n_ub, n_eq = Aub.shape[0], Aeq.shape[0]
+        robust = [j for j in range(len(base)) if np.any(coef0[j] != 0) or np.any(dcoef[:, j] != 0)]
+        n_mult = n_ub + n_eq
+        n_y = n_p + len(robust) * n_mult
+        E_rows, E_rhs, I_rows, I_rhs = [], [], [], []
+        for j in range(len(base)):
+            if j not in robust:  # deterministic row: const(p) <= bound
+                I_rows.append(sp.hstack([sp.csr_matrix(dconst[:, j]), sp.csr_matrix((1, n_y - n_p))]))
+                I_rhs.append(bound[j] - const0[j])
+        for idx, j in enumerate(robust):
+            off = n_p + idx * n_mult
+            right = sp.csr_matrix((coef0.shape[1], n_y - off - n_mult))
+            block = sp.hstack([sp.csr_matrix(Aub.T), sp.csr_matrix(Aeq.T)])
+            eq = sp.hstack([sp.csr_matrix(-dcoef[:, j].T), sp.csr_matrix((coef0.shape[1], off - n_p)), block, right])
+            E_rows.append(eq)
+            E_rhs.append(coef0[j])
+            ineq = np.zeros(n_y)
+            ineq[:n_p] = dconst[:, j]
+            ineq[off : off + n_mult] = np.concatenate([bub, beq])
+            I_rows.append(sp.csr_matrix(ineq))
+            I_rhs.append(bound[j] - const0[j])
+        self.A_eq = sp.vstack(E_rows).tocsc()
+        self.b_eq = np.concatenate(E_rhs)
+        self.A_ub = sp.vstack(I_rows).tocsc()
+        self.b_ub = np.asarray(I_rhs, float)
+        self.bounds = [(None, None)] * n_p
+        for _ in robust:
+            self.bounds += [(0, None)] * n_ub + [(None, None)] * n_eq
+        self.n_p, self.n_y = n_p, n_y
+        self.nonneg = np.array([lo == 0 for lo, _ in self.bounds])
+
+    def policy(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        N, m, n_o = self.N, self.m, self.n_o
+        c, K = np.zeros(N * m), np.zeros((N * m, (N + 1) * n_o))
+        for val, (kind, r, col) in zip(p, self.slots):
+            if kind == "c":
+                c[r] = val
+            else:
+                K[r, col] = val
+        return c, K
+
+    def inputs_along(self, o_traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(L, l)`` with the inputs ``u = L p + l`` along ``o_traj = (o_0, ..., o_N)`` (here l = 0)."""
+        o = np.asarray(o_traj, float).ravel()
+        L = np.zeros((self.N * self.m, self.n_p))
+        for i, (kind, r, col) in enumerate(self.slots):
+            L[r, i] = 1.0 if kind == "c" else o[col]
+        return L, np.zeros(self.N * self.m)
+
+    def first_input_range(self) -> tuple[float, float]:
+        """min and max of u_0 over Pi_k (a single input, m = 1), each by one HiGHS LP."""
+        assert self.m == 1
+        L, _ = self.inputs_along(np.vstack([self.o_k] * (self.N + 1)))  # u_0 reads o_0 = o(k) only
+        obj = np.zeros(self.n_y)
+        obj[: self.n_p] = L[0]
+        out = []
+        for sign in (1.0, -1.0):
+            res = linprog(
+                sign * obj,
+                A_ub=self.A_ub,
+                b_ub=self.b_ub,
+                A_eq=self.A_eq,
+                b_eq=self.b_eq,
+                bounds=self.bounds,
+                method="highs",
+            )
+            assert res.status == 0, res.message
+            out.append(sign * res.fun)
+        return out[0], out[1]
+
+    def min_cost(self, o_nominal: np.ndarray):  # type: ignore[no-untyped-def]
+        """min of the nominal cost (sum x'Qx + u'Ru over the horizon, x_N'Px_N with P from scipy's
+        DARE) of the inputs along ``o_nominal`` over Pi_k, with cvxpy: (value, u along o_nominal, p)."""
+        import cvxpy as cp
+
+        sc = self.sc
+        A, B, Q, R = (np.asarray(a, float) for a in (sc.A, sc.B, sc.Q, sc.R))
+        P = terminal_cost_matrix(sc)
+        L, _ = self.inputs_along(o_nominal)
+        y = cp.Variable(self.n_y)
+        u = L @ y[: self.n_p]
+        xs = [self.x]
+        cost = 0
+        for t in range(self.N):
+            ut = u[t * self.m : (t + 1) * self.m]
+            cost += cp.quad_form(xs[-1], Q) + cp.quad_form(ut, R)
+            xs.append(A @ xs[-1] + B @ ut)
+        cost += cp.quad_form(xs[-1], P)
+        cons = [self.A_eq @ y == self.b_eq, self.A_ub @ y <= self.b_ub, y[np.flatnonzero(self.nonneg)] >= 0]
+        prob = cp.Problem(cp.Minimize(cost), cons)
+        prob.solve(solver=cp.CLARABEL)
+        assert prob.status == "optimal", prob.status
+        p = np.asarray(y.value[: self.n_p])
+        return float(prob.value), L @ p, p
+
+
+def terminal_cost_matrix(scenario) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The LQR terminal weight: the discrete algebraic Riccati equation by scipy."""
+    from scipy.linalg import solve_discrete_are
+
+    return solve_discrete_are(np.asarray(scenario.A, float), np.asarray(scenario.B, float), scenario.Q, scenario.R)
+
+
+def sequence_qp(scenario, x, o_k, w, branches=None):  # type: ignore[no-untyped-def]
+    """An input sequence that satisfies every row along given environment inputs, with the least cost,
+    by cvxpy on explicit x_i, u_i, o_i (eq. nomCost and the rows of Pi_k for K = 0).
+
+    ``w`` is one input sequence (N, m_o); ``branches`` instead a list of (w_b, key_b) where key_b(t)
+    names the decision variable of step t (equal keys: one shared input; the cost is the branches'
+    mean).  Returns (value, {key: u}).
+    """
+    import cvxpy as cp
+
+    sc = scenario
+    A, B, F, G, g = (np.asarray(a, float) for a in (sc.A, sc.B, sc.F, sc.G, sc.g))
+    Q, R, P = np.asarray(sc.Q, float), np.asarray(sc.R, float), terminal_cost_matrix(sc)
+    T, S, N, m = np.asarray(sc.T, float), np.asarray(sc.S, float), sc.N, sc.m
+    if branches is None:
+        branches = [(np.asarray(w, float).reshape(N, -1), lambda t: t)]
+    vars_: dict = {}
+    cost = 0
+    cons = []
+    for wb, key in branches:
+        wb = np.asarray(wb, float).reshape(N, -1)
+        o = [np.asarray(o_k, float)]
+        for t in range(N):
+            o.append(T @ o[-1] + S @ wb[t])
+        xs = [np.asarray(x, float)]
+        for t in range(N):
+            kt = key(t)
+            if kt not in vars_:
+                vars_[kt] = cp.Variable(m)
+            u = vars_[kt]
+            cons.append(sc.U.H @ u <= sc.U.h)
+            cost += (cp.quad_form(xs[-1], Q) + cp.quad_form(u, R)) / len(branches)
+            xs.append(A @ xs[-1] + B @ u)
+            if t + 1 < N:
+                cons.append(F @ xs[-1] + G @ o[t + 1] <= g)
+        cost += cp.quad_form(xs[-1], P) / len(branches)
+        cons.append(sc.terminal.X_f.H @ xs[-1] <= sc.terminal.X_f.h)
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return (
+        prob.status,
+        (float(prob.value) if prob.status == "optimal" else np.nan),
+        {kk: (None if v.value is None else np.asarray(v.value)) for kk, v in vars_.items()},
+    )
+
+
+def rows_along(scenario, x, o_k, w, u) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Every row of Pi_k for the input sequence u along the environment inputs w (K = 0 on one
+    trajectory): row value minus bound, state rows at i = 1..N-1, input rows, terminal rows."""
+    sc = scenario
+    A, B, F, G, g = (np.asarray(a, float) for a in (sc.A, sc.B, sc.F, sc.G, sc.g))
+    T, S, N, m = np.asarray(sc.T, float), np.asarray(sc.S, float), sc.N, sc.m
+    w = np.asarray(w, float).reshape(N, -1)
+    u = np.asarray(u, float).reshape(N, m)
+    xs, o, out = np.asarray(x, float), np.asarray(o_k, float), []
+    for t in range(N):
+        out.append(sc.U.H @ u[t] - sc.U.h)
+        xs, o = A @ xs + B @ u[t], T @ o + S @ w[t]
+        if t + 1 < N:
+            out.append(F @ xs + G @ o - g)
+    out.append(sc.terminal.X_f.H @ xs - sc.terminal.X_f.h)
+    return np.concatenate(out)
+
+
+def sequence_cost(scenario, x, u) -> float:  # type: ignore[no-untyped-def]
+    """The nominal cost of an input sequence from x (the DARE terminal weight)."""
+    sc = scenario
+    A, B, Q, R, P = np.asarray(sc.A, float), np.asarray(sc.B, float), sc.Q, sc.R, terminal_cost_matrix(sc)
+    u = np.asarray(u, float).reshape(sc.N, sc.m)
+    xs, J = np.asarray(x, float), 0.0
+    for t in range(sc.N):
+        J += float(xs @ Q @ xs + u[t] @ R @ u[t])
+        xs = A @ xs + B @ u[t]
+    return J + float(xs @ P @ xs)

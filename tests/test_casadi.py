@@ -6,13 +6,20 @@ per module and shared by the tests.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi", reason="casadi is an optional bench extra: pip install -e '.[bench]'")
-pytestmark = pytest.mark.slow  # about 15 s per IPOPT solve
+try:
+    import casadi
+except ImportError:
+    # CI installs the bench extra: there a missing (or broken) casadi is an error, not a skip
+    if os.environ.get("CI"):
+        raise
+    pytest.skip("casadi is an optional bench extra: pip install -e '.[bench]'", allow_module_level=True)
 
-from dfmpc.controllers.dfmpc import DFMPC  # noqa: E402  (after the importorskip)
+from dfmpc.controllers.dfmpc import DFMPC  # noqa: E402  (after the import check)
 from dfmpc.core.scenario import load_scenario  # noqa: E402
 from dfmpc.core.worstcase import exact_row_maxima  # noqa: E402
 from dfmpc.ocp.casadi_ocp import CasadiOCP  # noqa: E402
@@ -64,6 +71,20 @@ def _check_robust(sc, ocp, out, x, o, k):
     assert np.max(worst) <= FEAS_TOL
 
 
+def test_ipopt_solves_a_small_nlp_with_a_known_optimum():
+    """Not slow, so the default tier fails when casadi imports but IPOPT does not load: the
+    minimum of (x - 3)^2 + (y + 1)^2 subject to x + y >= 4 is at (4, 0) (by hand: the projection
+    of (3, -1) onto the half-plane), with value 2."""
+    x = casadi.SX.sym("x", 2)
+    f = (x[0] - 3) ** 2 + (x[1] + 1) ** 2
+    solver = casadi.nlpsol("s", "ipopt", {"x": x, "f": f, "g": x[0] + x[1]}, {"ipopt.print_level": 0, "print_time": 0})
+    out = solver(x0=[0.0, 0.0], lbg=4.0, ubg=np.inf)
+    assert solver.stats()["success"]
+    assert np.allclose(np.asarray(out["x"]).ravel(), [4.0, 0.0], atol=1e-6)
+    assert float(out["f"]) == pytest.approx(2.0, abs=1e-6)
+
+
+@pytest.mark.slow  # about 15 s per IPOPT solve
 def test_k0_objective_matches_reference(sc, reference, solutions, states):
     x, o, k = states[0]
     out = solutions[0]
@@ -72,10 +93,12 @@ def test_k0_objective_matches_reference(sc, reference, solutions, states):
     assert out["iterations"] > 0 and out["solve_time"] > 0
 
 
+@pytest.mark.slow
 def test_k0_policy_is_robustly_feasible(sc, casadi_ocp, solutions, states):
     _check_robust(sc, casadi_ocp, solutions[0], *states[0])
 
 
+@pytest.mark.slow
 def test_policy_shape_and_causality(casadi_ocp, solutions):
     st = casadi_ocp.structure
     for out in solutions:
@@ -84,6 +107,7 @@ def test_policy_shape_and_causality(casadi_ocp, solutions):
         assert np.all(out["M"][~st.mask] == 0)  # strictly block lower triangular
 
 
+@pytest.mark.slow
 def test_second_state_matches_reference_and_is_robustly_feasible(sc, casadi_ocp, reference, solutions, states):
     x, o, k = states[1]
     out = solutions[1]
