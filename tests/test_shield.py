@@ -7,17 +7,18 @@ import numpy as np
 import pytest
 from dfmpc.agents.policy import DFMPCPolicy
 from dfmpc.agents.shield import DFMPCShield
-from independent import disturbance_to_state, worst_case_rows
+from independent import RobustLP, disturbance_to_state, worst_case_rows
 
 import dfmpc  # noqa: F401  (registers the environment)
 
 
 def run(env, policy, seed, steps=None):
     obs, info = env.reset(seed=seed)
-    total = {"violations": 0, "max": 0.0, "infos": []}
+    total = {"violations": 0, "max": 0.0, "infos": [], "actions": []}
     done = False
     while not done:
         action = policy(obs, env)
+        total["actions"].append(np.asarray(action, float).reshape(-1))
         obs, r, term, trunc, info = env.step(action)
         total["violations"] += int(info["cost"] > 0)
         total["max"] = max(total["max"], info["constraint_violation"])
@@ -60,20 +61,16 @@ def test_random_policy_behind_the_shield_is_safe(driver):
         res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed)
         assert res["violations"] == 0 and res["max"] == 0.0
         shield = [i["shield"] for i in res["infos"]]
-        assert all(
-            set(s)
-            >= {
-                "intervened",
-                "correction",
-                "proposed",
-                "applied",
-                "status",
-                "fallback",
-                "candidate_feasible",
-                "solve_time",
-            }
-            for s in shield
-        )
+        # the record's values, recomputed: the proposal is the action mapped affinely from
+        # [-1, 1] onto U = [-6, 4]; the correction is |applied - proposed|; the applied input is
+        # what the environment applied (info["u"]) and lies in U
+        for a, s, i in zip(res["actions"], shield, res["infos"]):
+            assert s["proposed"][0] == pytest.approx(-6.0 + (float(a[0]) + 1.0) / 2.0 * 10.0, abs=1e-5)
+            assert s["correction"] == pytest.approx(abs(s["applied"][0] - s["proposed"][0]), abs=1e-12)
+            assert s["intervened"] == (s["correction"] > 1e-6)
+            assert np.allclose(i["u"], s["applied"], atol=1e-9)
+            assert -6.0 - 1e-9 <= s["applied"][0] <= 4.0 + 1e-9
+            assert s["status"] == "optimal" and not s["fallback"] and s["solve_time"] > 0
         assert all(s["candidate_feasible"] for s in shield)
         assert sum(s["intervened"] for s in shield) > 0  # random actions are often unsafe
         last = res["infos"][-1]
@@ -102,8 +99,20 @@ def test_safe_action_passes_unchanged_and_unsafe_is_corrected():
     # and full throttle; a proposal strictly inside passes through unchanged
     lo, info_lo = env.filter(-np.ones(1))
     hi, info_hi = env.filter(np.ones(1))
-    assert info_lo["intervened"] or lo[0] == pytest.approx(-6.0)
-    assert info_hi["intervened"] and hi[0] < 4.0
+    # the safe first inputs, independently: min and max of u_0 over Pi_k dualized in
+    # tests/independent.py (one HiGHS LP each); at the start neither full brake (-6) nor full
+    # throttle (4) is safe, so both are corrected
+    x, o, k = base.state
+    safe_lo, safe_hi = RobustLP(base.scenario, x, o, k).first_input_range()
+    assert -6.0 + 0.5 < safe_lo < safe_hi < 4.0 - 0.5
+    assert info_lo["intervened"] and info_hi["intervened"]
+    # the certified mode answers inside the safe interval; the exact mode at its ends (to the
+    # row back-off, 1e-6 in constraint units)
+    assert safe_lo - 1e-7 <= lo[0] <= hi[0] <= safe_hi + 1e-7
+    exact = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="paper-B"), mode="exact")
+    exact.reset(seed=0)
+    assert exact.filter(-np.ones(1))[0][0] == pytest.approx(safe_lo, abs=1e-5)
+    assert exact.filter(np.ones(1))[0][0] == pytest.approx(safe_hi, abs=1e-5)
     u_mid = 0.5 * (lo + hi)
     applied, info = env.filter(base.physical_to_action(u_mid))
     assert not info["intervened"] and info["correction"] <= 1e-6
@@ -202,6 +211,45 @@ def test_shield_fallback_on_solver_failure_keeps_safety():
     assert all(s["candidate_feasible"] for s in shield)
     assert res["violations"] == 0
     assert res["infos"][-1]["shield_episode"]["fallbacks"] == len(shield) - 1
+
+
+def test_shield_fallback_applies_the_old_policy_on_the_realized_humans():
+    """With every solve failing after step 0, the applied input at step j < N is the first input
+    of the j times shifted candidate.  Written out: shifting keeps the old policy's inputs with
+    the realized environment inputs substituted, so it is u_j(k=0) = mu_j + sum_{l<j} M_(j,l) v(l)
+    with v(l) = S^+ (o(l+1) - T o(l)) from the measured humans (not the library's shift), clipped
+    onto U = [-6, 4] when the candidate's gains push it outside."""
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), fault_rate=1.0, fault_seed=3, fault_after=1)
+    sc = env.unwrapped.scenario
+    N, m, m_o = sc.N, sc.m, sc.m_o
+    rng = np.random.default_rng(2)
+    env.reset(seed=6)
+    os_, applied, kinds = [], [], []
+    plan = None
+    for j in range(N):
+        os_.append(np.array(env.unwrapped.state[1], float))
+        *_, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
+        sh = info["shield"]
+        applied.append(float(sh["applied"][0]))
+        kinds.append(sh["fallback_kind"])
+        if j == 0:
+            assert not sh["fallback"]
+            mu, M = (np.array(a, float) for a in env.controller.plan)
+            plan = (mu, M)
+        else:
+            assert sh["fallback"] and sh["status"] == "injected_fault"
+    os_.append(np.array(env.unwrapped.state[1], float))
+    mu, M = plan
+    Sp = np.linalg.pinv(np.asarray(sc.S, float))
+    v = [Sp @ (os_[l + 1] - sc.T @ os_[l]) for l in range(N)]
+    unclipped = 0
+    for j in range(1, N):
+        u = mu[j * m : (j + 1) * m] + sum(M[j * m : (j + 1) * m, l * m_o : (l + 1) * m_o] @ v[l] for l in range(j))
+        want = float(np.clip(u[0], -6.0, 4.0))
+        assert applied[j] == pytest.approx(want, abs=1e-7), (j, kinds[j], applied[j], u)
+        unclipped += int(-6.0 < u[0] < 4.0)
+    assert unclipped >= N // 2  # mostly the candidate itself, not its projection
+    assert len(set(np.round(applied[1:], 6))) > 3  # and it reacts to the humans
 
 
 def test_shield_works_in_sb3_vec_envs():
