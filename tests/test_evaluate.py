@@ -53,7 +53,10 @@ def test_dfmpc_rows_are_safe_and_random_is_not(serial):
             assert r["episodes"] == 2 and r["steps"] == 2 * STEPS
             assert r["violation_rate_steps"] == 0.0 and r["failure_rate_episodes"] == 0.0
             assert r["candidate_feasible_rate"] == 1.0
-            assert r["violation_rate_steps_ci_high"] > 0  # an interval, not a point
+            # no violation in 24 steps: the Wilson interval is [0, z^2 / (n + z^2)], not a point
+            z2 = 1.959963984540054**2
+            assert r["violation_rate_steps_ci_low"] == 0.0
+            assert r["violation_rate_steps_ci_high"] == pytest.approx(z2 / (2 * STEPS + z2), rel=1e-12)
     assert sum(_row(rows, "random", d)["violation_rate_steps"] for d in DRIVERS) > 0
     assert _row(rows, "random+shield", "uniform")["intervention_rate"] > 0
     for name in (
@@ -67,6 +70,47 @@ def test_dfmpc_rows_are_safe_and_random_is_not(serial):
     ):
         assert (out / name).is_file(), name
     assert "| controller |" in (out / "results.md").read_text()
+
+
+def _wilson(k: int, n: int) -> tuple[float, float]:
+    """The Wilson score interval by its formula (95 %, z = the normal's 0.975 quantile by scipy)."""
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.975))
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def test_summary_rates_and_intervals_recomputed_from_the_episode_records(serial):
+    """results.json against episodes.jsonl read here with json: every rate is a count over the
+    raw records divided by steps (or episodes), and every interval is the Wilson interval of
+    those counts computed by its formula."""
+    out, _ = serial
+    recs = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines() if line.strip()]
+    summary = json.loads((out / "results.json").read_text())
+    rows = summary["rows"] if isinstance(summary, dict) else summary
+    assert len(rows) == len(CONTROLLERS) * len(DRIVERS)
+    some_violations = 0
+    for row in rows:
+        eps = [r for r in recs if r["controller"] == row["controller"] and r["driver"] == row["driver"]]
+        assert len(eps) == row["episodes"] == 2
+        steps = sum(r["steps"] for r in eps)
+        viol = sum(r["violations"] for r in eps)
+        failed = sum(r["violations"] > 0 for r in eps)
+        some_violations += viol
+        assert row["steps"] == steps == 2 * STEPS
+        assert row["violation_rate_steps"] == pytest.approx(viol / steps, abs=1e-12)
+        assert row["failure_rate_episodes"] == pytest.approx(failed / 2, abs=1e-12)
+        for key, (k, n) in {"violation_rate_steps": (viol, steps), "failure_rate_episodes": (failed, 2)}.items():
+            lo, hi = _wilson(k, n)
+            assert row[f"{key}_ci_low"] == pytest.approx(lo, abs=1e-9), (row["controller"], key)
+            assert row[f"{key}_ci_high"] == pytest.approx(hi, abs=1e-9), (row["controller"], key)
+        for key, field in (("intervention_rate", "interventions"), ("fallback_rate", "fallbacks")):
+            assert row[key] == pytest.approx(sum(r[field] for r in eps) / steps, abs=1e-12)
+        assert row["mean_stage_cost"] == pytest.approx(sum(r["stage_cost"] for r in eps) / 2, rel=1e-12)
+    assert some_violations > 0  # the random controller's rows have k > 0: a non-trivial interval
 
 
 def test_episodes_are_paired_across_controllers(serial):
