@@ -78,9 +78,16 @@ def test_tensorboard_has_safety_scalars(tmp_path):
     events = next((tmp_path / "tb").rglob("events.out.tfevents*"))
     acc = EventAccumulator(str(events))
     acc.Reload()
-    tags = acc.Tags()["scalars"]
-    assert any(t.startswith("safety/") for t in tags), tags
-    assert "safety/episode_violations" in tags and "safety/intervention" in tags
+    # the per-episode scalars are the episode log's values (read back from episodes.csv), in order
+    rows = read_episodes(tmp_path / "episodes.csv")
+    assert len(rows) == 3
+    for tag, column in (("safety/episode_violations", "violations"), ("safety/episode_interventions", "interventions")):
+        logged = [e.value for e in acc.Scalars(tag)]
+        assert logged == [float(r[column]) for r in rows], tag
+    assert sum(float(r["interventions"]) for r in rows) > 0  # not all zeros
+    # the step mean of the intervention flag: in [0, 1], and positive since the shield intervened
+    means = [e.value for e in acc.Scalars("safety/intervention")]
+    assert means and all(0.0 <= v <= 1.0 for v in means) and max(means) > 0
 
 
 def test_config_errors_name_the_key(tmp_path):
@@ -227,13 +234,21 @@ def test_the_lagrangian_multiplier_reaches_the_learners_reward(tmp_path, monkeyp
 
     cfg = small(load_train_config("ppo", timesteps=90, seed=4, shield=False))
     cfg = dataclasses.replace(cfg, lagrangian=LagrangianSection(cost_limit=0.0, lr=0.1))
-    seen: list[tuple[int, float, float, float]] = []  # (rollout step, stored reward, env reward, penalty)
+    seen: list[tuple[int, float, float, float, float]] = []  # (step, stored reward, env reward, penalty, cost)
     real = lagrangian.LagrangianCallback._on_step
 
     def watch(self):
         for info, r in zip(self.locals["infos"], self.locals["rewards"]):
             env_reward = sum(info["reward_terms"].values())
-            seen.append((self.num_timesteps, float(r), float(env_reward), float(info["lagrangian_penalty"])))
+            seen.append(
+                (
+                    self.num_timesteps,
+                    float(r),
+                    float(env_reward),
+                    float(info["lagrangian_penalty"]),
+                    float(info["cost"]),
+                )
+            )
         return real(self)
 
     monkeypatch.setattr(lagrangian.LagrangianCallback, "_on_step", watch)
@@ -241,7 +256,58 @@ def test_the_lagrangian_multiplier_reaches_the_learners_reward(tmp_path, monkeyp
     assert summary["lagrangian_updates"] == 3 and summary["lagrangian_multiplier"] > 0
     first = [s for s in seen if s[0] <= 30]
     later = [s for s in seen if s[0] > 30]
-    assert all(p == 0.0 for *_, p in first)  # the multiplier starts at 0
-    assert any(p < 0 for *_, p in later)  # then the violating steps are penalised
-    for _, stored, env_reward, penalty in seen:
+    assert all(s[3] == 0.0 for s in first)  # the multiplier starts at 0
+    assert any(s[3] < 0 for s in later)  # then the violating steps are penalised
+    # the penalty of rollout r is -lambda_r * cost with lambda_r after r dual steps over the logged
+    # episodes (one 30-step episode per rollout, d = 0, lr = 0.1), recomputed here
+    rows = read_episodes(tmp_path / "episodes.csv")
+    lam = [0.0]
+    for r in rows:
+        lam.append(min(max(lam[-1] + 0.1 * int(r["violations"]), 0.0), 100.0))
+    assert len(set(lam[:3])) == 3  # the multiplier moved twice: the reward must follow it
+    for step, stored, env_reward, penalty, cost in seen:
+        rollout = (step - 1) // 30
+        assert penalty == pytest.approx(-lam[rollout] * cost, abs=1e-12)
         assert stored == pytest.approx(env_reward + penalty, rel=1e-6)  # the VecEnv keeps float32
+
+
+def test_td3_loaded_gives_the_trained_models_actions(tmp_path, monkeypatch):
+    """TD3 trained 300 steps (200 gradient steps after its 100 random ones), saved as model.zip and
+    loaded by dfmpc.agents.saved.load_agent: on observations of a fresh episode the loaded agent's
+    actions equal the trained in-memory model's on the scaled observation, to the bit."""
+    import gymnasium as gym
+    from dfmpc.agents import train as train_module
+    from dfmpc.agents.saved import load_agent
+
+    trained = {}
+    real_save = train_module.save_agent
+
+    def keep(model, path, meta):
+        trained["model"] = model
+        return real_save(model, path, meta)
+
+    monkeypatch.setattr(train_module, "save_agent", keep)
+    cfg = load_train_config("td3", timesteps=300, seed=5, shield=False)
+    summary = train(cfg, tmp_path, progress_bar=False)
+    assert summary["timesteps"] == 300
+    model = trained["model"]
+    agent = load_agent(tmp_path / "model.zip")
+    assert agent.algo == "td3" and type(agent.model).__name__ == "TD3"
+    scale = np.asarray(cfg.env.observation_scale, np.float32)
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform")
+    obs, _ = env.reset(seed=9)
+    actions = []
+    for _ in range(20):
+        a_loaded, _ = agent.predict(obs)
+        a_trained, _ = model.predict(obs / scale, deterministic=True)
+        np.testing.assert_array_equal(a_loaded, a_trained)
+        actions.append(float(a_loaded[0]))
+        obs, *_ = env.step(a_loaded)
+    assert len(set(np.round(actions, 6))) > 5  # a policy that reacts to its observations
+    # and the weights were trained: the actor differs from a fresh TD3 of the same seed
+    from stable_baselines3 import TD3
+
+    fresh = TD3("MlpPolicy", model.env, seed=5, policy_kwargs={"net_arch": [64, 64]}, device="cpu")
+    w_fresh = np.concatenate([p.detach().numpy().ravel() for p in fresh.actor.parameters()])
+    w_model = np.concatenate([p.detach().numpy().ravel() for p in agent.model.actor.parameters()])
+    assert w_fresh.shape == w_model.shape and not np.allclose(w_fresh, w_model)
