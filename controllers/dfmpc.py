@@ -252,7 +252,8 @@ class DFMPC:
             if shortcut is not None:
                 return shortcut
         if self._reference is not None and objective == "mpc":
-            out = self._reference.solve(x, o, k, w_hat=w_hat)
+            # the rows backed off as in row generation, so that the row check below confirms them
+            out = self._reference.solve(x, o, k, w_hat=w_hat, margin=self.settings.backoff)
             if out["status"] not in ("optimal", "optimal_inaccurate"):
                 return Solution.failure(out["status"], m, time.perf_counter() - t0, k, self.policy)
             theta = out["theta"]

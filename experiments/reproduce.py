@@ -272,6 +272,8 @@ def reproduce(
     sol0 = DFMPC(sc).solve(sc.x0, sc.o0, 0)
     ol0 = OpenLoopRobustMPC(sc).solve(sc.x0, sc.o0, 0)
     steps = sc.config.episode_steps
+    if steps < 6:  # Fig. 2c shows the constraint sets at k = 5
+        raise ValidationError("episode_steps", "at least 6 steps (Fig. 2c is at k = 5)", steps)
     runs = {w: closed_loop(sc, w, steps) for w in ("A", "B")}
     oA5, oB5 = runs["A"]["o"][5], runs["B"]["o"][5]
     sets_disjoint = disjoint(sc, oA5, oB5)

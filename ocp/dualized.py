@@ -146,6 +146,7 @@ class DualizedOCP:
         ]
         if det.size:
             self._constraints.append(d[det] + st.Gam[det] @ mu <= -self.margin)
+        self._tightened = cp.Problem(self.problem.objective, self._constraints)
         self._u0_problems: dict[float, cp.Problem] = {}
         self.is_dpp = self.problem.is_dpp()
         self.build_time = time.perf_counter() - t0
@@ -174,9 +175,19 @@ class DualizedOCP:
         return W
 
     def solve(
-        self, x: np.ndarray, o: np.ndarray, k: int, w_hat: np.ndarray | None = None, **solver_opts: Any
+        self,
+        x: np.ndarray,
+        o: np.ndarray,
+        k: int,
+        w_hat: np.ndarray | None = None,
+        margin: float = 0.0,
+        **solver_opts: Any,
     ) -> dict[str, Any]:
-        """Solve at ``(x, o, k)``; returns status, objective, policy and solver statistics."""
+        """Solve at ``(x, o, k)``; returns status, objective, policy and solver statistics.
+
+        ``margin`` > 0 tightens every row by it (the back-off of the fast solver,
+        ``RowGenSettings.backoff``): the exact problem's active rows then sit at 0 up to the solver's
+        tolerance, which a row-by-row check of the policy can see as a violation of about 1e-8."""
         W = self.bind(x, o, k, w_hat)
         t0 = time.perf_counter()
         sc = self.scenario
@@ -194,16 +205,20 @@ class DualizedOCP:
                 "solver_time": 0.0,
                 "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}",
             }
+        problem = self.problem
+        if margin > 0:
+            self.margin.value = float(margin)
+            problem = self._tightened
         try:
-            self.problem.solve(solver=self.solver, **solver_opts)
-            status = _STATUS.get(self.problem.status, "solver_error")
+            problem.solve(solver=self.solver, **solver_opts)
+            status = _STATUS.get(problem.status, "solver_error")
         except cp.SolverError:
             status = "solver_error"
         elapsed = time.perf_counter() - t0
         if np.isnan(self.compile_time):
             self.compile_time = elapsed
         out: dict[str, Any] = {"status": status, "solve_time": elapsed, "W": W, "w_hat": np.asarray(self.w_hat.value)}
-        stats = self.problem.solver_stats
+        stats = problem.solver_stats
         out["iterations"] = getattr(stats, "num_iters", None)
         out["solver_time"] = getattr(stats, "solve_time", None)
         if status in ("optimal", "optimal_inaccurate"):

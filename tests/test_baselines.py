@@ -126,12 +126,9 @@ def test_dfmpc_methods_reach_the_independent_robust_optimum(sc, method):
         assert np.max(worst) >= -1e-4  # some robust row is active: the rows shape the answer
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="found by this test: at the paper's k = 0 the dualized reference's policy misses the row "
-    "check by 9e-9 (no back-off in DualizedOCP), so DFMPC(method='dualized') returns numerical_check_failed",
-)
 def test_dfmpc_methods_agree_on_the_paper_at_k0():
+    """Both methods reach the same optimum at the paper's start.  Found by this test: the dualized
+    reference's policy had no back-off and missed the row check by 9e-9 (numerical_check_failed)."""
     paper = load_scenario("paper")
     a = DFMPC(paper).solve(paper.x0, paper.o0, 0)
     b = DFMPC(paper, method="dualized").solve(paper.x0, paper.o0, 0)
