@@ -18,14 +18,13 @@ on a machine with few cores, docs/records.md) and the device is the CPU.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import TYPE_CHECKING, Any, Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -39,6 +38,9 @@ from .callbacks import AtomicCheckpointCallback, SafetyLogCallback
 from .lagrangian import CostPenalty, LagrangianCallback, LagrangianSection
 from .learners import learner_class
 from .saved import ScaledObservation, save_agent
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 ALGOS = ("ppo", "sac", "td3")
 #: What ``dfmpc train`` writes into ``--out`` (removed first by ``--overwrite``).
@@ -232,65 +234,21 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
     not step-for-step the run that was not interrupted.  Without a checkpoint it starts afresh.
     """
     import torch
-    from stable_baselines3.common.base_class import BaseAlgorithm
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.noise import NormalActionNoise
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from .callbacks import read_checkpoint
 
     torch.set_num_threads(cfg.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_dir = out / "checkpoints"
-    state = read_checkpoint(ckpt_dir) if resume else None
-    if state is not None:
-        _check_same_run(out, cfg)
-    elif resume:
-        print(f"dfmpc train: --resume, but {ckpt_dir} holds no checkpoint: training from step 0", flush=True)
+    state = _checkpoint_to_resume(cfg, out, resume)
     write_atomic(out / "config.yaml", yaml.safe_dump(to_mapping(cfg), sort_keys=False))
-    vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
-    # the Lagrangian penalty sits outside Monitor: the episode log keeps the environment's own reward
-    wrapper = CostPenalty if cfg.lagrangian is not None else None
     done = int(state["timesteps"]) if state is not None else 0
     env_seed = cfg.seed if state is None else int(np.random.SeedSequence([cfg.seed, done]).generate_state(1)[0])
-    venv = make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=env_seed, vec_env_cls=vec_cls, wrapper_class=wrapper)
-    hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
-    net_arch = list(hp.pop("net_arch"))
-    common: dict[str, Any] = dict(
-        seed=cfg.seed,
-        device=cfg.device,
-        verbose=0,
-        tensorboard_log=str(out / "tb"),
-        policy_kwargs={"net_arch": net_arch},
-    )
-    model: BaseAlgorithm
-    cls = learner_class(cfg.algo, cfg.shield.learner_action if cfg.shield.enabled else "proposed")
-    csv_path = out / "episodes.csv"
+    venv = _vec_env(cfg, env_seed)
     lagrangian = LagrangianCallback(cfg.lagrangian) if cfg.lagrangian is not None else None
-    wall_before = 0.0
     if state is None:
-        if cfg.algo == "td3":
-            sigma = hp.pop("action_noise_sigma")
-            assert venv.action_space.shape is not None
-            n_act = venv.action_space.shape[0]
-            common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-        model = cls(cfg.policy, venv, **hp, **common)
-        if csv_path.exists():
-            csv_path.unlink()
-        for old in ckpt_dir.glob("*"):
-            if old.is_file():
-                old.unlink()
+        model = _new_model(cfg, venv, out)
     else:
-        # force_reset: the resumed run starts a fresh episode
-        model = cls.load(ckpt_dir / state["model"], env=venv, device=cfg.device, force_reset=True)
-        if state.get("buffer"):
-            model.load_replay_buffer(ckpt_dir / state["buffer"])  # type: ignore[attr-defined]
-        model.set_random_seed(env_seed)
-        _truncate_csv(csv_path, int(state["episodes"]))
-        wall_before = float(state.get("wall_time_s", 0.0))
-        if lagrangian is not None and state.get("lagrangian"):
-            lagrangian.restore(state["lagrangian"])
-    log = SafetyLogCallback(csv_path)
+        model = _resumed_model(cfg, venv, out, state, env_seed, lagrangian)
+    wall_before = float(state.get("wall_time_s", 0.0)) if state is not None else 0.0
+    log = SafetyLogCallback(out / "episodes.csv")
     log.episodes = int(state["episodes"]) if state is not None else 0
     t0 = time.perf_counter()
 
@@ -301,23 +259,10 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
         return extra
 
     checkpoint = AtomicCheckpointCallback(
-        ckpt_dir, cfg.checkpoint_every, episodes=lambda: log.episodes, extra_state=extra_state
+        out / "checkpoints", cfg.checkpoint_every, episodes=lambda: log.episodes, extra_state=extra_state
     )
-    callbacks: list[Any] = [log, checkpoint]
-    if lagrangian is not None:
-        callbacks.append(lagrangian)
-    interrupted = False
-    try:
-        model.learn(
-            total_timesteps=max(0, cfg.total_timesteps - done),
-            callback=callbacks,
-            progress_bar=progress_bar,
-            tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
-            reset_num_timesteps=state is None,
-        )
-    except KeyboardInterrupt:
-        # Ctrl-C: a full resumable checkpoint of where the run is (the episode in progress is lost)
-        interrupted = True
+    callbacks: list[Any] = [log, checkpoint] + ([lagrangian] if lagrangian is not None else [])
+    interrupted = _learn(model, cfg, callbacks, done, fresh=state is None, progress_bar=progress_bar)
     checkpoint.save()  # the end of a run is a checkpoint too: it can be trained on (--resume)
     wall = wall_before + time.perf_counter() - t0
     save_agent(model, out / "model.zip", agent_meta(cfg, int(model.num_timesteps)))
@@ -325,7 +270,110 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
         venv.close()
     except (EOFError, BrokenPipeError, ConnectionResetError):  # workers already ended by the Ctrl-C
         pass
-    summary = summarize(csv_path)
+    return _run_summary(out, model, lagrangian, wall, interrupted, done if state is not None else None)
+
+
+def _checkpoint_to_resume(cfg: TrainConfig, out: Path, resume: bool) -> dict[str, Any] | None:
+    """The checkpoint state a resumed run continues from (its config checked to be the run's), or
+    ``None``: not resuming, or nothing to resume (said on stdout)."""
+    from .callbacks import read_checkpoint
+
+    ckpt_dir = out / "checkpoints"
+    state = read_checkpoint(ckpt_dir) if resume else None
+    if state is not None:
+        _check_same_run(out, cfg)
+    elif resume:
+        print(f"dfmpc train: --resume, but {ckpt_dir} holds no checkpoint: training from step 0", flush=True)
+    return state
+
+
+def _vec_env(cfg: TrainConfig, seed: int) -> Any:
+    """The SB3 vector env of ``cfg`` seeded with ``seed`` (with the Lagrangian's cost penalty when
+    there is one)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv
+    # the Lagrangian penalty sits outside Monitor: the episode log keeps the environment's own reward
+    wrapper = CostPenalty if cfg.lagrangian is not None else None
+    return make_vec_env(make_env_fn(cfg), n_envs=cfg.n_envs, seed=seed, vec_env_cls=vec_cls, wrapper_class=wrapper)
+
+
+def _learner(cfg: TrainConfig) -> Any:
+    """The SB3 class that learns ``cfg`` (with the applied action in the replay buffer, if asked)."""
+    return learner_class(cfg.algo, cfg.shield.learner_action if cfg.shield.enabled else "proposed")
+
+
+def _new_model(cfg: TrainConfig, venv: Any, out: Path) -> BaseAlgorithm:
+    """A fresh learner of ``cfg``'s hyperparameters (TD3 with Gaussian action noise); the episode log
+    and the checkpoints of an earlier run in ``out`` are removed."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    hp: dict[str, Any] = dataclasses.asdict(cfg.hyperparameters())
+    common: dict[str, Any] = dict(
+        seed=cfg.seed,
+        device=cfg.device,
+        verbose=0,
+        tensorboard_log=str(out / "tb"),
+        policy_kwargs={"net_arch": list(hp.pop("net_arch"))},
+    )
+    if cfg.algo == "td3":
+        sigma = hp.pop("action_noise_sigma")
+        assert venv.action_space.shape is not None
+        n_act = venv.action_space.shape[0]
+        common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+    model = _learner(cfg)(cfg.policy, venv, **hp, **common)
+    csv_path = out / "episodes.csv"
+    if csv_path.exists():
+        csv_path.unlink()
+    for old in (out / "checkpoints").glob("*"):
+        if old.is_file():
+            old.unlink()
+    return model
+
+
+def _resumed_model(
+    cfg: TrainConfig, venv: Any, out: Path, state: dict[str, Any], seed: int, lagrangian: Any
+) -> BaseAlgorithm:
+    """The learner of the checkpoint ``state`` on ``venv`` (re-seeded with ``seed``), with its replay
+    buffer and Lagrangian multiplier; the episode log cut back to the checkpoint."""
+    ckpt_dir = out / "checkpoints"
+    # force_reset: the resumed run starts a fresh episode
+    model = _learner(cfg).load(ckpt_dir / state["model"], env=venv, device=cfg.device, force_reset=True)
+    if state.get("buffer"):
+        model.load_replay_buffer(ckpt_dir / state["buffer"])  # type: ignore[attr-defined]
+    model.set_random_seed(seed)
+    _truncate_csv(out / "episodes.csv", int(state["episodes"]))
+    if lagrangian is not None and state.get("lagrangian"):
+        lagrangian.restore(state["lagrangian"])
+    return model
+
+
+def _learn(
+    model: BaseAlgorithm, cfg: TrainConfig, callbacks: list[Any], done: int, fresh: bool, progress_bar: bool
+) -> bool:
+    """``model.learn`` for the steps of ``cfg`` after ``done``; ``True`` when Ctrl-C interrupted it
+    (the callers then write a full resumable checkpoint of where the run is; the episode in progress
+    is lost)."""
+    try:
+        model.learn(
+            total_timesteps=max(0, cfg.total_timesteps - done),
+            callback=callbacks,
+            progress_bar=progress_bar,
+            tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
+            reset_num_timesteps=fresh,
+        )
+    except KeyboardInterrupt:
+        return True
+    return False
+
+
+def _run_summary(
+    out: Path, model: BaseAlgorithm, lagrangian: Any, wall: float, interrupted: bool, resumed_from: int | None
+) -> dict[str, Any]:
+    """The summary of a run: its episode log's totals (:func:`summarize`), the Lagrangian multiplier,
+    the wall time and the steps trained."""
+    summary = summarize(out / "episodes.csv")
     if lagrangian is not None:
         summary["lagrangian_multiplier"] = lagrangian.multiplier
         summary["lagrangian_updates"] = len(lagrangian.history)
@@ -335,7 +383,7 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
             "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
             "timesteps": int(model.num_timesteps),
             "interrupted": interrupted,
-            "resumed_from": done if state is not None else None,
+            "resumed_from": resumed_from,
             "out": str(out),
         }
     )
@@ -398,38 +446,74 @@ def summarize(csv_path: Path) -> dict[str, Any]:
     }
 
 
-def train_from_cli(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class TrainOptions:
+    """What ``dfmpc train`` trains (its options but ``--out`` and ``--overwrite``): the training YAML
+    ``train_config`` (default ``configs/train/<algo>.yaml``) with every option that is not ``None``
+    put over it (:func:`load_train_config`); ``resume`` continues the run in ``--out`` from its
+    checkpoint."""
+
+    algo: str
+    train_config: str | None = None
+    timesteps: int | None = None
+    seed: int | None = None
+    shield: bool | None = None
+    shield_mode: str | None = None
+    driver: str | None = None
+    scenario: str | None = None
+    n_envs: int | None = None
+    vec_env: str | None = None
+    resume: bool = False
+
+    def config(self) -> TrainConfig:
+        """The resolved and checked training config."""
+        return load_train_config(
+            self.algo,
+            self.train_config,
+            timesteps=self.timesteps,
+            seed=self.seed,
+            shield=self.shield,
+            driver=self.driver,
+            n_envs=self.n_envs,
+            scenario=self.scenario,
+            shield_mode=self.shield_mode,
+            vec_env=self.vec_env,
+        )
+
+
+def train_command(out: str | Path, overwrite: bool, options: TrainOptions) -> int:
+    """``dfmpc train``: the config resolved and checked before ``out`` is created (or cleared, with
+    ``overwrite``), then :func:`train`; prints what it trains and the outcome."""
     from ..core.files import out_dir as _out_dir
 
-    cfg = load_train_config(
-        args.algo,
-        args.train_config,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        shield=args.shield,
-        driver=args.driver,
-        n_envs=args.n_envs,
-        scenario=args.scenario,
-        shield_mode=args.shield_mode,
-        vec_env=args.vec_env,
-    )
-    out = _out_dir(args.out, resume=args.resume, overwrite=args.overwrite)
-    if args.overwrite and not args.resume:
+    cfg = options.config()
+    folder = _out_dir(out, resume=options.resume, overwrite=overwrite)
+    if overwrite and not options.resume:
         from ..core.files import clear
 
-        clear(out, TRAIN_OUTPUTS)  # a new run: no old TensorBoard events or checkpoints mixed in
+        clear(folder, TRAIN_OUTPUTS)  # a new run: no old TensorBoard events or checkpoints mixed in
+    print(f"dfmpc train: {_plan(cfg)} -> {folder}")
+    summary = train(cfg, folder, resume=options.resume)
+    return _report(cfg, folder, summary)
+
+
+def _plan(cfg: TrainConfig) -> str:
+    """What a run trains, in words (PPO's budget rounded up to whole rollouts, as SB3 runs it)."""
     steps = f"{cfg.total_timesteps} steps"
     if cfg.algo == "ppo":  # PPO learns from whole rollouts: SB3 rounds the budget up to them
         rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
         runs = -(-cfg.total_timesteps // rollout) * rollout
         if runs != cfg.total_timesteps:
             steps = f"{cfg.total_timesteps} steps asked, {runs} run (whole PPO rollouts of {rollout})"
-    print(
-        f"dfmpc train: {cfg.algo.upper()} "
+    return (
+        f"{cfg.algo.upper()} "
         f"{f'behind the DFMPC shield ({cfg.shield.mode})' if cfg.shield.enabled else 'without shield'}, "
-        f"{steps}, driver {cfg.env.driver}, seed {cfg.seed}, {cfg.n_envs} env(s) ({cfg.vec_env}) -> {out}"
+        f"{steps}, driver {cfg.env.driver}, seed {cfg.seed}, {cfg.n_envs} env(s) ({cfg.vec_env})"
     )
-    summary = train(cfg, out, resume=args.resume)
+
+
+def _report(cfg: TrainConfig, out: Path, summary: dict[str, Any]) -> int:
+    """Print how a run ended; the exit code (130 when interrupted)."""
     resumed = summary.get("resumed_from")
     if resumed is not None and resumed >= cfg.total_timesteps:
         print(f"the run in {out} has trained {resumed} steps already: nothing to do (a larger --timesteps trains on)")

@@ -185,9 +185,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .agents.train import train_from_cli
+    from .agents.train import TrainOptions, train_command
 
-    return train_from_cli(args)
+    return train_command(args.out, args.overwrite, _options(TrainOptions, args))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
