@@ -230,9 +230,22 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from .experiments.experiment import experiment_from_cli
+    from .experiments.experiment import ExperimentOptions, experiment_command
 
-    return experiment_from_cli(args)
+    options = _options(ExperimentOptions, args, evaluate_agents=not args.no_evaluation)
+    return experiment_command(_experiment_name(args), args.out, args.overwrite, options)
+
+
+def _experiment_name(args: argparse.Namespace) -> str:
+    """The one experiment of ``dfmpc experiment``: the positional name or ``--experiment`` (both only
+    when they agree)."""
+    from .core.errors import ValidationError
+
+    name = args.experiment_option or args.experiment
+    if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
+        got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
+        raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
+    return str(name)
 
 
 def cmd_video(args: argparse.Namespace) -> int:

@@ -46,7 +46,6 @@ seed, not on where it ran.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import csv
 import io
@@ -59,7 +58,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from ..core.config import from_mapping, load_yaml, to_mapping
+from ..core.config import from_mapping, load_yaml, options_with, to_mapping
 from ..core.errors import ConfigError, ValidationError
 from ..core.files import write_atomic, write_json
 from .backends import run_tasks
@@ -591,87 +590,53 @@ def training_markdown(rows: list[dict[str, Any]], curve_every: int) -> str:
 
 
 # ----------------------------------------------------------------------------- driver
-def run_experiment(
-    config: str | Path,
-    out: Path,
-    jobs: int = 1,
-    backend: str = "process",
-    resume: bool = False,
-    ray_address: str | None = None,
-    evaluate_agents: bool = True,
-    until: int | None = None,
-    report: bool = False,
-) -> dict[str, Any]:
-    """Run (or resume) the grid, the curves and the evaluation; returns ``experiment.json``'s content.
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """How a grid runs (``dfmpc experiment``'s options but the experiment and ``--out``).
 
     ``until`` trains every run to at most that many steps in this call (a stage: every seed and
-    variant gets as far, and ``--resume`` with a larger ``--until`` trains on from there); the
-    curves cover the steps trained so far and the agents are evaluated only once every run has
-    trained its full ``timesteps``.  ``report`` trains and evaluates nothing: it writes the curves
-    and the training table from the episode logs on disk (of a grid that may still be running).
-    """
+    variant gets as far, and ``resume`` with a larger ``until`` trains on from there); the curves
+    cover the steps trained so far and the agents are evaluated (``evaluate_agents``) only once
+    every run has trained its full ``timesteps``.  ``report`` trains and evaluates nothing: it
+    writes the curves and the training table from the episode logs on disk (of a grid that may
+    still be running)."""
+
+    jobs: int = 1
+    backend: str = "process"
+    ray_address: str | None = None
+    #: keep finished runs and evaluated episodes in ``out``; an unfinished run continues
+    resume: bool = False
+    evaluate_agents: bool = True
+    until: int | None = None
+    report: bool = False
+
+
+def run_experiment(
+    config: str | Path, out: Path, options: ExperimentOptions | None = None, **fields: Any
+) -> dict[str, Any]:
+    """Run (or resume) the grid of ``config``, the curves and the evaluation; returns
+    ``experiment.json``'s content (a report's summary with ``report``).  ``options`` (or
+    :class:`ExperimentOptions` fields as keywords) say how."""
+    opts = options_with(ExperimentOptions, options, fields)
     cfg = load_experiment(config)
-    if jobs < 1:
-        raise ValidationError("--jobs", "an integer >= 1", jobs)
-    if until is not None and until < 1:
-        raise ValidationError("--until", "an integer >= 1 (training steps per run)", until)
-    target = cfg.timesteps if until is None else min(int(until), cfg.timesteps)
-    if backend not in ("process", "ray"):
-        raise ValidationError("--backend", "'process' or 'ray'", backend)
+    target = _target_steps(cfg, opts)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
     runs = [Run(v, d, s) for v in cfg.variants for d in cfg.drivers for s in cfg.seeds]
-    tasks = []
-    for r in runs:
-        folder = r.folder(out)
-        if report or (resume and _finished(folder, target)):
-            continue
-        tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), resume))
-    # the runs behind the shield are the long ones: they go first, so that the pool ends together
-    tasks.sort(key=lambda t: not t[0]["shield"]["enabled"])
-    for _ in run_tasks(tasks, _train_task, jobs, backend, ray_address, fresh=True, desc="training runs", unit="run"):
-        pass
+    t0 = time.perf_counter()
+    _train_runs(cfg, out, [] if opts.report else runs, target, opts)
     train_wall = time.perf_counter() - t0
-    curves = learning_curves(cfg, out)
-    write_atomic(out / "curves.csv", _csv(curves))
-    plot_curves(cfg, curves, out)
-    training = training_table(cfg, out)
-    write_json(out / "training.json", {"curve_every": cfg.curve_every, "rows": training})
-    write_atomic(out / "training.md", training_markdown(training, cfg.curve_every))
-    run_info = {
-        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text())
-        for r in runs
-        if (r.folder(out) / "run.json").is_file()
-    }
+    _write_training(cfg, out)
+    run_info = _run_info(runs, out)
+    complete = all(_finished(r.folder(out), cfg.timesteps) for r in runs)
+    if opts.report:  # a report leaves the evaluation, the summary and experiment.json as they are
+        return {"report": True, "complete": complete, "runs": run_info, "n_runs": len(runs), "config": to_mapping(cfg)}
     summary_rows: list[dict[str, Any]] = []
     refs: list[dict[str, Any]] = []
     eval_wall = 0.0
-    complete = all(_finished(r.folder(out), cfg.timesteps) for r in runs)
-    if evaluate_agents and cfg.evaluation.episodes > 0 and complete and not report:
-        from .evaluate import evaluate
-
+    if complete and opts.evaluate_agents and cfg.evaluation.episodes > 0:
         t1 = time.perf_counter()
-        agents = agent_controllers(cfg, out)
-        controllers = list(agents) + list(cfg.evaluation.references)
-        eval_rows = evaluate(
-            controllers,
-            list(cfg.evaluation.drivers),
-            cfg.evaluation.episodes,
-            cfg.evaluation.seed,
-            out / "evaluation",
-            jobs=jobs,
-            backend=backend,
-            resume=resume,
-            scenario=cfg.scenario,
-            steps=cfg.evaluation.steps,
-            ray_address=ray_address,
-            random_start=cfg.evaluation.random_start,
-        )
+        summary_rows, refs = _evaluate_agents(cfg, out, opts)
         eval_wall = time.perf_counter() - t1
-        summary_rows = summarize(cfg, out, eval_rows, agents)
-        refs = [r for r in eval_rows if r["controller"] in cfg.evaluation.references]
-    if report:  # a report leaves the evaluation, the summary and experiment.json as they are
-        return {"report": True, "complete": complete, "runs": run_info, "n_runs": len(runs), "config": to_mapping(cfg)}
     write_json(out / "summary.json", {"rows": summary_rows, "references": refs})
     write_atomic(out / "summary.md", summary_markdown(summary_rows, refs))
     info = {
@@ -683,13 +648,89 @@ def run_experiment(
         "training_wall_time_s_this_call": train_wall,
         "training_wall_time_s_sum_of_runs": float(sum(float(v.get("wall_time_s", 0.0)) for v in run_info.values())),
         "evaluation_wall_time_s_this_call": eval_wall,
-        "jobs": jobs,
-        "backend": backend,
+        "jobs": opts.jobs,
+        "backend": opts.backend,
         "trained_to": min([int(v.get("timesteps", 0)) for v in run_info.values()] + [0] * (len(runs) - len(run_info))),
         "complete": complete,
     }
     write_json(out / "experiment.json", info)
     return info
+
+
+def _target_steps(cfg: ExperimentConfig, opts: ExperimentOptions) -> int:
+    """The steps every run trains to in this call (``until``, at most the grid's); the options checked."""
+    if opts.jobs < 1:
+        raise ValidationError("--jobs", "an integer >= 1", opts.jobs)
+    if opts.until is not None and opts.until < 1:
+        raise ValidationError("--until", "an integer >= 1 (training steps per run)", opts.until)
+    if opts.backend not in ("process", "ray"):
+        raise ValidationError("--backend", "'process' or 'ray'", opts.backend)
+    return cfg.timesteps if opts.until is None else min(int(opts.until), cfg.timesteps)
+
+
+def _train_runs(cfg: ExperimentConfig, out: Path, runs: list[Run], target: int, opts: ExperimentOptions) -> None:
+    """Train every run to ``target`` steps (with ``resume``, the finished ones are kept), ``jobs`` at a
+    time, each in a fresh worker process."""
+    tasks = []
+    for r in runs:
+        folder = r.folder(out)
+        if opts.resume and _finished(folder, target):
+            continue
+        tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), opts.resume))
+    # the runs behind the shield are the long ones: they go first, so that the pool ends together
+    tasks.sort(key=lambda t: not t[0]["shield"]["enabled"])
+    fresh_runs = run_tasks(
+        tasks, _train_task, opts.jobs, opts.backend, opts.ray_address, fresh=True, desc="training runs", unit="run"
+    )
+    for _ in fresh_runs:
+        pass
+
+
+def _write_training(cfg: ExperimentConfig, out: Path) -> None:
+    """The learning curves (``curves.{csv,png,pdf}``) and the training table (``training.{json,md}``)
+    of the runs' episode logs in ``out``."""
+    curves = learning_curves(cfg, out)
+    write_atomic(out / "curves.csv", _csv(curves))
+    plot_curves(cfg, curves, out)
+    training = training_table(cfg, out)
+    write_json(out / "training.json", {"curve_every": cfg.curve_every, "rows": training})
+    write_atomic(out / "training.md", training_markdown(training, cfg.curve_every))
+
+
+def _run_info(runs: list[Run], out: Path) -> dict[str, Any]:
+    """The ``run.json`` of every run that has one, by ``variant/driver/seed<k>``."""
+    return {
+        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text())
+        for r in runs
+        if (r.folder(out) / "run.json").is_file()
+    }
+
+
+def _evaluate_agents(
+    cfg: ExperimentConfig, out: Path, opts: ExperimentOptions
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Evaluate every trained agent and the references (``out/evaluation``); the summary rows and the
+    references' result rows."""
+    from .evaluate import evaluate
+
+    agents = agent_controllers(cfg, out)
+    controllers = list(agents) + list(cfg.evaluation.references)
+    eval_rows = evaluate(
+        controllers,
+        list(cfg.evaluation.drivers),
+        cfg.evaluation.episodes,
+        cfg.evaluation.seed,
+        out / "evaluation",
+        jobs=opts.jobs,
+        backend=opts.backend,
+        resume=opts.resume,
+        scenario=cfg.scenario,
+        steps=cfg.evaluation.steps,
+        ray_address=opts.ray_address,
+        random_start=cfg.evaluation.random_start,
+    )
+    refs = [r for r in eval_rows if r["controller"] in cfg.evaluation.references]
+    return summarize(cfg, out, eval_rows, agents), refs
 
 
 #: What ``dfmpc experiment`` writes into ``--out`` (removed first by ``--overwrite``).
@@ -705,31 +746,26 @@ EXPERIMENT_OUTPUTS = (
 )
 
 
-def experiment_from_cli(args: argparse.Namespace) -> int:
-    from ..core.errors import ValidationError
+def experiment_command(name: str, out: str | Path, overwrite: bool, options: ExperimentOptions) -> int:
+    """``dfmpc experiment``: the experiment checked before ``out`` is created (or cleared, with
+    ``overwrite`` and neither ``resume`` nor ``report``), then :func:`run_experiment`; prints the
+    training table and the summary."""
     from ..core.files import out_dir
 
-    name = args.experiment_option or args.experiment
-    if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
-        got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
-        raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
     load_experiment(name)  # validate before creating the folder
-    out = out_dir(args.out, resume=args.resume or args.report, overwrite=args.overwrite)
-    if args.overwrite and not (args.resume or args.report):
+    keep = options.resume or options.report
+    folder = out_dir(out, resume=keep, overwrite=overwrite)
+    if overwrite and not keep:
         from ..core.files import clear
 
-        clear(out, EXPERIMENT_OUTPUTS)  # a new grid: no earlier runs or episodes mixed in
-    info = run_experiment(
-        name,
-        out,
-        jobs=args.jobs,
-        backend=args.backend,
-        resume=args.resume,
-        ray_address=args.ray_address,
-        evaluate_agents=not args.no_evaluation,
-        until=args.until,
-        report=args.report,
-    )
+        clear(folder, EXPERIMENT_OUTPUTS)  # a new grid: no earlier runs or episodes mixed in
+    info = run_experiment(name, folder, options)
+    _print_outcome(folder, info)
+    return 0
+
+
+def _print_outcome(out: Path, info: dict[str, Any]) -> None:
+    """Print the training table and a report's or a grid's outcome (its summary table)."""
     print((out / "training.md").read_text())
     if info.get("report"):
         steps = sorted(int(v.get("timesteps", 0)) for v in info["runs"].values())
@@ -738,7 +774,7 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
             f"report of {out}: {len(steps)} of the grid's {info['n_runs']} runs have a finished stage{trained} "
             f"(of {info['config']['timesteps']}); nothing was trained or evaluated"
         )
-        return 0
+        return
     print((out / "summary.md").read_text())
     print(
         f"{len(info['runs'])} runs (training {info['training_wall_time_s_sum_of_runs']:.0f} s summed over runs, "
@@ -750,4 +786,3 @@ def experiment_from_cli(args: argparse.Namespace) -> int:
             f"trained to {info['trained_to']} of {info['config']['timesteps']} steps per run (at least); "
             "the agents are evaluated once every run has all its steps (--resume, with a larger --until or none)"
         )
-    return 0
