@@ -249,9 +249,9 @@ def _experiment_name(args: argparse.Namespace) -> str:
 
 
 def cmd_video(args: argparse.Namespace) -> int:
-    from .experiments.video import video_from_cli
+    from .experiments.video import VideoOptions, video_command
 
-    return video_from_cli(args)
+    return video_command(args.controller, args.driver, args.out, args.overwrite, _options(VideoOptions, args))
 
 
 EVALUATE_HELP = """\
