@@ -165,15 +165,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .experiments.bench import run_bench
+    from .experiments.bench import BenchOptions, run_bench
 
-    run_bench(
-        quick=args.quick,
-        out=_out_dir(args),
-        scenario=args.scenario,
-        seed=args.seed,
-        include=args.include,
-    )
+    run_bench(_out_dir(args), _options(BenchOptions, args))
     return 0
 
 

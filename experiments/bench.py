@@ -29,6 +29,7 @@ import numpy as np
 from ..controllers import rollout
 from ..controllers.base import StepResult
 from ..controllers.dfmpc import DFMPC, DFMPCController
+from ..core.config import options_with
 from ..core.errors import ValidationError
 from ..core.files import write_json
 from ..core.scenario import Scenario, load_scenario
@@ -238,10 +239,7 @@ def bench_shield(
     # own, is applied, so a closed-loop controller's candidate would not follow the state)
     mpc = DFMPC(base.scenario) if proposals == "safe" else None
     rng = np.random.default_rng(seed)
-    per_k: dict[int, list[float]] = {}
-    paths: dict[str, int] = {}
-    elapsed = 0.0
-    n = interventions = violations = fallbacks = 0
+    tally = _ShieldSteps()
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         done = False
@@ -253,33 +251,49 @@ def bench_shield(
                 action = base.physical_to_action(mpc.solve(x, o, k).u0, exact=True)
             t0 = time.perf_counter()
             _, _, term, trunc, info = env.step(action)
-            dt = time.perf_counter() - t0
-            elapsed += dt
-            per_k.setdefault(int(k), []).append(dt)
-            path = info["shield"]["path"]
-            paths[path] = paths.get(path, 0) + 1
-            interventions += bool(info["shield"]["intervened"])
-            fallbacks += bool(info["shield"]["fallback"])
-            violations += int(info["cost"] > 0)
-            n += 1
+            tally.add(int(k), time.perf_counter() - t0, info)
             done = term or trunc
     env.close()
-    return {
-        "mode": mode,
-        "proposals": proposals,
-        "randomize_initial_state": randomize,
-        "fast_paths": fast,
-        "episodes": episodes,
-        "steps": n,
-        "seconds": elapsed,
-        "steps_per_s": n / elapsed,
-        "intervention_rate": interventions / n,
-        "violations": violations,
-        "fallbacks": fallbacks,
-        "methods": paths,
-        "first_step": percentiles(per_k.get(0, [])),
-        "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(per_k.items())},
-    }
+    head = {"mode": mode, "proposals": proposals, "randomize_initial_state": randomize, "fast_paths": fast}
+    return {**head, "episodes": episodes, **tally.record()}
+
+
+@dataclasses.dataclass
+class _ShieldSteps:
+    """The timed shielded steps of :func:`bench_shield`: their time per ``k``, how each was answered,
+    and the interventions, violations and fallbacks among them."""
+
+    per_k: dict[int, list[float]] = dataclasses.field(default_factory=dict)
+    paths: dict[str, int] = dataclasses.field(default_factory=dict)
+    elapsed: float = 0.0
+    n: int = 0
+    interventions: int = 0
+    violations: int = 0
+    fallbacks: int = 0
+
+    def add(self, k: int, dt: float, info: dict[str, Any]) -> None:
+        self.elapsed += dt
+        self.per_k.setdefault(k, []).append(dt)
+        path = info["shield"]["path"]
+        self.paths[path] = self.paths.get(path, 0) + 1
+        self.interventions += bool(info["shield"]["intervened"])
+        self.fallbacks += bool(info["shield"]["fallback"])
+        self.violations += int(info["cost"] > 0)
+        self.n += 1
+
+    def record(self) -> dict[str, Any]:
+        n = self.n
+        return {
+            "steps": n,
+            "seconds": self.elapsed,
+            "steps_per_s": n / self.elapsed,
+            "intervention_rate": self.interventions / n,
+            "violations": self.violations,
+            "fallbacks": self.fallbacks,
+            "methods": self.paths,
+            "first_step": percentiles(self.per_k.get(0, [])),
+            "p50_ms_by_k": {k: 1e3 * float(np.median(v)) for k, v in sorted(self.per_k.items())},
+        }
 
 
 def _interval(
@@ -314,10 +328,7 @@ def bench_conservatism(
     from ..agents.shield import DFMPCShield
     from ..controllers.filter import SafetyFilter
 
-    ratios: dict[str, list[float]] = {"k0": [], "k>0": []}
-    ends_exact: dict[str, list[bool]] = {"k0": [], "k>0": []}
-    differs: dict[str, list[bool]] = {"k0": [], "k>0": []}
-    outside = 0
+    widths = _Widths()
     for d, driver in enumerate(drivers):
         env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=True))
         cert = env.controller
@@ -329,49 +340,78 @@ def bench_conservatism(
         for ep in range(episodes):
             env.reset(seed=seed + 1000 * d + ep)
             exact.reset()
-            done = False
-            while not done:
-                x, o, k = base.state
-                state = cert.episode_state()
-                lo_c, hi_c = _interval(cert, state, x, o, k, far)
-                lo_e, hi_e = _interval(exact, state, x, o, k, far)
-                group = "k0" if k == 0 else "k>0"
-                width = hi_e - lo_e
-                ratios[group].append(1.0 if width <= 1e-9 else (hi_c - lo_c) / width)
-                ends_exact[group] += [abs(lo_c - lo_e) <= 1e-6, abs(hi_c - hi_e) <= 1e-6]
-                action = rng.uniform(-1, 1, size=1)
-                a = float(base.action_to_physical(action)[0])
-                _, _, term, trunc, info = env.step(action)
-                u = float(info["shield"]["applied"][0])
-                differs[group].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
-                outside += int(u < lo_e - 1e-6 or u > hi_e + 1e-6)
-                done = term or trunc
+            _conservatism_episode(env, exact, far, rng, widths)
         for i in range(starts if d == 0 else 0):
             env.reset(seed=seed + 500_000 + i)
             exact.reset()
             x, o, k = base.state
-            state = cert.episode_state()
-            lo_c, hi_c = _interval(cert, state, x, o, k, far)
-            lo_e, hi_e = _interval(exact, state, x, o, k, far)
-            width = hi_e - lo_e
-            ratios["k0"].append(1.0 if width <= 1e-9 else (hi_c - lo_c) / width)
-            ends_exact["k0"] += [abs(lo_c - lo_e) <= 1e-6, abs(hi_c - hi_e) <= 1e-6]
+            lo_c, hi_c, lo_e, hi_e = widths.compare("k0", cert, exact, (x, o, k), far)
             a = float(rng.uniform(float(box[0][0]), float(box[1][0])))
             u = min(max(a, lo_c), hi_c)
-            differs["k0"].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
+            widths.differs["k0"].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
         env.close()
-    out: dict[str, Any] = {"drivers": list(drivers), "episodes_per_driver": episodes, "outside_exact": outside}
-    for group in ratios:
-        r = np.asarray(ratios[group])
-        out[group] = {
-            "states": int(r.size),
-            "width_ratio_p50": float(np.percentile(r, 50)) if r.size else float("nan"),
-            "width_ratio_p10": float(np.percentile(r, 10)) if r.size else float("nan"),
-            "width_ratio_min": float(r.min()) if r.size else float("nan"),
-            "ends_exact": float(np.mean(ends_exact[group])) if ends_exact[group] else float("nan"),
-            "differs_share": float(np.mean(differs[group])) if differs[group] else float("nan"),
-        }
-    return out
+    out: dict[str, Any] = {"drivers": list(drivers), "episodes_per_driver": episodes, "outside_exact": widths.outside}
+    return {**out, **widths.record()}
+
+
+def _conservatism_episode(
+    env: Any, exact: Any, far: tuple[float, float], rng: np.random.Generator, widths: _Widths
+) -> None:
+    """One certified closed loop of random proposals from the state ``env`` was reset to: at every
+    state both intervals compared, the applied input checked against the exact one."""
+    cert, base = env.controller, env.unwrapped
+    done = False
+    while not done:
+        x, o, k = base.state
+        group = "k0" if k == 0 else "k>0"
+        _, _, lo_e, hi_e = widths.compare(group, cert, exact, (x, o, k), far)
+        action = rng.uniform(-1, 1, size=1)
+        a = float(base.action_to_physical(action)[0])
+        _, _, term, trunc, info = env.step(action)
+        u = float(info["shield"]["applied"][0])
+        widths.differs[group].append(abs(u - min(max(a, lo_e), hi_e)) > 1e-3)
+        widths.outside += int(u < lo_e - 1e-6 or u > hi_e + 1e-6)
+        done = term or trunc
+
+
+@dataclasses.dataclass
+class _Widths:
+    """What :func:`bench_conservatism` collects per group (``"k0"``, ``"k>0"``): the width ratios, whether
+    each end is exact, whether the certified answer differs; and the applied inputs outside."""
+
+    ratios: dict[str, list[float]] = dataclasses.field(default_factory=lambda: {"k0": [], "k>0": []})
+    ends_exact: dict[str, list[bool]] = dataclasses.field(default_factory=lambda: {"k0": [], "k>0": []})
+    differs: dict[str, list[bool]] = dataclasses.field(default_factory=lambda: {"k0": [], "k>0": []})
+    outside: int = 0
+
+    def compare(
+        self, group: str, cert: Any, exact: Any, at: tuple[np.ndarray, np.ndarray, int], far: tuple[float, float]
+    ) -> tuple[float, float, float, float]:
+        """Both filters' intervals at ``at = (x, o, k)`` from the certified filter's plan, recorded in
+        ``group``: ``(lo', hi', lo, hi)``."""
+        x, o, k = at
+        state = cert.episode_state()
+        lo_c, hi_c = _interval(cert, state, x, o, k, far)
+        lo_e, hi_e = _interval(exact, state, x, o, k, far)
+        width = hi_e - lo_e
+        self.ratios[group].append(1.0 if width <= 1e-9 else (hi_c - lo_c) / width)
+        self.ends_exact[group] += [abs(lo_c - lo_e) <= 1e-6, abs(hi_c - hi_e) <= 1e-6]
+        return lo_c, hi_c, lo_e, hi_e
+
+    def record(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for group in self.ratios:
+            r = np.asarray(self.ratios[group])
+            ends, differs = self.ends_exact[group], self.differs[group]
+            out[group] = {
+                "states": int(r.size),
+                "width_ratio_p50": float(np.percentile(r, 50)) if r.size else float("nan"),
+                "width_ratio_p10": float(np.percentile(r, 10)) if r.size else float("nan"),
+                "width_ratio_min": float(r.min()) if r.size else float("nan"),
+                "ends_exact": float(np.mean(ends)) if ends else float("nan"),
+                "differs_share": float(np.mean(differs)) if differs else float("nan"),
+            }
+        return out
 
 
 def bench_ppo(timesteps: int, seed: int, n_envs: int = 1) -> dict[str, Any]:
@@ -423,12 +463,32 @@ def bench_casadi(scenario: Scenario, states: list, limit: int) -> dict[str, Any]
     }
 
 
-def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, include: str = "all") -> dict[str, Any]:
-    parts = set(DEFAULT_PARTS) if include == "all" else {p.strip() for p in include.split(",")}
-    unknown = parts - set(PARTS)
-    if unknown:
-        raise ValidationError("--include", f"parts among {list(PARTS)}", sorted(unknown))
-    sc = load_scenario(scenario)
+@dataclasses.dataclass(frozen=True)
+class BenchOptions:
+    """What ``dfmpc bench`` measures (its options but ``--out``): ``quick`` is the small run (a few
+    minutes), ``include`` the comma-separated parts of :data:`PARTS` (``all``: :data:`DEFAULT_PARTS`),
+    ``seed`` the seed of the closed loops."""
+
+    quick: bool = False
+    scenario: str = "paper"
+    seed: int = 0
+    include: str = "all"
+
+    def parts(self) -> set[str]:
+        """The parts to run (an unknown one is a :class:`ValidationError`)."""
+        parts = set(DEFAULT_PARTS) if self.include == "all" else {p.strip() for p in self.include.split(",")}
+        unknown = parts - set(PARTS)
+        if unknown:
+            raise ValidationError("--include", f"parts among {list(PARTS)}", sorted(unknown))
+        return parts
+
+
+def run_bench(out: Path, options: BenchOptions | None = None, **fields: Any) -> dict[str, Any]:
+    """Run the benchmark's parts, printing each result, and write ``out/bench.json``; returns its
+    content.  ``options`` (or :class:`BenchOptions` fields as keywords) say what is measured."""
+    opts = options_with(BenchOptions, options, fields)
+    parts, quick, seed = opts.parts(), opts.quick, opts.seed
+    sc = load_scenario(opts.scenario)
     episodes, steps = (3, 20) if quick else (10, 30)
     result: dict[str, Any] = {"machine": machine(), "quick": quick, "scenario": sc.name, "N": sc.N, "seed": seed}
     t_start = time.perf_counter()
@@ -440,85 +500,30 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     # the process's peak RSS here covers the DFMPC alone (the reference, CasADi and N = 30 come later)
     stats["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result["dfmpc"] = stats
-    _print_row("optimized DFMPC step", stats["step"])
-    _print_row("optimized DFMPC solve", stats["solve"])
-    print(
-        f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
-        f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
-        f"peak RSS {stats['peak_rss_mb']:.0f} MB"
-    )
-    print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in stats["p50_ms_by_k"].items()))
+    _print_dfmpc(stats)
     rng = np.random.default_rng(seed + 1)
     sample = [states[i] for i in rng.permutation(len(states))]
     if "reference" in parts:
-        ref = bench_reference(sc, sample, 6 if quick else 30)
-        result["reference"] = ref
-        _print_row("reference (all rows dualized)", ref["solve"])
-        _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
-        print(
-            f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
-            f"(abs {ref['objective_abs_diff_max']:.2e}); "
-            f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}"
-        )
-        sp = ref["solve"]["p50_ms"] / stats["step"]["p50_ms"]
-        result["speedup_p50_vs_reference"] = sp
-        print(f"  speed-up (p50, reference solve / optimized step): {sp:.1f}x")
+        result["reference"] = ref = bench_reference(sc, sample, 6 if quick else 30)
+        result["speedup_p50_vs_reference"] = ref["solve"]["p50_ms"] / stats["step"]["p50_ms"]
+        _print_reference(ref, result["speedup_p50_vs_reference"])
     if "casadi" in parts:
-        cas = bench_casadi(sc, sample, 3 if quick else 15)
-        result["casadi"] = cas
+        result["casadi"] = cas = bench_casadi(sc, sample, 3 if quick else 15)
         if "solve" in cas:
-            _print_row("CasADi + IPOPT (paper's toolchain)", cas["solve"])
             result["speedup_p50_vs_casadi"] = cas["solve"]["p50_ms"] / stats["step"]["p50_ms"]
-        else:
-            print(f"  casadi: {cas['skipped']}")
+        _print_casadi(cas)
     if "scaling" in parts:
         horizons = [7, 12, 18] if quick else [6, 7, 9, 12, 15, 18, 24, 30]
-        scal = bench_scaling(horizons, seed, episodes=1, steps=6 if quick else 10)
-        result["scaling"] = scal
-        print(
-            "  solve time against N: "
-            + ", ".join(
-                f"N={r['N']}: {r['p50_ms']:.1f} ms"
-                + (f" ({r['unsolved_steps']} unsolved steps)" if r["unsolved_steps"] else "")
-                for r in scal["rows"]
-            )
-            + f"; fitted exponent {scal['fitted_exponent']:.2f} over N in {scal['fitted_horizons']}"
-        )
-        for sk in scal["skipped"]:
-            print(f"  N={sk['N']} skipped: {sk['reason']}")
+        result["scaling"] = bench_scaling(horizons, seed, episodes=1, steps=6 if quick else 10)
+        _print_scaling(result["scaling"])
     if "shield" in parts:
-        rows = []
-        eps = 2 if quick else 10
-        for proposals, randomize in SHIELD_CASES:
-            for mode in SHIELD_MODES:
-                sh = bench_shield(eps, seed, proposals, randomize, True, mode)
-                rows.append(sh)
-                _print_shield(sh)
-        if not quick:  # the QP-only shield once, as the floor (it is slow)
-            sh = bench_shield(eps, seed, "random", False, False, "exact")
-            rows.append(sh)
-            _print_shield(sh)
-        result["shield"] = rows
+        result["shield"] = _shield_rows(2 if quick else 10, seed, floor=not quick)
     if "conservatism" in parts:
-        cons = bench_conservatism(1 if quick else 4, seed, starts=6 if quick else 40)
-        result["conservatism"] = cons
-        for group in ("k0", "k>0"):
-            c = cons[group]
-            print(
-                f"  certified / exact interval width, {group}: p50 {c['width_ratio_p50']:.4f}, p10 "
-                f"{c['width_ratio_p10']:.4f}, min {c['width_ratio_min']:.4f} over {c['states']} states; ends exact "
-                f"{100 * c['ends_exact']:.0f} %; output differs by > 1e-3 at "
-                f"{100 * c['differs_share']:.1f} % of the steps"
-            )
-        print(f"  applied inputs outside the exact interval: {cons['outside_exact']}")
+        result["conservatism"] = bench_conservatism(1 if quick else 4, seed, starts=6 if quick else 40)
+        _print_conservatism(result["conservatism"])
     if "ppo" in parts:
-        ppo = [bench_ppo(2_000 if quick else 50_000, seed, n) for n in (1, 2)]
-        result["ppo"] = ppo
-        for row in ppo:
-            print(
-                f"  PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} env(s): "
-                f"{row['seconds']:.0f} s ({row['steps_per_s']:.0f} steps/s)"
-            )
+        result["ppo"] = [bench_ppo(2_000 if quick else 50_000, seed, n) for n in (1, 2)]
+        _print_ppo(result["ppo"])
     if "memory" in parts:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         result["memory"] = {"peak_rss_mb": peak_mb}
@@ -527,6 +532,83 @@ def run_bench(quick: bool, out: Path, scenario: str = "paper", seed: int = 0, in
     path = write_json(Path(out) / "bench.json", result)
     print(f"wrote {path} ({result['wall_time_s']:.0f} s)")
     return result
+
+
+def _shield_rows(episodes: int, seed: int, floor: bool) -> list[dict[str, Any]]:
+    """:func:`bench_shield` for every case of :data:`SHIELD_CASES` in both modes, printed as they come;
+    with ``floor``, also the QP-only shield once (the floor; it is slow)."""
+    rows = []
+    for proposals, randomize in SHIELD_CASES:
+        for mode in SHIELD_MODES:
+            rows.append(bench_shield(episodes, seed, proposals, randomize, True, mode))
+            _print_shield(rows[-1])
+    if floor:
+        rows.append(bench_shield(episodes, seed, "random", False, False, "exact"))
+        _print_shield(rows[-1])
+    return rows
+
+
+def _print_dfmpc(stats: dict[str, Any]) -> None:
+    _print_row("optimized DFMPC step", stats["step"])
+    _print_row("optimized DFMPC solve", stats["solve"])
+    print(
+        f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
+        f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
+        f"peak RSS {stats['peak_rss_mb']:.0f} MB"
+    )
+    print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in stats["p50_ms_by_k"].items()))
+
+
+def _print_reference(ref: dict[str, Any], speedup: float) -> None:
+    _print_row("reference (all rows dualized)", ref["solve"])
+    _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
+    print(
+        f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
+        f"(abs {ref['objective_abs_diff_max']:.2e}); "
+        f"verdict mismatches {ref['verdict_mismatches']}; size {ref['size']}"
+    )
+    print(f"  speed-up (p50, reference solve / optimized step): {speedup:.1f}x")
+
+
+def _print_casadi(cas: dict[str, Any]) -> None:
+    if "solve" in cas:
+        _print_row("CasADi + IPOPT (paper's toolchain)", cas["solve"])
+    else:
+        print(f"  casadi: {cas['skipped']}")
+
+
+def _print_scaling(scal: dict[str, Any]) -> None:
+    print(
+        "  solve time against N: "
+        + ", ".join(
+            f"N={r['N']}: {r['p50_ms']:.1f} ms"
+            + (f" ({r['unsolved_steps']} unsolved steps)" if r["unsolved_steps"] else "")
+            for r in scal["rows"]
+        )
+        + f"; fitted exponent {scal['fitted_exponent']:.2f} over N in {scal['fitted_horizons']}"
+    )
+    for sk in scal["skipped"]:
+        print(f"  N={sk['N']} skipped: {sk['reason']}")
+
+
+def _print_conservatism(cons: dict[str, Any]) -> None:
+    for group in ("k0", "k>0"):
+        c = cons[group]
+        print(
+            f"  certified / exact interval width, {group}: p50 {c['width_ratio_p50']:.4f}, p10 "
+            f"{c['width_ratio_p10']:.4f}, min {c['width_ratio_min']:.4f} over {c['states']} states; ends exact "
+            f"{100 * c['ends_exact']:.0f} %; output differs by > 1e-3 at "
+            f"{100 * c['differs_share']:.1f} % of the steps"
+        )
+    print(f"  applied inputs outside the exact interval: {cons['outside_exact']}")
+
+
+def _print_ppo(rows: list[dict[str, Any]]) -> None:
+    for row in rows:
+        print(
+            f"  PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} env(s): "
+            f"{row['seconds']:.0f} s ({row['steps_per_s']:.0f} steps/s)"
+        )
 
 
 def _print_shield(sh: dict[str, Any]) -> None:
