@@ -172,9 +172,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments.reproduce import reproduce
+    from .experiments.reproduce import ReproduceOptions, reproduce
 
-    summary = reproduce(out=_out_dir(args), scenario=args.scenario, grid=args.grid)
+    summary = reproduce(_out_dir(args), _options(ReproduceOptions, args))
     return 0 if summary.get("all_claims_hold", False) else 1
 
 

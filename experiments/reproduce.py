@@ -15,6 +15,7 @@ Produces in ``--out DIR``:
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ import numpy as np
 from ..controllers import rollout
 from ..controllers.baselines import MultistageMPC, OpenLoopRobustMPC
 from ..controllers.dfmpc import DFMPC, DFMPCController
+from ..core.config import options_with
 from ..core.files import write_atomic, write_json
 from ..core.polytope import Polytope
 from ..core.scenario import Scenario, load_scenario
@@ -121,6 +123,26 @@ def _plt():  # type: ignore[no-untyped-def]
     return plt
 
 
+def _state_plane(ax: Any, box: tuple[float, float, float, float], title: str, legend_loc: str) -> None:
+    """Axes of the ego's (p, v) plane: the limits ``box`` (p_min, p_max, v_min, v_max), the labels,
+    the title and the legend."""
+    ax.set_xlim(box[0], box[1])
+    ax.set_ylim(box[2], box[3])
+    ax.set_xlabel("ego position p_x [m]")
+    ax.set_ylabel("ego velocity v_x [m/s]")
+    ax.set_title(title)
+    ax.legend(loc=legend_loc, fontsize=8)
+
+
+def _save(fig: Any, path: Path) -> None:
+    """Lay the figure out, write it to ``path`` and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: Path) -> None:
     plt = _plt()
     from matplotlib.patches import Polygon
@@ -147,15 +169,8 @@ def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: 
     Xf = scenario.terminal.X_f.vertices_2d()
     ax.add_patch(Polygon(Xf, closed=True, facecolor=COLORS["X_f"], alpha=0.6, edgecolor=COLORS["X_f"], label="X_f"))
     ax.plot(xs[:, 0], xs[:, 1], "-o", color=COLORS["ego"], ms=3, lw=1.2, label="closed loop x(k)")
-    ax.set_xlim(box[0], box[1])
-    ax.set_ylim(box[2], box[3])
-    ax.set_xlabel("ego position p_x [m]")
-    ax.set_ylabel("ego velocity v_x [m/s]")
-    ax.set_title(f"Closed loop with environment {which}")
-    ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _state_plane(ax, box, f"Closed loop with environment {which}", "upper left")
+    _save(fig, path)
 
 
 def fig_sets_k5(scenario: Scenario, oA: np.ndarray, oB: np.ndarray, path: Path) -> None:
@@ -176,15 +191,8 @@ def fig_sets_k5(scenario: Scenario, oA: np.ndarray, oB: np.ndarray, path: Path) 
                 label=f"X(5), environment {name}",
             )
         )
-    ax.set_xlim(box[0], box[1])
-    ax.set_ylim(box[2], box[3])
-    ax.set_xlabel("ego position p_x [m]")
-    ax.set_ylabel("ego velocity v_x [m/s]")
-    ax.set_title("Constraint sets at k = 5 do not intersect")
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _state_plane(ax, box, "Constraint sets at k = 5 do not intersect", "upper right")
+    _save(fig, path)
 
 
 def fig_positions(data: dict[str, Any], path: Path, which: str = "B") -> None:
@@ -199,9 +207,7 @@ def fig_positions(data: dict[str, Any], path: Path, which: str = "B") -> None:
     ax.set_ylabel("position [m]")
     ax.set_title(f"Positions, environment {which}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_feasible(region: dict[str, Any], path: Path) -> None:
@@ -231,9 +237,7 @@ def fig_feasible(region: dict[str, Any], path: Path) -> None:
     ax.set_title("Feasible at k = 0 (o(0) of the paper)")
     # below the axes: inside, it would cover grid points
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_sizes(sizes: dict[str, Any], path: Path) -> None:
@@ -252,21 +256,33 @@ def fig_sizes(sizes: dict[str, Any], path: Path) -> None:
     ax.set_ylabel("count")
     ax.set_title("Size of the fully dualized OCP")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(fig, path)
 
 
 # ----------------------------------------------------------------------------- main
-def reproduce(
-    out: Path, scenario: str = "paper", grid: int | None = None, horizons: list[int] | None = None, verbose: bool = True
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class ReproduceOptions:
+    """What ``dfmpc reproduce`` computes (its options but ``--out``): ``grid`` points per axis of the
+    feasible-region grid (default 13), ``horizons`` of the problem-size fit (default 4, 6, ..., 30);
+    ``verbose`` prints the progress and the verdicts."""
+
+    scenario: str = "paper"
+    grid: int | None = None
+    horizons: tuple[int, ...] | None = None
+    verbose: bool = True
+
+
+def reproduce(out: Path, options: ReproduceOptions | None = None, **fields: Any) -> dict[str, Any]:
+    """The paper's simulation and claims into ``out`` (figures, ``summary.json``, ``claims.json``);
+    returns the summary with ``all_claims_hold`` and the wall time.  ``options`` (or
+    :class:`ReproduceOptions` fields as keywords) say how."""
+    opts = options_with(ReproduceOptions, options, fields)
     t0 = time.perf_counter()
     out = Path(out)
-    sc = load_scenario(scenario)
-    grid = 13 if grid is None else int(grid)
-    horizons = list(range(4, 31, 2)) if horizons is None else horizons
-    say = print if verbose else (lambda *a, **k: None)
+    sc = load_scenario(opts.scenario)
+    grid = 13 if opts.grid is None else int(opts.grid)
+    horizons = list(range(4, 31, 2)) if opts.horizons is None else list(opts.horizons)
+    say = print if opts.verbose else (lambda *a, **k: None)
     say(f"dfmpc reproduce: scenario '{sc.name}', N = {sc.N}, output {out}")
 
     sol0 = DFMPC(sc).solve(sc.x0, sc.o0, 0)
@@ -278,17 +294,7 @@ def reproduce(
     say("  closed loops done; computing the feasible regions ...")
     region = feasible_region(sc, grid)
     sizes = problem_sizes(horizons)
-
-    figures = {
-        "fig2a_closed_loop_A.png": lambda p: fig_closed_loop(sc, runs["A"], "A", p),
-        "fig2b_closed_loop_B.png": lambda p: fig_closed_loop(sc, runs["B"], "B", p),
-        "fig2c_constraint_sets_k5.png": lambda p: fig_sets_k5(sc, oA5, oB5, p),
-        "fig2d_positions_B.png": lambda p: fig_positions(runs["B"], p, "B"),
-        "feasible_regions.png": lambda p: fig_feasible(region, p),
-        "problem_size.png": lambda p: fig_sizes(sizes, p),
-    }
-    for name, draw in figures.items():
-        write_atomic(out / name, draw)
+    figures = _figures(sc, runs, region, sizes, out)
 
     summary = {
         "feasible_k0": bool(sol0.feasible),
@@ -298,36 +304,10 @@ def reproduce(
         "constraint_sets_k5_disjoint": bool(sets_disjoint),
         "closed_loop": {w: runs[w]["run"] for w in ("A", "B")},
         "feasible_region_area": region["area"],
-        "figures": list(figures),
+        "figures": figures,
     }
     _write_json(out / "summary.json", summary)
-
-    ol_region = region["feasible"]["open_loop_rmpc"]
-    df_region = region["feasible"]["dfmpc"]
-    aux_exp = sizes["fits"]["multipliers"]["exponent"]
-    claims = [
-        ("DFMPC OCP feasible at k = 0 from the paper's initial state", summary["feasible_k0"]),
-        ("open-loop robust MPC (K = 0) infeasible at k = 0", not summary["open_loop_feasible_k0"]),
-        ("X(5) of environments A and B do not intersect (Fig. 2c)", sets_disjoint),
-        (
-            "closed loop A and B: OCP solved at every step (Prop. 2)",
-            all(runs[w]["run"]["solved_every_step"] for w in "AB"),
-        ),
-        (
-            "closed loop A and B: shifted candidate feasible at every step (Prop. 2)",
-            all(runs[w]["run"]["candidate_feasible_every_step"] for w in "AB"),
-        ),
-        ("closed loop A and B: no constraint violated", all(runs[w]["run"]["max_violation"] <= 1e-6 for w in "AB")),
-        (
-            "closed loop A and B: converges to the origin (Prop. 3)",
-            all(runs[w]["run"]["final_state_norm"] <= 1e-2 for w in "AB"),
-        ),
-        (
-            "DFMPC feasible wherever open-loop robust MPC is, on a larger region",
-            bool(np.all(df_region[ol_region])) and region["area"]["dfmpc"] > region["area"]["open_loop_rmpc"],
-        ),
-        (f"auxiliary variables grow quadratically in N (fitted exponent {aux_exp:.2f})", 1.7 <= aux_exp <= 2.3),
-    ]
+    claims = _claims(summary, runs, region, sizes)
     wall = time.perf_counter() - t0
     claims_out = {
         "claims": [{"claim": c, "holds": bool(h)} for c, h in claims],
@@ -348,6 +328,52 @@ def reproduce(
         f"figures and summary.json in {out}"
     )
     return {**summary, "all_claims_hold": claims_out["all_claims_hold"], "wall_time_s": wall}
+
+
+def _figures(sc: Scenario, runs: dict[str, Any], region: dict[str, Any], sizes: dict[str, Any], out: Path) -> list[str]:
+    """Draw the figures into ``out`` (each written atomically); their file names."""
+    oA5, oB5 = runs["A"]["o"][5], runs["B"]["o"][5]
+    figures = {
+        "fig2a_closed_loop_A.png": lambda p: fig_closed_loop(sc, runs["A"], "A", p),
+        "fig2b_closed_loop_B.png": lambda p: fig_closed_loop(sc, runs["B"], "B", p),
+        "fig2c_constraint_sets_k5.png": lambda p: fig_sets_k5(sc, oA5, oB5, p),
+        "fig2d_positions_B.png": lambda p: fig_positions(runs["B"], p, "B"),
+        "feasible_regions.png": lambda p: fig_feasible(region, p),
+        "problem_size.png": lambda p: fig_sizes(sizes, p),
+    }
+    for name, draw in figures.items():
+        write_atomic(out / name, draw)
+    return list(figures)
+
+
+def _claims(
+    summary: dict[str, Any], runs: dict[str, Any], region: dict[str, Any], sizes: dict[str, Any]
+) -> list[tuple[str, bool]]:
+    """The paper's claims and whether each holds in this reproduction."""
+    ol_region = region["feasible"]["open_loop_rmpc"]
+    df_region = region["feasible"]["dfmpc"]
+    aux_exp = sizes["fits"]["multipliers"]["exponent"]
+    loops = [runs[w]["run"] for w in "AB"]
+    return [
+        ("DFMPC OCP feasible at k = 0 from the paper's initial state", summary["feasible_k0"]),
+        ("open-loop robust MPC (K = 0) infeasible at k = 0", not summary["open_loop_feasible_k0"]),
+        ("X(5) of environments A and B do not intersect (Fig. 2c)", summary["constraint_sets_k5_disjoint"]),
+        ("closed loop A and B: OCP solved at every step (Prop. 2)", all(r["solved_every_step"] for r in loops)),
+        (
+            "closed loop A and B: shifted candidate feasible at every step (Prop. 2)",
+            all(r["candidate_feasible_every_step"] for r in loops),
+        ),
+        ("closed loop A and B: no constraint violated", all(r["max_violation"] <= 1e-6 for r in loops)),
+        (
+            "closed loop A and B: converges to the origin (Prop. 3)",
+            all(r["final_state_norm"] <= 1e-2 for r in loops),
+        ),
+        (
+            "DFMPC feasible wherever open-loop robust MPC is, on a larger region",
+            bool(np.all(df_region[ol_region])) and region["area"]["dfmpc"] > region["area"]["open_loop_rmpc"],
+        ),
+        (f"auxiliary variables grow quadratically in N (fitted exponent {aux_exp:.2f})", 1.7 <= aux_exp <= 2.3),
+    ]
 
 
 _write_json = write_json
