@@ -100,7 +100,9 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
 
 
-def _overwrite_arg(p: argparse.ArgumentParser) -> None:
+def _out_args(p: argparse.ArgumentParser, what: str) -> None:
+    """``--out DIR`` (``what`` the command writes there) and ``--overwrite``."""
+    p.add_argument("--out", required=True, metavar="DIR", help=what)
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -311,8 +313,7 @@ def _add_bench(sub: Any) -> None:
     p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
     _scenario_arg(p)
     p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
-    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/bench.json")
-    _overwrite_arg(p)
+    _out_args(p, "writes DIR/bench.json")
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
         "--include",
@@ -324,13 +325,7 @@ def _add_bench(sub: Any) -> None:
 
 def _add_reproduce(sub: Any) -> None:
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="figures, summary.json and claims.json",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "figures, summary.json and claims.json")
     _scenario_option(p)
     p.add_argument(
         "--grid",
@@ -379,6 +374,19 @@ def _add_train(sub: Any) -> None:
         help="training YAML (default: configs/train/<algo>.yaml)",
     )
     _deprecated(p, "--config", "--train-config", "train_config")
+    _train_env_args(p)
+    _out_args(p, "model.zip, config.yaml, episodes.csv, tb/")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow",
+    )
+    p.set_defaults(func=cmd_train)
+
+
+def _train_env_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``dfmpc train`` that override the training YAML's environment: the scenario, the
+    driver, the vector env and the shield's mode."""
     p.add_argument(
         "--scenario",
         default=None,
@@ -408,19 +416,6 @@ def _add_train(sub: Any) -> None:
         default=None,
         help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="model.zip, config.yaml, episodes.csv, tb/",
-    )
-    _overwrite_arg(p)
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow",
-    )
-    p.set_defaults(func=cmd_train)
 
 
 def _add_evaluate(sub: Any) -> None:
@@ -467,13 +462,7 @@ def _add_evaluate(sub: Any) -> None:
         action="store_true",
         help="no log lines of the episodes (solver fallbacks, humans outside the sets)",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="results.{csv,json,md}, episodes.jsonl, plots",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "results.{csv,json,md}, episodes.jsonl, plots")
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -531,13 +520,7 @@ def _add_calibrate(sub: Any) -> None:
         action="store_true",
         help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="observations.csv, scenarios/, tradeoff.*",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "observations.csv, scenarios/, tradeoff.*")
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)
 
@@ -583,13 +566,7 @@ def _add_soak(sub: Any) -> None:
         action="store_true",
         help="skip the episodes already in DIR/episodes.jsonl",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="writes DIR/episodes.jsonl and DIR/soak.json",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
     p.set_defaults(func=cmd_soak)
 
 
@@ -637,13 +614,7 @@ def _add_experiment(sub: Any) -> None:
         action="store_true",
         help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="runs/, curves.{csv,png,pdf}, summary.md, ...",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
 
 
