@@ -10,12 +10,13 @@ earlier runs, into different trajectories).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
 from ..core.errors import ValidationError
 from ..core.threads import single_threaded_blas
 
-__all__ = ["WORKER_ENV", "end_with_parent", "run_tasks", "single_threaded_blas"]
+__all__ = ["WORKER_ENV", "Workers", "end_with_parent", "run_tasks", "single_threaded_blas"]
 
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
 
@@ -86,59 +87,71 @@ def end_with_parent(parent: int | None = None) -> None:
     threading.Thread(target=watch, name="dfmpc-parent-watch", daemon=True).start()
 
 
+@dataclass(frozen=True)
+class Workers:
+    """Where tasks run: ``jobs`` at a time, in local processes (``backend="process"``) or on Ray, on
+    an existing cluster at ``address`` (or ``RAY_ADDRESS``), else a local one with ``jobs`` CPUs."""
+
+    jobs: int = 1
+    backend: str = "process"
+    address: str | None = None
+
+
 def run_tasks(
     tasks: list,
     fn: Callable[[Any], Any],
-    jobs: int = 1,
-    backend: str = "process",
-    address: str | None = None,
+    workers: Workers | None = None,
     fresh: bool = False,
     desc: str = "tasks",
     unit: str = "task",
     progress: bool = True,
 ) -> Iterable[Any]:
-    """``fn(task)`` for every task, yielded as they finish (``jobs`` at a time).
-
-    ``backend="ray"`` uses an existing cluster at ``address`` (or ``RAY_ADDRESS``), else a local
-    one with ``jobs`` CPUs.  Without ``fresh``, ``jobs=1`` runs in this process.
-    """
+    """``fn(task)`` for every task on ``workers`` (default: one local job), yielded as they finish.
+    Without ``fresh``, ``jobs=1`` runs in this process."""
+    workers = workers or Workers()
     if not tasks:
         return
     bar = progress_bar(len(tasks), desc, unit, progress)
     try:
-        if backend == "ray":
-            yield from _ray(tasks, fn, jobs, address, fresh, bar)
-        elif jobs == 1 and not fresh:
+        if workers.backend == "ray":
+            yield from _ray(tasks, fn, workers.jobs, workers.address, fresh, bar)
+        elif workers.jobs == 1 and not fresh:
             for t in tasks:
                 yield fn(t)
                 bar.update(1)
         else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            saved = {k: os.environ.get(k) for k in WORKER_ENV}
-            if fresh:
-                os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
-            try:
-                with ProcessPoolExecutor(
-                    max_workers=jobs,
-                    mp_context=mp.get_context("spawn"),
-                    max_tasks_per_child=1 if fresh else None,
-                    initializer=end_with_parent,
-                    initargs=(os.getpid(),),
-                ) as pool:
-                    futures = [pool.submit(fn, t) for t in tasks]
-                    for fut in as_completed(futures):
-                        yield fut.result()
-                        bar.update(1)
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
+            yield from _processes(tasks, fn, workers.jobs, fresh, bar)
     finally:
         bar.close()
+
+
+def _processes(tasks: list, fn: Callable[[Any], Any], jobs: int, fresh: bool, bar: Any) -> Iterable[Any]:
+    """The tasks in a pool of ``jobs`` spawned processes (with ``fresh``, a new one per task, with
+    :data:`WORKER_ENV`; this process's environment is put back afterwards)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    if fresh:
+        os.environ.update(WORKER_ENV)  # inherited by the spawned workers before they import numpy
+    try:
+        with ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=mp.get_context("spawn"),
+            max_tasks_per_child=1 if fresh else None,
+            initializer=end_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
+            futures = [pool.submit(fn, t) for t in tasks]
+            for fut in as_completed(futures):
+                yield fut.result()
+                bar.update(1)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _ray(tasks: list, fn: Callable[[Any], Any], jobs: int, address: str | None, fresh: bool, bar: Any) -> Iterable[Any]:

@@ -30,7 +30,7 @@ import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -42,7 +42,7 @@ from ..core.errors import ValidationError
 from ..core.files import write_atomic
 from ..envs.registry import DriverSpec
 from ..envs.statistics import SafetyTally, answer_of
-from .backends import run_tasks
+from .backends import Workers, run_tasks
 
 _log = logging.getLogger("dfmpc.evaluate")
 
@@ -681,7 +681,8 @@ def _collect(tasks: list[EpisodeTask], opts: EvaluateOptions, log_path: Path) ->
 
     records = []
     with open(log_path, "a") as log:
-        for rec in _execute(tasks, opts.jobs, opts.backend, opts.ray_address, opts.progress, total=len(tasks)):
+        workers = Workers(opts.jobs, opts.backend, opts.ray_address)
+        for rec in run_tasks(tasks, _worker, workers, desc="episodes", unit="ep", progress=opts.progress):
             for line in rec.pop("_log", []):
                 if not opts.quiet:
                     tqdm.write(f"{rec['controller']} | {rec['driver']} | episode {rec['episode']}: {line}")
@@ -769,12 +770,6 @@ def _dedupe(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in records:
         seen[(r["controller"], r["driver"], r["episode"])] = r
     return list(seen.values())
-
-
-def _execute(
-    tasks: list, jobs: int, backend: str, ray_address: str | None, progress: bool, total: int
-) -> Iterable[dict[str, Any]]:
-    return run_tasks(tasks, _worker, jobs, backend, ray_address, desc="episodes", unit="ep", progress=progress)
 
 
 def evaluate_command(controllers: str, drivers: str, out: str | Path, overwrite: bool, options: EvaluateOptions) -> int:

@@ -61,7 +61,7 @@ import numpy as np
 from ..core.config import from_mapping, load_yaml, options_with, to_mapping
 from ..core.errors import ConfigError, ValidationError
 from ..core.files import write_atomic, write_json
-from .backends import run_tasks
+from .backends import Workers, run_tasks
 from .provenance import source_commit
 
 CURVE_METRICS = ("return", "stage_cost", "violations", "intervention_rate", "mean_correction")
@@ -679,10 +679,8 @@ def _train_runs(cfg: ExperimentConfig, out: Path, runs: list[Run], target: int, 
         tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), opts.resume))
     # the runs behind the shield are the long ones: they go first, so that the pool ends together
     tasks.sort(key=lambda t: not t[0]["shield"]["enabled"])
-    fresh_runs = run_tasks(
-        tasks, _train_task, opts.jobs, opts.backend, opts.ray_address, fresh=True, desc="training runs", unit="run"
-    )
-    for _ in fresh_runs:
+    workers = Workers(opts.jobs, opts.backend, opts.ray_address)
+    for _ in run_tasks(tasks, _train_task, workers, fresh=True, desc="training runs", unit="run"):
         pass
 
 
