@@ -19,18 +19,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from ..core.files import write_atomic
 
+#: The episode totals that are also TensorBoard scalars (``safety/episode_<key>``).
+EPISODE_SCALARS = ("violations", "max_violation", "interventions", "mean_correction", "fallbacks", "solver_failures")
+#: The columns of ``episodes.csv``.
 EPISODE_FIELDS = [
     "episode",
     "return",
     "env_return",
     "stage_cost",
     "length",
-    "violations",
-    "max_violation",
-    "interventions",
-    "mean_correction",
-    "fallbacks",
-    "solver_failures",
+    *EPISODE_SCALARS,
     "candidate_feasible_all",
     "assumption_failures",
     "timesteps",
@@ -105,14 +103,7 @@ class SafetyLogCallback(BaseCallback):
             self.episodes += 1
             self._returns[i] = 0.0
             self._lengths[i] = 0
-            for key in (
-                "violations",
-                "max_violation",
-                "interventions",
-                "mean_correction",
-                "fallbacks",
-                "solver_failures",
-            ):
+            for key in EPISODE_SCALARS:
                 self.logger.record(f"safety/episode_{key}", float(row[key]))
             if row["candidate_feasible_all"] != "":
                 self.logger.record("safety/episode_candidate_feasible_all", float(bool(row["candidate_feasible_all"])))
