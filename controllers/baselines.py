@@ -77,23 +77,9 @@ class _SequenceMPC:
             return Solution.failure(res.status, m, elapsed, k, info=info or {})
         assert res.x is not None
         mu = res.x
-        theta = mu
-        x_hat, u_hat, o_hat = st.nominal_trajectories(theta, x, o, w)
-        return Solution(
-            "optimal",
-            True,
-            mu[:m].copy(),
-            float(mu @ H @ mu + 2 * f @ mu + c0),
-            elapsed,
-            k,
-            mu=mu,
-            M=np.zeros(st.mask.shape),
-            x_hat=x_hat,
-            u_hat=u_hat,
-            o_hat=o_hat,
-            w_hat=w,
-            info=dict(info or {}, iterations=res.iterations, solver=res.solver),
-        )
+        objective = float(mu @ H @ mu + 2 * f @ mu + c0)
+        info = dict(info or {}, iterations=res.iterations, solver=res.solver)
+        return _open_loop_solution(st, mu, mu[:m].copy(), (x, o, k), w, objective, elapsed, info)
 
 
 class NominalMPC(_SequenceMPC):
@@ -270,22 +256,40 @@ class MultistageMPC:
         assert res.x is not None
         z = res.x
         u_first = self._E[0] @ z  # branch 0 as the reported nominal plan
-        x_hat, u_hat, o_hat = st.nominal_trajectories(u_first, x, o, ws[0])
-        return Solution(
-            "optimal",
-            True,
-            z[:m].copy(),
-            float(z @ Hs @ z + 2 * fs @ z + c_tot),
-            elapsed,
-            k,
-            mu=u_first,
-            M=np.zeros(st.mask.shape),
-            x_hat=x_hat,
-            u_hat=u_hat,
-            o_hat=o_hat,
-            w_hat=ws[0],
-            info={"branches": len(ws), "iterations": res.iterations, "solver": res.solver},
-        )
+        objective = float(z @ Hs @ z + 2 * fs @ z + c_tot)
+        info = {"branches": len(ws), "iterations": res.iterations, "solver": res.solver}
+        return _open_loop_solution(st, u_first, z[:m].copy(), (x, o, k), ws[0], objective, elapsed, info)
+
+
+def _open_loop_solution(
+    st: OCPStructure,
+    plan: np.ndarray,
+    u0: np.ndarray,
+    at: tuple[np.ndarray, np.ndarray, int],
+    w: np.ndarray,
+    objective: float,
+    elapsed: float,
+    info: dict[str, Any],
+) -> Solution:
+    """The optimal :class:`Solution` of an open-loop input sequence ``plan`` (``M = 0``) solved at
+    ``at = (x, o, k)``, first input ``u0``, its nominal trajectories along the environment ``w``."""
+    x, o, k = at
+    x_hat, u_hat, o_hat = st.nominal_trajectories(plan, x, o, w)
+    return Solution(
+        "optimal",
+        True,
+        u0,
+        objective,
+        elapsed,
+        k,
+        mu=plan,
+        M=np.zeros(st.mask.shape),
+        x_hat=x_hat,
+        u_hat=u_hat,
+        o_hat=o_hat,
+        w_hat=w,
+        info=info,
+    )
 
 
 def _l1_projection(W: AdmissibleSet, target: np.ndarray) -> np.ndarray | None:
