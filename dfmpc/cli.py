@@ -100,14 +100,15 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
 
 
+def _flag(p: argparse.ArgumentParser, name: str, help_text: str) -> None:
+    """An on/off option (``store_true``)."""
+    p.add_argument(name, action="store_true", help=help_text)
+
+
 def _out_args(p: argparse.ArgumentParser, what: str) -> None:
     """``--out DIR`` (``what`` the command writes there) and ``--overwrite``."""
     p.add_argument("--out", required=True, metavar="DIR", help=what)
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="write into a non-empty --out, replacing this command's results there",
-    )
+    _flag(p, "--overwrite", "write into a non-empty --out, replacing this command's results there")
 
 
 def _options(cls: Any, args: argparse.Namespace, **given: Any) -> Any:
@@ -286,7 +287,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 def _add_check(sub: Any) -> None:
     p = _sub(sub, "check", "check the paper's assumptions for a scenario")
     _scenario_arg(p)
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    _flag(p, "--json", "print the report as JSON")
     p.set_defaults(func=cmd_check)
 
 
@@ -312,7 +313,7 @@ def _add_solve(sub: Any) -> None:
 def _add_bench(sub: Any) -> None:
     p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
     _scenario_arg(p)
-    p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
+    _flag(p, "--quick", "small run (a few minutes)")
     _out_args(p, "writes DIR/bench.json")
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
@@ -376,11 +377,7 @@ def _add_train(sub: Any) -> None:
     _deprecated(p, "--config", "--train-config", "train_config")
     _train_env_args(p)
     _out_args(p, "model.zip, config.yaml, episodes.csv, tb/")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow",
-    )
+    _flag(p, "--resume", "continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow")
     p.set_defaults(func=cmd_train)
 
 
@@ -447,21 +444,13 @@ def _add_evaluate(sub: Any) -> None:
         default=None,
         help="episode length (default: the scenario's)",
     )
-    p.add_argument(
+    _flag(
+        p,
         "--random-start",
-        action="store_true",
-        help="draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
+        "draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
     )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="skip the episodes already in DIR/episodes.jsonl",
-    )
-    p.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no log lines of the episodes (solver fallbacks, humans outside the sets)",
-    )
+    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
+    _flag(p, "--quiet", "no log lines of the episodes (solver fallbacks, humans outside the sets)")
     _out_args(p, "results.{csv,json,md}, episodes.jsonl, plots")
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
@@ -510,15 +499,13 @@ def _add_calibrate(sub: Any) -> None:
         default=0,
         help="base seed (the evaluation uses held-out seeds)",
     )
-    p.add_argument(
-        "--fit-target",
-        action="store_true",
-        help="widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)",
+    _flag(
+        p, "--fit-target", "widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)"
     )
-    p.add_argument(
+    _flag(
+        p,
         "--random-start",
-        action="store_true",
-        help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
+        "draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
     )
     _out_args(p, "observations.csv, scenarios/, tradeoff.*")
     _scenario_option(p)
@@ -548,11 +535,7 @@ def _add_soak(sub: Any) -> None:
         default="certified",
         help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
     )
-    p.add_argument(
-        "--random-start",
-        action="store_true",
-        help="draw each episode's initial state from its seed",
-    )
+    _flag(p, "--random-start", "draw each episode's initial state from its seed")
     p.add_argument(
         "--fault-rate",
         type=float,
@@ -561,11 +544,7 @@ def _add_soak(sub: Any) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="skip the episodes already in DIR/episodes.jsonl",
-    )
+    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
     _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
     p.set_defaults(func=cmd_soak)
 
@@ -596,12 +575,8 @@ def _add_experiment(sub: Any) -> None:
     )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
     _backend_args(p)
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep finished runs and evaluated episodes in DIR",
-    )
-    p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
+    _flag(p, "--resume", "keep finished runs and evaluated episodes in DIR")
+    _flag(p, "--no-evaluation", "train and plot the curves only")
     p.add_argument(
         "--until",
         type=int,
@@ -609,10 +584,8 @@ def _add_experiment(sub: Any) -> None:
         metavar="STEPS",
         help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
     )
-    p.add_argument(
-        "--report",
-        action="store_true",
-        help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
+    _flag(
+        p, "--report", "train nothing: write the curves and training.md from the logs in DIR (also of a running grid)"
     )
     _out_args(p, "runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
@@ -649,7 +622,7 @@ def _add_video(sub: Any) -> None:
         help="built-in scenario name or scenario YAML path",
     )
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
+    _flag(p, "--overwrite", "replace an existing FILE")
     p.set_defaults(func=cmd_video)
 
 
