@@ -134,6 +134,14 @@ def _state_plane(ax: Any, box: tuple[float, float, float, float], title: str, le
     ax.legend(loc=legend_loc, fontsize=8)
 
 
+def _region(ax: Any, vertices: np.ndarray, color: str, alpha: float, label: str | None, **style: Any) -> None:
+    """A set of the (p, v) plane (its polygon's ``vertices``) filled with ``color`` at ``alpha`` and
+    outlined in it."""
+    from matplotlib.patches import Polygon
+
+    ax.add_patch(Polygon(vertices, closed=True, facecolor=color, alpha=alpha, edgecolor=color, label=label, **style))
+
+
 def _save(fig: Any, path: Path) -> None:
     """Lay the figure out, write it to ``path`` and close it."""
     import matplotlib.pyplot as plt
@@ -145,8 +153,6 @@ def _save(fig: Any, path: Path) -> None:
 
 def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: Path) -> None:
     plt = _plt()
-    from matplotlib.patches import Polygon
-
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     xs, o = data["x"], data["o"]
     box = (min(xs[:, 0].min(), -75) - 5, 5.0, -1.0, 13.0)
@@ -155,19 +161,8 @@ def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: 
     for k in range(0, min(scenario.N, len(xs) - 1)):
         poly = constraint_polygon(scenario, o[k], box)
         if len(poly):
-            ax.add_patch(
-                Polygon(
-                    poly,
-                    closed=True,
-                    facecolor=COLORS[which],
-                    alpha=0.06,
-                    edgecolor=COLORS[which],
-                    lw=0.6,
-                    label="X(k), actual (k < N)" if k == 0 else None,
-                )
-            )
-    Xf = scenario.terminal.X_f.vertices_2d()
-    ax.add_patch(Polygon(Xf, closed=True, facecolor=COLORS["X_f"], alpha=0.6, edgecolor=COLORS["X_f"], label="X_f"))
+            _region(ax, poly, COLORS[which], 0.06, "X(k), actual (k < N)" if k == 0 else None, lw=0.6)
+    _region(ax, scenario.terminal.X_f.vertices_2d(), COLORS["X_f"], 0.6, "X_f")
     ax.plot(xs[:, 0], xs[:, 1], "-o", color=COLORS["ego"], ms=3, lw=1.2, label="closed loop x(k)")
     _state_plane(ax, box, f"Closed loop with environment {which}", "upper left")
     _save(fig, path)
@@ -175,22 +170,10 @@ def fig_closed_loop(scenario: Scenario, data: dict[str, Any], which: str, path: 
 
 def fig_sets_k5(scenario: Scenario, oA: np.ndarray, oB: np.ndarray, path: Path) -> None:
     plt = _plt()
-    from matplotlib.patches import Polygon
-
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     box = (-60.0, 10.0, -0.5, 12.5)
     for name, o in (("A", oA), ("B", oB)):
-        poly = constraint_polygon(scenario, o, box)
-        ax.add_patch(
-            Polygon(
-                poly,
-                closed=True,
-                facecolor=COLORS[name],
-                alpha=0.3,
-                edgecolor=COLORS[name],
-                label=f"X(5), environment {name}",
-            )
-        )
+        _region(ax, constraint_polygon(scenario, o, box), COLORS[name], 0.3, f"X(5), environment {name}")
     _state_plane(ax, box, "Constraint sets at k = 5 do not intersect", "upper right")
     _save(fig, path)
 
