@@ -113,6 +113,37 @@ def test_experiment_names_one_experiment(tmp_path, capsys):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+def test_the_other_commands_take_an_options_object_or_its_fields_too(tmp_path):
+    """``run_bench``/``reproduce``/``run_experiment``/``record_episode`` take their options object or its
+    fields as keywords (an unknown field is refused before anything is written); ``dfmpc train``'s is
+    frozen and resolves to the training YAML with its overrides."""
+    import dataclasses
+
+    from dfmpc.agents.train import TrainOptions
+    from dfmpc.experiments.bench import BenchOptions, run_bench
+    from dfmpc.experiments.experiment import run_experiment
+    from dfmpc.experiments.reproduce import reproduce
+    from dfmpc.experiments.video import record_episode
+
+    calls = [
+        ("BenchOptions", lambda: run_bench(tmp_path / "b", colour="red")),
+        ("ReproduceOptions", lambda: reproduce(tmp_path / "r", colour="red")),
+        ("ExperimentOptions", lambda: run_experiment("tiny", tmp_path / "x", colour="red")),
+        ("VideoOptions", lambda: record_episode("brake", "uniform", tmp_path / "v.gif", colour="red")),
+    ]
+    for name, call in calls:
+        with pytest.raises(ValidationError, match=f"colour.*a field of {name}"):
+            call()
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValidationError, match="--include"):
+        BenchOptions(include="dfmpc,nothing").parts()
+    options = TrainOptions(algo="sac", timesteps=123, shield=False)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.seed = 1  # type: ignore[misc]
+    cfg = options.config()
+    assert (cfg.algo, cfg.total_timesteps, cfg.shield.enabled) == ("sac", 123, False)
+
+
 def test_experiment_functions_take_an_options_object_or_its_fields(tmp_path):
     """``evaluate``/``soak``/``calibrate`` take one frozen options object (the CLI builds it) or its
     fields as keywords; an unknown field names itself and the known ones, before anything is written."""
