@@ -100,12 +100,15 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: RAY_ADDRESS or local)")
 
 
-def _overwrite_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="write into a non-empty --out, replacing this command's results there",
-    )
+def _flag(p: argparse.ArgumentParser, name: str, help_text: str) -> None:
+    """An on/off option (``store_true``)."""
+    p.add_argument(name, action="store_true", help=help_text)
+
+
+def _out_args(p: argparse.ArgumentParser, what: str) -> None:
+    """``--out DIR`` (``what`` the command writes there) and ``--overwrite``."""
+    p.add_argument("--out", required=True, metavar="DIR", help=what)
+    _flag(p, "--overwrite", "write into a non-empty --out, replacing this command's results there")
 
 
 def _options(cls: Any, args: argparse.Namespace, **given: Any) -> Any:
@@ -165,29 +168,23 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .experiments.bench import run_bench
+    from .experiments.bench import BenchOptions, run_bench
 
-    run_bench(
-        quick=args.quick,
-        out=_out_dir(args),
-        scenario=args.scenario,
-        seed=args.seed,
-        include=args.include,
-    )
+    run_bench(_out_dir(args), _options(BenchOptions, args))
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments.reproduce import reproduce
+    from .experiments.reproduce import ReproduceOptions, reproduce
 
-    summary = reproduce(out=_out_dir(args), scenario=args.scenario, grid=args.grid)
+    summary = reproduce(_out_dir(args), _options(ReproduceOptions, args))
     return 0 if summary.get("all_claims_hold", False) else 1
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .agents.train import train_from_cli
+    from .agents.train import TrainOptions, train_command
 
-    return train_from_cli(args)
+    return train_command(args.out, args.overwrite, _options(TrainOptions, args))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -230,15 +227,28 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from .experiments.experiment import experiment_from_cli
+    from .experiments.experiment import ExperimentOptions, experiment_command
 
-    return experiment_from_cli(args)
+    options = _options(ExperimentOptions, args, evaluate_agents=not args.no_evaluation)
+    return experiment_command(_experiment_name(args), args.out, args.overwrite, options)
+
+
+def _experiment_name(args: argparse.Namespace) -> str:
+    """The one experiment of ``dfmpc experiment``: the positional name or ``--experiment`` (both only
+    when they agree)."""
+    from .core.errors import ValidationError
+
+    name = args.experiment_option or args.experiment
+    if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
+        got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
+        raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
+    return str(name)
 
 
 def cmd_video(args: argparse.Namespace) -> int:
-    from .experiments.video import video_from_cli
+    from .experiments.video import VideoOptions, video_command
 
-    return video_from_cli(args)
+    return video_command(args.controller, args.driver, args.out, args.overwrite, _options(VideoOptions, args))
 
 
 EVALUATE_HELP = """\
@@ -277,7 +287,7 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 def _add_check(sub: Any) -> None:
     p = _sub(sub, "check", "check the paper's assumptions for a scenario")
     _scenario_arg(p)
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    _flag(p, "--json", "print the report as JSON")
     p.set_defaults(func=cmd_check)
 
 
@@ -303,9 +313,8 @@ def _add_solve(sub: Any) -> None:
 def _add_bench(sub: Any) -> None:
     p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
     _scenario_arg(p)
-    p.add_argument("--quick", action="store_true", help="small run (a few minutes)")
-    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/bench.json")
-    _overwrite_arg(p)
+    _flag(p, "--quick", "small run (a few minutes)")
+    _out_args(p, "writes DIR/bench.json")
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
         "--include",
@@ -317,13 +326,7 @@ def _add_bench(sub: Any) -> None:
 
 def _add_reproduce(sub: Any) -> None:
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="figures, summary.json and claims.json",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "figures, summary.json and claims.json")
     _scenario_option(p)
     p.add_argument(
         "--grid",
@@ -372,6 +375,15 @@ def _add_train(sub: Any) -> None:
         help="training YAML (default: configs/train/<algo>.yaml)",
     )
     _deprecated(p, "--config", "--train-config", "train_config")
+    _train_env_args(p)
+    _out_args(p, "model.zip, config.yaml, episodes.csv, tb/")
+    _flag(p, "--resume", "continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow")
+    p.set_defaults(func=cmd_train)
+
+
+def _train_env_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``dfmpc train`` that override the training YAML's environment: the scenario, the
+    driver, the vector env and the shield's mode."""
     p.add_argument(
         "--scenario",
         default=None,
@@ -401,19 +413,6 @@ def _add_train(sub: Any) -> None:
         default=None,
         help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="model.zip, config.yaml, episodes.csv, tb/",
-    )
-    _overwrite_arg(p)
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow",
-    )
-    p.set_defaults(func=cmd_train)
 
 
 def _add_evaluate(sub: Any) -> None:
@@ -445,28 +444,14 @@ def _add_evaluate(sub: Any) -> None:
         default=None,
         help="episode length (default: the scenario's)",
     )
-    p.add_argument(
+    _flag(
+        p,
         "--random-start",
-        action="store_true",
-        help="draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
+        "draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
     )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="skip the episodes already in DIR/episodes.jsonl",
-    )
-    p.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no log lines of the episodes (solver fallbacks, humans outside the sets)",
-    )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="results.{csv,json,md}, episodes.jsonl, plots",
-    )
-    _overwrite_arg(p)
+    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
+    _flag(p, "--quiet", "no log lines of the episodes (solver fallbacks, humans outside the sets)")
+    _out_args(p, "results.{csv,json,md}, episodes.jsonl, plots")
     _scenario_option(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -514,23 +499,15 @@ def _add_calibrate(sub: Any) -> None:
         default=0,
         help="base seed (the evaluation uses held-out seeds)",
     )
-    p.add_argument(
-        "--fit-target",
-        action="store_true",
-        help="widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)",
+    _flag(
+        p, "--fit-target", "widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)"
     )
-    p.add_argument(
+    _flag(
+        p,
         "--random-start",
-        action="store_true",
-        help="draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
+        "draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="observations.csv, scenarios/, tradeoff.*",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "observations.csv, scenarios/, tradeoff.*")
     _scenario_option(p)
     p.set_defaults(func=cmd_calibrate)
 
@@ -558,11 +535,7 @@ def _add_soak(sub: Any) -> None:
         default="certified",
         help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
     )
-    p.add_argument(
-        "--random-start",
-        action="store_true",
-        help="draw each episode's initial state from its seed",
-    )
+    _flag(p, "--random-start", "draw each episode's initial state from its seed")
     p.add_argument(
         "--fault-rate",
         type=float,
@@ -571,18 +544,8 @@ def _add_soak(sub: Any) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="skip the episodes already in DIR/episodes.jsonl",
-    )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="writes DIR/episodes.jsonl and DIR/soak.json",
-    )
-    _overwrite_arg(p)
+    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
+    _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
     p.set_defaults(func=cmd_soak)
 
 
@@ -612,12 +575,8 @@ def _add_experiment(sub: Any) -> None:
     )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
     _backend_args(p)
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep finished runs and evaluated episodes in DIR",
-    )
-    p.add_argument("--no-evaluation", action="store_true", help="train and plot the curves only")
+    _flag(p, "--resume", "keep finished runs and evaluated episodes in DIR")
+    _flag(p, "--no-evaluation", "train and plot the curves only")
     p.add_argument(
         "--until",
         type=int,
@@ -625,18 +584,10 @@ def _add_experiment(sub: Any) -> None:
         metavar="STEPS",
         help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
     )
-    p.add_argument(
-        "--report",
-        action="store_true",
-        help="train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
+    _flag(
+        p, "--report", "train nothing: write the curves and training.md from the logs in DIR (also of a running grid)"
     )
-    p.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="runs/, curves.{csv,png,pdf}, summary.md, ...",
-    )
-    _overwrite_arg(p)
+    _out_args(p, "runs/, curves.{csv,png,pdf}, summary.md, ...")
     p.set_defaults(func=cmd_experiment)
 
 
@@ -671,7 +622,7 @@ def _add_video(sub: Any) -> None:
         help="built-in scenario name or scenario YAML path",
     )
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
+    _flag(p, "--overwrite", "replace an existing FILE")
     p.set_defaults(func=cmd_video)
 
 
