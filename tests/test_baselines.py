@@ -15,7 +15,7 @@ from dfmpc.controllers.baselines import ClairvoyantMPC, MultistageMPC, NominalMP
 from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.core.scenario import load_scenario
 from independent import RobustLP, disturbance_to_state, rows_along, sequence_cost, sequence_qp, worst_case_rows
-from toy import toy_config
+from toy import binding_toy_config
 
 O = np.array([-2.0])
 STATES = [np.array([-2.0, 0.0]), np.array([-1.5, -0.5])]
@@ -24,17 +24,7 @@ V_VERTICES = (-0.1, 0.25)
 
 @pytest.fixture(scope="module")
 def sc():
-    cfg = toy_config(
-        **{
-            "linear.F": [[-1.0, 0.0]],
-            "linear.G": [[1.0]],
-            "linear.environment_input_set": {"H": [[1.0], [-1.0]], "h": [0.25, 0.1]},
-            "linear.state_sets": [{"from": 0, "to": None, "H": [[1.0], [-1.0]], "h": [-0.5, 5.0]}],
-            "initial": {"x": [-2.0, 0.0], "o": [-2.0]},
-            "cost": {"Q": [[0.1, 0.0], [0.0, 1.0]], "R": [[10.0]]},
-        }
-    )
-    return load_scenario(cfg)
+    return load_scenario(binding_toy_config())
 
 
 def test_nominal_mpc_is_the_qp_along_the_zero_input_and_is_not_robust(sc):

@@ -11,21 +11,12 @@ import yaml
 from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.core.scenario import load_scenario
 from independent import RobustLP
-from toy import toy_config
+from toy import binding_toy_config
 
 from dfmpc.cli import main
 
-#: tests/test_baselines.py's toy: a follower behind the ego, the robust rows binding at the start
-TOY = toy_config(
-    **{
-        "linear.F": [[-1.0, 0.0]],
-        "linear.G": [[1.0]],
-        "linear.environment_input_set": {"H": [[1.0], [-1.0]], "h": [0.25, 0.1]},
-        "linear.state_sets": [{"from": 0, "to": None, "H": [[1.0], [-1.0]], "h": [-0.5, 5.0]}],
-        "initial": {"x": [-2.0, 0.0], "o": [-2.0]},
-        "cost": {"Q": [[0.1, 0.0], [0.0, 1.0]], "R": [[10.0]]},
-    }
-)
+#: the toy whose robust rows bind at the start (tests/toy.py)
+TOY = binding_toy_config()
 
 
 def test_solve_prints_the_robust_optimum(tmp_path, capsys):

@@ -36,3 +36,18 @@ def toy_config(**changes: Any) -> dict[str, Any]:
         else:
             base[section] = value
     return base
+
+
+def binding_toy_config() -> dict[str, Any]:
+    """The toy with a follower behind the ego instead of a leader ahead, whose robust rows bind at
+    the start (the plain toy's terminal set leaves them slack): tests of the baselines and the CLI."""
+    return toy_config(
+        **{
+            "linear.F": [[-1.0, 0.0]],
+            "linear.G": [[1.0]],
+            "linear.environment_input_set": {"H": [[1.0], [-1.0]], "h": [0.25, 0.1]},
+            "linear.state_sets": [{"from": 0, "to": None, "H": [[1.0], [-1.0]], "h": [-0.5, 5.0]}],
+            "initial": {"x": [-2.0, 0.0], "o": [-2.0]},
+            "cost": {"Q": [[0.1, 0.0], [0.0, 1.0]], "R": [[10.0]]},
+        }
+    )
