@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 from pathlib import Path
+
+from dfmpc.core.files import replace_block
 
 
 def _f(v: float | None, pct: bool = False) -> str:
@@ -59,12 +60,7 @@ def main() -> None:
     if args.readme is None:
         print(text)
         return
-    readme = args.readme.read_text()
-    block = f"<!-- rl:begin -->\n{text}\n<!-- rl:end -->"
-    new, n = re.subn(r"<!-- rl:begin -->.*?<!-- rl:end -->", lambda _: block, readme, flags=re.S)
-    if n != 1:
-        raise SystemExit(f"{args.readme}: expected one rl:begin/rl:end block, found {n}")
-    args.readme.write_text(new)
+    replace_block(args.readme, "rl", text)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 from pathlib import Path
+
+from dfmpc.core.files import replace_block
 
 
 def _k_row(by_k: dict[str, float]) -> str:
@@ -90,16 +91,7 @@ def main() -> None:
     if args.readme is None:
         print(text)
         return
-    readme = args.readme.read_text()
-    new, n = re.subn(
-        r"<!-- speed:begin -->.*?<!-- speed:end -->",
-        lambda _: f"<!-- speed:begin -->\n{text}\n<!-- speed:end -->",
-        readme,
-        flags=re.S,
-    )
-    if n != 1:
-        raise SystemExit(f"{args.readme}: expected one speed:begin/speed:end block, found {n}")
-    args.readme.write_text(new)
+    replace_block(args.readme, "speed", text)
 
 
 if __name__ == "__main__":

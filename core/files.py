@@ -83,3 +83,20 @@ def _plain(value: Any) -> Any:
     if hasattr(value, "tolist"):  # ndarray, np.floating, np.integer, np.bool_
         return value.tolist()
     return float(value)
+
+
+def replace_block(path: str | Path, name: str, text: str) -> None:
+    """Write ``text`` between the ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` markers of the file
+    ``path`` (a README whose tables are generated from committed results); exactly one such block
+    must be there."""
+    import re
+
+    path = Path(path)
+    content = path.read_text()
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    new, n = re.subn(
+        re.escape(begin) + ".*?" + re.escape(end), lambda _: f"{begin}\n{text}\n{end}", content, flags=re.S
+    )
+    if n != 1:
+        raise ValidationError(str(path), f"one {name}:begin/{name}:end block", f"{n} blocks")
+    path.write_text(new)

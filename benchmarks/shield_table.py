@@ -1,0 +1,129 @@
+"""The shields compared: tables from a ``dfmpc evaluate`` folder of shielded controllers.
+
+``python benchmarks/shield_table.py DIR`` prints the full table (every driver and controller: the
+violation rate of the steps with its Wilson 95 % interval, the episodes with a violation, the
+interventions per step, the mean correction [m/s^2] and the stage cost against the DFMPC shield's on
+the same paired episodes); ``--short`` prints the README's form (violation rate per driver, and
+interventions, correction and stage cost on ``uniform``); ``--readme FILE`` writes the short form
+between the ``<!-- shields:begin -->`` / ``<!-- shields:end -->`` markers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from dfmpc.core.files import replace_block
+from dfmpc.experiments.evaluate import wilson_interval
+
+#: What each controller spec of the comparison is called in the tables.
+NAMES = {
+    "random": "none",
+    "random+shield": "DFMPC (certified, project)",
+    "random+shield:mode=exact": "DFMPC (exact, project)",
+    "random+shield:action=replace": "DFMPC (certified, replace)",
+    "random+shield:filter=nominal": "nominal PSF",
+    "random+shield:filter=cbf": "robust CBF",
+}
+REFERENCE = "random+shield"
+
+
+def _name(controller: str) -> str:
+    if controller in NAMES:
+        return NAMES[controller]
+    base, _, shield = controller.partition("+")
+    return f"{base} + {NAMES.get('random+' + shield, shield)}" if shield else f"{base} (no shield)"
+
+
+def _driver(driver: str) -> str:
+    return driver.removeprefix("sumo:").replace("model=", "SUMO ").replace(":sigma=", " σ=")
+
+
+def _pct(rate: float, lo: float | None = None, hi: float | None = None) -> str:
+    text = f"{100 * rate:.2f} %"
+    return text if lo is None else f"{text} [{100 * lo:.2f}, {100 * (hi or 0.0):.2f}]"
+
+
+def load(folder: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The rows of ``results.json`` and the settings of ``run.json`` (with the commit)."""
+    return json.loads((folder / "results.json").read_text()), json.loads((folder / "run.json").read_text())
+
+
+def _rate(row: dict[str, Any], key: str) -> str:
+    return _pct(row[key], row[f"{key}_ci_low"], row[f"{key}_ci_high"])
+
+
+def _interventions(row: dict[str, Any]) -> str:
+    """The intervention rate of the steps with its Wilson interval (the count is rate x steps)."""
+    count = round(row["intervention_rate"] * row["steps"])
+    return _pct(row["intervention_rate"], *wilson_interval(count, row["steps"]))
+
+
+def _cost_ratio(rows: list[dict[str, Any]], row: dict[str, Any]) -> str:
+    ref = next((r for r in rows if r["controller"] == REFERENCE and r["driver"] == row["driver"]), None)
+    if ref is None or not ref["mean_stage_cost"]:
+        return "-"
+    return f"{row['mean_stage_cost'] / ref['mean_stage_cost']:.2f}"
+
+
+def _caption(run: dict[str, Any]) -> str:
+    start = "random starts" if run.get("random_start") else "the scenario's start"
+    return (
+        f"`dfmpc evaluate` at commit `{run['commit']}`: {run['episodes']} paired episodes per cell (seed "
+        f"{run['seed']}), {start}; a random policy proposes, the shield filters."
+    )
+
+
+def full_table(rows: list[dict[str, Any]], run: dict[str, Any]) -> str:
+    lines = [
+        _caption(run),
+        "",
+        "| driver | shield | episodes | violations (steps) [95 % CI] | episodes with a violation [95 % CI] "
+        "| interventions (steps) [95 % CI] | mean correction [m/s²] | stage cost / DFMPC shield's |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {_driver(row['driver'])} | {_name(row['controller'])} | {row['episodes']} "
+            f"| {_rate(row, 'violation_rate_steps')} | {_rate(row, 'failure_rate_episodes')} "
+            f"| {_interventions(row)} | {row['mean_correction']:.3f} | {_cost_ratio(rows, row)} |"
+        )
+    return "\n".join(lines)
+
+
+def short_table(rows: list[dict[str, Any]], run: dict[str, Any], driver: str = "uniform") -> str:
+    drivers = list(dict.fromkeys(r["driver"] for r in rows))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    cell = {(r["controller"], r["driver"]): r for r in rows}
+    head = " | ".join(f"violations, {_driver(d)}" for d in drivers)
+    lines = [
+        _caption(run),
+        "",
+        f"| shield | {head} | interventions, {driver} | stage cost / DFMPC's, {driver} |",
+        "|---" * (len(drivers) + 3) + "|",
+    ]
+    for c in controllers:
+        rates = " | ".join(_pct(cell[(c, d)]["violation_rate_steps"]) if (c, d) in cell else "-" for d in drivers)
+        ref = cell.get((c, driver))
+        inter = _pct(ref["intervention_rate"]) if ref else "-"
+        lines.append(f"| {_name(c)} | {rates} | {inter} | {_cost_ratio(rows, ref) if ref else '-'} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("folder", type=Path)
+    ap.add_argument("--short", action="store_true", help="the README's form")
+    ap.add_argument("--readme", type=Path, help="write the short form into this file's shields block")
+    args = ap.parse_args()
+    rows, run = load(args.folder)
+    if args.readme is not None:
+        replace_block(args.readme, "shields", short_table(rows, run))
+        return
+    print(short_table(rows, run) if args.short else full_table(rows, run))
+
+
+if __name__ == "__main__":
+    main()
