@@ -193,7 +193,7 @@ def build_controller(spec: ControllerSpec, env: Any) -> Controller:
         from .saved import load_agent
 
         assert spec.path is not None
-        return LearnedController(load_agent(spec.path, algo=spec.base), base)
+        return LearnedController(load_agent(spec.path, algo=spec.base), base, wrapped=env)
     if spec.base == "random":
         return RandomController(base)
     return BrakeController(base)
@@ -250,18 +250,39 @@ class RandomController(_ActionController):
 
 class LearnedController(_ActionController):
     """A saved agent (:func:`~dfmpc.agents.saved.load_agent`), deterministic, on the observation the
-    environment gives for ``(x, o, k)``."""
+    environment gives for ``(x, o, k)``.  A residual agent (trained with ``residual:``, see
+    :mod:`dfmpc.agents.residual`) also sees its base input, and its action corrects it; ``wrapped`` is
+    the environment as the evaluation built it (behind its shield, whose candidate may be the base)."""
 
-    def __init__(self, agent: Any, env: Any) -> None:
+    def __init__(self, agent: Any, env: Any, wrapped: Any = None) -> None:
         super().__init__(env)
         self.agent = agent
+        residual = (agent.meta or {}).get("residual")
+        self.residual: Any = None
+        if residual:
+            from .residual import BaseInput
+
+            self.residual = (
+                BaseInput(wrapped if wrapped is not None else env, residual["base"]),
+                float(residual["scale"]),
+            )
 
     def reset(self, seed: int | None = None) -> None:
-        pass
+        if self.residual is not None:
+            self.residual[0].reset()
 
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
         obs = self.env.observation_of(x, o, k)
-        return self._step(self.agent.predict(obs, deterministic=True)[0], k)
+        if self.residual is None:
+            return self._step(self.agent.predict(obs, deterministic=True)[0], k)
+        base, scale = self.residual
+        u_base, _ = base()
+        seen = np.concatenate([obs, np.clip(self.env.physical_to_action(u_base, exact=True), -1.0, 1.0)])
+        correction = np.clip(np.asarray(self.agent.predict(seen, deterministic=True)[0], float), -1.0, 1.0)
+        lo, hi = self.env.scenario.U.bounding_box()
+        u = np.clip(u_base + scale * correction, lo, hi)
+        action = np.clip(self.env.physical_to_action(u, exact=True), -1.0, 1.0)
+        return unsolved_step(u, k, {"action": action, "base_input": u_base})
 
 
 class BrakeController:

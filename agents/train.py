@@ -113,6 +113,15 @@ class ShieldSection:
 
 
 @dataclass(frozen=True)
+class ResidualSection:
+    """The policy's action as a correction of a base input (:class:`~dfmpc.agents.residual.ResidualDFMPC`)."""
+
+    #: ``candidate`` (the shield's shifted candidate, no solve) or ``dfmpc`` (the DFMPC's solve per step)
+    base: Literal["candidate", "dfmpc"] = "candidate"
+    scale: float = 2.0  # the correction at action 1 [m/s^2]
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     algo: Literal["ppo", "sac", "td3"] = "ppo"
     total_timesteps: int = 20_000
@@ -130,6 +139,8 @@ class TrainConfig:
     td3: Optional[TD3Hyperparameters] = None
     #: a Lagrangian multiplier on the episode cost (PPO-/SAC-Lagrangian, see dfmpc.agents.lagrangian)
     lagrangian: Optional[LagrangianSection] = None
+    #: residual learning on top of the DFMPC (the action corrects a base input); off when absent
+    residual: Optional[ResidualSection] = None
 
     def hyperparameters(self) -> Any:
         section = getattr(self, self.algo)
@@ -193,12 +204,27 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
     if cfg.shield.learner_action == "applied" and not cfg.shield.enabled:
         raise ValidationError("shield.learner_action", "'proposed' without the shield", "applied")
     learner_class(cfg.algo, cfg.shield.learner_action)  # PPO + applied is an error
+    if cfg.residual is not None:
+        if cfg.residual.base == "candidate" and not cfg.shield.enabled:
+            raise ValidationError(
+                "residual.base", "'dfmpc' without the shield (the candidate is the shield's)", "candidate"
+            )
+        if cfg.shield.learner_action == "applied":
+            raise ValidationError(
+                "shield.learner_action", "'proposed' with residual (the action is a correction)", "applied"
+            )
     return cfg
 
 
 # ----------------------------------------------------------------------------- environment
-def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | None = None) -> gym.Env:
-    """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] + observation scaling (picklable via partial).
+def build_env(
+    env_cfg: EnvSection,
+    shield: ShieldSection,
+    render_mode: str | None = None,
+    residual: ResidualSection | None = None,
+) -> gym.Env:
+    """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] [+ ``ResidualDFMPC``] + observation scaling (picklable
+    via partial; the residual's base input, already in ``[-1, 1]``, is not scaled).
 
     It also limits BLAS to one thread in the process that builds it (a ``SubprocVecEnv`` worker):
     the shield's linear algebra is small, and threads of parallel environments compete for the cores."""
@@ -215,11 +241,20 @@ def build_env(env_cfg: EnvSection, shield: ShieldSection, render_mode: str | Non
         from .shield import DFMPCShield
 
         env = DFMPCShield(env, mode=shield.mode, beta=shield.beta)
-    return ScaledObservation(env, env_cfg.observation_scale)
+    if residual is not None:
+        from .residual import ResidualDFMPC
+
+        env = ResidualDFMPC(env, base=residual.base, scale=residual.scale)
+    return ScaledObservation(env, observation_scale(env_cfg, residual))
+
+
+def observation_scale(env_cfg: EnvSection, residual: ResidualSection | None) -> tuple[float, ...]:
+    """The scaling of the policy's observation (one more entry, 1, for a residual's base input)."""
+    return (*env_cfg.observation_scale, *((1.0,) if residual is not None else ()))
 
 
 def make_env_fn(cfg: TrainConfig) -> Any:
-    return functools.partial(build_env, cfg.env, cfg.shield)
+    return functools.partial(build_env, cfg.env, cfg.shield, residual=cfg.residual)
 
 
 # ----------------------------------------------------------------------------- training
@@ -419,9 +454,10 @@ def agent_meta(cfg: TrainConfig, timesteps: int) -> dict[str, Any]:
     """What ``model.zip`` carries in its ``dfmpc.json`` (see :mod:`dfmpc.agents.saved`)."""
     return {
         "algo": cfg.algo,
-        "observation_scale": list(cfg.env.observation_scale),
+        "observation_scale": list(observation_scale(cfg.env, cfg.residual)),
         "env": to_mapping(cfg.env),
         "shield": to_mapping(cfg.shield),
+        "residual": to_mapping(cfg.residual) if cfg.residual is not None else None,
         "lagrangian": to_mapping(cfg.lagrangian) if cfg.lagrangian is not None else None,
         "seed": cfg.seed,
         "timesteps": timesteps,

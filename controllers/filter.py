@@ -139,6 +139,18 @@ class SafetyFilter(RecedingHorizon):
             )
         return self._first
 
+    def first_step_input(self, x: Any, o: Any) -> np.ndarray | None:
+        """The first input of the first first-step policy (``"mpc"``: the DFMPC's plan made robust for
+        every start in the box) at the start ``(x, o)``; ``None`` outside the box or without them."""
+        first = self.first_step_policies
+        if first is None or not first.policies:
+            return None
+        delta = first.box.offset(np.asarray(x, float), np.asarray(o, float))
+        if delta is None:
+            return None
+        mu, _ = first.policies[0].at(delta)
+        return np.array(mu[: self.structure.m])
+
     def _first_step_anchors(self, x: np.ndarray, o: np.ndarray) -> tuple[Anchor, ...]:
         """The first-step policies at the start ``(x, o)``, each certified row by row over ``W_0``
         (the failed ones are left out).  None for a start outside the box."""

@@ -276,6 +276,13 @@ class RecedingHorizon:
         return bool(step.checked and not step.feasible and step.violation > ASSUMPTION_EVIDENCE)
 
     # ------------------------------------------------------------------ the candidate
+    def candidate_input(self, o: Any, k: int) -> np.ndarray | None:
+        """The first input of the shifted candidate at time ``k`` for the measured environment state
+        ``o`` (the plan of step ``k - 1`` moved on by one step, Proposition 2), without checking it;
+        ``None`` without a plan of step ``k - 1``."""
+        candidate = self._candidate(np.asarray(o, float), int(k))
+        return None if candidate is None else np.array(candidate[0][: self.structure.m])
+
     def _candidate(self, o: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
         if self._plan is None:
             return None
