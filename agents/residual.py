@@ -11,8 +11,9 @@ lower the cost but never break the guarantee.  Two bases:
   applied at the last step moved on by one step (Proposition 2), known without a solve; at the first
   step of an episode, the first input of the shield's first-step ``"mpc"`` policy (certified for
   every start in the box, computed once); a DFMPC solve only where neither exists.
-* ``base="dfmpc"``: the DFMPC's own input at every step (a closed-loop
-  :class:`~dfmpc.controllers.dfmpc.DFMPCController` beside the shield), one solve per step.
+* ``base="dfmpc"``: the DFMPC's own input at every step (a
+  :class:`~dfmpc.controllers.dfmpc.DFMPC` solve at the measured state), one solve per step; where
+  the solve fails, the candidate as above.
 
 ``info["residual"]``: ``base`` (which), ``base_input`` and ``proposed`` [m/s^2], ``base_time`` [s]
 (what computing the base cost at this step).
@@ -55,29 +56,35 @@ class BaseInput:
         self.shield = find_shield(env)
         if base == "candidate" and self.shield is None:
             raise ValidationError("residual.base", "'dfmpc' without a DFMPCShield in the env", base)
-        self.controller: Any = None
+        #: the stateless DFMPC solver of ``base="dfmpc"``: its plans are never applied as they are (the
+        #: correction and the shield move them), so a closed loop's candidate would be meaningless
+        self.solver: Any = None
         if base == "dfmpc":
-            from ..controllers.dfmpc import DFMPCController
+            from ..controllers.dfmpc import DFMPC
 
             raw: Any = env.unwrapped
-            self.controller = DFMPCController(raw.scenario)
+            self.solver = DFMPC(raw.scenario)
 
     def reset(self) -> None:
-        if self.controller is not None:
-            self.controller.reset()
+        if self.solver is not None:
+            self.solver.reset()
 
     def __call__(self) -> tuple[np.ndarray, float]:
         """``(u_base [m/s^2], seconds it took)`` at the environment's current state."""
         x, o, k = self.env.state
         t0 = time.perf_counter()
-        if self.controller is not None:
-            u = np.asarray(self.controller.act(x, o, k).u, float)
-        else:
+        u = None
+        if self.solver is not None:
+            sol = self.solver.solve(x, o, k)
+            u = np.asarray(sol.u0, float) if sol.feasible else None
+        if u is None and self.shield is not None:  # the candidate (or, at k = 0, the first-step policy)
             filt = self.shield.controller
             u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)
             if u is None:  # no plan to shift (a fallback dropped it), or a start outside the box
                 sol = filt.dfmpc.solve(x, o, k)
-                u = np.asarray(sol.u0, float) if sol.feasible else np.zeros(self.env.scenario.m)
+                u = np.asarray(sol.u0, float) if sol.feasible else None
+        if u is None:
+            u = np.zeros(self.env.scenario.m)  # nothing solved: no base (the shield filters the proposal)
         return np.asarray(u, float).reshape(-1), time.perf_counter() - t0
 
 
