@@ -387,9 +387,15 @@ def _resumed_model(
 def _learn(
     model: BaseAlgorithm, cfg: TrainConfig, callbacks: list[Any], done: int, fresh: bool, progress_bar: bool
 ) -> bool:
-    """``model.learn`` for the steps of ``cfg`` after ``done``; ``True`` when Ctrl-C interrupted it
-    (the callers then write a full resumable checkpoint of where the run is; the episode in progress
-    is lost)."""
+    """``model.learn`` for the steps of ``cfg`` after ``done``; ``True`` when Ctrl-C or SIGTERM (``kill``,
+    a scheduler's preemption) interrupted it (the callers then write a full resumable checkpoint of
+    where the run is; the episode in progress is lost)."""
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM checkpoints as Ctrl-C does
     try:
         model.learn(
             total_timesteps=max(0, cfg.total_timesteps - done),
@@ -400,6 +406,9 @@ def _learn(
         )
     except KeyboardInterrupt:
         return True
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return False
 
 

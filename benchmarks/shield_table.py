@@ -5,7 +5,8 @@ violation rate of the steps with its Wilson 95 % interval, the episodes with a v
 interventions per step, the mean correction [m/s^2] and the stage cost against the DFMPC shield's on
 the same paired episodes); ``--short`` prints the README's form (violation rate per driver, and
 interventions, correction and stage cost on ``uniform``); ``--readme FILE`` writes the short form
-between the ``<!-- shields:begin -->`` / ``<!-- shields:end -->`` markers.
+between the ``<!-- shields:begin -->`` / ``<!-- shields:end -->`` markers, and ``--doc FILE`` the
+full one between ``<!-- shields-full:begin -->`` / ``<!-- shields-full:end -->``.
 """
 
 from __future__ import annotations
@@ -117,12 +118,15 @@ def main() -> None:
     ap.add_argument("folder", type=Path)
     ap.add_argument("--short", action="store_true", help="the README's form")
     ap.add_argument("--readme", type=Path, help="write the short form into this file's shields block")
+    ap.add_argument("--doc", type=Path, help="write the full table into this file's shields-full block")
     args = ap.parse_args()
     rows, run = load(args.folder)
     if args.readme is not None:
         replace_block(args.readme, "shields", short_table(rows, run))
-        return
-    print(short_table(rows, run) if args.short else full_table(rows, run))
+    if args.doc is not None:
+        replace_block(args.doc, "shields-full", full_table(rows, run))
+    if args.readme is None and args.doc is None:
+        print(short_table(rows, run) if args.short else full_table(rows, run))
 
 
 if __name__ == "__main__":

@@ -134,6 +134,30 @@ def test_interrupted_training_keeps_its_last_checkpoint(tmp_path, monkeypatch):
     PPO.load(tmp_path / "checkpoints" / "last.zip")  # a valid model
 
 
+def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
+    """``kill`` (SIGTERM, as a scheduler preempts a job) at step 45 of a real signal to this process:
+    the run stops there with a checkpoint, the SIGTERM handler is put back afterwards."""
+    import os
+    import signal
+
+    from dfmpc.agents import callbacks
+
+    real = callbacks.SafetyLogCallback._on_step
+
+    def terminate(self):
+        if self.num_timesteps == 45:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(self)
+
+    monkeypatch.setattr(callbacks.SafetyLogCallback, "_on_step", terminate)
+    before = signal.getsignal(signal.SIGTERM)
+    cfg = small(load_train_config("ppo", timesteps=300, seed=0, shield=False))
+    summary = train(cfg, tmp_path, progress_bar=False)
+    assert summary["interrupted"] and summary["timesteps"] == 45
+    assert (tmp_path / "checkpoints" / "state.json").is_file()
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def _interrupt_at(monkeypatch, steps):
     from dfmpc.agents import callbacks
 
