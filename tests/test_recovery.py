@@ -101,9 +101,7 @@ def test_recovery_solves_on_the_widened_set_and_certifies_every_row():
             assert lp.status == 0
             assert -lp.fun <= b[j] + 1e-7, (k, j, -lp.fun, b[j])
     assert recovered >= 1
-    fallbacks_none = sum(r.fallback for *_, r, _ in none)
-    fallbacks_resolve = sum(r.fallback for *_, r, _ in resolve)
-    assert fallbacks_resolve < fallbacks_none
+    # fewer fallbacks with recovery: compared seed by seed in test_recovery_halves_collisions_...
 
 
 def test_fallback_input_stays_in_U_and_the_stop_never_reverses():
@@ -134,23 +132,33 @@ def overlaps(steps_info):
 def test_recovery_halves_collisions_with_a_reckless_leader():
     """docs/assumptions.md's claim on its 6 episodes (seeds 100..105, a leader braking at -3 m/s^2
     to standstill, outside V): the re-solve on the widened set at least halves the DFMPC's
-    collision steps (counted here from the states, not from the controller's records)."""
-    counts = {}
+    collision steps (counted here from the states, not from the controller's records).
+
+    The comparison is paired (the same seed, so the same humans until the ego's paths part): on
+    every seed the re-solve has strictly fewer collision steps and strictly fewer fallback steps.
+    Were recovery no better than none, each seed would be a coin flip at best, and 6 wins out of
+    6 would have probability 1/64."""
+    counts = {"none": [], "resolve": []}
+    fallbacks = {"none": [], "resolve": []}
     for recovery in ("none", "resolve"):
-        n = 0
         for seed in range(100, 106):
             env = reckless_env(seed=seed)
             base = env.unwrapped
             ctrl = DFMPCController(base.scenario, control=ControllerSettings(recovery=recovery))
-            states, done = [], False
+            states, n_fallback, done = [], 0, False
             while not done:
                 x, o, k = base.state
-                _, _, term, trunc, _ = env.step(base.physical_to_action(ctrl.act(x, o, k).u))
+                res = ctrl.act(x, o, k)
+                n_fallback += int(res.fallback)
+                _, _, term, trunc, _ = env.step(base.physical_to_action(res.u))
                 states.append(base.state[:2])
                 done = term or trunc
-            n += overlaps(states)
-        counts[recovery] = n
-    assert counts["none"] > 0 and 2 * counts["resolve"] <= counts["none"], counts
+            counts[recovery].append(overlaps(states))
+            fallbacks[recovery].append(n_fallback)
+    none, resolve = np.array(counts["none"]), np.array(counts["resolve"])
+    assert np.all(resolve < none), counts  # paired, seed by seed
+    assert np.all(np.array(fallbacks["resolve"]) < np.array(fallbacks["none"])), fallbacks
+    assert none.sum() > 0 and 2 * resolve.sum() <= none.sum(), counts
 
 
 def test_recovery_setting_is_validated():
@@ -193,3 +201,166 @@ def test_margin_input_maximizes_the_smallest_next_margin():
     paper = load_scenario("paper")
     x = np.array([-20.0, 5.0])
     assert np.allclose(stop_input(paper, x, np.array(paper.o0)), [-5.0])
+
+
+# ----------------------------------------------------------------------------- every fallback kind, from its cause
+def _after_one_step(recovery, leader_accel, speed=None):
+    """A DFMPC controller whose every solve after the first fails (fault injection), one solved step
+    at the paper's start, then the humans' step with the leader's input ``leader_accel`` (the
+    follower keeps its speed).  Returns (scenario, first result, v, second result, x(1))."""
+    from dfmpc.core.scenario import load_scenario
+
+    s = load_scenario("paper")
+    ctrl = DFMPCController(s, control=ControllerSettings(recovery=recovery), fault_rate=1.0, fault_after=1)
+    x0, o0 = np.array(s.x0, float), np.array(s.o0, float)
+    first = ctrl.act(x0, o0, 0)
+    assert first.status == "optimal" and not first.fallback
+    x1 = s.A @ x0 + s.B @ first.u
+    if speed is not None:
+        x1[1] = speed
+    v = np.array([leader_accel, 0.0])
+    second = ctrl.act(x1, s.T @ o0 + s.S @ v, 1)
+    assert second.status == "injected_fault"
+    return s, first, v, second, x1
+
+
+def _shifted_first_input(first, v):
+    """Proposition 2's candidate at k = 1, written here: u_1 = mu_1 + M_(1,0) v_0 of the plan of k = 0."""
+    mu, M = first.solution.mu, first.solution.M
+    m, m_o = 1, v.size
+    return float(mu[m : 2 * m][0] + M[m : 2 * m, 0:m_o][0] @ v)
+
+
+def test_fallback_candidate_is_the_shifted_plan_when_the_humans_stay_in_V():
+    s, first, v, res, _ = _after_one_step("none", -2.0)  # -2 is V's lower bound: inside
+    u_c = _shifted_first_input(first, v)
+    assert -6.0 < u_c < 4.0  # a certified candidate keeps U
+    assert res.fallback and res.fallback_kind == "candidate" and res.candidate_feasible
+    assert float(res.u[0]) == pytest.approx(u_c, abs=1e-9)
+
+
+def test_fallback_candidate_projected_when_its_gains_react_to_an_input_outside_V():
+    s, first, v, res, _ = _after_one_step("none", -6.0)  # outside V = [-2, 1]
+    u_c = _shifted_first_input(first, v)
+    assert u_c < -6.0  # the candidate asks for more braking than U holds
+    assert res.fallback and res.fallback_kind == "candidate-projected" and not res.candidate_feasible
+    assert float(res.u[0]) == pytest.approx(-6.0, abs=1e-9)  # the closest input of U = [-6, 4]
+
+
+def test_fallback_stop_brakes_to_standstill_after_an_assumption_failure():
+    """With recovery, the same failure brakes to standstill instead: u = -v / dt (dt = 1 s) when it is
+    in U, here at 3 m/s, where the projected candidate would be -6."""
+    s, first, v, res, x1 = _after_one_step("resolve", -6.0, speed=3.0)
+    assert _shifted_first_input(first, v) < -6.0
+    assert res.fallback and res.fallback_kind == "stop"
+    assert float(res.u[0]) == pytest.approx(-3.0, abs=1e-7)
+    assert x1[1] + float(res.u[0]) == pytest.approx(0.0, abs=1e-7)  # standstill, not reverse
+
+
+@pytest.mark.parametrize("cause", ["solver", "state"])
+def test_fallback_emergency_without_any_certified_input(paper, cause):
+    """A failed first step (no plan, no anchor): every solve fails, or the state is outside X (the
+    follower 1 m behind the ego, gap row violated) without recovery.  The input of U closest to 0 is 0."""
+    if cause == "solver":
+        ctrl = DFMPCController(paper, fault_rate=1.0, first_step_retries=0)
+        x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    else:
+        ctrl = DFMPCController(paper, control=ControllerSettings(recovery="none"))
+        x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+        o[2] = x[0] - 1.0
+        assert np.min(paper.g - paper.F @ x - paper.G @ o) < 0  # outside the state constraints
+        # with recovery (the default) the same state is an assumption failure: brake, -8 m/s clipped to U
+        stop = DFMPCController(paper, control=ControllerSettings(recovery="resolve")).act(x, o, 0)
+        assert stop.fallback_kind == "stop" and float(stop.u[0]) == pytest.approx(-6.0, abs=1e-9)
+    res = ctrl.act(x, o, 0)
+    assert res.status == ("injected_fault" if cause == "solver" else "invalid_state")
+    assert res.fallback and res.fallback_kind == "emergency"
+    grid = np.linspace(-10, 10, 2001)
+    in_U = grid[[bool(np.all(paper.U.H @ [g] <= paper.U.h + 1e-12)) for g in grid]]
+    assert float(res.u[0]) == pytest.approx(in_U[np.argmin(np.abs(in_U))], abs=1e-12)
+
+
+def test_fallback_anchor_is_a_certified_first_input_of_the_safety_filter(paper):
+    """The safety filter whose every solve fails applies a first-step policy at k = 0: its input is in
+    the set of first inputs of Pi_0, computed here by the independent dualized LP."""
+    from dfmpc.controllers.filter import SafetyFilter
+    from independent import RobustLP
+
+    shield = SafetyFilter(paper, fault_rate=1.0, first_step_cache=False)
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    res = shield.act(x, o, 0, proposal=np.array([4.0]))
+    assert res.fallback and res.fallback_kind == "anchor"
+    lo, hi = RobustLP(paper, x, o, 0).first_input_range()
+    assert lo - 1e-6 <= float(res.u[0]) <= hi + 1e-6
+
+
+def test_fallback_previous_plan_shifts_the_baseline_sequence_then_appends_the_lqr_input(paper):
+    """A nominal MPC whose solves fail after the first: its open-loop sequence is applied input by
+    input, then the LQR input (gain from scipy's DARE) at the nominal x_N (simulated here)."""
+    from dfmpc.controllers.baselines import BaselineController, NominalMPC
+    from dfmpc.ocp.solution import Solution
+    from independent import terminal_cost_matrix
+
+    class FailsAfterFirst:
+        def __init__(self):
+            self.inner = NominalMPC(paper)
+            self.scenario = paper
+            self.calls = 0
+
+        def solve(self, x, o, k):
+            self.calls += 1
+            if self.calls == 1:
+                return self.inner.solve(x, o, k)
+            return Solution.failure("solver_error", paper.m, 0.0, k)
+
+    ctrl = BaselineController(FailsAfterFirst())
+    A, B, R, N = paper.A, paper.B, paper.R, paper.N
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    first = ctrl.act(x, o, 0)
+    plan = np.asarray(first.solution.mu, float).reshape(N, 1)
+    assert not first.fallback and float(first.u[0]) == pytest.approx(plan[0, 0])
+    xs = [x]
+    for t in range(N):
+        xs.append(A @ xs[-1] + B @ plan[t])
+    P = terminal_cost_matrix(paper)
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    for k in range(1, N + 1):
+        res = ctrl.act(xs[k], o, k)  # the nominal states: the shifted plan stays the plan
+        assert res.fallback and res.fallback_kind == "previous-plan", k
+        expected = plan[k, 0] if k < N else (K @ xs[N]).item()
+        assert float(res.u[0]) == pytest.approx(expected, abs=1e-7), k
+
+
+def test_fallback_cbf_slack_when_no_input_keeps_every_barrier(paper):
+    """The ego 4 m behind a leader 12 m/s slower: no input in U keeps the gap barrier for every
+    leader input in V (checked here with a scipy feasibility LP over U and the barrier rows, each
+    row's worst case over V by its own LP); the CBF filter relaxes, and says so."""
+    from dfmpc.controllers.cbf import RobustCBFFilter
+
+    s = paper
+    x = np.array([-50.0, 14.0])
+    o = np.array([-40.0, 2.0, -90.0, 8.0])
+    gamma = 0.5
+    h_now = s.g - s.F @ x - s.G @ o
+    worst = []
+    for row in s.G @ s.S:
+        lp = linprog(-row, A_ub=s.V.H, b_ub=s.V.h, bounds=(None, None), method="highs")
+        worst.append(-lp.fun)
+    rhs = s.g - s.F @ (s.A @ x) - s.G @ (s.T @ o) - np.array(worst) - (1 - gamma) * h_now
+    feas = linprog([0.0], A_ub=np.vstack([s.F @ s.B, s.U.H]), b_ub=np.concatenate([rhs, s.U.h]), bounds=(None, None))
+    assert feas.status == 2  # infeasible
+    res = RobustCBFFilter(s, gamma=gamma).act(x, o, 0, proposal=np.array([0.0]))
+    assert res.fallback and res.fallback_kind == "cbf-slack" and res.status != "optimal"
+    assert -6.0 - 1e-9 <= float(res.u[0]) <= 4.0 + 1e-9
+
+
+def test_every_fallback_kind_has_a_test_of_its_cause():
+    """The kinds tested above are exactly the documented ones (a new kind needs a test of its cause)."""
+    import sys
+
+    from dfmpc.controllers.receding import FALLBACK_KINDS
+
+    tested = {"candidate", "candidate-projected", "stop", "emergency", "anchor", "previous-plan", "cbf-slack"}
+    names = {n for n in dir(sys.modules[__name__]) if n.startswith("test_fallback_") and "_stays_" not in n}
+    assert len(names) == 7
+    assert set(FALLBACK_KINDS) - {""} | {"previous-plan", "cbf-slack"} == tested
