@@ -32,6 +32,70 @@ def test_union_bound_gives_the_joint_coverage():
     assert kept["r0"] == 10.0 and kept["r1"] == fit_rows(values, 0.5)["r1"]
 
 
+def test_union_bound_is_exact_for_mutually_exclusive_events():
+    """Each observation leaves at most one row (the rows' excess events are disjoint): the union
+    bound is then an equality, so the joint coverage of the fit is q itself, up to the quantile's
+    rounding (one observation per row), not more; a fit that returned the sample maximum (joint
+    coverage 1) fails here.  On fresh observations of the same law the joint coverage is at least
+    q minus a binomial margin of three standard deviations."""
+    R, n = 5, 20000
+
+    def draw(rng, size):
+        owner = rng.integers(0, R, size)  # the one row each observation may leave
+        high = rng.uniform(1.0, 2.0, size)  # its value there; every other row reads a value in [-2, -1]
+        return {f"r{r}": np.where(owner == r, high, rng.uniform(-2.0, -1.0, size)) for r in range(R)}
+
+    values = draw(np.random.default_rng(1), n)
+    fresh = draw(np.random.default_rng(2), n)
+    for q in (0.5, 0.9, 0.99):
+        off = fit_rows(values, q)
+        # the bounds are strictly inside the sample extremes where q < 1
+        assert all(off[k] < values[k].max() for k in values)
+        inside = np.all(np.vstack([values[k] <= off[k] for k in values]), axis=0)
+        assert q <= inside.mean() <= q + R / n, (q, inside.mean())
+        inside_fresh = np.all(np.vstack([fresh[k] <= off[k] for k in fresh]), axis=0)
+        assert inside_fresh.mean() >= q - 3 * np.sqrt(q * (1 - q) / n), (q, inside_fresh.mean())
+        assert inside_fresh.mean() <= q + 3 * np.sqrt(q * (1 - q) / n) + R / n  # and not far above
+
+
+def test_written_yaml_covers_a_share_q_of_fresh_steps(tmp_path):
+    """The scenario YAML written for q < 1, loaded through the scenario loader: on fresh episodes of
+    the same driver (other seeds, run here), the share of steps with v(t) in the fitted V and, in the
+    driving phase (1 <= t < N), o(t) in the fitted O(t) is at least q minus a binomial margin; and its
+    bounds are strictly inside the observed extremes (the fit is not the hull)."""
+    import gymnasium as gym
+
+    q = 0.8
+    calibrate("uniform", tmp_path, [q, 1.0], episodes=12, eval_episodes=0, progress=False, controller="brake")
+    fitted = load_scenario(str(tmp_path / f"scenarios/calibrated-q{q:g}.yaml"))
+    hull = load_scenario(str(tmp_path / "scenarios/calibrated-q1.yaml"))
+    with open(tmp_path / "observations.csv") as f:
+        obs = list(csv.DictReader(f))
+    a = np.array([[float(r["a_o1"]), float(r["a_o2"])] for r in obs])
+    # V is a box: its fitted bounds strictly inside the observed extremes, the hull's on them
+    lo, hi = -fitted.V.h[2:], fitted.V.h[:2]
+    assert np.all(lo > a.min()) and np.all(hi < a.max()), (lo, hi, a.min(), a.max())
+    assert hull.V.h[:2].max() == pytest.approx(a.max(), abs=1e-5)
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform")
+    base = env.unwrapped
+    inside = []
+    for seed in range(500, 530):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            _, o, k = base.state
+            _, _, term, trunc, info = env.step(np.zeros(1, np.float32))
+            _, o_next, _ = base.state
+            ok = fitted.V.contains(np.asarray(info["v"], float), tol=1e-9)
+            if 1 <= k < fitted.N:
+                ok = ok and fitted.O(k).contains(o, tol=1e-9)
+            inside.append(ok)
+            done = term or trunc
+    share, n = float(np.mean(inside)), len(inside)
+    assert share >= q - 3 * np.sqrt(q * (1 - q) / n), (share, n)
+    assert share < 1.0  # the fit cut something off
+
+
 @pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
 def test_calibrate_writes_checked_scenarios_that_contain_the_observations(tmp_path):
     rows = calibrate("sumo:model=IDM:sigma=0.5", tmp_path, [0.9, 1.0], episodes=3, eval_episodes=0, progress=False)
@@ -93,7 +157,18 @@ def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
     # the target region only grows: same row normals, offsets at least the paper's
     np.testing.assert_array_equal(hull.target_region.H, base.target_region.H)
     assert np.all(hull.target_region.h >= base.target_region.h - 1e-9)
-    assert isinstance(rows[-1]["check_passes"], bool)
+    # the reported verdicts, recounted on the written YAML: dfmpc check, and feasibility at k = 0 by
+    # the independent dualized LP (tests/independent.py, a feasibility problem for HiGHS)
+    from dfmpc.core.checks import check_assumptions
+    from independent import RobustLP
+    from scipy.optimize import linprog
+
+    assert rows[-1]["check_passes"] is check_assumptions(hull).holds
+    lp = RobustLP(hull, hull.x0, hull.o0, 0)
+    res = linprog(
+        np.zeros(lp.n_y), A_ub=lp.A_ub, b_ub=lp.b_ub, A_eq=lp.A_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs"
+    )
+    assert rows[-1]["dfmpc_feasible_k0"] is (res.status == 0)
 
 
 @pytest.mark.slow
