@@ -138,13 +138,28 @@ def test_pickle_round_trip(driver):
 
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_gym_make_vec(mode):
+    """The vector env's sub-environment i (seeded 0 + i) steps as a single env with that seed and the
+    same actions: same observations and rewards, and ``cost`` is 1 exactly when a row of
+    ``F x + G o <= g`` is violated at the single env's new state (recomputed here)."""
+    sc = load_scenario("paper")
     envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode)
+    singles = [gym.make(ENV_ID) for _ in range(2)]
     obs, info = envs.reset(seed=0)
-    assert obs.shape == (2, 7)
-    for _ in range(3):
-        obs, reward, _terminated, _truncated, info = envs.step(envs.action_space.sample())
-    assert obs.shape == (2, 7) and reward.shape == (2,)
-    assert "cost" in info
+    for i, single in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], single.reset(seed=i)[0])
+    actions = np.array([[[1.0], [-1.0]], [[1.0], [0.3]], [[1.0], [-0.7]]], np.float32)  # env 0 speeds into its leader
+    costs = []
+    for a in actions:
+        obs, reward, _terminated, _truncated, info = envs.step(a)
+        for i, single in enumerate(singles):
+            o_i, r_i, *_ = single.step(a[i])
+            np.testing.assert_array_equal(obs[i], o_i)
+            assert reward[i] == r_i
+            x, o, _ = single.unwrapped.state
+            expected = 1.0 if np.any(sc.F @ x + sc.G @ o > sc.g) else 0.0
+            assert info["cost"][i] == expected
+            costs.append(expected)
+    assert set(costs) == {0.0, 1.0}  # the recount sees both verdicts over the steps
     envs.close()
 
 
