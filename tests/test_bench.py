@@ -7,7 +7,16 @@ import json
 from dfmpc.experiments.bench import run_bench
 
 
+def _peak_rss_mb() -> float:
+    """The process's peak resident set so far, read from /proc (not from getrusage, as the bench does)."""
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    raise AssertionError("no VmHWM in /proc/self/status")
+
+
 def test_quick_bench_writes_agreeing_figures(tmp_path):
+    before = _peak_rss_mb()
     result = run_bench(quick=True, out=tmp_path, include="dfmpc,reference,memory")
     on_disk = json.loads((tmp_path / "bench.json").read_text())
     assert on_disk["quick"] is True and on_disk["N"] == 12
@@ -18,7 +27,8 @@ def test_quick_bench_writes_agreeing_figures(tmp_path):
     # the optimized solver and the straightforward formulation agree on the same states
     assert ref["states"] == 6 and ref["verdict_mismatches"] == 0
     assert ref["objective_rel_diff_max"] <= 1e-6
-    assert on_disk["memory"]["peak_rss_mb"] > 0
+    # the recorded peak lies between the peaks read from /proc before and after the run (1 MB slack)
+    assert before - 1.0 <= on_disk["memory"]["peak_rss_mb"] <= _peak_rss_mb() + 1.0
     assert result["speedup_p50_vs_reference"] == on_disk["speedup_p50_vs_reference"]
 
 
