@@ -153,10 +153,17 @@ def default_config_path(algo: str) -> Path:
     return Path(str(resources.files("dfmpc.configs").joinpath("train", f"{algo}.yaml")))
 
 
+#: The overrides :func:`load_train_config` takes (the flags of ``dfmpc train``).
+OVERRIDES = ("timesteps", "seed", "n_envs", "shield", "shield_mode", "vec_env", "driver", "scenario")
+
+
 def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> TrainConfig:
     """Load ``configs/train/<algo>.yaml`` (or ``path``) and apply CLI overrides (``None`` = keep)."""
     if algo not in ALGOS:
         raise ValidationError("--algo", f"one of {list(ALGOS)}", algo)
+    unknown = sorted(set(overrides) - set(OVERRIDES))
+    if unknown:  # a misspelt override would otherwise train the YAML's value without a word
+        raise ValidationError("overrides", f"keys among {list(OVERRIDES)}", unknown)
     data = load_yaml(path or default_config_path(algo))
     cfg = from_mapping(TrainConfig, data)
     if cfg.algo != algo:

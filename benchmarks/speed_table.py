@@ -74,9 +74,12 @@ def table(bench: dict, short: bool = False) -> str:
             f"{100 * sum(diff) / max(total, 1):.1f} % |"
         )
     for row in (bench.get("ppo", []) or [])[: 1 if short else None]:
+        # the steps the run trained (its summary): benches before 2026-12-17 asked for `timesteps` but
+        # trained the training YAML's budget
+        steps = int((row.get("summary") or {}).get("timesteps", row["timesteps"]))
         lines.append(
-            f"| PPO {row['timesteps']} steps behind the certified shield, {row['n_envs']} process(es) [min] | "
-            f"{row['seconds'] / 60:.1f} ({row['steps_per_s']:.0f} steps/s) |"
+            f"| PPO {steps} steps behind the certified shield, {row['n_envs']} process(es) [min] | "
+            f"{row['seconds'] / 60:.1f} ({steps / row['seconds']:.0f} steps/s) |"
         )
     return "\n".join(lines)
 

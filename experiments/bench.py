@@ -421,7 +421,7 @@ def bench_ppo(timesteps: int, seed: int, n_envs: int = 1) -> dict[str, Any]:
 
     from ..agents.train import load_train_config, train
 
-    cfg = load_train_config("ppo", total_timesteps=timesteps, seed=seed, n_envs=n_envs)
+    cfg = load_train_config("ppo", timesteps=timesteps, seed=seed, n_envs=n_envs)
     cfg = dataclasses.replace(cfg, vec_env="subproc" if n_envs > 1 else "dummy", checkpoint_every=10 * timesteps)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -431,7 +431,7 @@ def bench_ppo(timesteps: int, seed: int, n_envs: int = 1) -> dict[str, Any]:
         "timesteps": timesteps,
         "n_envs": n_envs,
         "seconds": wall,
-        "steps_per_s": timesteps / wall,
+        "steps_per_s": int(summary.get("timesteps", timesteps)) / wall,
         "shield_mode": cfg.shield.mode,
         "summary": summary,
     }

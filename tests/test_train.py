@@ -335,3 +335,11 @@ def test_td3_loaded_gives_the_trained_models_actions(tmp_path, monkeypatch):
     w_fresh = np.concatenate([p.detach().numpy().ravel() for p in fresh.actor.parameters()])
     w_model = np.concatenate([p.detach().numpy().ravel() for p in agent.model.actor.parameters()])
     assert w_fresh.shape == w_model.shape and not np.allclose(w_fresh, w_model)
+
+
+def test_a_misspelt_override_is_an_error():
+    """``total_timesteps=`` (the config's field, not the override's name) used to train the YAML's
+    budget silently: the PPO bench asked for 50,000 steps and trained 20,224."""
+    with pytest.raises(ValidationError, match="overrides"):
+        load_train_config("ppo", total_timesteps=50_000)
+    assert load_train_config("ppo", timesteps=123).total_timesteps == 123
