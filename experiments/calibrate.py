@@ -89,12 +89,22 @@ def _row_values(
     return rows
 
 
-def fit_rows(values: dict[str, np.ndarray], q: float, keep: dict[str, np.ndarray] | None = None) -> dict[str, float]:
-    """Offsets so that a share >= ``q`` of the steps lies inside all rows (union bound over rows);
-    the values in ``keep`` (the scenario's initial state) stay inside whatever ``q``."""
+#: Values per step of the rows that hold one bound for both humans (``_row_values`` pools them).
+PER_STEP = {"accel_max": 2, "accel_min": 2, "speed_max": 2, "speed_min": 2}
+
+
+def fit_rows(
+    values: dict[str, np.ndarray],
+    q: float,
+    keep: dict[str, np.ndarray] | None = None,
+    per_step: dict[str, int] | None = None,
+) -> dict[str, float]:
+    """Offsets so that a share >= ``q`` of the steps lies inside all rows (union bound over every
+    value a step contributes: a row with ``per_step[name]`` values per step, one per human, counts
+    that many times); the values in ``keep`` (the scenario's initial state) stay inside whatever ``q``."""
     if not (0.0 < q <= 1.0):
         raise ValidationError("--quantiles", "numbers in (0, 1]", q)
-    per_row = 1.0 - (1.0 - q) / len(values)
+    per_row = 1.0 - (1.0 - q) / sum((per_step or {}).get(name, 1) for name in values)
     out = {}
     for name, s in values.items():
         if s.size == 0:
@@ -323,7 +333,7 @@ def _fits(
     fits: list[tuple[str, dict[str, float], Path]] = [("base", base_offsets, Path(str(opts.scenario)))]
     (out / "scenarios").mkdir(exist_ok=True)
     for q in quantiles:
-        offsets = fit_rows(values, q, keep)
+        offsets = fit_rows(values, q, keep, PER_STEP)
         for name in TARGET_ROWS if opts.fit_target else ():
             # the target rows are only widened: fitted both ways they can collapse (SUMO's leader
             # keeps its 12 m/s after the light: leader_speed fitted to [11.99993, 12], no interior)

@@ -58,6 +58,27 @@ def test_union_bound_is_exact_for_mutually_exclusive_events():
         assert inside_fresh.mean() <= q + 3 * np.sqrt(q * (1 - q) / n) + R / n  # and not far above
 
 
+def test_a_row_pooled_over_both_humans_counts_twice_in_the_union_bound():
+    """One bound for both humans' accelerations: a step is outside when either human is.  With the
+    humans' excesses in different steps, a quantile of the pooled values at level q leaves up to
+    2 (1 - q) of the steps outside; counted twice (PER_STEP) the steps inside are >= q again."""
+    from dfmpc.experiments.calibrate import PER_STEP
+
+    rng = np.random.default_rng(3)
+    n = 20000
+    owner = rng.integers(0, 3, n)  # 0: nobody, 1 or 2: the one human who may be extreme this step
+    a = rng.uniform(-1.0, 0.0, (n, 2))
+    for h in (1, 2):
+        a[owner == h, h - 1] = rng.uniform(1.0, 2.0, int(np.sum(owner == h)))
+    values = {"accel_max": a.ravel()}  # as _row_values pools them
+    for q in (0.9, 0.99):
+        off = fit_rows(values, q, per_step=PER_STEP)["accel_max"]
+        steps_inside = np.mean(np.all(a <= off, axis=1))
+        assert q <= steps_inside <= q + 2 / n, (q, steps_inside)
+        pooled = fit_rows(values, q)["accel_max"]  # one count per row: too few steps covered
+        assert np.mean(np.all(a <= pooled, axis=1)) < q - 0.5 * (1 - q)
+
+
 def test_written_yaml_covers_a_share_q_of_fresh_steps(tmp_path):
     """The scenario YAML written for q < 1, loaded through the scenario loader: on fresh episodes of
     the same driver (other seeds, run here), the share of steps with v(t) in the fitted V and, in the
