@@ -8,8 +8,10 @@ command fits those sets to what a driver (typically ``sumo:...``) actually does:
    assumes) and record every step's inputs ``v_t`` and states ``o_t`` (``observations.csv``).
 2. **Fit.**  For each quantile ``q`` of ``--quantiles``, keep the row normals of the platoon's sets
    and move their offsets so that a share ``q`` of the observed steps lies inside *every* row
-   at once: with ``R`` rows each offset is the empirical ``1 - (1 - q) / R`` quantile of that row's
-   values (a union bound), and the coverage reached on the least-covered row is reported.  The fitted rows
+   at once: each offset is the empirical ``1 - (1 - q) / R`` quantile of that row's values (a union
+   bound), where ``R`` counts the values a step contributes (11: the two rows of ``V`` and the two speed
+   rows hold one bound for both humans and count twice; 7 before 2026-12-17, which covered down to
+   ``1 - 2 (1 - q)`` of the steps), and the coverage reached on the least-covered row is reported.  The fitted rows
    are those of ``V`` (``platoon.human_accel``, both humans) and the driving rows of ``O(t)``
    (``platoon.driving``: speeds, the gap, the TTC row through the same gap, the speed difference),
    fitted on the steps ``t <= N - 1`` in which they apply, and always keeping the scenario's
