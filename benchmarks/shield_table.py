@@ -98,11 +98,14 @@ def short_table(rows: list[dict[str, Any]], run: dict[str, Any], driver: str = "
     drivers = list(dict.fromkeys(r["driver"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     cell = {(r["controller"], r["driver"]): r for r in rows}
-    head = " | ".join(f"violations, {_driver(d)}" for d in drivers)
+    head = " | ".join(_driver(d) for d in drivers)
     lines = [
-        _caption(run),
+        f"Violating steps per driver; interventions and stage cost (against the DFMPC shield's) on "
+        f"`{driver}`. A random policy proposes; {run['episodes']} paired episodes per cell, "
+        f"{'random starts' if run.get('random_start') else 'fixed start'}, "
+        f"commit `{run['commit']}`.",
         "",
-        f"| shield | {head} | interventions, {driver} | stage cost / DFMPC's, {driver} |",
+        f"| shield | {head} | interventions | stage cost |",
         "|---" * (len(drivers) + 3) + "|",
     ]
     for c in controllers:

@@ -62,3 +62,22 @@ def test_the_readmes_speed_table_is_generated_from_the_committed_bench():
     assert block is not None
     assert block.group(1) == module.table(bench, short=True)
     assert f"Commit `{bench['machine']['commit']}`" in block.group(1)
+
+
+def test_the_shield_tables_are_generated_from_the_committed_comparison():
+    """README's shields block and docs/shields.md's full table are what benchmarks/shield_table.py
+    makes of docs/shields/random-200 (whose run.json names the commit)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("shield_table", ROOT / "benchmarks" / "shield_table.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rows, run = module.load(ROOT / "docs" / "shields" / "random-200")
+    for path, name, text in (
+        (ROOT / "README.md", "shields", module.short_table(rows, run)),
+        (ROOT / "docs" / "shields.md", "shields-full", module.full_table(rows, run)),
+    ):
+        block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
+        assert block is not None and block.group(1) == text, path
+        assert f"`{run['commit']}`" in text
