@@ -17,29 +17,33 @@ def reproduced(tmp_path_factory):
     return out
 
 
-def test_summary_has_exactly_the_issue_keys(reproduced):
-    summary = json.loads((reproduced / "summary.json").read_text())
-    assert set(summary) == {
-        "feasible_k0",
-        "open_loop_feasible_k0",
-        "objective_k0",
-        "u0_k0",
-        "constraint_sets_k5_disjoint",
-        "closed_loop",
-        "feasible_region_area",
-        "figures",
-    }
-    assert set(summary["closed_loop"]) == {"A", "B"}
-    for run in summary["closed_loop"].values():
-        assert set(run) == {
-            "steps",
-            "solved_every_step",
-            "candidate_feasible_every_step",
-            "fallbacks",
-            "max_violation",
-            "final_state_norm",
-        }
-    assert set(summary["feasible_region_area"]) == {"dfmpc", "open_loop_rmpc", "multistage"}
+def test_summary_values_recomputed(reproduced, paper):
+    """summary.json against separate computations: X(5) of the environments A and B are disjoint by
+    a scipy LP on their states at k = 5 (simulated here from the environments' inputs), the first
+    input at k = 0 lies in the safe interval of the independent robust LP (tests/independent.py),
+    and each closed loop ran the scenario's episode length."""
+    from dfmpc.core.trajectories import paper_environment
+    from independent import RobustLP
+    from scipy.optimize import linprog
+
+    s = json.loads((reproduced / "summary.json").read_text())
+    o5 = {}
+    for which in ("A", "B"):
+        v = np.asarray(paper_environment(paper, which)).reshape(-1, paper.m_o)
+        o = np.asarray(paper.o0, float)
+        for t in range(5):
+            o = paper.T @ o + paper.S @ v[t]
+        o5[which] = o
+    A_ub = np.vstack([paper.F, paper.F])
+    b_ub = np.concatenate([paper.g - paper.G @ o5["A"], paper.g - paper.G @ o5["B"]])
+    lp = linprog(np.zeros(paper.n_x), A_ub=A_ub, b_ub=b_ub, bounds=(None, None), method="highs")
+    assert lp.status == 2  # infeasible: no ego state in both sets
+    assert s["constraint_sets_k5_disjoint"] is True
+    lo, hi = RobustLP(paper, paper.x0, paper.o0, 0).first_input_range()
+    assert lo - 1e-6 <= float(s["u0_k0"]) <= hi + 1e-6, (lo, hi, s["u0_k0"])
+    assert set(s["closed_loop"]) == {"A", "B"}
+    assert all(run["steps"] == paper.config.episode_steps for run in s["closed_loop"].values())
+    assert set(s["feasible_region_area"]) == {"dfmpc", "open_loop_rmpc", "multistage"}
 
 
 def test_paper_claims_hold(reproduced):
