@@ -164,13 +164,22 @@ def test_episode_replays_the_recording_in_the_moving_frame(recording):
     np.testing.assert_allclose(x, [0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(o, [p_l[0] - p_e[0], v_l[0] - c, p_f[0] - p_e[0], v_f[0] - c], atol=2 * WRITTEN)
     done, t = False, 0
+    sc = base.scenario  # this recording stays inside the sets: the recomputed excess is 0 at every step
     while not done:
+        _, o_prev, k = base.state
         _, _, term, trunc, info = env.step(np.zeros(1, np.float32))
         t += 1
         _, o, _ = base.state
         shift = p_e[0] + c * 0.1 * t
         np.testing.assert_allclose(o, [p_l[t] - shift, v_l[t] - c, p_f[t] - shift, v_f[t] - c], atol=DRIFT)
-        assert info["assumption_violation"] >= 0.0
+        # how far the recorded humans left V and O(k+1), recomputed from the states: v = S^+ (o' - T o)
+        v = np.linalg.pinv(sc.S) @ (o - sc.T @ o_prev)
+        out_v = max(0.0, float(np.max(sc.V.H @ v - sc.V.h)))
+        O = sc.O(k + 1)
+        out_o = max(0.0, float(np.max(O.H @ o - O.h)))
+        assert info["assumption_violation_v"] == pytest.approx(out_v, abs=1e-9)
+        assert info["assumption_violation_o"] == pytest.approx(out_o, abs=1e-9)
+        assert info["assumption_violation"] == pytest.approx(max(out_v, out_o), abs=1e-9)
         done = term or trunc
     assert t == 30
     assert drv.position_error < DRIFT
