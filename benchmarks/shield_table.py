@@ -22,9 +22,9 @@ from dfmpc.experiments.evaluate import wilson_interval
 #: What each controller spec of the comparison is called in the tables.
 NAMES = {
     "random": "none",
-    "random+shield": "DFMPC (certified, project)",
-    "random+shield:mode=exact": "DFMPC (exact, project)",
-    "random+shield:action=replace": "DFMPC (certified, replace)",
+    "random+shield": "DFMPC",
+    "random+shield:mode=exact": "DFMPC exact",
+    "random+shield:action=replace": "DFMPC replace",
     "random+shield:filter=nominal": "nominal PSF",
     "random+shield:filter=cbf": "robust CBF",
 }
@@ -42,8 +42,8 @@ def _driver(driver: str) -> str:
     return driver.removeprefix("sumo:").replace("model=", "SUMO ").replace(":sigma=", " σ=")
 
 
-def _pct(rate: float, lo: float | None = None, hi: float | None = None) -> str:
-    text = f"{100 * rate:.2f} %"
+def _pct(rate: float, lo: float | None = None, hi: float | None = None, digits: int = 2) -> str:
+    text = f"{100 * rate:.{digits}f} %"
     return text if lo is None else f"{text} [{100 * lo:.2f}, {100 * (hi or 0.0):.2f}]"
 
 
@@ -99,19 +99,20 @@ def short_table(rows: list[dict[str, Any]], run: dict[str, Any], driver: str = "
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     cell = {(r["controller"], r["driver"]): r for r in rows}
     head = " | ".join(_driver(d) for d in drivers)
+    start = "random starts" if run.get("random_start") else "fixed start"
     lines = [
-        f"Violating steps per driver; interventions and stage cost (against the DFMPC shield's) on "
-        f"`{driver}`. A random policy proposes; {run['episodes']} paired episodes per cell, "
-        f"{'random starts' if run.get('random_start') else 'fixed start'}, "
-        f"commit `{run['commit']}`.",
+        f"Violating steps; interventions and stage cost (/ DFMPC shield's) on `{driver}`. Random "
+        f"proposals, {run['episodes']} paired episodes, {start}, `{run['commit']}`.",
         "",
         f"| shield | {head} | interventions | stage cost |",
         "|---" * (len(drivers) + 3) + "|",
     ]
     for c in controllers:
-        rates = " | ".join(_pct(cell[(c, d)]["violation_rate_steps"]) if (c, d) in cell else "-" for d in drivers)
+        rates = " | ".join(
+            _pct(cell[(c, d)]["violation_rate_steps"], digits=1) if (c, d) in cell else "-" for d in drivers
+        )
         ref = cell.get((c, driver))
-        inter = _pct(ref["intervention_rate"]) if ref else "-"
+        inter = _pct(ref["intervention_rate"], digits=1) if ref else "-"
         lines.append(f"| {_name(c)} | {rates} | {inter} | {_cost_ratio(rows, ref) if ref else '-'} |")
     return "\n".join(lines)
 
