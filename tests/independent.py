@@ -240,18 +240,23 @@ class RobustLP:
         obj[: self.n_p] = L[0]
         out = []
         for sign in (1.0, -1.0):
-            res = linprog(
-                sign * obj,
-                A_ub=self.A_ub,
-                b_ub=self.b_ub,
-                A_eq=self.A_eq,
-                b_eq=self.b_eq,
-                bounds=self.bounds,
-                method="highs",
-            )
+            res = self.lp(sign * obj)
             assert res.status == 0, res.message
             out.append(sign * res.fun)
         return out[0], out[1]
+
+    def lp(self, objective: np.ndarray, method: str = "highs", **options):  # type: ignore[no-untyped-def]
+        """``min objective' y`` over the LP's feasible set (scipy's HiGHS, ``options`` to it)."""
+        return linprog(
+            objective,
+            A_ub=self.A_ub,
+            b_ub=self.b_ub,
+            A_eq=self.A_eq,
+            b_eq=self.b_eq,
+            bounds=self.bounds,
+            method=method,
+            options=options or None,
+        )
 
     def min_cost(self, o_nominal: np.ndarray):  # type: ignore[no-untyped-def]
         """min of the nominal cost (sum x'Qx + u'Ru over the horizon, x_N'Px_N with P from scipy's

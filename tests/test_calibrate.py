@@ -182,22 +182,12 @@ def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
     # the independent dualized LP (tests/independent.py, a feasibility problem for HiGHS)
     from dfmpc.core.checks import check_assumptions
     from independent import RobustLP
-    from scipy.optimize import linprog
 
     assert rows[-1]["check_passes"] is check_assumptions(hull).holds
     lp = RobustLP(hull, hull.x0, hull.o0, 0)
     # HiGHS's interior point decides this LP in about a second; its dual simplex ran out of
     # numerics after 276 s (status 4), which would have passed as "not feasible"
-    res = linprog(
-        np.zeros(lp.n_y),
-        A_ub=lp.A_ub,
-        b_ub=lp.b_ub,
-        A_eq=lp.A_eq,
-        b_eq=lp.b_eq,
-        bounds=lp.bounds,
-        method="highs-ipm",
-        options={"time_limit": 60},
-    )
+    res = lp.lp(np.zeros(lp.n_y), method="highs-ipm", time_limit=60)
     assert res.status in (0, 2), res.message  # a verdict: feasible or infeasible
     assert rows[-1]["dfmpc_feasible_k0"] is (res.status == 0)
 
