@@ -94,6 +94,9 @@ class EvaluationSection:
     shield: tuple[bool, ...] = (False, True)
     #: also evaluate the agents trained without the shield behind it (else without it only)
     shield_unshielded_agents: bool = True
+    #: the DFMPC shield's mode at evaluation (``+shield:mode=...``): ``exact`` measures the minimal
+    #: intervention, whatever mode the agent trained with; ``certified`` is the training default
+    shield_mode: str = "certified"
     references: tuple[str, ...] = ("dfmpc", "clairvoyant")
     steps: Optional[int] = None  # episode length (default: the scenario's)
     #: every episode starts from the environment's random initial state of its seed; from the
@@ -186,6 +189,8 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     for d in (*cfg.drivers, *cfg.evaluation.drivers):
         if d not in DRIVERS:
             raise ConfigError("drivers", f"names among {sorted(DRIVERS)}", d)
+    if cfg.evaluation.shield_mode not in ("certified", "exact"):
+        raise ConfigError("evaluation.shield_mode", "one of ['certified', 'exact']", cfg.evaluation.shield_mode)
     if cfg.evaluation.episodes < 0:
         raise ConfigError("evaluation.episodes", "an integer >= 0", cfg.evaluation.episodes)
     for name in cfg.variants:
@@ -423,7 +428,9 @@ def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, 
                 for shield in cfg.evaluation.shield:
                     if shield and not trained_shielded and not cfg.evaluation.shield_unshielded_agents:
                         continue
-                    names[f"{over['algo']}:{path}{'+shield' if shield else ''}"] = (variant, driver, s, shield)
+                    mode = cfg.evaluation.shield_mode
+                    suffix = ("+shield" if mode == "certified" else f"+shield:mode={mode}") if shield else ""
+                    names[f"{over['algo']}:{path}{suffix}"] = (variant, driver, s, shield)
     return names
 
 

@@ -36,6 +36,7 @@ evaluation:
   seed: 1000
   shield: [false, true]
   shield_unshielded_agents: false
+  shield_mode: exact
   references: [dfmpc]
   steps: 5
 """
@@ -104,7 +105,7 @@ def test_summary_matches_the_evaluation_table(grid):
     assert set(keyed) == {("ppo-shield", False), ("ppo-shield", True), ("ppo-lagrangian", False)}
     for (variant, shield), row in keyed.items():
         cells = [
-            r for r in evaluation if f"/{variant}/" in r["controller"] and r["controller"].endswith("+shield") == shield
+            r for r in evaluation if f"/{variant}/" in r["controller"] and ("+shield" in r["controller"]) == shield
         ]
         assert len(cells) == 2 and row["seeds"] == 2
         assert row["violation_rate"] == pytest.approx(np.mean([c["violation_rate_steps"] for c in cells]))
@@ -113,6 +114,10 @@ def test_summary_matches_the_evaluation_table(grid):
         assert row["stage_cost_to_dfmpc"] == pytest.approx(row["mean_stage_cost"] / ref["mean_stage_cost"])
     assert keyed[("ppo-shield", True)]["violation_rate"] == 0.0
     assert keyed[("ppo-shield", False)]["train_violation_rate"] == 0.0
+    # the agents are evaluated behind the shield in the grid's evaluation.shield_mode, not the training's
+    episodes = [json.loads(line) for line in open(out / "evaluation" / "episodes.jsonl")]
+    shielded = [e for e in episodes if "+shield" in e["controller"]]
+    assert shielded and {e["shield_mode"] for e in shielded} == {"exact"}
     # the evaluation draws each episode's initial state (the default): held-out seeds mean something
     assert json.loads((out / "evaluation" / "run.json").read_text())["random_start"] is True
     assert keyed[("ppo-lagrangian", False)]["train_violation_rate"] > 0.0
@@ -185,7 +190,7 @@ def test_bad_grids_name_the_key(tmp_path):
 
 
 def test_builtin_experiments_load():
-    for name in ("tiny", "shielded-rl-short", "shielded-rl", "shielded-rl-20k"):
+    for name in ("tiny", "shielded-rl-short", "shielded-rl", "shielded-rl-20k", "shielded-rl-100k"):
         cfg = load_experiment(name)
         assert cfg.variants and cfg.seeds
 

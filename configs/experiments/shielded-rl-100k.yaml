@@ -1,0 +1,26 @@
+# Issue 31, item 4: the shielded variants of shielded-rl.yaml and the residual agent at 100k steps
+# on 3 seeds, behind the certified shield (SAC trains at about 60 steps/s here, PPO at about 145:
+# 17-28 min of one core per run; run it with --jobs 2 --resume).  The final agents' interventions
+# are evaluated with the exact shield, so that the figure does not depend on the training mode.
+name: shielded-rl-100k
+timesteps: 100000
+curve_every: 5000
+checkpoint_every: 5000
+seeds: [0, 1, 2]
+drivers: [uniform]
+variants:
+  ppo-shield-beta: {algo: ppo, shield: {enabled: true, beta: 1.0}}
+  sac-shield-proposed: {algo: sac, shield: {enabled: true, beta: 1.0, learner_action: proposed}}
+  # the action corrects the shield's shifted candidate (configs/train/sac-residual.yaml)
+  sac-residual:
+    algo: sac
+    shield: {enabled: true, beta: 1.0, learner_action: proposed}
+    residual: {base: candidate, scale: 2.0}
+evaluation:
+  episodes: 100
+  drivers: [uniform, idm, adversarial]
+  seed: 1000
+  shield: [false, true]
+  shield_mode: exact
+  references: [dfmpc, clairvoyant]
+  random_start: true
