@@ -3,7 +3,7 @@ and the :class:`~dfmpc.controllers.base.Controller` each one builds.
 
 A spec is ``BASE[:OPTIONS][+shield[:filter=F][:mode=M][:action=A]]``:
 
-* ``BASE`` is an MPC of :data:`~dfmpc.controllers.baselines.CONTROLLERS` (``dfmpc``,
+* ``BASE`` is an MPC of :data:`~dfmpc.controllers.factory.CONTROLLERS` (``dfmpc``,
   ``open-loop-rmpc``, ``nominal-mpc``, ``clairvoyant``, ``multistage``), a saved SB3 model
   ``ppo:PATH`` / ``sac:PATH`` / ``td3:PATH``, ``random`` (uniform actions) or ``brake``
   (decelerate to standstill and hold);
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers.base import Controller, StepResult, brake_input, unsolved_step
-from ..controllers.baselines import CONTROLLERS, make_controller
+from ..controllers.factory import CONTROLLERS, make_controller
 from ..controllers.settings import ControllerSettings
 from ..core.config import from_mapping
 from ..core.errors import ValidationError

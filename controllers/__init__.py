@@ -10,16 +10,9 @@ holds what only they read.
 """
 
 from .base import StepResult
-from .baselines import (
-    CONTROLLERS,
-    BaselineController,
-    ClairvoyantMPC,
-    MultistageMPC,
-    NominalMPC,
-    OpenLoopRobustMPC,
-    make_controller,
-)
+from .baselines import BaselineController, ClairvoyantMPC, MultistageMPC, NominalMPC, OpenLoopRobustMPC
 from .dfmpc import DFMPC, DFMPCController, FaultInjector
+from .factory import CONTROLLERS, make_controller
 from .filter import SafetyFilter
 from .settings import ControllerSettings
 

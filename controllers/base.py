@@ -86,7 +86,7 @@ NO_SOLVE = "no_solve"
 @runtime_checkable
 class Controller(Protocol):
     """What drives the ego in a closed loop: the DFMPC and its baselines
-    (:func:`~dfmpc.controllers.baselines.make_controller`), the safety filter, and the learned,
+    (:func:`~dfmpc.controllers.factory.make_controller`), the safety filter, and the learned,
     random and braking policies of :mod:`dfmpc.agents.specs`.
 
     ``reset`` starts an episode (``seed`` seeds what draws at random; solvers ignore it), ``act``

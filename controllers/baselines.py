@@ -31,8 +31,8 @@ from ..core.scenario import Scenario, load_scenario
 from ..ocp.qp import QPResult, QPSettings, solve_qp
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure
-from .base import Controller, StepResult, emergency_input, validate_measurement
-from .dfmpc import DFMPC, DFMPCController
+from .base import StepResult, emergency_input, validate_measurement
+from .dfmpc import DFMPC
 
 
 def _scenario(scenario: Scenario | str) -> Scenario:
@@ -91,7 +91,7 @@ class _SequenceMPC:
         mu = res.x
         objective = float(mu @ H @ mu + 2 * f @ mu + c0)
         info = dict(info or {}, iterations=res.iterations, solver=res.solver)
-        return _open_loop_solution(st, mu, mu[:m].copy(), (x, o, k), w, objective, elapsed, info)
+        return open_loop_solution(st, mu, mu[:m].copy(), (x, o, k), w, objective, elapsed, info)
 
     #: Weight of ``||u_rest||^2`` in the filter's objective: it only makes the minimiser unique.
     filter_regularization = 1e-8
@@ -321,10 +321,10 @@ class MultistageMPC:
         u_first = self._E[0] @ z  # branch 0 as the reported nominal plan
         objective = float(z @ Hs @ z + 2 * fs @ z + c_tot)
         info = {"branches": len(ws), "iterations": res.iterations, "solver": res.solver}
-        return _open_loop_solution(st, u_first, z[:m].copy(), (x, o, k), ws[0], objective, elapsed, info)
+        return open_loop_solution(st, u_first, z[:m].copy(), (x, o, k), ws[0], objective, elapsed, info)
 
 
-def _open_loop_solution(
+def open_loop_solution(
     st: OCPStructure,
     plan: np.ndarray,
     u0: np.ndarray,
@@ -416,24 +416,3 @@ class BaselineController:
             solve_time=time.perf_counter() - t0,
             k=k,
         )
-
-
-def make_controller(name: str, scenario: Scenario | str = "paper", **kwargs: Any) -> Controller:
-    """Closed-loop controller by name: ``dfmpc``, ``open-loop-rmpc``, ``nominal-mpc``,
-    ``clairvoyant``, ``multistage`` (with keyword options of the class)."""
-    sc = _scenario(scenario)
-    if name == "dfmpc":
-        return DFMPCController(sc, **kwargs)
-    if name == "open-loop-rmpc":
-        return DFMPCController(sc, feedback=False, **kwargs)
-    if name == "nominal-mpc":
-        return BaselineController(NominalMPC(sc, **kwargs))
-    if name == "clairvoyant":
-        return BaselineController(ClairvoyantMPC(sc, **kwargs))
-    if name == "multistage":
-        return BaselineController(MultistageMPC(sc, **kwargs))
-    raise ValidationError("controller", f"one of {list(CONTROLLERS)}", name)
-
-
-#: The closed-loop controllers by name (:func:`make_controller`); the one list the experiments use.
-CONTROLLERS = ("dfmpc", "open-loop-rmpc", "nominal-mpc", "clairvoyant", "multistage")

@@ -151,7 +151,7 @@ def observe(
     draws each episode's initial state (a deterministic driver otherwise repeats one episode)."""
     import gymnasium as gym
 
-    from ..controllers.baselines import make_controller
+    from ..controllers.factory import make_controller
     from ..envs.registry import parse_driver_spec
     from .backends import progress_bar
 

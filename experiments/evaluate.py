@@ -36,7 +36,7 @@ import numpy as np
 
 from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller, shield_env
 from ..controllers.base import NO_SOLVE, Controller
-from ..controllers.baselines import CONTROLLERS
+from ..controllers.factory import CONTROLLERS
 from ..core.config import options_with
 from ..core.errors import ValidationError
 from ..core.files import write_atomic

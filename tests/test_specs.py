@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from dfmpc.agents.specs import ControllerSpec, build_controller, parse_controller
 from dfmpc.controllers.base import NO_SOLVE, Controller
-from dfmpc.controllers.baselines import CONTROLLERS, make_controller
+from dfmpc.controllers.factory import CONTROLLERS, make_controller
 from dfmpc.core.errors import ConfigError, ValidationError
 from dfmpc.envs.registry import DriverSpec, make_driver
 

@@ -227,7 +227,7 @@ def test_bad_options_and_specs():
 
 def test_controllers_survive_humans_outside_the_sets():
     """With SUMO's default humans W_k becomes empty: every controller reports a status, no crash."""
-    from dfmpc.controllers.baselines import make_controller
+    from dfmpc.controllers.factory import make_controller
 
     env = make_env(model="Krauss", sigma=0.0)
     sc = env.unwrapped.scenario
@@ -252,7 +252,7 @@ def test_controllers_survive_humans_outside_the_sets():
 def test_evaluate_reports_assumption_failures(tmp_path):
     """``dfmpc evaluate`` with a driver spec: its assumption-failure rate equals a recount of the same
     paired episodes run here by hand."""
-    from dfmpc.controllers.baselines import make_controller
+    from dfmpc.controllers.factory import make_controller
     from dfmpc.experiments.evaluate import episode_seed, evaluate
 
     spec = "sumo:model=Krauss:sigma=0.0"

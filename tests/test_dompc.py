@@ -1,0 +1,93 @@
+"""do-mpc's solve of the scenario tree (controllers/dompc.py, the extra ``[dompc]``) against the tree
+QP written here with cvxpy (tests/independent.py), on the paper's platoon: the same first input, the
+same branch plans and cost, every branch's rows kept along its own environment trajectory
+(simulated here), and a failed solve reported as a status with the baselines' fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("do_mpc")
+
+from dfmpc.controllers.baselines import BaselineController, MultistageMPC  # noqa: E402
+from dfmpc.controllers.dompc import DompcMultistageMPC  # noqa: E402
+from dfmpc.controllers.factory import make_controller  # noqa: E402
+from dfmpc.core.errors import ValidationError  # noqa: E402
+from dfmpc.core.scenario import load_scenario  # noqa: E402
+from independent import rows_along, sequence_cost, sequence_qp  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::FutureWarning")
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def dompc(sc):
+    return DompcMultistageMPC(sc)
+
+
+def _states(sc):
+    """The paper's initial state, and states that the project's tree visits in closed loop with the
+    uniform driver from two random starts (k = 3 and 8)."""
+    import gymnasium as gym
+
+    out = [(sc.x0, sc.o0, 0)]
+    ctrl = make_controller("multistage", sc)
+    for seed in (11, 12):
+        env = gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True)
+        env.reset(seed=seed)
+        base = env.unwrapped
+        for k in range(9):
+            x, o, _ = base.state
+            if k in (3, 8):
+                out.append((np.array(x), np.array(o), k))
+            env.step(base.physical_to_action(ctrl.act(x, o, k).u, exact=True))
+    return out
+
+
+def test_dompc_solves_the_tree_qp_and_every_branch_keeps_its_rows(sc, dompc):
+    tree = MultistageMPC(sc)
+    for x, o, k in _states(sc):
+        ws = tree.branch_inputs(sc.admissible.build(k, o))
+        assert len(ws) == 4
+        branches = [(w, lambda t, b=b: (t, b if t > 0 else None)) for b, w in enumerate(ws)]
+        status, value, u = sequence_qp(sc, x, o, None, branches=branches)
+        assert status == "optimal"
+        sol = dompc.solve(x, o, k)
+        assert sol.feasible and sol.info["solver"] == "do-mpc/IPOPT"
+        assert sol.u0[0] == pytest.approx(float(u[(0, None)][0]), abs=1e-4)
+        assert sol.objective == pytest.approx(value, rel=1e-6)
+        plans = dompc.branch_plans()
+        for b, (w, key) in enumerate(branches):
+            expected = np.concatenate([u[key(t)] for t in range(sc.N)])
+            assert np.allclose(plans[b], expected, atol=1e-3)
+            assert np.max(rows_along(sc, x, o, w, plans[b])) <= 1e-6
+        # the cost is the branches' mean, each recomputed by simulation here
+        assert sol.objective == pytest.approx(np.mean([sequence_cost(sc, x, p) for p in plans]), rel=1e-9)
+        # and do-mpc agrees with the project's own tree (PIQP)
+        assert np.allclose(sol.mu, tree.solve(x, o, k).mu, atol=1e-3)
+
+
+def test_a_failed_dompc_solve_is_a_status_and_the_closed_loop_falls_back(sc):
+    """1.5 m behind the leader at 4 m/s more: the first state row (6 m gap) cannot hold."""
+    ctrl = make_controller("multistage-dompc", sc)
+    assert isinstance(ctrl, BaselineController)
+    first = ctrl.act(sc.x0, sc.o0, 0)
+    assert not first.fallback and first.status == "optimal"
+    x, o = np.array([-47.0, 12.0]), np.array([-45.5, 8.0, -75.5, 8.0])
+    step = ctrl.act(x, o, 1)
+    assert step.status in ("infeasible", "solver_error") and step.fallback
+    assert step.fallback_kind == "previous-plan"
+    assert step.u[0] == pytest.approx(first.solution.mu[1], abs=1e-9)  # the plan's next input
+    # and the next solve starts afresh: back at a feasible state it solves again
+    again = ctrl.act(sc.x0, sc.o0, 0)
+    assert again.status == "optimal" and again.u[0] == pytest.approx(first.u[0], abs=1e-4)
+
+
+def test_dompc_options_are_checked(sc):
+    with pytest.raises(ValidationError, match="tol"):
+        DompcMultistageMPC(sc, tol=2.0)
