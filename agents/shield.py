@@ -63,7 +63,6 @@ import numpy as np
 from ..controllers.base import Controller, StepResult
 from ..controllers.baselines import BaselineController, NominalMPC
 from ..controllers.cbf import RobustCBFFilter
-from ..controllers.dfmpc import Policy
 from ..controllers.filter import MODES, Mode, SafetyFilter
 from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
@@ -223,8 +222,10 @@ class DFMPCShield(Shield):
         plan that the next step's candidate shifts.  The guarantee is the same (that policy is in
         ``Pi_k``); a step costs one DFMPC solve more whenever it intervenes.  Should that solve fail,
         the filtered input is applied (path ``"replace-failed"``).
-    solver, policy, slice_filter, cache_size, first_step_cache, fault_rate, fault_seed, fault_after:
-        Passed to :class:`~dfmpc.controllers.filter.SafetyFilter` (in the exact mode ``slice_filter``
+    **filter_options:
+        ``solver``, ``policy``, ``slice_filter``, ``cache_size``, ``first_step_cache``, ``fault_rate``,
+        ``fault_seed``, ``fault_after``: passed to :class:`~dfmpc.controllers.filter.SafetyFilter` (in
+        the exact mode ``slice_filter``
         and ``cache_size`` choose how often the exact answer is found without a QP; they never change
         it).
     recovery:
@@ -242,16 +243,9 @@ class DFMPCShield(Shield):
         env: gym.Env,
         mode: Mode = "certified",
         beta: float = 0.0,
-        solver: str = "PIQP",
-        policy: Policy = "disturbance",
-        slice_filter: bool = True,
-        cache_size: int = 64,
-        first_step_cache: Any = None,
-        fault_rate: float = 0.0,
-        fault_seed: int | None = None,
-        fault_after: int = 0,
         recovery: str = "resolve",
         action: str = "project",
+        **filter_options: Any,
     ) -> None:
         super().__init__(env, beta)
         if mode not in MODES:
@@ -267,15 +261,8 @@ class DFMPCShield(Shield):
             sc,
             mode=mode,
             start_box=StartBox.around(sc.x0, sc.o0, low, high),
-            first_step_cache=first_step_cache,
-            policy=policy,
-            solver=solver,
-            slice_filter=slice_filter,
-            cache_size=cache_size,
-            fault_rate=fault_rate,
-            fault_seed=fault_seed,
-            fault_after=fault_after,
             control=ControllerSettings(recovery=recovery),
+            **filter_options,
         )
 
     def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:

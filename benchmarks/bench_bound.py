@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 from dfmpc.core.files import write_json
-from dfmpc.experiments.bench import percentiles
+from dfmpc.experiments.bench import percentiles, print_timing_rows
 
 
 def run(
@@ -177,20 +177,19 @@ def main(argv: list[str] | None = None) -> int:
     res = run(a.episodes, a.steps, a.seed, a.active_tol, a.repeat, a.kkt, a.kkt_sample)
     res["wall_time_s"] = time.perf_counter() - t0
 
-    def line(name: str, p: dict[str, float] | None) -> None:
-        if p:
-            print(f"  {name:<58s} p50 {p['p50_ms']:7.1f} ms  p95 {p['p95_ms']:7.1f} ms  (n={p['n']})")
-
     print(
         f"bench_bound on {res['machine'].get('cpu', '?')}, {res['machine']['cpus']} cores; paper scenario, "
         f"{res['states']} closed-loop states"
     )
-    line("controller step, end to end", res["controller_step"])
-    line("controller step, PIQP time (all rounds)", res["controller_step_qp"])
-    line("lower bound: master with only the active rows (wall)", res["bound"])
-    line("lower bound: PIQP time", res["bound_qp"])
-    line("lower bound, steps k < 5", res["bound_early_k_lt_5"])
-    line("lower bound, steps k >= 5", res["bound_late_k_ge_5"])
+    labels = {
+        "controller_step": "controller step, end to end",
+        "controller_step_qp": "controller step, PIQP time (all rounds)",
+        "bound": "lower bound: master with only the active rows (wall)",
+        "bound_qp": "lower bound: PIQP time",
+        "bound_early_k_lt_5": "lower bound, steps k < 5",
+        "bound_late_k_ge_5": "lower bound, steps k >= 5",
+    }
+    print_timing_rows([(label, res[key]) for key, label in labels.items()], width=58)
     print(
         f"  active rows {res['active_rows_mean']:.1f} per state (working set {res['working_rows_mean']:.1f}); "
         f"lower-bound PIQP iterations {res['bound_iterations_mean']:.1f}; unsolved {res['bound_unsolved']}; "

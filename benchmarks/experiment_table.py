@@ -12,7 +12,7 @@ import json
 import math
 from pathlib import Path
 
-from dfmpc.core.files import replace_block
+from dfmpc.core.files import print_or_replace_block
 
 
 def _f(v: float | None, pct: bool = False) -> str:
@@ -57,10 +57,7 @@ def main() -> None:
     ap.add_argument("--readme", type=Path)
     args = ap.parse_args()
     text = table(args.folder, args.driver)
-    if args.readme is None:
-        print(text)
-        return
-    replace_block(args.readme, "rl", text)
+    print_or_replace_block(text, args.readme, "rl")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from dfmpc.core.files import replace_block
+from dfmpc.core.files import print_or_replace_block
 
 
 def _k_row(by_k: dict[str, float]) -> str:
@@ -91,10 +91,7 @@ def main() -> None:
     ap.add_argument("--short", action="store_true", help="without the per-k figures")
     args = ap.parse_args()
     text = table(json.loads(args.bench.read_text()), short=args.short)
-    if args.readme is None:
-        print(text)
-        return
-    replace_block(args.readme, "speed", text)
+    print_or_replace_block(text, args.readme, "speed")
 
 
 if __name__ == "__main__":

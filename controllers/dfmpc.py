@@ -429,7 +429,8 @@ class DFMPC:
 class DFMPCController(RecedingHorizon):
     """Closed-loop DFMPC with the candidate certificate and fallback of Proposition 2.
 
-    Parameters are those of :class:`DFMPC`, plus
+    Keyword arguments other than these go to :class:`DFMPC` (``policy``, ``solver``, ``method``,
+    ``feedback``, ``settings``, ``control``, the fault injection, ``strict``):
 
     check_candidate:
         Check the shifted candidate at every step (default ``True``).
@@ -450,11 +451,7 @@ class DFMPCController(RecedingHorizon):
     def __init__(
         self,
         scenario: Scenario | str = "paper",
-        policy: Policy = "disturbance",
-        solver: str = "PIQP",
-        method: Method = "rowgen",
         check_candidate: bool = True,
-        feedback: bool = True,
         first_step_retries: int = 5,
         cache_size: int = 64,
         dfmpc: DFMPC | None = None,
@@ -465,7 +462,7 @@ class DFMPCController(RecedingHorizon):
                 "objective", "no objective (the safety filter is dfmpc.controllers.SafetyFilter)", kwargs["objective"]
             )
         self._cache = ExactInputCache(cache_size)
-        solver_ = dfmpc or DFMPC(scenario, policy=policy, solver=solver, method=method, feedback=feedback, **kwargs)
+        solver_ = dfmpc or DFMPC(scenario, **kwargs)
         super().__init__(solver_, check_candidate=check_candidate, first_step_retries=first_step_retries)
         self.cache_size = cache_size
         self.reset()

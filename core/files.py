@@ -100,3 +100,12 @@ def replace_block(path: str | Path, name: str, text: str) -> None:
     if n != 1:
         raise ValidationError(str(path), f"one {name}:begin/{name}:end block", f"{n} blocks")
     path.write_text(new)
+
+
+def print_or_replace_block(text: str, path: str | Path | None, name: str) -> None:
+    """A generated table: printed without a ``path``, else written into its ``name`` block there
+    (:func:`replace_block`)."""
+    if path is None:
+        print(text)
+    else:
+        replace_block(path, name, text)

@@ -549,8 +549,7 @@ def _shield_rows(episodes: int, seed: int, floor: bool) -> list[dict[str, Any]]:
 
 
 def _print_dfmpc(stats: dict[str, Any]) -> None:
-    _print_row("optimized DFMPC step", stats["step"])
-    _print_row("optimized DFMPC solve", stats["solve"])
+    print_timing_rows([("optimized DFMPC step", stats["step"]), ("optimized DFMPC solve", stats["solve"])])
     print(
         f"  construct {stats['construct_s']:.3f} s, first step (cold) {stats['first_step_s']:.3f} s, "
         f"LP calls/step {stats['mean_lp_calls']:.1f}, master rounds/step {stats['mean_rounds']:.2f}, "
@@ -560,8 +559,9 @@ def _print_dfmpc(stats: dict[str, Any]) -> None:
 
 
 def _print_reference(ref: dict[str, Any], speedup: float) -> None:
-    _print_row("reference (all rows dualized)", ref["solve"])
-    _print_row("optimized, cold, same states", ref["optimized_cold_solve"])
+    print_timing_rows(
+        [("reference (all rows dualized)", ref["solve"]), ("optimized, cold, same states", ref["optimized_cold_solve"])]
+    )
     print(
         f"  objective agreement: max rel diff {ref['objective_rel_diff_max']:.2e} "
         f"(abs {ref['objective_abs_diff_max']:.2e}); "
@@ -572,7 +572,7 @@ def _print_reference(ref: dict[str, Any], speedup: float) -> None:
 
 def _print_casadi(cas: dict[str, Any]) -> None:
     if "solve" in cas:
-        _print_row("CasADi + IPOPT (paper's toolchain)", cas["solve"])
+        print_timing_rows([("CasADi + IPOPT (paper's toolchain)", cas["solve"])])
     else:
         print(f"  casadi: {cas['skipped']}")
 
@@ -622,5 +622,8 @@ def _print_shield(sh: dict[str, Any]) -> None:
     print("    p50 per k [ms]: " + " ".join(f"{k}:{v:.0f}" for k, v in sh["p50_ms_by_k"].items()))
 
 
-def _print_row(name: str, p: dict[str, float]) -> None:
-    print(f"  {name:<40s} p50 {p['p50_ms']:8.1f} ms   p95 {p['p95_ms']:8.1f} ms   (n={p['n']})")
+def print_timing_rows(rows: list[tuple[str, dict[str, float] | None]], width: int = 40) -> None:
+    """One line per ``(name, timing)``: p50 and p95 [ms] and the count (rows without a timing left out)."""
+    for name, p in rows:
+        if p:
+            print(f"  {name:<{width}s} p50 {p['p50_ms']:8.1f} ms   p95 {p['p95_ms']:8.1f} ms   (n={p['n']})")

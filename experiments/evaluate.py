@@ -40,6 +40,7 @@ from ..controllers.factory import CONTROLLERS
 from ..core.config import options_with
 from ..core.errors import ValidationError
 from ..core.files import write_atomic
+from ..core.logs import MessageLog
 from ..envs.registry import DriverSpec
 from ..envs.statistics import SafetyTally, answer_of
 from .backends import Workers, run_tasks
@@ -86,21 +87,12 @@ RESULT_FIELDS = [
 ]
 
 
-class _LineCollector(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__(logging.WARNING)
-        self.lines: list[str] = []
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.lines.append(record.getMessage())
-
-
 class _captured_logs:
     """Collect the ``dfmpc`` loggers' warnings of a block instead of printing them."""
 
     def __enter__(self) -> list[str]:
         self.logger = logging.getLogger("dfmpc")
-        self.handler = _LineCollector()
+        self.handler = MessageLog(logging.WARNING)
         self.propagate = self.logger.propagate
         self.logger.addHandler(self.handler)
         self.logger.propagate = False

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core.config import options_with
+from ..core.logs import MessageLog
 from .provenance import source_commit
 
 DRIVERS = ("uniform", "idm", "adversarial", "vertex")
@@ -35,15 +36,8 @@ FALLBACK_MESSAGES = (
 )
 
 
-class _Counter(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__(logging.INFO)
-        self.fallbacks = 0
-
-    def emit(self, record: logging.LogRecord) -> None:
-        msg = record.getMessage()
-        if any(m in msg for m in FALLBACK_MESSAGES):
-            self.fallbacks += 1
+def _is_fallback(message: str) -> bool:
+    return any(m in message for m in FALLBACK_MESSAGES)
 
 
 _CACHE: dict[tuple, Any] = {}
@@ -70,7 +64,7 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
         if random_start:
             kwargs["randomize_initial_state"] = True
         base = gym.make("dfmpc/Platoon-v0", **kwargs)
-        handler = _Counter()
+        handler = MessageLog(logging.INFO, keep=_is_fallback)
         logging.getLogger("dfmpc.controllers").addHandler(handler)
         logging.getLogger("dfmpc.controllers").setLevel(logging.INFO)
         if mode.startswith("shield"):
@@ -89,7 +83,7 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
         loop.dfmpc.faults.rate = rate
         _CACHE[key] = (env, ctrl, handler, loop.warm_state())
     env, ctrl, handler, warm = _CACHE[key]
-    logged_before = handler.fallbacks
+    logged_before = len(handler.lines)
     loop = ctrl if ctrl is not None else env.controller
     loop.reset()
     loop.set_warm_state(warm)
@@ -97,7 +91,7 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
     loop.dfmpc.faults.calls = 0
     out: dict[str, Any] = {"mode": mode, "driver": driver, "seed": seed, "random_start": random_start, **_counts()}
     _run(env, ctrl, seed, out)
-    out["logged_fallbacks"] = handler.fallbacks - logged_before
+    out["logged_fallbacks"] = len(handler.lines) - logged_before
     out["seconds"] = time.perf_counter() - t_start
     return out
 

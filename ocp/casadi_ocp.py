@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..core.scenario import Scenario
-from .dualized import padded_admissible
+from .dualized import dual_sizes, padded_admissible
 from .structure import OCPStructure
 
 #: IPOPT options used unless overridden.  ``print_level 0`` / ``sb yes`` silence IPOPT.  With
@@ -73,12 +73,8 @@ class CasadiOCP:
         t0 = time.perf_counter()
         self.scenario = scenario
         st = self.structure = OCPStructure(scenario, feedback=feedback)
-        N, n, m, n_o, m_o = st.N, st.n, st.m, st.n_o, st.m_o
-        nw = N * m_o
-        P0, _ = padded_admissible(scenario, 0, scenario.o0)
-        nW = P0.shape[0]
-        robust = np.flatnonzero(st.robust)
-        det = np.flatnonzero(st.deterministic)
+        N, n, m, n_o = st.N, st.n, st.m, st.n_o
+        nw, nW, robust, det = dual_sizes(st)
         nR = robust.size
         self.n_robust = nR
 

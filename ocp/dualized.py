@@ -63,6 +63,16 @@ def padded_admissible(scenario: Scenario, k: int, o: np.ndarray) -> tuple[np.nda
     return np.vstack(rows), np.concatenate(rhs)
 
 
+def dual_sizes(structure: OCPStructure) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """What every dualized formulation needs to size its multipliers: ``(n_w, n_W, robust, det)``,
+    the length ``N m_o`` of the environment inputs, the rows of the padded ``W_k`` (one shape for
+    every ``k``), and the indices of the robust rows (dualized) and of the deterministic ones."""
+    sc = structure.scenario
+    P0, _ = padded_admissible(sc, 0, sc.o0)
+    robust, det = np.flatnonzero(structure.robust), np.flatnonzero(structure.deterministic)
+    return structure.N * structure.m_o, P0.shape[0], robust, det
+
+
 class DualizedOCP:
     """Reference formulation, compiled once; :meth:`solve` re-binds the parameters.
 
@@ -85,13 +95,8 @@ class DualizedOCP:
         self.policy = policy
         self.solver = solver
         st = self.structure = OCPStructure(scenario, feedback=feedback)
-        N = st.N
-        n, m, n_o, m_o = st.n, st.m, st.n_o, st.m_o
-        nw = N * m_o
-        P0, q0 = padded_admissible(scenario, 0, scenario.o0)
-        nW = P0.shape[0]
-        robust = np.flatnonzero(st.robust)
-        det = np.flatnonzero(st.deterministic)
+        N, n, m, n_o = st.N, st.n, st.m, st.n_o
+        nw, nW, robust, det = dual_sizes(st)
         nR = robust.size
         t0 = time.perf_counter()
         self.x = cp.Parameter(n, name="x")

@@ -20,7 +20,6 @@ except ImportError:
     pytest.skip("casadi is an optional bench extra: pip install -e '.[bench]'", allow_module_level=True)
 
 from dfmpc.controllers.dfmpc import DFMPC  # noqa: E402  (after the import check)
-from dfmpc.core.scenario import load_scenario  # noqa: E402
 from dfmpc.core.worstcase import exact_row_maxima  # noqa: E402
 from dfmpc.ocp.casadi_ocp import CasadiOCP  # noqa: E402
 from dfmpc.ocp.dualized import DualizedOCP  # noqa: E402
@@ -30,27 +29,22 @@ FEAS_TOL = 1e-5
 
 
 @pytest.fixture(scope="module")
-def sc():
-    return load_scenario("paper")
+def casadi_ocp(paper):
+    return CasadiOCP(paper)
 
 
 @pytest.fixture(scope="module")
-def casadi_ocp(sc):
-    return CasadiOCP(sc)
+def reference(paper):
+    return DualizedOCP(paper)
 
 
 @pytest.fixture(scope="module")
-def reference(sc):
-    return DualizedOCP(sc)
-
-
-@pytest.fixture(scope="module")
-def states(sc):
+def states(paper):
     """``(x, o, k)`` at k = 0 and one closed-loop step later (zero human acceleration)."""
-    u0 = DFMPC(sc).solve(sc.x0, sc.o0, 0).u0
-    x1 = sc.A @ sc.x0 + sc.B @ u0
-    o1 = sc.T @ sc.o0
-    return [(np.asarray(sc.x0, float), np.asarray(sc.o0, float), 0), (x1, o1, 1)]
+    u0 = DFMPC(paper).solve(paper.x0, paper.o0, 0).u0
+    x1 = paper.A @ paper.x0 + paper.B @ u0
+    o1 = paper.T @ paper.o0
+    return [(np.asarray(paper.x0, float), np.asarray(paper.o0, float), 0), (x1, o1, 1)]
 
 
 @pytest.fixture(scope="module")
@@ -64,10 +58,10 @@ def _check_agreement(out, ref):
     assert out["objective"] == pytest.approx(ref["objective"], rel=REL_TOL)
 
 
-def _check_robust(sc, ocp, out, x, o, k):
+def _check_robust(paper, ocp, out, x, o, k):
     st = ocp.structure
     A, b = st.rows_at(st.join(out["mu"], out["M"]), x, o)
-    worst = exact_row_maxima(sc.admissible.build(k, o), A, b)
+    worst = exact_row_maxima(paper.admissible.build(k, o), A, b)
     assert np.max(worst) <= FEAS_TOL
 
 
@@ -85,7 +79,7 @@ def test_ipopt_solves_a_small_nlp_with_a_known_optimum():
 
 
 @pytest.mark.slow  # about 15 s per IPOPT solve
-def test_k0_objective_matches_reference(sc, reference, solutions, states):
+def test_k0_objective_matches_reference(paper, reference, solutions, states):
     x, o, k = states[0]
     out = solutions[0]
     _check_agreement(out, reference.solve(x, o, k))
@@ -94,8 +88,8 @@ def test_k0_objective_matches_reference(sc, reference, solutions, states):
 
 
 @pytest.mark.slow
-def test_k0_policy_is_robustly_feasible(sc, casadi_ocp, solutions, states):
-    _check_robust(sc, casadi_ocp, solutions[0], *states[0])
+def test_k0_policy_is_robustly_feasible(paper, casadi_ocp, solutions, states):
+    _check_robust(paper, casadi_ocp, solutions[0], *states[0])
 
 
 @pytest.mark.slow
@@ -108,8 +102,8 @@ def test_policy_shape_and_causality(casadi_ocp, solutions):
 
 
 @pytest.mark.slow
-def test_second_state_matches_reference_and_is_robustly_feasible(sc, casadi_ocp, reference, solutions, states):
+def test_second_state_matches_reference_and_is_robustly_feasible(paper, casadi_ocp, reference, solutions, states):
     x, o, k = states[1]
     out = solutions[1]
     _check_agreement(out, reference.solve(x, o, k))
-    _check_robust(sc, casadi_ocp, out, x, o, k)
+    _check_robust(paper, casadi_ocp, out, x, o, k)

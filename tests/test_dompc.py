@@ -14,29 +14,23 @@ from dfmpc.controllers.baselines import BaselineController, MultistageMPC  # noq
 from dfmpc.controllers.dompc import DompcMultistageMPC  # noqa: E402
 from dfmpc.controllers.factory import make_controller  # noqa: E402
 from dfmpc.core.errors import ValidationError  # noqa: E402
-from dfmpc.core.scenario import load_scenario  # noqa: E402
 from independent import rows_along, sequence_cost, sequence_qp  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::FutureWarning")
 
 
 @pytest.fixture(scope="module")
-def sc():
-    return load_scenario("paper")
+def dompc(paper):
+    return DompcMultistageMPC(paper)
 
 
-@pytest.fixture(scope="module")
-def dompc(sc):
-    return DompcMultistageMPC(sc)
-
-
-def _states(sc):
+def _states(paper):
     """The paper's initial state, and states that the project's tree visits in closed loop with the
     uniform driver from two random starts (k = 3 and 8)."""
     import gymnasium as gym
 
-    out = [(sc.x0, sc.o0, 0)]
-    ctrl = make_controller("multistage", sc)
+    out = [(paper.x0, paper.o0, 0)]
+    ctrl = make_controller("multistage", paper)
     for seed in (11, 12):
         env = gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True)
         env.reset(seed=seed)
@@ -49,13 +43,13 @@ def _states(sc):
     return out
 
 
-def test_dompc_solves_the_tree_qp_and_every_branch_keeps_its_rows(sc, dompc):
-    tree = MultistageMPC(sc)
-    for x, o, k in _states(sc):
-        ws = tree.branch_inputs(sc.admissible.build(k, o))
+def test_dompc_solves_the_tree_qp_and_every_branch_keeps_its_rows(paper, dompc):
+    tree = MultistageMPC(paper)
+    for x, o, k in _states(paper):
+        ws = tree.branch_inputs(paper.admissible.build(k, o))
         assert len(ws) == 4
         branches = [(w, lambda t, b=b: (t, b if t > 0 else None)) for b, w in enumerate(ws)]
-        status, value, u = sequence_qp(sc, x, o, None, branches=branches)
+        status, value, u = sequence_qp(paper, x, o, None, branches=branches)
         assert status == "optimal"
         sol = dompc.solve(x, o, k)
         assert sol.feasible and sol.info["solver"] == "do-mpc/IPOPT"
@@ -63,20 +57,20 @@ def test_dompc_solves_the_tree_qp_and_every_branch_keeps_its_rows(sc, dompc):
         assert sol.objective == pytest.approx(value, rel=1e-6)
         plans = dompc.branch_plans()
         for b, (w, key) in enumerate(branches):
-            expected = np.concatenate([u[key(t)] for t in range(sc.N)])
+            expected = np.concatenate([u[key(t)] for t in range(paper.N)])
             assert np.allclose(plans[b], expected, atol=1e-3)
-            assert np.max(rows_along(sc, x, o, w, plans[b])) <= 1e-6
+            assert np.max(rows_along(paper, x, o, w, plans[b])) <= 1e-6
         # the cost is the branches' mean, each recomputed by simulation here
-        assert sol.objective == pytest.approx(np.mean([sequence_cost(sc, x, p) for p in plans]), rel=1e-9)
+        assert sol.objective == pytest.approx(np.mean([sequence_cost(paper, x, p) for p in plans]), rel=1e-9)
         # and do-mpc agrees with the project's own tree (PIQP)
         assert np.allclose(sol.mu, tree.solve(x, o, k).mu, atol=1e-3)
 
 
-def test_a_failed_dompc_solve_is_a_status_and_the_closed_loop_falls_back(sc):
+def test_a_failed_dompc_solve_is_a_status_and_the_closed_loop_falls_back(paper):
     """1.5 m behind the leader at 4 m/s more: the first state row (6 m gap) cannot hold."""
-    ctrl = make_controller("multistage-dompc", sc)
+    ctrl = make_controller("multistage-dompc", paper)
     assert isinstance(ctrl, BaselineController)
-    first = ctrl.act(sc.x0, sc.o0, 0)
+    first = ctrl.act(paper.x0, paper.o0, 0)
     assert not first.fallback and first.status == "optimal"
     x, o = np.array([-47.0, 12.0]), np.array([-45.5, 8.0, -75.5, 8.0])
     step = ctrl.act(x, o, 1)
@@ -84,10 +78,10 @@ def test_a_failed_dompc_solve_is_a_status_and_the_closed_loop_falls_back(sc):
     assert step.fallback_kind == "previous-plan"
     assert step.u[0] == pytest.approx(first.solution.mu[1], abs=1e-9)  # the plan's next input
     # and the next solve starts afresh: back at a feasible state it solves again
-    again = ctrl.act(sc.x0, sc.o0, 0)
+    again = ctrl.act(paper.x0, paper.o0, 0)
     assert again.status == "optimal" and again.u[0] == pytest.approx(first.u[0], abs=1e-4)
 
 
-def test_dompc_options_are_checked(sc):
+def test_dompc_options_are_checked(paper):
     with pytest.raises(ValidationError, match="tol"):
-        DompcMultistageMPC(sc, tol=2.0)
+        DompcMultistageMPC(paper, tol=2.0)
