@@ -422,11 +422,15 @@ def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, 
     names: dict[str, tuple[str, str, int, bool]] = {}
     for variant, over in cfg.variants.items():
         trained_shielded = bool((over.get("shield") or {}).get("enabled", True))
+        # a residual agent's base is the shield's candidate: without the shield it has no base input
+        needs_shield = (over.get("residual") or {}).get("base", "candidate") == "candidate" and "residual" in over
         for driver in cfg.drivers:
             for s in cfg.seeds:
                 path = Run(variant, driver, s).folder(out) / "model.zip"
                 for shield in cfg.evaluation.shield:
                     if shield and not trained_shielded and not cfg.evaluation.shield_unshielded_agents:
+                        continue
+                    if needs_shield and not shield:
                         continue
                     mode = cfg.evaluation.shield_mode
                     suffix = ("+shield" if mode == "certified" else f"+shield:mode={mode}") if shield else ""

@@ -304,3 +304,22 @@ def test_curve_intervals_stay_in_the_quantitys_range():
     assert mean_ci(np.array([-1.0, -0.01]), CURVE_RANGES["return"])[2] == 0.0
     assert mean_ci(np.array([0.01, 3.0]), CURVE_RANGES["mean_correction"])[1] == 0.0
     assert mean_ci(np.array([0.01, 3.0]))[1] < 0  # unclipped without a range
+
+
+def test_residual_agents_are_evaluated_behind_the_shield_only(tmp_path):
+    """The candidate base of a residual agent is the shield's plan: no shield, no base input.  The
+    other variants get both evaluations, in the grid's shield mode."""
+    from dfmpc.experiments.experiment import agent_controllers, load_experiment
+
+    path = tmp_path / "grid.yaml"
+    path.write_text(
+        GRID.replace(
+            "  ppo-lagrangian:\n",
+            "  sac-residual: {algo: sac, shield: {enabled: true}, residual: {base: candidate}}\n  ppo-lagrangian:\n",
+        )
+    )
+    cfg = load_experiment(path)
+    names = agent_controllers(cfg, tmp_path)
+    residual = {n: v for n, v in names.items() if v[0] == "sac-residual"}
+    assert len(residual) == 2 and all(n.endswith("+shield:mode=exact") for n in residual)
+    assert {v[3] for n, v in names.items() if v[0] == "ppo-shield"} == {False, True}
