@@ -145,9 +145,13 @@ def project_onto_input_set(scenario: Scenario, u: np.ndarray, x: np.ndarray | No
             H = np.vstack([U.H, F @ scenario.B])
             h = np.concatenate([U.h, scenario.g[ego] - F @ scenario.A @ np.asarray(x, float)])
     try:
-        return u + least_distance_point(H, h - H @ u, field="U")
+        out = u + least_distance_point(H, h - H @ u, field="U")
     except EmptySetError:
-        return u + least_distance_point(U.H, U.h - U.H @ u, field="U")
+        out = u + least_distance_point(U.H, U.h - U.H @ u, field="U")
+    if np.max(U.H @ out - U.h) > 0.0:  # round-off of the projection (-6.000000000000001 for U = [-6, 4])
+        lower, upper = U.bounding_box()  # exact for a box U; a general U keeps the 1e-9 tolerance
+        out = np.clip(out, lower, upper)
+    return out
 
 
 def brake_input(scenario: Scenario, x: np.ndarray) -> np.ndarray:

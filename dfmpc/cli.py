@@ -551,6 +551,13 @@ def _add_soak(sub: Any) -> None:
     p.set_defaults(func=cmd_soak)
 
 
+def _builtin_experiments() -> list[str]:
+    from importlib import resources
+
+    folder = resources.files("dfmpc.configs").joinpath("experiments")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
 def _add_experiment(sub: Any) -> None:
     p = _sub(
         sub,
@@ -559,7 +566,7 @@ def _add_experiment(sub: Any) -> None:
         "Train every variant x driver x seed of an experiment YAML (behind the shield or not, with\n"
         "cost penalties or a Lagrangian multiplier), record learning curves (mean and 95 % CI over\n"
         "seeds), then evaluate every agent with and without the shield next to the DFMPC.\n"
-        "Built-in experiments: tiny, shielded-rl-short, shielded-rl (configs/experiments/).",
+        f"Built-in experiments: {', '.join(_builtin_experiments())} (configs/experiments/).",
     )
     p.add_argument(
         "experiment",

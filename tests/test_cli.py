@@ -99,3 +99,15 @@ def test_soak_exits_1_when_a_driver_leaves_the_sets(tmp_path, monkeypatch, capsy
     s = json.loads((tmp_path / "outside" / "soak.json").read_text())
     assert s["violations"] > 0
     assert f"{s['violations']} violating steps" in capsys.readouterr().out
+
+
+def test_experiment_help_lists_every_built_in_experiment(capsys):
+    from importlib import resources
+
+    folder = resources.files("dfmpc.configs").joinpath("experiments")
+    shipped = sorted(p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml"))
+    assert "shielded-rl-100k" in shipped
+    with pytest.raises(SystemExit):
+        main(["experiment", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert f"Built-in experiments: {', '.join(shipped)} (configs/experiments/)" in help_text

@@ -364,3 +364,14 @@ def test_every_fallback_kind_has_a_test_of_its_cause():
     names = {n for n in dir(sys.modules[__name__]) if n.startswith("test_fallback_") and "_stays_" not in n}
     assert len(names) == 7
     assert set(FALLBACK_KINDS) - {""} | {"previous-plan", "cbf-slack"} == tested
+
+
+def test_the_stop_input_is_inside_U_to_the_last_bit(paper):
+    """Braking from 8 m/s asks for -8 m/s^2; U = [-6, 4] gives exactly -6 (the least-distance
+    projection alone returned -6.000000000000001, outside U)."""
+    from dfmpc.controllers.base import project_onto_input_set, stop_input
+
+    lo = -float(paper.U.h[paper.U.H[:, 0] < 0][0])  # the row -u <= 6
+    for v in (8.0, 10.0, 11.9):
+        for u in (stop_input(paper, np.array([-60.0, v])), project_onto_input_set(paper, np.array([-v]))):
+            assert u[0] == lo and np.all(paper.U.H @ u <= paper.U.h)
