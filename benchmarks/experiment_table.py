@@ -2,14 +2,17 @@
 
 ``python benchmarks/experiment_table.py DIR`` prints it; ``--readme FILE`` writes it between the
 ``<!-- rl:begin -->`` / ``<!-- rl:end -->`` markers.  Per variant (mean over seeds, evaluation
-on the held-out seeds of the driver ``--driver``): the violation rate in training, without the
-shield, behind it (with its intervention rate), and the stage cost against the DFMPC's."""
+on the held-out seeds of the driver ``--driver``, with the seeds' range): the violation rate in
+training, without the shield, behind it (with its intervention rate, in the evaluation's shield mode),
+the stage cost against the DFMPC's, and the share of the clairvoyant MPC's advantage over the DFMPC
+that the agent captures."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import re
 from pathlib import Path
 
 from dfmpc.core.files import print_or_replace_block
@@ -21,32 +24,74 @@ def _f(v: float | None, pct: bool = False) -> str:
     return f"{100 * v:.1f} %" if pct else f"{v:.2f}"
 
 
+def _spread(values: list[float], pct: bool = False) -> str:
+    """The mean over seeds with the seeds' range: ``1.2 % [0.4, 2.0]``."""
+    if not values:
+        return "-"
+    mean = sum(values) / len(values)
+    if len(values) == 1 or min(values) == max(values):
+        return _f(mean, pct)
+    scale = 100.0 if pct else 1.0
+    return f"{_f(mean, pct)} [{scale * min(values):.{1 if pct else 2}f}, {scale * max(values):.{1 if pct else 2}f}]"
+
+
+_AGENT = re.compile(r"/runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$")
+
+
+def per_seed(folder: Path, driver: str) -> dict[tuple[str, bool], list[dict]]:
+    """The evaluation's rows of each (variant, behind the shield) on ``driver``, one per seed."""
+    out: dict[tuple[str, bool], list[dict]] = {}
+    for row in json.loads((folder / "evaluation" / "results.json").read_text()):
+        m = _AGENT.search(row["controller"])
+        if m and row["driver"] == driver and row.get("episodes"):
+            out.setdefault((m["variant"], bool(m["shield"])), []).append(row)
+    return out
+
+
+def _reference(folder: Path, name: str, driver: str) -> float | None:
+    for row in json.loads((folder / "evaluation" / "results.json").read_text()):
+        if row["controller"] == name and row["driver"] == driver and row.get("episodes"):
+            return float(row["mean_stage_cost"])
+    return None
+
+
 def table(folder: Path, driver: str) -> str:
     summary = json.loads((folder / "summary.json").read_text())["rows"]
     info = json.loads((folder / "experiment.json").read_text())
     cfg = info["config"]
-    variants = list(cfg["variants"])
+    ev = cfg["evaluation"]
+    mode = ev.get("shield_mode", "certified")
+    seeds = per_seed(folder, driver)
+    dfmpc, clairvoyant = _reference(folder, "dfmpc", driver), _reference(folder, "clairvoyant", driver)
     lines = [
         f"`{cfg['name']}` at commit `{info['commit']}`: {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
-        f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {cfg['evaluation']['episodes']} held-out episodes "
-        f"of `{driver}`{' from random starts' if cfg['evaluation'].get('random_start') else ''} (stage cost behind "
-        "the shield where the agent was evaluated with it); training "
+        f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
+        f"{' from random starts' if ev.get('random_start') else ''}, behind the {mode} shield or without it; "
+        "mean over seeds [range]. Stage cost behind the shield where the agent was evaluated with it; the "
+        "clairvoyant's gain (behind the shield) is (DFMPC - agent) / (DFMPC - clairvoyant). Training "
         f"{info['training_wall_time_s_sum_of_runs'] / 60:.0f} min summed over runs.",
         "",
         "| variant | violations in training | violations, no shield | violations / interventions, shield "
-        "| stage cost / DFMPC |",
-        "|---|---|---|---|---|",
+        "| stage cost / DFMPC | clairvoyant's gain |",
+        "|---|---|---|---|---|---|",
     ]
-    for v in variants:
+    for v in cfg["variants"]:
         rows = [r for r in summary if r["variant"] == v and r["eval_driver"] == driver]
-        off = next((r for r in rows if not r["eval_shield"]), None)
-        on = next((r for r in rows if r["eval_shield"]), None)
-        shielded = f"{_f(on['violation_rate'], True)} / {_f(on['intervention_rate'], True)}" if on is not None else "-"
-        train = rows[0]["train_violation_rate"] if rows else None
-        cost = on["stage_cost_to_dfmpc"] if on is not None else (off["stage_cost_to_dfmpc"] if off else None)
-        lines.append(
-            f"| {v} | {_f(train, True)} | {_f(off['violation_rate'], True) if off else '-'} | {shielded} | {_f(cost)} |"
+        off, on = seeds.get((v, False), []), seeds.get((v, True), [])
+        shielded = (
+            f"{_spread([r['violation_rate_steps'] for r in on], True)} / "
+            f"{_spread([r['intervention_rate'] for r in on], True)}"
+            if on
+            else "-"
         )
+        costs = [float(r["mean_stage_cost"]) for r in (on or off)]
+        ratio = _spread([c / dfmpc for c in costs]) if dfmpc and costs else "-"
+        gain = "-"
+        if dfmpc and clairvoyant and on and dfmpc > clairvoyant:  # behind the shield: a safe agent's gain
+            gain = _spread([(dfmpc - c) / (dfmpc - clairvoyant) for c in costs], True)
+        train = rows[0]["train_violation_rate"] if rows else None
+        off_text = _spread([r["violation_rate_steps"] for r in off], True) if off else "-"
+        lines.append(f"| {v} | {_f(train, True)} | {off_text} | {shielded} | {ratio} | {gain} |")
     return "\n".join(lines)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,26 @@ NAMES = {
     "random+shield:filter=cbf": "robust CBF",
 }
 REFERENCE = "random+shield"
+#: A trained agent of an experiment folder: ``ALGO:.../runs/VARIANT/DRIVER/seedK/model.zip``.
+_AGENT = re.compile(r"^\w+:.*/runs/(?P<variant>[^/]+)/[^/]+/seed(?P<seed>\d+)/model\.zip$")
+
+
+def _reference(controller: str) -> str:
+    """The row a controller's stage cost is compared with: the same proposer behind the DFMPC shield."""
+    return controller.partition("+")[0] + "+shield"
+
+
+def _base_name(base: str) -> str:
+    m = _AGENT.match(base)
+    return f"{m['variant']} (seed {m['seed']})" if m else base
 
 
 def _name(controller: str) -> str:
     if controller in NAMES:
         return NAMES[controller]
     base, _, shield = controller.partition("+")
-    return f"{base} + {NAMES.get('random+' + shield, shield)}" if shield else f"{base} (no shield)"
+    label = _base_name(base)
+    return f"{label} + {NAMES.get('random+' + shield, shield)}" if shield else f"{label} (no shield)"
 
 
 def _driver(driver: str) -> str:
@@ -63,7 +77,8 @@ def _interventions(row: dict[str, Any]) -> str:
 
 
 def _cost_ratio(rows: list[dict[str, Any]], row: dict[str, Any]) -> str:
-    ref = next((r for r in rows if r["controller"] == REFERENCE and r["driver"] == row["driver"]), None)
+    name = _reference(row["controller"])
+    ref = next((r for r in rows if r["controller"] == name and r["driver"] == row["driver"]), None)
     if ref is None or not ref["mean_stage_cost"]:
         return "-"
     return f"{row['mean_stage_cost'] / ref['mean_stage_cost']:.2f}"
@@ -71,9 +86,12 @@ def _cost_ratio(rows: list[dict[str, Any]], row: dict[str, Any]) -> str:
 
 def _caption(run: dict[str, Any]) -> str:
     start = "random starts" if run.get("random_start") else "the scenario's start"
+    agents = any(_AGENT.match(c.partition("+")[0]) for c in run["controllers"])
+    who = "a trained agent proposes" if agents else "a random policy proposes"
     return (
         f"`dfmpc evaluate` at commit `{run['commit']}`: {run['episodes']} paired episodes per cell (seed "
-        f"{run['seed']}), {start}; a random policy proposes, the shield filters."
+        f"{run['seed']}), {start}; {who}, the shield filters; stage cost against the same proposer behind "
+        "the DFMPC shield."
     )
 
 
@@ -123,12 +141,13 @@ def main() -> None:
     ap.add_argument("--short", action="store_true", help="the README's form")
     ap.add_argument("--readme", type=Path, help="write the short form into this file's shields block")
     ap.add_argument("--doc", type=Path, help="write the full table into this file's shields-full block")
+    ap.add_argument("--block", default="shields-full", help="the --doc block's name (default: shields-full)")
     args = ap.parse_args()
     rows, run = load(args.folder)
     if args.readme is not None:
         replace_block(args.readme, "shields", short_table(rows, run))
     if args.doc is not None:
-        replace_block(args.doc, "shields-full", full_table(rows, run))
+        replace_block(args.doc, args.block, full_table(rows, run))
     if args.readme is None and args.doc is None:
         print(short_table(rows, run) if args.short else full_table(rows, run))
 
