@@ -118,7 +118,8 @@ class SafetyLogCallback(BaseCallback):
 class AtomicCheckpointCallback(BaseCallback):
     """A resumable checkpoint every ``every`` steps, in ``folder`` (``checkpoints/``):
 
-    * ``last.zip``: the model (any SB3 ``load`` reads it);
+    * ``last.zip``: the model (any SB3 ``load`` reads it; with ``meta``, also
+      :func:`~dfmpc.agents.saved.load_agent` with its ``dfmpc.json``);
     * ``model-<t>.zip`` and, for off-policy learners, ``buffer-<t>.pkl`` (the replay buffer);
     * ``state.json``, written last: ``timesteps`` ``t``, the files above, the episodes in
       ``episodes.csv`` at ``t`` and what ``extra_state()`` returns (the Lagrangian multiplier, the
@@ -137,8 +138,12 @@ class AtomicCheckpointCallback(BaseCallback):
         episodes: Callable[[], int] | None = None,
         extra_state: Callable[[], dict[str, Any]] | None = None,
         verbose: int = 0,
+        meta: Callable[[int], dict[str, Any]] | None = None,
     ) -> None:
         super().__init__(verbose)
+        #: the ``dfmpc.json`` of a checkpoint's model at step ``t`` (its scaling, a residual agent's
+        #: base): a checkpoint then loads and evaluates like the final ``model.zip``
+        self.meta = meta
         self.folder = Path(folder)
         self.every = max(1, int(every))
         self.episodes = episodes or (lambda: 0)
@@ -160,7 +165,12 @@ class AtomicCheckpointCallback(BaseCallback):
         t = int(self.model.num_timesteps)
         self.folder.mkdir(parents=True, exist_ok=True)
         model_name = f"model-{t}.zip"
-        save_atomic(self.model, self.folder / model_name)
+        if self.meta is not None:
+            from .saved import save_agent
+
+            save_agent(self.model, self.folder / model_name, self.meta(t))
+        else:
+            save_atomic(self.model, self.folder / model_name)
         buffer_name = None
         if getattr(self.model, "replay_buffer", None) is not None:
             buffer_name = f"buffer-{t}.pkl"

@@ -301,7 +301,11 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
         return extra
 
     checkpoint = AtomicCheckpointCallback(
-        out / "checkpoints", cfg.checkpoint_every, episodes=lambda: log.episodes, extra_state=extra_state
+        out / "checkpoints",
+        cfg.checkpoint_every,
+        episodes=lambda: log.episodes,
+        extra_state=extra_state,
+        meta=lambda t: agent_meta(cfg, t),
     )
     callbacks: list[Any] = [log, checkpoint] + ([lagrangian] if lagrangian is not None else [])
     interrupted = _learn(model, cfg, callbacks, done, fresh=state is None, progress_bar=progress_bar)

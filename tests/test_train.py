@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -132,6 +133,15 @@ def test_interrupted_training_keeps_its_last_checkpoint(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
 
     PPO.load(tmp_path / "checkpoints" / "last.zip")  # a valid model
+    # and it carries its dfmpc.json like model.zip (scaling, algorithm, steps): it evaluates the same way
+    from dfmpc.agents.saved import read_meta
+
+    state = json.loads((tmp_path / "checkpoints" / "state.json").read_text())
+    meta, final = read_meta(tmp_path / "checkpoints" / "last.zip"), read_meta(tmp_path / "model.zip")
+    assert meta is not None and final is not None
+    assert meta["algo"] == "ppo" and meta["timesteps"] == state["timesteps"]
+    assert meta["observation_scale"] == list(cfg.env.observation_scale)
+    assert {k: v for k, v in meta.items() if k != "timesteps"} == {k: v for k, v in final.items() if k != "timesteps"}
 
 
 def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
