@@ -41,7 +41,7 @@ from ..ocp.candidate import check_candidate
 from ..ocp.first_step import FirstStepPolicies, StartBox, load_or_compute
 from ..ocp.slice import CandidateSlice, SliceResult
 from ..ocp.solution import Solution
-from ..ocp.warmstart import WarmStart
+from ..ocp.warmstart import COLD, WarmStart
 from .base import StepResult, validate_measurement
 from .dfmpc import DFMPC, Policy
 from .receding import Anchor, CandidateStep, ExactInputCache, RecedingHorizon
@@ -241,7 +241,11 @@ class SafetyFilter(RecedingHorizon):
         ``solution.info["replace"]``."""
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
-        sol = self.dfmpc.solve(x, o, k)
+        # the step's candidate check found the rows that bind and their worst cases: the solve starts
+        # from them (the row generation's answer is the same, only sooner)
+        last = getattr(self, "last_step", None)
+        warm = last[1].warm if last is not None and last[0] == k else COLD
+        sol = self.dfmpc.solve(x, o, k, warm=warm)
         elapsed = time.perf_counter() - t0
         if not sol.feasible or sol.mu is None or sol.M is None:
             log.info("k=%d: the DFMPC's solve for the replacement ended %s; the filtered input stands", k, sol.status)

@@ -81,3 +81,19 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
         block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
         assert block is not None and block.group(1) == text, path
         assert f"`{run['commit']}`" in text
+
+
+def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
+    """README's rl block is what benchmarks/experiment_table.py makes of the committed 100k grid
+    (whose experiment.json names the commit)."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("experiment_table", ROOT / "benchmarks" / "experiment_table.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    folder = ROOT / "docs" / "experiments" / "shielded-rl-100k"
+    block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None and block.group(1) == module.table(folder, "uniform")
+    assert f"commit `{json.loads((folder / 'experiment.json').read_text())['commit']}`" in block.group(1)
