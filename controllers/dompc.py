@@ -121,7 +121,16 @@ class DompcMultistageMPC:
         mpc.settings.store_lagr_multiplier = False
         mpc.settings.store_solver_stats = ["success", "t_wall_total", "iter_count"]  # numbers only
         mpc.settings.supress_ipopt_output()
-        mpc.settings.nlpsol_opts.update({"ipopt.tol": tol, "ipopt.constr_viol_tol": tol})
+        # IPOPT's "acceptable" stop would pass rows broken by up to acceptable_constr_viol_tol (1e-2 by
+        # default) as a success: only Solve_Succeeded counts (solve), and the acceptable level is ours
+        mpc.settings.nlpsol_opts.update(
+            {
+                "ipopt.tol": tol,
+                "ipopt.constr_viol_tol": tol,
+                "ipopt.acceptable_tol": tol,
+                "ipopt.acceptable_constr_viol_tol": tol,
+            }
+        )
         mpc.set_objective(lterm=model.aux["lterm"], mterm=model.aux["mterm"])
         mpc.set_rterm(u=0.0)
         mpc.set_uncertainty_values(branch=np.arange(B, dtype=float))
@@ -138,7 +147,7 @@ class DompcMultistageMPC:
         import casadi
 
         sc, st = self.scenario, self.structure
-        opt_x = mpc.opt_x
+        opt_x = mpc.opt_x_unscaled  # physical units (do-mpc's own nl_cons use these too)
 
         def mat(a: np.ndarray, v: Any) -> Any:
             return casadi.mtimes(casadi.DM(a), v)
@@ -171,7 +180,12 @@ class DompcMultistageMPC:
         return self._tvp
 
     def reset(self) -> None:
+        """A fresh episode: do-mpc's history cleared and IPOPT's next start from the initial guess
+        (``reset_history`` alone keeps the last solution as the warm start, so an episode would depend
+        on the episodes before it)."""
         self.mpc.reset_history()
+        self.mpc.u0 = np.zeros((self.scenario.m, 1))
+        self._initial_guess = False
 
     # ------------------------------------------------------------------ solve
     def solve(self, x: Any, o: Any, k: int = 0) -> Solution:
@@ -196,9 +210,10 @@ class DompcMultistageMPC:
             "solver": "do-mpc/IPOPT",
             "ipopt_status": stats.get("return_status"),
         }
-        if not stats.get("success", False):
+        if not stats.get("success", False) or stats.get("return_status") != "Solve_Succeeded":
             status = "infeasible" if "Infeasible" in str(stats.get("return_status")) else "solver_error"
-            self._initial_guess = False  # start the next solve afresh, not from a failed iterate
+            self.mpc.u0 = np.zeros((sc.m, 1))  # start the next solve afresh, not from a failed iterate
+            self._initial_guess = False
             return Solution.failure(status, sc.m, elapsed, k, **info)
         plans = self.branch_plans()
         st = self.structure
@@ -207,7 +222,7 @@ class DompcMultistageMPC:
 
     def branch_plans(self) -> list[np.ndarray]:
         """Every branch's input sequence ``(u_0, ..., u_{N-1})`` of the last solve (``u_0`` shared)."""
-        sol = self.mpc.opt_x_num
+        sol = self.mpc.opt_x_num_unscaled
         out = []
         for b in range(self.n_branches):
             seq = [np.asarray(sol["_u", t, 0 if t == 0 else b], float).ravel() for t in range(self.scenario.N)]

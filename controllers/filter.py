@@ -244,7 +244,8 @@ class SafetyFilter(RecedingHorizon):
         # the step's candidate check found the rows that bind and their worst cases: the solve starts
         # from them (the row generation's answer is the same, only sooner)
         last = getattr(self, "last_step", None)
-        warm = last[1].warm if last is not None and last[0] == k else COLD
+        same = last is not None and last[0] == (k, x.tobytes(), o.tobytes())
+        warm = last[1].warm if same else COLD  # its margins were certified for that (x, o, k) only
         sol = self.dfmpc.solve(x, o, k, warm=warm)
         elapsed = time.perf_counter() - t0
         if not sol.feasible or sol.mu is None or sol.M is None:

@@ -202,8 +202,8 @@ class RecedingHorizon:
                 sol = self._solve(a, step, x, o, k)
         if sol.feasible and candidate is None:
             self._remember(x, o, k, a, sol)
-        #: this step's candidate check (its warm start serves another solve at the same step)
-        self.last_step: tuple[int, CandidateStep] = (k, step)
+        #: this step's candidate check, by its (k, x, o) (its warm start serves another solve at that step)
+        self.last_step: tuple[tuple[int, bytes, bytes], CandidateStep] = ((k, x.tobytes(), o.tobytes()), step)
         self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
         u, fallback, kind = self._apply(sol, step, x, o, k)
         return StepResult(

@@ -253,7 +253,8 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 EVALUATE_HELP = """\
 Controllers (comma-separated): dfmpc, open-loop-rmpc, nominal-mpc, clairvoyant, multistage,
-random (uniform actions), brake (decelerate to standstill and hold), ppo:PATH, sac:PATH, td3:PATH
+multistage-dompc (do-mpc's solve of the multistage tree, the [dompc] extra), random (uniform
+actions), brake (decelerate to standstill and hold), ppo:PATH, sac:PATH, td3:PATH
 (a saved SB3 model.zip); dfmpc and open-loop-rmpc take settings as name:key=value, e.g.
 dfmpc:recovery=none; append +shield to any of them to run it behind the DFMPC shield, e.g.
 random+shield or ppo:runs/ppo/model.zip+shield (loading a model.zip runs code from it: load only

@@ -423,7 +423,8 @@ def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, 
     for variant, over in cfg.variants.items():
         trained_shielded = bool((over.get("shield") or {}).get("enabled", True))
         # a residual agent's base is the shield's candidate: without the shield it has no base input
-        needs_shield = (over.get("residual") or {}).get("base", "candidate") == "candidate" and "residual" in over
+        residual = train_config(cfg, Run(variant, cfg.drivers[0], cfg.seeds[0])).residual
+        needs_shield = residual is not None and residual.base == "candidate"
         for driver in cfg.drivers:
             for s in cfg.seeds:
                 path = Run(variant, driver, s).folder(out) / "model.zip"

@@ -85,3 +85,16 @@ def test_a_failed_dompc_solve_is_a_status_and_the_closed_loop_falls_back(paper):
 def test_dompc_options_are_checked(paper):
     with pytest.raises(ValidationError, match="tol"):
         DompcMultistageMPC(paper, tol=2.0)
+
+
+def test_reset_makes_an_episode_independent_of_the_ones_before(paper):
+    """After reset() the first solve starts from do-mpc's initial guess again: the same IPOPT
+    iterations and the same input bit for bit as on a fresh controller, whatever was solved before."""
+    fresh = DompcMultistageMPC(paper)
+    first = fresh.solve(paper.x0, paper.o0, 0)
+    for x, o, k in _states(paper)[1:]:
+        fresh.solve(x, o, k)
+    fresh.reset()
+    again = fresh.solve(paper.x0, paper.o0, 0)
+    assert again.info["iterations"] == first.info["iterations"]
+    assert again.u0[0] == first.u0[0] and np.array_equal(again.mu, first.mu)

@@ -315,11 +315,15 @@ def test_residual_agents_are_evaluated_behind_the_shield_only(tmp_path):
     path.write_text(
         GRID.replace(
             "  ppo-lagrangian:\n",
-            "  sac-residual: {algo: sac, shield: {enabled: true}, residual: {base: candidate}}\n  ppo-lagrangian:\n",
+            "  sac-residual: {algo: sac, shield: {enabled: true}, residual: {base: candidate}}\n"
+            "  sac-residual-dfmpc: {algo: sac, shield: {enabled: true}, residual: {base: dfmpc}}\n"
+            "  sac-plain: {algo: sac, shield: {enabled: true}, residual: null}\n  ppo-lagrangian:\n",
         )
     )
     cfg = load_experiment(path)
     names = agent_controllers(cfg, tmp_path)
     residual = {n: v for n, v in names.items() if v[0] == "sac-residual"}
     assert len(residual) == 2 and all(n.endswith("+shield:mode=exact") for n in residual)
-    assert {v[3] for n, v in names.items() if v[0] == "ppo-shield"} == {False, True}
+    # the DFMPC's own solve as the base, or no residual at all: evaluated without the shield too
+    for variant in ("ppo-shield", "sac-residual-dfmpc", "sac-plain"):
+        assert {v[3] for v in names.values() if v[0] == variant} == {False, True}, variant

@@ -92,7 +92,11 @@ def test_the_random_policy_is_seeded_by_reset():
 
 
 def test_make_controller_returns_a_controller():
+    import importlib.util
+
     for name in CONTROLLERS:
+        if name == "multistage-dompc" and importlib.util.find_spec("do_mpc") is None:
+            continue  # the optional extra [dompc]
         assert isinstance(make_controller(name), Controller)
 
 
