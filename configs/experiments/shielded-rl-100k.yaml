@@ -10,12 +10,12 @@ seeds: [0, 1, 2]
 drivers: [uniform]
 variants:
   ppo-shield-beta: {algo: ppo, shield: {enabled: true, beta: 1.0}}
-  sac-shield-proposed: {algo: sac, shield: {enabled: true, beta: 1.0, learner_action: proposed}}
   # the action corrects the shield's shifted candidate (configs/train/sac-residual.yaml)
   sac-residual:
     algo: sac
     shield: {enabled: true, beta: 1.0, learner_action: proposed}
     residual: {base: candidate, scale: 2.0}
+  sac-shield-proposed: {algo: sac, shield: {enabled: true, beta: 1.0, learner_action: proposed}}
 evaluation:
   episodes: 100
   drivers: [uniform, idm, adversarial]
