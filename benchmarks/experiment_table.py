@@ -10,6 +10,7 @@ that the agent captures."""
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import re
@@ -55,8 +56,22 @@ def _reference(folder: Path, name: str, driver: str) -> float | None:
     return None
 
 
+def _training(folder: Path, info: dict, variant: str) -> tuple[float | None, int]:
+    """The violation rate over every training step of a variant's runs (their ``episodes.csv``) and the
+    steps its least-trained seed reached (``experiment.json``)."""
+    steps = violations = 0.0
+    reached = []
+    for seed in info["config"]["seeds"]:
+        name = f"{variant}/{info['config']['drivers'][0]}/seed{seed}"
+        path = folder / "runs" / name / "episodes.csv"
+        rows = list(csv.DictReader(open(path))) if path.is_file() else []
+        steps += sum(float(r["length"]) for r in rows)
+        violations += sum(float(r["violations"]) for r in rows)
+        reached.append(int(info["runs"].get(name, {}).get("timesteps", 0)))
+    return (violations / steps if steps else None), min(reached, default=0)
+
+
 def table(folder: Path, driver: str) -> str:
-    summary = json.loads((folder / "summary.json").read_text())["rows"]
     info = json.loads((folder / "experiment.json").read_text())
     cfg = info["config"]
     ev = cfg["evaluation"]
@@ -64,19 +79,18 @@ def table(folder: Path, driver: str) -> str:
     seeds = per_seed(folder, driver)
     dfmpc, clairvoyant = _reference(folder, "dfmpc", driver), _reference(folder, "clairvoyant", driver)
     lines = [
-        f"`{cfg['name']}` at commit `{info['commit']}`: {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
+        f"`{cfg['name']}` at commit `{info['commit']}`: up to {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
         f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
         f"{' from random starts' if ev.get('random_start') else ''}, behind the {mode} shield or without it; "
-        "mean over seeds [range]. Stage cost behind the shield where the agent was evaluated with it; the "
-        "clairvoyant's gain (behind the shield) is (DFMPC - agent) / (DFMPC - clairvoyant). Training "
+        "mean over the evaluated seeds [range]. Stage cost behind the shield where the agent was evaluated with "
+        "it; the clairvoyant's gain (behind the shield) is (DFMPC - agent) / (DFMPC - clairvoyant). Training "
         f"{info['training_wall_time_s_sum_of_runs'] / 60:.0f} min summed over runs.",
         "",
-        "| variant | violations in training | violations, no shield | violations / interventions, shield "
+        "| variant | steps | violations in training | violations, no shield | violations / interventions, shield "
         "| stage cost / DFMPC | clairvoyant's gain |",
-        "|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|",
     ]
     for v in cfg["variants"]:
-        rows = [r for r in summary if r["variant"] == v and r["eval_driver"] == driver]
         off, on = seeds.get((v, False), []), seeds.get((v, True), [])
         shielded = (
             f"{_spread([r['violation_rate_steps'] for r in on], True)} / "
@@ -89,9 +103,11 @@ def table(folder: Path, driver: str) -> str:
         gain = "-"
         if dfmpc and clairvoyant and on and dfmpc > clairvoyant:  # behind the shield: a safe agent's gain
             gain = _spread([(dfmpc - c) / (dfmpc - clairvoyant) for c in costs], True)
-        train = rows[0]["train_violation_rate"] if rows else None
+        train, reached = _training(folder, info, v)
         off_text = _spread([r["violation_rate_steps"] for r in off], True) if off else "-"
-        lines.append(f"| {v} | {_f(train, True)} | {off_text} | {shielded} | {ratio} | {gain} |")
+        evaluated = max(len(on), len(off))
+        label = v if evaluated == len(cfg["seeds"]) else f"{v} ({evaluated} of {len(cfg['seeds'])} seeds)"
+        lines.append(f"| {label} | {reached} | {_f(train, True)} | {off_text} | {shielded} | {ratio} | {gain} |")
     return "\n".join(lines)
 
 
