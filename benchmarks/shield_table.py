@@ -61,9 +61,21 @@ def _pct(rate: float, lo: float | None = None, hi: float | None = None, digits: 
     return text if lo is None else f"{text} [{100 * lo:.2f}, {100 * (hi or 0.0):.2f}]"
 
 
-def load(folder: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The rows of ``results.json`` and the settings of ``run.json`` (with the commit)."""
-    return json.loads((folder / "results.json").read_text()), json.loads((folder / "run.json").read_text())
+def load(*folders: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The rows of the folders' ``results.json`` and the settings of their ``run.json`` (with the
+    commits); several folders must share the episodes, seed and start."""
+    rows: list[dict[str, Any]] = []
+    runs = [json.loads((f / "run.json").read_text()) for f in folders]
+    for f in folders:
+        rows += json.loads((f / "results.json").read_text())
+    run = dict(runs[0])
+    for other, f in zip(runs[1:], folders[1:]):
+        for key in ("episodes", "seed", "random_start", "scenario_sha256"):
+            if other.get(key) != run.get(key):
+                raise SystemExit(f"{f}: {key} {other.get(key)!r}, the first folder's is {run.get(key)!r}")
+    run["commit"] = ", ".join(dict.fromkeys(r["commit"] for r in runs))
+    run["controllers"] = [c for r in runs for c in r["controllers"]]
+    return rows, run
 
 
 def _rate(row: dict[str, Any], key: str) -> str:
@@ -137,13 +149,13 @@ def short_table(rows: list[dict[str, Any]], run: dict[str, Any], driver: str = "
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("folder", type=Path)
+    ap.add_argument("folder", type=Path, nargs="+", help="dfmpc evaluate folders (one table)")
     ap.add_argument("--short", action="store_true", help="the README's form")
     ap.add_argument("--readme", type=Path, help="write the short form into this file's shields block")
     ap.add_argument("--doc", type=Path, help="write the full table into this file's shields-full block")
     ap.add_argument("--block", default="shields-full", help="the --doc block's name (default: shields-full)")
     args = ap.parse_args()
-    rows, run = load(args.folder)
+    rows, run = load(*args.folder)
     if args.readme is not None:
         replace_block(args.readme, "shields", short_table(rows, run))
     if args.doc is not None:
