@@ -2,6 +2,7 @@
 # on 3 seeds, behind the certified shield (SAC trains at about 60 steps/s here, PPO at about 145:
 # 17-28 min of one core per run; run it with --jobs 2 --resume).  The final agents' interventions
 # are evaluated with the exact shield, so that the figure does not depend on the training mode.
+# The variants train in the order below (the residual agent before the shielded SAC).
 name: shielded-rl-100k
 timesteps: 100000
 curve_every: 5000
@@ -18,7 +19,9 @@ variants:
   sac-shield-proposed: {algo: sac, shield: {enabled: true, beta: 1.0, learner_action: proposed}}
 evaluation:
   episodes: 100
-  drivers: [uniform, idm, adversarial]
+  # the goals' driver; the exact shield costs about 50 ms a step here, so the other drivers are left to a
+  # later call (add them and run with --resume: the episodes evaluated so far are kept)
+  drivers: [uniform]
   seed: 1000
   shield: [false, true]
   shield_mode: exact
