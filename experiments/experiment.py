@@ -641,6 +641,8 @@ def run_experiment(
     run_info = _run_info(runs, out)
     complete = all(_finished(r.folder(out), cfg.timesteps) for r in runs)
     if opts.report:  # a report leaves the evaluation, the summary and experiment.json as they are
+        if not (out / "experiment.json").exists():  # a grid stopped before its first call ended
+            write_json(out / "experiment.json", _experiment_info(cfg, opts, run_info, complete, 0.0, 0.0, runs))
         return {"report": True, "complete": complete, "runs": run_info, "n_runs": len(runs), "config": to_mapping(cfg)}
     summary_rows: list[dict[str, Any]] = []
     refs: list[dict[str, Any]] = []
@@ -651,7 +653,22 @@ def run_experiment(
         eval_wall = time.perf_counter() - t1
     write_json(out / "summary.json", {"rows": summary_rows, "references": refs})
     write_atomic(out / "summary.md", summary_markdown(summary_rows, refs))
-    info = {
+    info = _experiment_info(cfg, opts, run_info, complete, train_wall, eval_wall, runs)
+    write_json(out / "experiment.json", info)
+    return info
+
+
+def _experiment_info(
+    cfg: ExperimentConfig,
+    opts: ExperimentOptions,
+    run_info: dict[str, Any],
+    complete: bool,
+    train_wall: float,
+    eval_wall: float,
+    runs: list[Run],
+) -> dict[str, Any]:
+    """``experiment.json``: the resolved grid, the commit of this call, the runs and the wall times."""
+    return {
         "name": cfg.name,
         "config": to_mapping(cfg),
         "commit": source_commit(),
@@ -665,8 +682,6 @@ def run_experiment(
         "trained_to": min([int(v.get("timesteps", 0)) for v in run_info.values()] + [0] * (len(runs) - len(run_info))),
         "complete": complete,
     }
-    write_json(out / "experiment.json", info)
-    return info
 
 
 def _target_steps(cfg: ExperimentConfig, opts: ExperimentOptions) -> int:

@@ -252,6 +252,12 @@ def test_stages_train_every_run_on_from_its_checkpoint(tmp_path, capsys):
     main(["experiment", str(path), "--out", str(out), "--report"])
     assert "2 of the grid's 2 runs have a finished stage, trained 30-30 steps each (of 60)" in capsys.readouterr().out
     assert [r["steps"] for r in json.loads((out / "training.json").read_text())["rows"]] == [30, 30]
+    # a grid stopped before its first call ended has no experiment.json: a report writes one
+    (out / "experiment.json").unlink()
+    run_experiment(path, out, report=True)
+    written = json.loads((out / "experiment.json").read_text())
+    assert not written["complete"] and written["trained_to"] == 30 and written["commit"]
+    assert written["config"]["timesteps"] == 60 and set(written["runs"]) == set(report["runs"])
     folders = sorted((out / "runs").glob("*/uniform/seed0"))
     assert len(folders) == 2
     first = {f: _episodes(f) for f in folders}
