@@ -1,0 +1,74 @@
+"""What a residual agent starts from: the stage cost of its base input applied as it is, behind the shield.
+
+``python benchmarks/residual_base_cost.py [--episodes 100] [--seed 1000] [--base candidate]`` runs the
+zero correction (the base input proposed at every step, ``dfmpc.agents.residual``) behind the certified
+shield on ``uniform`` from random starts, on the evaluation's paired episode seeds, next to the DFMPC
+controller on the same episodes, and prints both mean stage costs and their ratio as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+
+import gymnasium as gym
+import numpy as np
+from dfmpc.agents.residual import BaseInput
+from dfmpc.agents.shield import DFMPCShield
+from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.experiments.evaluate import episode_seed
+
+
+def _stage_cost(env, x, u) -> float:  # type: ignore[no-untyped-def]
+    sc = env.unwrapped.scenario
+    return float(x @ sc.Q @ x + u @ sc.R @ u)
+
+
+def run(episodes: int, seed: int, base: str) -> dict:
+    logging.disable(logging.WARNING)
+    shielded = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True))
+    proposer = BaseInput(shielded, base)
+    plain = gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True)
+    dfmpc = DFMPCController(plain.unwrapped.scenario)
+    costs: dict[str, list[float]] = {"base": [], "dfmpc": []}
+    violations = {"base": 0, "dfmpc": 0}
+    for ep in range(episodes):
+        s = episode_seed(seed, "uniform", ep)
+        for name, env in (("base", shielded), ("dfmpc", plain)):
+            env.reset(seed=s)
+            proposer.reset()
+            dfmpc.reset()
+            total, done = 0.0, False
+            while not done:
+                x, o, k = env.unwrapped.state
+                u = proposer()[0] if name == "base" else dfmpc.act(x, o, k).u
+                _, _, term, trunc, info = env.step(env.unwrapped.physical_to_action(u, exact=True))
+                applied = info["shield"]["applied"] if name == "base" else u  # what the shield let through
+                total += _stage_cost(env, np.asarray(x, float), np.asarray(applied, float))
+                violations[name] += int(info["cost"] > 0)
+                done = term or trunc
+            costs[name].append(total)
+    b, d = float(np.mean(costs["base"])), float(np.mean(costs["dfmpc"]))
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "base": base,
+        "base_cost": b,
+        "dfmpc_cost": d,
+        "ratio": b / d,
+        "violating_steps": violations,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--base", default="candidate", choices=("candidate", "dfmpc"))
+    args = ap.parse_args()
+    print(json.dumps(run(args.episodes, args.seed, args.base), indent=1))
+
+
+if __name__ == "__main__":
+    main()
