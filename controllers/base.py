@@ -101,6 +101,22 @@ class Controller(Protocol):
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult: ...
 
 
+def unchecked_step(u: Any, sol: Solution, fallback: bool, kind: str, solve_time: float, k: int) -> StepResult:
+    """The :class:`StepResult` of a controller without a shifted-candidate check (a baseline or a
+    filter): ``candidate_feasible`` stays True and ``candidate_checked`` False."""
+    return StepResult(
+        u=u,
+        status=sol.status,
+        fallback=fallback,
+        candidate_feasible=True,
+        solution=sol,
+        fallback_kind=kind,
+        candidate_checked=False,
+        solve_time=solve_time,
+        k=k,
+    )
+
+
 def unsolved_step(u: Any, k: int, info: dict[str, Any] | None = None) -> StepResult:
     """The :class:`StepResult` of a controller that solves nothing (status :data:`NO_SOLVE`)."""
     u = np.asarray(u, float).reshape(-1)

@@ -31,7 +31,7 @@ from ..core.scenario import Scenario, load_scenario
 from ..ocp.qp import QPResult, QPSettings, solve_qp
 from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure
-from .base import StepResult, emergency_input, validate_measurement
+from .base import StepResult, emergency_input, unchecked_step, validate_measurement
 from .dfmpc import DFMPC
 
 
@@ -405,14 +405,4 @@ class BaselineController:
         else:
             self._plan = None
             u, fallback, kind = emergency_input(self.scenario), True, "emergency"
-        return StepResult(
-            u=u,
-            status=sol.status,
-            fallback=fallback,
-            candidate_feasible=True,
-            solution=sol,
-            fallback_kind=kind,
-            candidate_checked=False,
-            solve_time=time.perf_counter() - t0,
-            k=k,
-        )
+        return unchecked_step(u, sol, fallback, kind, time.perf_counter() - t0, k)

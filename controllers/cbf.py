@@ -31,7 +31,7 @@ from ..core.errors import ValidationError
 from ..core.scenario import Scenario, load_scenario
 from ..ocp.qp import QPSettings, solve_qp
 from ..ocp.solution import Solution
-from .base import StepResult, validate_measurement
+from .base import StepResult, unchecked_step, validate_measurement
 
 log = logging.getLogger("dfmpc.controllers")
 
@@ -120,14 +120,4 @@ class RobustCBFFilter:
         elapsed = time.perf_counter() - t0
         u = np.asarray(u, float).reshape(self.scenario.m)
         sol = Solution(status, not fallback, u.copy(), float(np.sum((u - a) ** 2)), elapsed, k, info=info)
-        return StepResult(
-            u=u,
-            status=status,
-            fallback=fallback,
-            candidate_feasible=True,
-            solution=sol,
-            fallback_kind=kind,
-            candidate_checked=False,
-            solve_time=elapsed,
-            k=k,
-        )
+        return unchecked_step(u, sol, fallback, kind, elapsed, k)
