@@ -81,9 +81,9 @@ def table(folder: Path, driver: str) -> str:
     lines = [
         f"`{cfg['name']}` at commit `{info['commit']}`: up to {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
         f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
-        f"{' from random starts' if ev.get('random_start') else ''}, behind the {mode} shield or without it; "
-        "mean over the evaluated seeds [range]. Stage cost behind the shield where the agent was evaluated with "
-        "it; the clairvoyant's gain (behind the shield) is (DFMPC - agent) / (DFMPC - clairvoyant). Training "
+        f"{' from random starts' if ev.get('random_start') else ''}, with the {mode} shield or none; "
+        "mean over seeds [range]. Stage cost behind the shield if evaluated with it; clairvoyant's gain: "
+        "(DFMPC - agent) / (DFMPC - clairvoyant). Training "
         f"{info['training_wall_time_s_sum_of_runs'] / 60:.0f} min summed over runs.",
         "",
         "| variant | steps | violations in training | violations, no shield | violations / interventions, shield "

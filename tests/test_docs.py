@@ -66,7 +66,8 @@ def test_the_readmes_speed_table_is_generated_from_the_committed_bench():
 
 def test_the_shield_tables_are_generated_from_the_committed_comparison():
     """README's shields block and docs/shields.md's full table are what benchmarks/shield_table.py
-    makes of docs/shields/random-200 (whose run.json names the commit)."""
+    makes of docs/shields/random-200, and its agents block of docs/shields/agents-100 (whose run.json
+    names the commit)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("shield_table", ROOT / "benchmarks" / "shield_table.py")
@@ -81,6 +82,16 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
         block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
         assert block is not None and block.group(1) == text, path
         assert f"`{run['commit']}`" in text
+    # the trained agent behind each filter (docs/shields/agents-100)
+    rows, run = module.load(ROOT / "docs" / "shields" / "agents-100" / "ppo-seed0")
+    text = module.full_table(rows, run)
+    block = re.search(
+        r"<!-- shields-agents:begin -->\n(.*?)\n<!-- shields-agents:end -->",
+        (ROOT / "docs" / "shields.md").read_text(),
+        re.S,
+    )
+    assert block is not None and block.group(1) == text
+    assert f"`{run['commit']}`" in text and "ppo-shield-beta (seed 0)" in text
 
 
 def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():

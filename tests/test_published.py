@@ -1,8 +1,9 @@
 """The published shielded-RL evaluation is reproducible from the committed agents.
 
-``docs/experiments/shielded-rl/runs/<variant>/uniform/seed<N>/model.zip`` are the 24 trained
-agents that ``docs/experiments/shielded-rl/evaluation/`` evaluated (where they were named by the
-paths of the machine that trained them).  Re-running some of their episodes with today's code must
+``docs/experiments/<grid>/runs/<variant>/uniform/seed<N>/model.zip`` are the trained agents that
+``docs/experiments/<grid>/evaluation/`` evaluated (where they were named by the paths of the
+machine that trained them), for the 20k grid (``shielded-rl``) and the 100k one
+(``shielded-rl-100k``).  Re-running some of their episodes with today's code must
 give the committed records: the same violations, interventions and fallbacks, and the same stage
 cost.  This fails if a committed model is not the evaluated one, or if the environment, the drivers
 or the shield changed what these episodes do (then the published tables are stale).
@@ -19,42 +20,68 @@ pytest.importorskip("stable_baselines3")
 
 from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller, read_records  # noqa: E402
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "experiments" / "shielded-rl"
-TRAINED_AT = "/work/exp-goal/out20k/runs"  # the agents' paths in the committed records
-SEED = 1000  # evaluation/run.json
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "docs" / "experiments"
+SEED = 1000  # evaluation/run.json of both grids
 COUNTS = ("steps", "violations", "interventions", "fallbacks", "infeasible", "assumption_failures")
 
-CELLS = [  # (agent, driver, episodes)
-    ("ppo:ppo/uniform/seed0/model.zip", "uniform", (0, 1)),
-    ("sac:sac-shield-proposed/uniform/seed1/model.zip", "idm", (0, 1)),
-    ("ppo:ppo-shield-beta/uniform/seed2/model.zip+shield", "uniform", (3,)),
+#: grid folder -> (the agents' paths in its committed records, how many agents it evaluated)
+GRIDS = {
+    "shielded-rl": ("/work/exp-goal/out20k/runs", 24),
+    "shielded-rl-100k": ("/work/rl100k/out/runs", None),  # the finished runs of its experiment.json
+}
+CELLS = [  # (grid, agent, driver, episodes)
+    ("shielded-rl", "ppo:ppo/uniform/seed0/model.zip", "uniform", (0, 1)),
+    ("shielded-rl", "sac:sac-shield-proposed/uniform/seed1/model.zip", "idm", (0, 1)),
+    ("shielded-rl", "ppo:ppo-shield-beta/uniform/seed2/model.zip+shield", "uniform", (3,)),
+    ("shielded-rl-100k", "ppo:ppo-shield-beta/uniform/seed1/model.zip", "uniform", (0, 1)),
+    ("shielded-rl-100k", "sac:sac-residual/uniform/seed0/model.zip+shield:mode=exact", "uniform", (2,)),
 ]
 
 
-@pytest.fixture(scope="module")
-def published() -> dict[tuple[str, str, int], dict]:
-    run = json.loads((DOCS / "evaluation" / "run.json").read_text())
+def _published(grid: str) -> dict[tuple[str, str, int], dict]:
+    docs = EXPERIMENTS / grid
+    run = json.loads((docs / "evaluation" / "run.json").read_text())
     assert run["seed"] == SEED and run["random_start"] is True and run["scenario"] == "paper"
-    records = read_records(DOCS / "evaluation" / "episodes.jsonl.gz")
+    records = read_records(docs / "evaluation" / "episodes.jsonl.gz")
     return {(r["controller"], r["driver"], r["episode"]): r for r in records}
 
 
-def test_every_evaluated_agent_is_committed(published):
-    agents = {c.split(":", 1)[1].removesuffix("+shield") for c, _, _ in published if c.startswith(("ppo:", "sac:"))}
-    assert len(agents) == 24
+@pytest.fixture(scope="module")
+def published() -> dict[str, dict[tuple[str, str, int], dict]]:
+    return {grid: _published(grid) for grid in GRIDS}
+
+
+def _agent_path(controller: str) -> str:
+    path = controller.split(":", 1)[1]
+    return path[: path.index("+shield")] if "+shield" in path else path
+
+
+@pytest.mark.parametrize("grid", list(GRIDS))
+def test_every_evaluated_agent_is_committed(published, grid):
+    trained_at, count = GRIDS[grid]
+    agents = {_agent_path(c) for c, _, _ in published[grid] if c.startswith(("ppo:", "sac:", "td3:"))}
+    if count is None:  # every finished run of the grid was evaluated
+        info = json.loads((EXPERIMENTS / grid / "experiment.json").read_text())
+        total = info["config"]["timesteps"]
+        runs = info["runs"].values()
+        count = sum(1 for r in runs if int(r.get("timesteps", 0)) >= total and not r.get("interrupted"))
+    assert len(agents) == count
     for path in agents:
-        assert path.startswith(TRAINED_AT + "/"), path
-        assert (DOCS / "runs" / path[len(TRAINED_AT) + 1 :]).is_file(), path
+        assert path.startswith(trained_at + "/"), path
+        assert (EXPERIMENTS / grid / "runs" / path[len(trained_at) + 1 :]).is_file(), path
 
 
-@pytest.mark.parametrize("agent,driver,episodes", CELLS, ids=[f"{a.split('/')[0]}-{d}" for a, d, _ in CELLS])
-def test_committed_agents_reproduce_the_published_records(published, agent, driver, episodes):
+@pytest.mark.parametrize(
+    "grid,agent,driver,episodes", CELLS, ids=[f"{g}-{a.split('/')[0]}-{d}" for g, a, d, _ in CELLS]
+)
+def test_committed_agents_reproduce_the_published_records(published, grid, agent, driver, episodes):
+    trained_at, _ = GRIDS[grid]
     algo, rel = agent.split(":", 1)
-    here = parse_controller(f"{algo}:{DOCS / 'runs' / rel}")
+    here = parse_controller(f"{algo}:{EXPERIMENTS / grid / 'runs' / rel}")
     runner = EpisodeRunner("paper", None, random_start=True)
     for e in episodes:
         new = runner.run(here, driver, e, episode_seed(SEED, driver, e))
-        old = published[(f"{algo}:{TRAINED_AT}/{rel}", driver, e)]
+        old = published[grid][(f"{algo}:{trained_at}/{rel}", driver, e)]
         assert new["seed"] == old["seed"]
         for key in COUNTS:
             assert new[key] == old[key], (agent, driver, e, key)
