@@ -245,7 +245,8 @@ class SafetyFilter(RecedingHorizon):
         # from them (the row generation's answer is the same, only sooner)
         last = getattr(self, "last_step", None)
         same = last is not None and last[0] == (k, x.tobytes(), o.tobytes())
-        warm = last[1].warm if same else COLD  # its margins were certified for that (x, o, k) only
+        # its margins were certified for that (x, o, k) only
+        warm = last[1].warm if last is not None and same else COLD
         sol = self.dfmpc.solve(x, o, k, warm=warm)
         elapsed = time.perf_counter() - t0
         if not sol.feasible or sol.mu is None or sol.M is None:
