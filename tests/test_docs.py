@@ -83,7 +83,7 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
         assert block is not None and block.group(1) == text, path
         assert f"`{run['commit']}`" in text
     # the trained agent behind each filter (docs/shields/agents-100)
-    rows, run = module.load(ROOT / "docs" / "shields" / "agents-100" / "ppo-seed0")
+    rows, run = module.load(ROOT / "docs" / "shields" / "agents-100" / "ppo-seed0-541fddf")
     text = module.full_table(rows, run)
     block = re.search(
         r"<!-- shields-agents:begin -->\n(.*?)\n<!-- shields-agents:end -->",
