@@ -83,7 +83,8 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
         assert block is not None and block.group(1) == text, path
         assert f"`{run['commit']}`" in text
     # the trained agent behind each filter (docs/shields/agents-100)
-    rows, run = module.load(ROOT / "docs" / "shields" / "agents-100" / "ppo-seed0-541fddf")
+    agents = ROOT / "docs" / "shields" / "agents-100"
+    rows, run = module.load(agents / "ppo-seed0-541fddf", agents / "residual-seed0-541fddf")
     text = module.full_table(rows, run)
     block = re.search(
         r"<!-- shields-agents:begin -->\n(.*?)\n<!-- shields-agents:end -->",
@@ -91,7 +92,7 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
         re.S,
     )
     assert block is not None and block.group(1) == text
-    assert f"`{run['commit']}`" in text and "ppo-shield-beta (seed 0)" in text
+    assert f"`{run['commit']}`" in text and "ppo-shield-beta (seed 0)" in text and "sac-residual (seed 0)" in text
 
 
 def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
