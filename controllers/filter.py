@@ -243,10 +243,8 @@ class SafetyFilter(RecedingHorizon):
         t0 = time.perf_counter()
         # the step's candidate check found the rows that bind and their worst cases: the solve starts
         # from them (the row generation's answer is the same, only sooner)
-        last = getattr(self, "last_step", None)
-        same = last is not None and last[0] == (k, x.tobytes(), o.tobytes())
-        # its margins were certified for that (x, o, k) only
-        warm = last[1].warm if last is not None and same else COLD
+        last = self.last_step  # its margins were certified for that (k, x, o) only
+        warm = last[1].warm if last is not None and last[0] == (k, x.tobytes(), o.tobytes()) else COLD
         sol = self.dfmpc.solve(x, o, k, warm=warm)
         elapsed = time.perf_counter() - t0
         if not sol.feasible or sol.mu is None or sol.M is None:

@@ -133,6 +133,9 @@ class RecedingHorizon:
         #: How the last step was answered: "slice", "first_step", "cached_interval", "rowgen",
         #: "unconstrained", ... or the failed solve's status.
         self.last_method = ""
+        #: the last step's candidate check, by its (k, x, o) (its warm start serves another solve at
+        #: that step: the shield's replace action)
+        self.last_step: tuple[tuple[int, bytes, bytes], CandidateStep] | None = None
         self._plan: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
 
     # ------------------------------------------------------------------ episode state
@@ -202,8 +205,7 @@ class RecedingHorizon:
                 sol = self._solve(a, step, x, o, k)
         if sol.feasible and candidate is None:
             self._remember(x, o, k, a, sol)
-        #: this step's candidate check, by its (k, x, o) (its warm start serves another solve at that step)
-        self.last_step: tuple[tuple[int, bytes, bytes], CandidateStep] = ((k, x.tobytes(), o.tobytes()), step)
+        self.last_step = ((k, x.tobytes(), o.tobytes()), step)
         self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
         u, fallback, kind = self._apply(sol, step, x, o, k)
         return StepResult(
