@@ -34,11 +34,7 @@ class _Deprecated(argparse.Action):
         super().__init__(option_strings, dest, **kwargs)
 
     def __call__(
-        self,
-        parser: argparse.ArgumentParser,
-        namespace: argparse.Namespace,
-        values: Any,
-        option: Any = None,
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
     ) -> None:
         import warnings
 
@@ -52,14 +48,7 @@ class _Deprecated(argparse.Action):
 
 
 def _deprecated(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
-    p.add_argument(
-        old,
-        dest=dest,
-        action=_Deprecated,
-        new=new,
-        default=argparse.SUPPRESS,
-        help=argparse.SUPPRESS,
-    )
+    p.add_argument(old, dest=dest, action=_Deprecated, new=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
@@ -74,10 +63,7 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
 
 def _scenario_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--scenario",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path",
+        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
     )
     _deprecated(p, "--config", "--scenario", "scenario")
 
@@ -87,11 +73,7 @@ def _out_dir(args: argparse.Namespace) -> Path:
     ``--overwrite``."""
     from .core.files import out_dir
 
-    return out_dir(
-        args.out,
-        resume=bool(getattr(args, "resume", False)),
-        overwrite=bool(args.overwrite),
-    )
+    return out_dir(args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite))
 
 
 def _backend_args(p: argparse.ArgumentParser) -> None:
@@ -320,9 +302,7 @@ def _add_bench(sub: Any) -> None:
     _out_args(p, "writes DIR/bench.json")
     p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
     p.add_argument(
-        "--include",
-        default="all",
-        help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory",
+        "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
     )
     p.set_defaults(func=cmd_bench)
 
@@ -331,12 +311,7 @@ def _add_reproduce(sub: Any) -> None:
     p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
     _out_args(p, "figures, summary.json and claims.json")
     _scenario_option(p)
-    p.add_argument(
-        "--grid",
-        type=int,
-        default=None,
-        help="points per axis of the feasible-region grid",
-    )
+    p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -357,25 +332,11 @@ def _add_train(sub: Any) -> None:
         default=None,
         help="train behind the shield (default: the YAML's shield.enabled)",
     )
-    p.add_argument(
-        "--no-shield",
-        dest="shield",
-        action="store_false",
-        default=None,
-        help="train without the shield",
-    )
-    p.add_argument(
-        "--timesteps",
-        type=int,
-        default=None,
-        help="total environment steps (default: the YAML's)",
-    )
+    p.add_argument("--no-shield", dest="shield", action="store_false", default=None, help="train without the shield")
+    p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
     p.add_argument(
-        "--train-config",
-        default=None,
-        metavar="YAML",
-        help="training YAML (default: configs/train/<algo>.yaml)",
+        "--train-config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)"
     )
     _deprecated(p, "--config", "--train-config", "train_config")
     _train_env_args(p)
@@ -427,26 +388,12 @@ def _add_evaluate(sub: Any) -> None:
         + EVALUATE_HELP,
     )
     p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
-    p.add_argument(
-        "--drivers",
-        default="uniform,idm,adversarial,paper-A,paper-B",
-        help="comma-separated drivers",
-    )
+    p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
     p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
     p.add_argument("--seed", type=int, default=0, help="base seed of the paired episodes")
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=1,
-        help="worker processes (same numbers for any value)",
-    )
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (same numbers for any value)")
     _backend_args(p)
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help="episode length (default: the scenario's)",
-    )
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
     _flag(
         p,
         "--random-start",
@@ -468,40 +415,15 @@ def _add_calibrate(sub: Any) -> None:
         "each quantile: writes DIR/scenarios/calibrated-q*.yaml, checks them (dfmpc check, DFMPC at\n"
         "k = 0) and evaluates dfmpc and random+shield on held-out seeds (DIR/tradeoff.{csv,md,png}).",
     )
-    p.add_argument(
-        "--driver",
-        required=True,
-        help="the observed driver, with options (name:key=value:...)",
-    )
-    p.add_argument(
-        "--quantiles",
-        default="0.9,0.99,0.999,1",
-        help="comma-separated shares of steps inside",
-    )
+    p.add_argument("--driver", required=True, help="the observed driver, with options (name:key=value:...)")
+    p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
     p.add_argument("--episodes", type=int, default=20, help="observed episodes")
+    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
+    p.add_argument("--eval-steps", type=int, default=None, help="evaluation episode length (default: the scenario's)")
     p.add_argument(
-        "--eval-episodes",
-        type=int,
-        default=5,
-        help="evaluation episodes per fitted scenario (0: none)",
+        "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
     )
-    p.add_argument(
-        "--eval-steps",
-        type=int,
-        default=None,
-        help="evaluation episode length (default: the scenario's)",
-    )
-    p.add_argument(
-        "--controller",
-        default="nominal-mpc",
-        help="the ego while observing (an evaluate controller, random, brake)",
-    )
-    p.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        help="base seed (the evaluation uses held-out seeds)",
-    )
+    p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
     _flag(
         p, "--fit-target", "widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)"
     )
@@ -516,17 +438,9 @@ def _add_calibrate(sub: Any) -> None:
 
 
 def _add_soak(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "soak",
-        "many shielded random-policy episodes; violations, fallbacks, failures",
-    )
+    p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
     p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
-    p.add_argument(
-        "--drivers",
-        default="uniform,idm,adversarial,vertex",
-        help="comma-separated drivers, round-robin",
-    )
+    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin")
     p.add_argument(
         "--controller",
         choices=["shield", "dfmpc", "both"],
@@ -539,12 +453,7 @@ def _add_soak(sub: Any) -> None:
         help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
     )
     _flag(p, "--random-start", "draw each episode's initial state from its seed")
-    p.add_argument(
-        "--fault-rate",
-        type=float,
-        default=0.0,
-        help="fraction of solves made to fail (seeded)",
-    )
+    p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
     _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
@@ -577,11 +486,7 @@ def _add_experiment(sub: Any) -> None:
         help="built-in experiment name or experiment YAML path",
     )
     p.add_argument(
-        "--experiment",
-        dest="experiment_option",
-        default=None,
-        metavar="EXPERIMENT",
-        help="the same, as an option",
+        "--experiment", dest="experiment_option", default=None, metavar="EXPERIMENT", help="the same, as an option"
     )
     p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
     _backend_args(p)
@@ -613,23 +518,10 @@ def _add_video(sub: Any) -> None:
     p.add_argument("--controller", default="random+shield", help="one controller, as for evaluate")
     p.add_argument("--driver", default="adversarial", help="human driver")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
+    p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
     p.add_argument(
-        "--steps",
-        type=int,
-        default=None,
-        help="episode length (default: the scenario's)",
-    )
-    p.add_argument(
-        "--strip",
-        type=int,
-        default=0,
-        help="also write a strip of this many frames (.strip.png)",
-    )
-    p.add_argument(
-        "--scenario",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path",
+        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
     )
     p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
     _flag(p, "--overwrite", "replace an existing FILE")

@@ -381,6 +381,7 @@ def load_or_compute(
     box: StartBox,
     objectives: Sequence[str] = OBJECTIVES,
     backoff: float = 1e-6,
+    *,
     folder: Path | None = None,
     use_disk: bool = True,
 ) -> FirstStepPolicies:
