@@ -190,9 +190,14 @@ def test_bad_grids_name_the_key(tmp_path):
 
 
 def test_builtin_experiments_load():
-    for name in ("tiny", "shielded-rl-short", "shielded-rl", "shielded-rl-20k", "shielded-rl-100k"):
+    from importlib import resources
+
+    folder = resources.files("dfmpc.configs").joinpath("experiments")
+    shipped = sorted(p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml"))
+    assert {"tiny", "shielded-rl", "shielded-rl-100k", "shielded-rl-residual-dfmpc"} <= set(shipped)
+    for name in shipped:
         cfg = load_experiment(name)
-        assert cfg.variants and cfg.seeds
+        assert cfg.name == name and cfg.variants and cfg.seeds
 
 
 def test_extends_overrides_the_parents_keys(tmp_path):
