@@ -1,9 +1,10 @@
 """What a residual agent starts from: the stage cost of its base input applied as it is, behind the shield.
 
-``python benchmarks/residual_base_cost.py [--episodes 100] [--seed 1000] [--base candidate]`` runs the
-zero correction (the base input proposed at every step, ``dfmpc.agents.residual``) behind the certified
-shield on ``uniform`` from random starts, on the evaluation's paired episode seeds, next to the DFMPC
-controller on the same episodes, and prints both mean stage costs and their ratio as JSON.
+``python benchmarks/residual_base_cost.py [--episodes 100] [--seed 1000] [--base candidate] [--mode certified]``
+runs the zero correction (the base input proposed at every step, ``dfmpc.agents.residual``) behind the
+shield (certified, as in training, or exact, as in the evaluation) on ``uniform`` from random starts, on
+the evaluation's paired episode seeds, next to the DFMPC controller on the same episodes, and prints both
+mean stage costs, their ratio and how many of the base's steps the shield corrected as JSON.
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ def _stage_cost(env, x, u) -> float:  # type: ignore[no-untyped-def]
     return float(x @ sc.Q @ x + u @ sc.R @ u)
 
 
-def run(episodes: int, seed: int, base: str) -> dict:
+def run(episodes: int, seed: int, base: str, mode: str = "certified") -> dict:
     logging.disable(logging.WARNING)
-    shielded = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True))
+    shielded = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True), mode=mode)
     proposer = BaseInput(shielded, base)
     plain = gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True)
     dfmpc = DFMPCController(plain.unwrapped.scenario)
     costs: dict[str, list[float]] = {"base": [], "dfmpc": []}
     violations = {"base": 0, "dfmpc": 0}
+    steps = interventions = 0
     for ep in range(episodes):
         s = episode_seed(seed, "uniform", ep)
         for name, env in (("base", shielded), ("dfmpc", plain)):
@@ -47,6 +49,9 @@ def run(episodes: int, seed: int, base: str) -> dict:
                 applied = info["shield"]["applied"] if name == "base" else u  # what the shield let through
                 total += _stage_cost(env, np.asarray(x, float), np.asarray(applied, float))
                 violations[name] += int(info["cost"] > 0)
+                if name == "base":
+                    steps += 1
+                    interventions += int(info["shield"]["intervened"])
                 done = term or trunc
             costs[name].append(total)
     b, d = float(np.mean(costs["base"])), float(np.mean(costs["dfmpc"]))
@@ -54,10 +59,13 @@ def run(episodes: int, seed: int, base: str) -> dict:
         "episodes": episodes,
         "seed": seed,
         "base": base,
+        "mode": mode,
         "base_cost": b,
         "dfmpc_cost": d,
         "ratio": b / d,
         "violating_steps": violations,
+        "base_steps": steps,
+        "base_steps_corrected": interventions,
     }
 
 
@@ -66,8 +74,9 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--base", default="candidate", choices=("candidate", "dfmpc"))
+    ap.add_argument("--mode", default="certified", choices=("certified", "exact"), help="the shield's mode")
     args = ap.parse_args()
-    print(json.dumps(run(args.episodes, args.seed, args.base), indent=1))
+    print(json.dumps(run(args.episodes, args.seed, args.base, args.mode), indent=1))
 
 
 if __name__ == "__main__":

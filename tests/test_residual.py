@@ -1,7 +1,8 @@
 """Residual learning on the DFMPC (dfmpc.agents.residual): the base input checked against the
 shield's plan shifted by hand, the proposal against base + scale * action, a zero correction behind
-the shield never corrected, and a trained residual agent evaluated the same way by the gym wrapper
-and by ``build_controller`` (the evaluation's path)."""
+the shield never corrected where the base is certified (and the certified shield moving the DFMPC's
+own input where it lies off the candidate's slice), and a trained residual agent evaluated the same
+way by the gym wrapper and by ``build_controller`` (the evaluation's path)."""
 
 from __future__ import annotations
 
@@ -24,9 +25,11 @@ def _private_cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
 
 
-def _residual(driver: str = "uniform", steps: int = 12, base: str = "candidate") -> ResidualDFMPC:
+def _residual(
+    driver: str = "uniform", steps: int = 12, base: str = "candidate", mode: str = "certified"
+) -> ResidualDFMPC:
     env = gym.make("dfmpc/Platoon-v0", driver=driver, randomize_initial_state=True, episode_steps=steps)
-    return ResidualDFMPC(DFMPCShield(env), base=base, scale=2.0)
+    return ResidualDFMPC(DFMPCShield(env, mode=mode), base=base, scale=2.0)
 
 
 def test_candidate_base_is_the_shields_plan_shifted_and_the_proposal_adds_the_action(paper):
@@ -63,17 +66,37 @@ def test_candidate_base_is_the_shields_plan_shifted_and_the_proposal_adds_the_ac
     assert checked == 11
 
 
-@pytest.mark.parametrize("base", ["candidate", "dfmpc"])
-def test_a_zero_correction_is_safe_behind_the_shield(base):
-    """Action 0 proposes the base itself: the shifted candidate (certified by Proposition 2) or the
-    DFMPC's own input, so the certified shield passes it at every step and nothing is violated."""
-    env = _residual("adversarial", steps=10, base=base)
-    env.reset(seed=9)
+@pytest.mark.parametrize("base,mode", [("candidate", "certified"), ("candidate", "exact"), ("dfmpc", "exact")])
+def test_a_zero_correction_is_never_corrected_where_the_base_is_certified(base, mode):
+    """Action 0 proposes the base itself: the shifted candidate (certified by Proposition 2, and the
+    centre of the certified shield's slice) or the DFMPC's own input (the first input of a feasible
+    policy, so inside the exact shield's interval of safe inputs): the shield passes it at every step
+    and nothing is violated.  Seed 3 of ``uniform`` is an episode where the certified shield does
+    correct the DFMPC's input (next test)."""
+    env = _residual("uniform", steps=10, base=base, mode=mode)
+    env.reset(seed=3)
     done = False
     while not done:
         _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
         assert not info["shield"]["intervened"], (base, info["k"], info["shield"]["correction"])
         done = term or trunc
+    assert info["shield_episode"]["violations"] == 0
+
+
+def test_the_certified_shield_may_correct_the_dfmpcs_own_input():
+    """The certified shield certifies a proposal on the slice of its shifted candidate (the
+    candidate's feedback gains, docs/speed.md); the DFMPC's optimum has other gains, so its first
+    input can lie outside that slice though it is safe: the shield then moves it (the minimality the
+    certified mode gives up), and the applied input is still safe (no violation)."""
+    env = _residual("uniform", steps=10, base="dfmpc", mode="certified")
+    env.reset(seed=3)
+    corrected, done = [], False
+    while not done:
+        _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
+        if info["shield"]["intervened"]:
+            corrected.append(float(info["shield"]["correction"]))
+        done = term or trunc
+    assert corrected and max(corrected) > 0.1
     assert info["shield_episode"]["violations"] == 0
 
 
