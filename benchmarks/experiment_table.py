@@ -1,11 +1,12 @@
-"""The README's RL table from an experiment folder (``dfmpc experiment ... --out DIR``).
+"""The README's RL table from experiment folders (``dfmpc experiment ... --out DIR``).
 
-``python benchmarks/experiment_table.py DIR`` prints it; ``--readme FILE`` writes it between the
-``<!-- rl:begin -->`` / ``<!-- rl:end -->`` markers.  Per variant (mean over seeds, evaluation
+``python benchmarks/experiment_table.py DIR [DIR ...]`` prints it; ``--readme FILE`` writes it between
+the ``<!-- rl:begin -->`` / ``<!-- rl:end -->`` markers.  Per variant (mean over seeds, evaluation
 on the held-out seeds of the driver ``--driver``, with the seeds' range): the violation rate in
 training, without the shield, behind it (with its intervention rate, in the evaluation's shield mode),
 the stage cost against the DFMPC's, and the share of the clairvoyant MPC's advantage over the DFMPC
-that the agent captures."""
+that the agent captures.  Several folders make one table when their evaluations are the same
+(episodes, seed, starts, shield mode and driver): each folder's variants against its own references."""
 
 from __future__ import annotations
 
@@ -19,21 +20,21 @@ from pathlib import Path
 from dfmpc.core.files import print_or_replace_block
 
 
-def _f(v: float | None, pct: bool = False) -> str:
+def _f(v: float | None, pct: bool = False, digits: int = 2) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    return f"{100 * v:.1f} %" if pct else f"{v:.2f}"
+    return f"{100 * v:.1f} %" if pct else f"{v:.{digits}f}"
 
 
-def _spread(values: list[float], pct: bool = False) -> str:
+def _spread(values: list[float], pct: bool = False, digits: int = 2) -> str:
     """The mean over seeds with the seeds' range: ``1.2 % [0.4, 2.0]``."""
     if not values:
         return "-"
     mean = sum(values) / len(values)
     if len(values) == 1 or min(values) == max(values):
-        return _f(mean, pct)
-    scale = 100.0 if pct else 1.0
-    return f"{_f(mean, pct)} [{scale * min(values):.{1 if pct else 2}f}, {scale * max(values):.{1 if pct else 2}f}]"
+        return _f(mean, pct, digits)
+    scale, d = (100.0, 1) if pct else (1.0, digits)
+    return f"{_f(mean, pct, digits)} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
 
 
 _AGENT = re.compile(r"/runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$")
@@ -71,25 +72,12 @@ def _training(folder: Path, info: dict, variant: str) -> tuple[float | None, int
     return (violations / steps if steps else None), min(reached, default=0)
 
 
-def table(folder: Path, driver: str) -> str:
+def _rows(folder: Path, driver: str) -> list[str]:
     info = json.loads((folder / "experiment.json").read_text())
     cfg = info["config"]
-    ev = cfg["evaluation"]
-    mode = ev.get("shield_mode", "certified")
     seeds = per_seed(folder, driver)
     dfmpc, clairvoyant = _reference(folder, "dfmpc", driver), _reference(folder, "clairvoyant", driver)
-    lines = [
-        f"`{cfg['name']}` at commit `{info['commit']}`: up to {cfg['timesteps']} steps per run, seeds {cfg['seeds']}, "
-        f"trained on `{', '.join(cfg['drivers'])}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
-        f"{' from random starts' if ev.get('random_start') else ''}, with the {mode} shield or none; "
-        "mean over seeds [range]. Stage cost behind the shield if evaluated with it; clairvoyant's gain: "
-        "(DFMPC - agent) / (DFMPC - clairvoyant). Training "
-        f"{info['training_wall_time_s_sum_of_runs'] / 60:.0f} min summed over runs.",
-        "",
-        "| variant | steps | violations in training | violations, no shield | violations / interventions, shield "
-        "| stage cost / DFMPC | clairvoyant's gain |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    lines = []
     for v in cfg["variants"]:
         off, on = seeds.get((v, False), []), seeds.get((v, True), [])
         shielded = (
@@ -99,7 +87,7 @@ def table(folder: Path, driver: str) -> str:
             else "-"
         )
         costs = [float(r["mean_stage_cost"]) for r in (on or off)]
-        ratio = _spread([c / dfmpc for c in costs]) if dfmpc and costs else "-"
+        ratio = _spread([c / dfmpc for c in costs], digits=3) if dfmpc and costs else "-"
         gain = "-"
         if dfmpc and clairvoyant and on and dfmpc > clairvoyant:  # behind the shield: a safe agent's gain
             gain = _spread([(dfmpc - c) / (dfmpc - clairvoyant) for c in costs], True)
@@ -108,16 +96,58 @@ def table(folder: Path, driver: str) -> str:
         evaluated = max(len(on), len(off))
         label = v if evaluated == len(cfg["seeds"]) else f"{v} ({evaluated} of {len(cfg['seeds'])} seeds)"
         lines.append(f"| {label} | {reached} | {_f(train, True)} | {off_text} | {shielded} | {ratio} | {gain} |")
+    return lines
+
+
+def _evaluation(cfg: dict) -> tuple:
+    ev = cfg["evaluation"]
+    return (ev["episodes"], ev.get("seed"), bool(ev.get("random_start")), ev.get("shield_mode", "certified"))
+
+
+def table(folders: Path | list[Path], driver: str) -> str:
+    folders = [folders] if isinstance(folders, Path) else list(folders)
+    infos = [json.loads((f / "experiment.json").read_text()) for f in folders]
+    cfg = infos[0]["config"]
+    ev = cfg["evaluation"]
+    for f, info in zip(folders[1:], infos[1:]):
+        if _evaluation(info["config"]) != _evaluation(cfg):
+            raise ValueError(
+                f"{f}: evaluation (episodes, seed, random starts, shield mode) "
+                f"{_evaluation(info['config'])}, expected {_evaluation(cfg)} as in {folders[0]}"
+            )
+    seeds = {tuple(i["config"]["seeds"]) for i in infos}
+    each = len(seeds) > 1  # seeds named per experiment where they differ
+    runs = "; ".join(
+        f"`{i['config']['name']}` at `{i['commit']}` ("
+        + (f"seeds {i['config']['seeds']}, " if each else "")
+        + f"{i['training_wall_time_s_sum_of_runs'] / 60:.0f} min of training)"
+        for i in infos
+    )
+    trained = sorted({d for i in infos for d in i["config"]["drivers"]})
+    common = "" if each else f", seeds {cfg['seeds']}"
+    lines = [
+        f"{runs}{common}: "
+        f"trained on `{', '.join(trained)}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
+        f"{' from random starts' if ev.get('random_start') else ''}, with the {_evaluation(cfg)[3]} shield or none; "
+        "mean over seeds [range]; stage cost behind the shield if evaluated with it; clairvoyant's gain = "
+        "(DFMPC - agent) / (DFMPC - clairvoyant).",
+        "",
+        "| variant | steps | violations in training | violations, no shield | violations / interventions, shield "
+        "| stage cost / DFMPC | clairvoyant's gain |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in folders:
+        lines += _rows(f, driver)
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("folder", type=Path)
+    ap.add_argument("folders", type=Path, nargs="+", help="experiment folders (one table)")
     ap.add_argument("--driver", default="uniform")
     ap.add_argument("--readme", type=Path)
     args = ap.parse_args()
-    text = table(args.folder, args.driver)
+    text = table(args.folders, args.driver)
     print_or_replace_block(text, args.readme, "rl")
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the experiment folders of the README's RL table, in its order
+RL_TABLE = ("shielded-rl-100k", "shielded-rl-100k-beta5")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
@@ -96,8 +98,8 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
 
 
 def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
-    """README's rl block is what benchmarks/experiment_table.py makes of the committed 100k grid
-    (whose experiment.json names the commit)."""
+    """README's rl block is what benchmarks/experiment_table.py makes of the committed 100k grids
+    (each experiment.json names its commit)."""
     import importlib.util
     import json
 
@@ -105,7 +107,10 @@ def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    folder = ROOT / "docs" / "experiments" / "shielded-rl-100k"
+    folders = [ROOT / "docs" / "experiments" / name for name in RL_TABLE]
     block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", (ROOT / "README.md").read_text(), re.S)
-    assert block is not None and block.group(1) == module.table(folder, "uniform")
-    assert f"commit `{json.loads((folder / 'experiment.json').read_text())['commit']}`" in block.group(1)
+    assert block is not None and block.group(1) == module.table(folders, "uniform")
+    for folder in folders:
+        info = json.loads((folder / "experiment.json").read_text())
+        assert f"`{info['config']['name']}` at `{info['commit']}`" in block.group(1)
+        assert all(f"| {v} |" in block.group(1) for v in info["config"]["variants"])

@@ -2,11 +2,12 @@
 
 ``docs/experiments/<grid>/runs/<variant>/uniform/seed<N>/model.zip`` are the trained agents that
 ``docs/experiments/<grid>/evaluation/`` evaluated (where they were named by the paths of the
-machine that trained them), for the 20k grid (``shielded-rl``) and the 100k one
-(``shielded-rl-100k``).  Re-running some of their episodes with today's code must
-give the committed records: the same violations, interventions and fallbacks, and the same stage
-cost.  This fails if a committed model is not the evaluated one, or if the environment, the drivers
-or the shield changed what these episodes do (then the published tables are stale).
+machine that trained them), for the 20k grid (``shielded-rl``), the 100k one
+(``shielded-rl-100k``) and its PPO at beta = 5 (``shielded-rl-100k-beta5``).  Re-running some of
+their episodes with today's code must give the committed records: the same violations,
+interventions and fallbacks, and the same stage cost.  This fails if a committed model is not the
+evaluated one, or if the environment, the drivers or the shield changed what these episodes do
+(then the published tables are stale).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ COUNTS = ("steps", "violations", "interventions", "fallbacks", "infeasible", "as
 GRIDS = {
     "shielded-rl": ("/work/exp-goal/out20k/runs", 24),
     "shielded-rl-100k": ("/work/rl100k/out/runs", None),  # the finished runs of its experiment.json
+    "shielded-rl-100k-beta5": ("/work/ppobeta5/out/runs", None),
 }
 CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl", "ppo:ppo/uniform/seed0/model.zip", "uniform", (0, 1)),
@@ -35,6 +37,8 @@ CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl", "ppo:ppo-shield-beta/uniform/seed2/model.zip+shield", "uniform", (3,)),
     ("shielded-rl-100k", "ppo:ppo-shield-beta/uniform/seed1/model.zip", "uniform", (0, 1)),
     ("shielded-rl-100k", "sac:sac-residual/uniform/seed0/model.zip+shield:mode=exact", "uniform", (2,)),
+    ("shielded-rl-100k-beta5", "ppo:ppo-shield-beta5/uniform/seed0/model.zip", "uniform", (7,)),  # 2 violations
+    ("shielded-rl-100k-beta5", "ppo:ppo-shield-beta5/uniform/seed0/model.zip+shield:mode=exact", "uniform", (7,)),
 ]
 
 
