@@ -20,10 +20,15 @@ from pathlib import Path
 from dfmpc.core.files import print_or_replace_block
 
 
+def _pct_digits(values: list[float]) -> int:
+    """1 decimal of a percentage, 2 where a non-zero value would round to 0.0 %."""
+    return 2 if any(0 < abs(v) < 0.0005 for v in values) else 1
+
+
 def _f(v: float | None, pct: bool = False, digits: int = 2) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    return f"{100 * v:.1f} %" if pct else f"{v:.{digits}f}"
+    return f"{100 * v:.{_pct_digits([v])}f} %" if pct else f"{v:.{digits}f}"
 
 
 def _spread(values: list[float], pct: bool = False, digits: int = 2) -> str:
@@ -33,8 +38,9 @@ def _spread(values: list[float], pct: bool = False, digits: int = 2) -> str:
     mean = sum(values) / len(values)
     if len(values) == 1 or min(values) == max(values):
         return _f(mean, pct, digits)
-    scale, d = (100.0, 1) if pct else (1.0, digits)
-    return f"{_f(mean, pct, digits)} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
+    scale, d = (100.0, _pct_digits(values)) if pct else (1.0, digits)
+    head = f"{100 * mean:.{d}f} %" if pct else _f(mean, pct, digits)
+    return f"{head} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
 
 
 _AGENT = re.compile(r"/runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$")
@@ -72,7 +78,7 @@ def _training(folder: Path, info: dict, variant: str) -> tuple[float | None, int
     return (violations / steps if steps else None), min(reached, default=0)
 
 
-def _rows(folder: Path, driver: str) -> list[str]:
+def _rows(folder: Path, driver: str, gain_column: bool) -> list[str]:
     info = json.loads((folder / "experiment.json").read_text())
     cfg = info["config"]
     seeds = per_seed(folder, driver)
@@ -95,7 +101,8 @@ def _rows(folder: Path, driver: str) -> list[str]:
         off_text = _spread([r["violation_rate_steps"] for r in off], True) if off else "-"
         evaluated = max(len(on), len(off))
         label = v if evaluated == len(cfg["seeds"]) else f"{v} ({evaluated} of {len(cfg['seeds'])} seeds)"
-        lines.append(f"| {label} | {reached} | {_f(train, True)} | {off_text} | {shielded} | {ratio} | {gain} |")
+        tail = f" {gain} |" if gain_column else ""
+        lines.append(f"| {label} | {reached} | {_f(train, True)} | {off_text} | {shielded} | {ratio} |{tail}")
     return lines
 
 
@@ -104,7 +111,8 @@ def _evaluation(cfg: dict) -> tuple:
     return (ev["episodes"], ev.get("seed"), bool(ev.get("random_start")), ev.get("shield_mode", "certified"))
 
 
-def table(folders: Path | list[Path], driver: str) -> str:
+def table(folders: Path | list[Path], driver: str, gain: bool = True) -> str:
+    """One table of the folders' variants; ``gain``: with the clairvoyant's-gain column."""
     folders = [folders] if isinstance(folders, Path) else list(folders)
     infos = [json.loads((f / "experiment.json").read_text()) for f in folders]
     cfg = infos[0]["config"]
@@ -118,26 +126,24 @@ def table(folders: Path | list[Path], driver: str) -> str:
     seeds = {tuple(i["config"]["seeds"]) for i in infos}
     each = len(seeds) > 1  # seeds named per experiment where they differ
     runs = "; ".join(
-        f"`{i['config']['name']}` at `{i['commit']}` ("
-        + (f"seeds {i['config']['seeds']}, " if each else "")
-        + f"{i['training_wall_time_s_sum_of_runs'] / 60:.0f} min of training)"
+        f"`{i['config']['name']}` at `{i['commit']}`" + (f" (seeds {i['config']['seeds']})" if each else "")
         for i in infos
     )
     trained = sorted({d for i in infos for d in i["config"]["drivers"]})
     common = "" if each else f", seeds {cfg['seeds']}"
+    gain_text = "; clairvoyant's gain = (DFMPC - agent) / (DFMPC - clairvoyant)" if gain else ""
     lines = [
         f"{runs}{common}: "
         f"trained on `{', '.join(trained)}`, evaluated on {ev['episodes']} held-out episodes of `{driver}`"
         f"{' from random starts' if ev.get('random_start') else ''}, with the {_evaluation(cfg)[3]} shield or none; "
-        "mean over seeds [range]; stage cost behind the shield if evaluated with it; clairvoyant's gain = "
-        "(DFMPC - agent) / (DFMPC - clairvoyant).",
+        f"mean over seeds [range]; stage cost behind the shield if evaluated with it{gain_text}.",
         "",
         "| variant | steps | violations in training | violations, no shield | violations / interventions, shield "
-        "| stage cost / DFMPC | clairvoyant's gain |",
-        "|---|---|---|---|---|---|---|",
+        "| stage cost / DFMPC |" + (" clairvoyant's gain |" if gain else ""),
+        "|---|---|---|---|---|---|" + ("---|" if gain else ""),
     ]
     for f in folders:
-        lines += _rows(f, driver)
+        lines += _rows(f, driver, gain)
     return "\n".join(lines)
 
 
@@ -146,8 +152,9 @@ def main() -> None:
     ap.add_argument("folders", type=Path, nargs="+", help="experiment folders (one table)")
     ap.add_argument("--driver", default="uniform")
     ap.add_argument("--readme", type=Path)
+    ap.add_argument("--no-gain", action="store_true", help="leave out the clairvoyant's-gain column")
     args = ap.parse_args()
-    text = table(args.folders, args.driver)
+    text = table(args.folders, args.driver, gain=not args.no_gain)
     print_or_replace_block(text, args.readme, "rl")
 
 

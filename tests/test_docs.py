@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the experiment folders of the README's RL table, in its order
-RL_TABLE = ("shielded-rl-100k", "shielded-rl-100k-beta5")
+RL_TABLE = ("shielded-rl-100k", "shielded-rl-100k-beta5", "shielded-rl-residual-dfmpc")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
 
@@ -109,7 +109,7 @@ def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
     spec.loader.exec_module(module)
     folders = [ROOT / "docs" / "experiments" / name for name in RL_TABLE]
     block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", (ROOT / "README.md").read_text(), re.S)
-    assert block is not None and block.group(1) == module.table(folders, "uniform")
+    assert block is not None and block.group(1) == module.table(folders, "uniform", gain=False)
     for folder in folders:
         info = json.loads((folder / "experiment.json").read_text())
         assert f"`{info['config']['name']}` at `{info['commit']}`" in block.group(1)

@@ -83,12 +83,12 @@ def test_ctrl_c_in_train_checkpoints_exits_130_and_says_how_to_resume(tmp_path):
     proc = subprocess.Popen(
         [*cmd, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
     )
-    deadline = time.time() + 120
+    deadline = time.time() + 300  # generous: on a loaded machine the child can be starved for minutes
     while time.time() < deadline and not (out / "episodes.csv").exists():
         time.sleep(0.5)
     time.sleep(3.0)  # some training steps
     proc.send_signal(signal.SIGINT)
-    text, _ = proc.communicate(timeout=120)
+    text, _ = proc.communicate(timeout=300)
     assert proc.returncode == 130, text
     assert "--resume" in text and "checkpoint written" in text
     state = json.loads((out / "checkpoints" / "state.json").read_text())

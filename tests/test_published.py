@@ -3,7 +3,8 @@
 ``docs/experiments/<grid>/runs/<variant>/uniform/seed<N>/model.zip`` are the trained agents that
 ``docs/experiments/<grid>/evaluation/`` evaluated (where they were named by the paths of the
 machine that trained them), for the 20k grid (``shielded-rl``), the 100k one
-(``shielded-rl-100k``) and its PPO at beta = 5 (``shielded-rl-100k-beta5``).  Re-running some of
+(``shielded-rl-100k``), its PPO at beta = 5 (``shielded-rl-100k-beta5``) and the residual agent on
+the DFMPC's input (``shielded-rl-residual-dfmpc``).  Re-running some of
 their episodes with today's code must give the committed records: the same violations,
 interventions and fallbacks, and the same stage cost.  This fails if a committed model is not the
 evaluated one, or if the environment, the drivers or the shield changed what these episodes do
@@ -30,6 +31,7 @@ GRIDS = {
     "shielded-rl": ("/work/exp-goal/out20k/runs", 24),
     "shielded-rl-100k": ("/work/rl100k/out/runs", None),  # the finished runs of its experiment.json
     "shielded-rl-100k-beta5": ("/work/ppobeta5/out/runs", None),
+    "shielded-rl-residual-dfmpc": ("/work/resdfmpc/out/runs", None),
 }
 CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl", "ppo:ppo/uniform/seed0/model.zip", "uniform", (0, 1)),
@@ -39,6 +41,8 @@ CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl-100k", "sac:sac-residual/uniform/seed0/model.zip+shield:mode=exact", "uniform", (2,)),
     ("shielded-rl-100k-beta5", "ppo:ppo-shield-beta5/uniform/seed0/model.zip", "uniform", (7,)),  # 2 violations
     ("shielded-rl-100k-beta5", "ppo:ppo-shield-beta5/uniform/seed0/model.zip+shield:mode=exact", "uniform", (7,)),
+    ("shielded-rl-residual-dfmpc", "sac:sac-residual-dfmpc/uniform/seed0/model.zip", "uniform", (59,)),  # 1 violation
+    ("shielded-rl-residual-dfmpc", "sac:sac-residual-dfmpc/uniform/seed0/model.zip+shield:mode=exact", "uniform", (1,)),
 ]
 
 
