@@ -6,7 +6,8 @@ on the held-out seeds of the driver ``--driver``, with the seeds' range): the vi
 training, without the shield, behind it (with its intervention rate, in the evaluation's shield mode),
 the stage cost against the DFMPC's, and the share of the clairvoyant MPC's advantage over the DFMPC
 that the agent captures.  Several folders make one table when their evaluations are the same
-(episodes, seed, starts, shield mode and driver): each folder's variants against its own references."""
+(episodes, seed, starts and shield mode; else ``ValueError``): each folder's variants against its own
+references."""
 
 from __future__ import annotations
 

@@ -114,3 +114,23 @@ def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
         info = json.loads((folder / "experiment.json").read_text())
         assert f"`{info['config']['name']}` at `{info['commit']}`" in block.group(1)
         assert all(f"| {v} |" in block.group(1) for v in info["config"]["variants"])
+
+
+def test_the_rl_table_refuses_folders_evaluated_differently(tmp_path):
+    """One table of several grids only when their evaluations match (episodes, seed, starts, mode)."""
+    import importlib.util
+    import json
+    import shutil
+
+    spec = importlib.util.spec_from_file_location("experiment_table", ROOT / "benchmarks" / "experiment_table.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    first = ROOT / "docs" / "experiments" / RL_TABLE[0]
+    other = tmp_path / "other"
+    shutil.copytree(ROOT / "docs" / "experiments" / RL_TABLE[1], other, ignore=shutil.ignore_patterns("runs"))
+    info = json.loads((other / "experiment.json").read_text())
+    info["config"]["evaluation"]["episodes"] = 50
+    (other / "experiment.json").write_text(json.dumps(info))
+    with pytest.raises(ValueError, match="evaluation.*50.*expected.*100"):
+        module.table([first, other], "uniform")
