@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -11,6 +12,17 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the experiment folders of the README's RL table, in its order
 RL_TABLE = ("shielded-rl-100k", "shielded-rl-100k-beta5", "shielded-rl-residual-dfmpc")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _benchmark(name: str) -> ModuleType:
+    """``benchmarks/<name>.py`` as a module (the benchmarks are scripts, not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def _pages() -> list[Path]:
@@ -52,13 +64,9 @@ def test_files_named_in_code_and_configs_exist():
 def test_the_readmes_speed_table_is_generated_from_the_committed_bench():
     """README's Speed block is what benchmarks/speed_table.py makes of docs/bench/bench.json (whose
     ``machine.commit`` names the code it measured): no figure in the front door without its file."""
-    import importlib.util
     import json
 
-    spec = importlib.util.spec_from_file_location("speed_table", ROOT / "benchmarks" / "speed_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("speed_table")
     bench = json.loads((ROOT / "docs" / "bench" / "bench.json").read_text())
     block = re.search(r"<!-- speed:begin -->\n(.*?)\n<!-- speed:end -->", (ROOT / "README.md").read_text(), re.S)
     assert block is not None
@@ -70,12 +78,7 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
     """README's shields block and docs/shields.md's full table are what benchmarks/shield_table.py
     makes of docs/shields/random-200, and its agents block of docs/shields/agents-100 (whose run.json
     names the commit)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("shield_table", ROOT / "benchmarks" / "shield_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("shield_table")
     rows, run = module.load(ROOT / "docs" / "shields" / "random-200")
     for path, name, text in (
         (ROOT / "README.md", "shields", module.short_table(rows, run)),
@@ -100,13 +103,9 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
 def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
     """README's rl block is what benchmarks/experiment_table.py makes of the committed 100k grids
     (each experiment.json names its commit)."""
-    import importlib.util
     import json
 
-    spec = importlib.util.spec_from_file_location("experiment_table", ROOT / "benchmarks" / "experiment_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("experiment_table")
     folders = [ROOT / "docs" / "experiments" / name for name in RL_TABLE]
     block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", (ROOT / "README.md").read_text(), re.S)
     assert block is not None and block.group(1) == module.table(folders, "uniform", gain=False)
@@ -118,14 +117,10 @@ def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
 
 def test_the_rl_table_refuses_folders_evaluated_differently(tmp_path):
     """One table of several grids only when their evaluations match (episodes, seed, starts, mode)."""
-    import importlib.util
     import json
     import shutil
 
-    spec = importlib.util.spec_from_file_location("experiment_table", ROOT / "benchmarks" / "experiment_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("experiment_table")
     first = ROOT / "docs" / "experiments" / RL_TABLE[0]
     other = tmp_path / "other"
     shutil.copytree(ROOT / "docs" / "experiments" / RL_TABLE[1], other, ignore=shutil.ignore_patterns("runs"))

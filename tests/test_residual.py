@@ -66,29 +66,10 @@ def test_candidate_base_is_the_shields_plan_shifted_and_the_proposal_adds_the_ac
     assert checked == 11
 
 
-@pytest.mark.parametrize("base,mode", [("candidate", "certified"), ("candidate", "exact"), ("dfmpc", "exact")])
-def test_a_zero_correction_is_never_corrected_where_the_base_is_certified(base, mode):
-    """Action 0 proposes the base itself: the shifted candidate (certified by Proposition 2, and the
-    centre of the certified shield's slice) or the DFMPC's own input (the first input of a feasible
-    policy, so inside the exact shield's interval of safe inputs): the shield passes it at every step
-    and nothing is violated.  Seed 3 of ``uniform`` is an episode where the certified shield does
-    correct the DFMPC's input (next test)."""
+def _zero_correction_episode(base: str, mode: str) -> tuple[list[float], int]:
+    """Action 0 at every step of ``uniform``'s seed 3 (10 steps): the shield's corrections [m/s²] at
+    the steps it intervened, and the episode's violating steps."""
     env = _residual("uniform", steps=10, base=base, mode=mode)
-    env.reset(seed=3)
-    done = False
-    while not done:
-        _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
-        assert not info["shield"]["intervened"], (base, info["k"], info["shield"]["correction"])
-        done = term or trunc
-    assert info["shield_episode"]["violations"] == 0
-
-
-def test_the_certified_shield_may_correct_the_dfmpcs_own_input():
-    """The certified shield certifies a proposal on the slice of its shifted candidate (the
-    candidate's feedback gains, docs/speed.md); the DFMPC's optimum has other gains, so its first
-    input can lie outside that slice though it is safe: the shield then moves it (the minimality the
-    certified mode gives up), and the applied input is still safe (no violation)."""
-    env = _residual("uniform", steps=10, base="dfmpc", mode="certified")
     env.reset(seed=3)
     corrected, done = [], False
     while not done:
@@ -96,8 +77,29 @@ def test_the_certified_shield_may_correct_the_dfmpcs_own_input():
         if info["shield"]["intervened"]:
             corrected.append(float(info["shield"]["correction"]))
         done = term or trunc
+    return corrected, int(info["shield_episode"]["violations"])
+
+
+@pytest.mark.parametrize("base,mode", [("candidate", "certified"), ("candidate", "exact"), ("dfmpc", "exact")])
+def test_a_zero_correction_is_never_corrected_where_the_base_is_certified(base, mode):
+    """Action 0 proposes the base itself: the shifted candidate (certified by Proposition 2, and the
+    centre of the certified shield's slice) or the DFMPC's own input (the first input of a feasible
+    policy, so inside the exact shield's interval of safe inputs): the shield passes it at every step
+    and nothing is violated.  Seed 3 of ``uniform`` is an episode where the certified shield does
+    correct the DFMPC's input (next test)."""
+    corrected, violations = _zero_correction_episode(base, mode)
+    assert not corrected, (base, mode, corrected)
+    assert violations == 0
+
+
+def test_the_certified_shield_may_correct_the_dfmpcs_own_input():
+    """The certified shield certifies a proposal on the slice of its shifted candidate (the
+    candidate's feedback gains, docs/speed.md); the DFMPC's optimum has other gains, so its first
+    input can lie outside that slice though it is safe: the shield then moves it (the minimality the
+    certified mode gives up), and the applied input is still safe (no violation)."""
+    corrected, violations = _zero_correction_episode("dfmpc", "certified")
     assert corrected and max(corrected) > 0.1
-    assert info["shield_episode"]["violations"] == 0
+    assert violations == 0
 
 
 def test_observations_stay_in_the_space_and_repeat_for_a_seed():
