@@ -33,8 +33,6 @@ class StepResult:
     ----------
     u:
         The applied input.
-    status:
-        The solver status of this step (``"optimal"``, ``"infeasible"``, ...).
     fallback:
         ``True`` when ``u`` is not the optimal input of this step (candidate or emergency input).
     fallback_kind:
@@ -52,22 +50,26 @@ class StepResult:
     candidate_checked:
         ``True`` when the candidate check actually ran at this step.
     solution:
-        The :class:`Solution` of this step's solve.
+        The :class:`Solution` of this step's solve; its ``status`` is the step's :attr:`status`.
     solve_time:
         Seconds for the whole step (candidate check, solve, fallback).
     """
 
     u: np.ndarray
-    status: str
     fallback: bool
-    candidate_feasible: bool
     solution: Solution
+    candidate_feasible: bool = True
     fallback_kind: str = ""
     candidate_checked: bool = False
     candidate_violation: float = float("nan")
     solve_time: float = 0.0
     k: int = 0
     info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """The solver status of this step (``"optimal"``, ``"infeasible"``, ..., :data:`NO_SOLVE`)."""
+        return self.solution.status
 
     def __repr__(self) -> str:
         return (
@@ -104,24 +106,14 @@ class Controller(Protocol):
 def unchecked_step(u: Any, sol: Solution, fallback: bool, kind: str, solve_time: float, k: int) -> StepResult:
     """The :class:`StepResult` of a controller without a shifted-candidate check (a baseline or a
     filter): ``candidate_feasible`` stays True and ``candidate_checked`` False."""
-    return StepResult(
-        u=u,
-        status=sol.status,
-        fallback=fallback,
-        candidate_feasible=True,
-        solution=sol,
-        fallback_kind=kind,
-        candidate_checked=False,
-        solve_time=solve_time,
-        k=k,
-    )
+    return StepResult(u=u, fallback=fallback, solution=sol, fallback_kind=kind, solve_time=solve_time, k=k)
 
 
 def unsolved_step(u: Any, k: int, info: dict[str, Any] | None = None) -> StepResult:
     """The :class:`StepResult` of a controller that solves nothing (status :data:`NO_SOLVE`)."""
     u = np.asarray(u, float).reshape(-1)
     sol = Solution(status=NO_SOLVE, feasible=True, u0=u, objective=float("nan"), solve_time=0.0, k=k)
-    return StepResult(u=u, status=NO_SOLVE, fallback=False, candidate_feasible=True, solution=sol, k=k, info=info or {})
+    return StepResult(u=u, fallback=False, solution=sol, k=k, info=info or {})
 
 
 def validate_measurement(scenario: Scenario, x: Any, o: Any, k: Any) -> tuple[np.ndarray, np.ndarray, int]:

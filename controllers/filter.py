@@ -256,7 +256,7 @@ class SafetyFilter(RecedingHorizon):
         self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
         solution = Solution(**{**sol.__dict__, "info": {**sol.info, "method": "replaced"}})
         return dataclasses.replace(
-            result, u=np.array(sol.u0), status=sol.status, solution=solution, solve_time=result.solve_time + elapsed
+            result, u=np.array(sol.u0), solution=solution, solve_time=result.solve_time + elapsed
         )
 
     # ------------------------------------------------------------------ answers without a QP

@@ -210,7 +210,6 @@ class RecedingHorizon:
         u, fallback, kind = self._apply(sol, step, x, o, k)
         return StepResult(
             u=u,
-            status=sol.status,
             fallback=fallback,
             candidate_feasible=step.feasible,
             solution=sol,

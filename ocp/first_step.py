@@ -52,6 +52,8 @@ OBJECTIVES = ("mpc", "min_u0", "max_u0")
 FORMAT = 2
 #: Weight of the regularizer that makes each QP strongly convex (scaled cost units).
 REGULARIZATION = 1e-7
+#: The iteration limit of the joint QPs (solved once per scenario and box, so generous).
+MAX_ITER = 500
 
 
 @dataclass(frozen=True)
@@ -187,15 +189,9 @@ def content_key(structure: OCPStructure, box: StartBox, objectives: Sequence[str
     return h.hexdigest()
 
 
-def compute_first_step_policies(
-    structure: OCPStructure,
-    box: StartBox,
-    objectives: Sequence[str] = OBJECTIVES,
-    backoff: float = 1e-6,
-    settings: QPSettings | None = None,
-) -> FirstStepPolicies:
-    """Solve one QP per objective (module docstring).  An objective whose QP fails is left out
-    (logged); the result may hold no policy at all, and the filter then takes the exact path."""
+def _compute(structure: OCPStructure, box: StartBox, objectives: Sequence[str], backoff: float) -> FirstStepPolicies:
+    """Solve one QP per objective (module docstring; :data:`MAX_ITER`).  An objective whose QP fails
+    is left out (logged); the result may hold no policy at all, and the filter then takes the exact path."""
     unknown = [o for o in objectives if o not in OBJECTIVES]
     if unknown:
         raise ValidationError("objectives", f"names among {list(OBJECTIVES)}", unknown)
@@ -206,7 +202,7 @@ def compute_first_step_policies(
     problem = _JointQP(structure, box, backoff)
     out = []
     for name in objectives:
-        pol = problem.solve(name, settings or QPSettings(max_iter=500))
+        pol = problem.solve(name, QPSettings(max_iter=MAX_ITER))
         if pol is None:
             log.warning("the first-step policy %r did not solve; starts take the exact path for it", name)
         else:
@@ -394,7 +390,7 @@ def load_or_compute(
             return load(path, key, structure)
         except CacheError as exc:
             log.warning("first-step policy cache not used, recomputing: %s", exc)
-    policies = compute_first_step_policies(structure, box, objectives, backoff)
+    policies = _compute(structure, box, objectives, backoff)
     if use_disk:
         try:
             save(policies, path)

@@ -3,6 +3,8 @@ observations and actions name the field."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,6 +13,7 @@ from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
 from dfmpc.core.errors import ValidationError
 from dfmpc.ocp.rowgen import RowGenSettings
+from dfmpc.ocp.solution import Solution
 
 import dfmpc  # noqa: F401  (registers the environment)
 
@@ -24,6 +27,15 @@ def test_controllers_do_not_share_or_change_the_callers_settings(paper):
     assert a.settings is not settings and a.settings.qp.solver == "PIQP" and b.settings.qp.solver == "CLARABEL"
     a.settings.backoff = 1e-3
     assert b.settings.backoff == settings.backoff != 1e-3
+
+
+def test_a_steps_status_is_its_solutions_and_cannot_disagree_with_it(paper):
+    step = DFMPCController(paper).act(paper.x0, paper.o0, 0)
+    assert step.status == step.solution.status == "optimal"
+    failed = dataclasses.replace(step, solution=Solution.failure("infeasible", paper.m, 0.0, 0, "disturbance"))
+    assert failed.status == "infeasible" and step.status == "optimal"
+    with pytest.raises(TypeError):
+        dataclasses.replace(step, status="optimal")  # not a field: it is read from the solution
 
 
 def test_reprs_are_one_line(paper):
