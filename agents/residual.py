@@ -13,7 +13,9 @@ lower the cost but never break the guarantee.  Two bases:
   every start in the box, computed once); a DFMPC solve only where neither exists.
 * ``base="dfmpc"``: the DFMPC's own input at every step (a
   :class:`~dfmpc.controllers.dfmpc.DFMPC` solve at the measured state), one solve per step; where
-  the solve fails, the candidate as above.
+  the solve fails, the candidate as above.  Its policy is offered to the shield
+  (:meth:`~dfmpc.controllers.filter.SafetyFilter.offer`), which certifies it and adds its slice to
+  the certified mode's anchors, so that the base input itself is never corrected.
 
 ``info["residual"]``: ``base`` (which), ``base_input`` and ``proposed`` [m/s^2], ``base_time`` [s]
 (what computing the base cost at this step).
@@ -77,6 +79,10 @@ class BaseInput:
         if self.solver is not None:
             sol = self.solver.solve(x, o, k)
             u = np.asarray(sol.u0, float) if sol.feasible else None
+            if u is not None and self.shield is not None and sol.mu is not None and sol.M is not None:
+                # the DFMPC's policy as an anchor of the certified shield (which certifies it itself):
+                # then the base input itself is never corrected, and proposals near it less
+                self.shield.controller.offer(sol.mu, sol.M, x, o, k, source="residual-base")
         if u is None and self.shield is not None:  # the candidate (or, at k = 0, the first-step policy)
             filt = self.shield.controller
             u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)

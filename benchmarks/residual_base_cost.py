@@ -4,7 +4,8 @@
 runs the zero correction (the base input proposed at every step, ``dfmpc.agents.residual``) behind the
 shield (certified, as in training, or exact, as in the evaluation) on ``uniform`` from random starts, on
 the evaluation's paired episode seeds, next to the DFMPC controller on the same episodes, and prints both
-mean stage costs, their ratio and how many of the base's steps the shield corrected as JSON.
+mean stage costs, their ratio, how many of the base's steps the shield corrected and the shield's
+time per step as JSON (also written to ``--out FILE``, with the commit).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import platform
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +22,7 @@ from dfmpc.agents.residual import BaseInput
 from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.experiments.evaluate import episode_seed
+from dfmpc.experiments.provenance import source_commit
 
 
 def _stage_cost(env, x, u) -> float:  # type: ignore[no-untyped-def]
@@ -35,6 +39,7 @@ def run(episodes: int, seed: int, base: str, mode: str = "certified") -> dict:
     costs: dict[str, list[float]] = {"base": [], "dfmpc": []}
     violations = {"base": 0, "dfmpc": 0}
     steps = interventions = 0
+    shield_times: list[float] = []
     for ep in range(episodes):
         s = episode_seed(seed, "uniform", ep)
         for name, env in (("base", shielded), ("dfmpc", plain)):
@@ -52,6 +57,7 @@ def run(episodes: int, seed: int, base: str, mode: str = "certified") -> dict:
                 if name == "base":
                     steps += 1
                     interventions += int(info["shield"]["intervened"])
+                    shield_times.append(float(info["shield"]["solve_time"]))
                 done = term or trunc
             costs[name].append(total)
     b, d = float(np.mean(costs["base"])), float(np.mean(costs["dfmpc"]))
@@ -66,6 +72,10 @@ def run(episodes: int, seed: int, base: str, mode: str = "certified") -> dict:
         "violating_steps": violations,
         "base_steps": steps,
         "base_steps_corrected": interventions,
+        "shield_ms_p50": 1e3 * float(np.percentile(shield_times, 50)),
+        "shield_ms_p95": 1e3 * float(np.percentile(shield_times, 95)),
+        "commit": source_commit(),
+        "machine": f"{platform.machine()}, {platform.processor() or platform.platform()}",
     }
 
 
@@ -75,8 +85,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--base", default="candidate", choices=("candidate", "dfmpc"))
     ap.add_argument("--mode", default="certified", choices=("certified", "exact"), help="the shield's mode")
+    ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
-    print(json.dumps(run(args.episodes, args.seed, args.base, args.mode), indent=1))
+    text = json.dumps(run(args.episodes, args.seed, args.base, args.mode), indent=1)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
 
 
 if __name__ == "__main__":

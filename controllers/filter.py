@@ -18,7 +18,9 @@ projection of the convex set ``Pi_k``).  Two modes:
   policies (``k = 0``), without the KKT proof.  Every applied input is still the first input of a
   policy certified row by row over ``W_k``, so the guarantee is the same; what is given up is only
   the minimality of the correction, which the benchmark measures against the exact mode.  Where
-  nothing certifies (an infeasible candidate, a start outside the box) the exact path runs.
+  nothing certifies (an infeasible candidate, a start outside the box) the exact path runs.  A
+  caller's own policy (:meth:`SafetyFilter.offer`, e.g. a DFMPC solve) joins the anchors once it
+  is certified the same way.
 
 Either way a failed solve falls back to the shifted candidate (or the certified first-step policy),
 logged, as in :class:`~dfmpc.controllers.receding.RecedingHorizon`.
@@ -188,7 +190,53 @@ class SafetyFilter(RecedingHorizon):
                 )
         return tuple(out)
 
+    # ------------------------------------------------------------------ offered policies
+    def offer(self, mu: Any, M: Any, x: Any, o: Any, k: int, source: str = "offered") -> None:
+        """Offer the policy ``u = mu + M w`` (the disturbance-feedback form of
+        :class:`~dfmpc.ocp.solution.Solution`, e.g. a DFMPC solve's ``mu`` and ``M``) as one more anchor
+        of the certified mode at the measurement ``(x, o, k)`` of the next :meth:`act`.
+
+        Nothing about it is trusted: it is certified row by row over ``W_k``, like the shifted
+        candidate, and left out (logged) when a row fails.  Certified, its slice joins the union hull,
+        so a proposal on it is not corrected and others are corrected less.  The offer holds for one
+        ``act`` at that very measurement; the exact mode ignores it (its correction is already minimal).
+        """
+        x, o, k = validate_measurement(self.scenario, x, o, k)
+        st = self.structure
+        mu = np.array(mu, float).reshape(-1)
+        M = np.array(M, float)
+        if mu.shape != (st.n_mu,) or not np.all(np.isfinite(mu)):
+            raise ValidationError("offer.mu", f"a finite vector of length {st.n_mu}", mu.shape)
+        if M.shape != (st.n_mu, st.N * st.m_o) or not np.all(np.isfinite(M)):
+            raise ValidationError("offer.M", f"a finite ({st.n_mu}, {st.N * st.m_o}) matrix", M.shape)
+        if np.any(M[~st.mask] != 0):
+            raise ValidationError("offer.M", "a causal policy: zero on and above the block diagonal", M)
+        self._offered = ((k, x.tobytes(), o.tobytes()), mu, M, str(source))
+
+    def _with_offered(self, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> CandidateStep:
+        """``step`` with the offered policy (:meth:`offer`) among its anchors, once certified."""
+        offered, self._offered = self._offered, None
+        if offered is None or self.mode != "certified" or self._slice is None or not step.feasible:
+            return step
+        key, mu, M, source = offered
+        if key != (k, x.tobytes(), o.tobytes()):
+            log.info("k=%d: a policy offered for another measurement is not used", k)
+            return step
+        W = step.W if step.W is not None else self.dfmpc.admissible_set(k, o)
+        chk = check_candidate(
+            self.structure, mu, M, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=self.dfmpc.ocp.labels(k)
+        )
+        if not chk.feasible or not np.all(np.isfinite(chk.margins)):
+            log.info("k=%d: the offered policy %r is not certified (worst row %.3g)", k, source, chk.max_violation)
+            return step
+        return dataclasses.replace(step, W=W, anchors=(*step.anchors, Anchor(mu, M, chk, source)))
+
     def _check(
+        self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int
+    ) -> CandidateStep:
+        return self._with_offered(self._check_own(candidate, x, o, k), x, o, k)
+
+    def _check_own(
         self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int
     ) -> CandidateStep:
         step = super()._check(candidate, x, o, k)
@@ -215,6 +263,7 @@ class SafetyFilter(RecedingHorizon):
     # ------------------------------------------------------------------ episode state
     def reset(self, seed: int | None = None) -> None:
         super().reset()
+        self._offered: tuple[tuple[int, bytes, bytes], np.ndarray, np.ndarray, str] | None = None
         if self._slice is not None:
             self._slice.reset()  # the slice LP starts every episode from no basis
 

@@ -17,7 +17,9 @@ import pytest
 from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers import filter as filter_module
 from dfmpc.controllers import receding
+from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.controllers.filter import SafetyFilter
+from dfmpc.core.errors import ValidationError
 from dfmpc.ocp import first_step
 from dfmpc.ocp.candidate import CandidateCheck, shift_disturbance_policy
 from dfmpc.ocp.dualized import DualizedOCP
@@ -187,6 +189,72 @@ def test_a_failed_first_solve_falls_back_to_the_certified_first_step_policy(pape
             done = term or trunc
     assert kinds[0] == "anchor" and set(kinds[1:]) == {"candidate"}
     assert any("applying the certified first-step" in m for m in caplog.messages)
+
+
+# ----------------------------------------------------------------------------- offered policies
+def _dfmpc_inputs_behind_the_shield(paper, offer: str | None):
+    """``uniform``'s seed 3 from its random start (10 steps): the DFMPC's own input proposed to the
+    certified shield at every step, its policy offered (``offer="own"``), offered with every first
+    input raised by 3 m/s² (``"raised"``), or not at all (``None``).  Yields ``(x, o, k, info, sol,
+    plan)``: the step's state, the shield's info, the DFMPC's solve and the plan the shield applied."""
+    env = DFMPCShield(
+        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True, episode_steps=10), mode="certified"
+    )
+    solver, base = DFMPC(paper), env.unwrapped
+    env.reset(seed=3)
+    done = False
+    while not done:
+        x, o, k = base.state
+        sol = solver.solve(x, o, k)
+        assert sol.feasible
+        mu = np.array(sol.mu) + (3.0 if offer == "raised" else 0.0)
+        if offer is not None:
+            env.controller.offer(mu, sol.M, x, o, k)
+        _, _, term, trunc, info = env.step(base.physical_to_action(sol.u0, exact=True))
+        mu_p, M_p = env.controller.plan
+        yield x, o, k, info, sol, (np.array(mu_p), np.array(M_p))
+        done = term or trunc
+
+
+def test_an_offered_policy_is_certified_and_its_own_input_then_passes(paper):
+    """Without the offer the certified shield moves the DFMPC's (safe) input at some step of this
+    episode: it certifies on its candidate's slice, and the DFMPC's optimum has other gains.  With
+    the DFMPC's policy offered, that input passes at every step, and every applied plan keeps every
+    row over ``W_k`` by the separate LPs."""
+    alone = [step[3]["shield"]["correction"] for step in _dfmpc_inputs_behind_the_shield(paper, None)]
+    assert max(alone) > 0.1
+    for x, o, k, info, sol, plan in _dfmpc_inputs_behind_the_shield(paper, "own"):
+        assert not info["shield"]["intervened"], (k, info["shield"]["correction"])
+        assert info["shield"]["applied"] == pytest.approx(sol.u0, abs=1e-9)
+        assert _worst(paper, *plan, x, o, k) <= ROW_TOL
+
+
+def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog):
+    """Every first input raised by 3 m/s²: rows break (the separate LPs say so at every step), the
+    shield logs each refusal, and every applied plan keeps every row by the separate LPs.  (The
+    refusal's LPs leave certificates in the row oracle, so later certified intervals can differ
+    from a run without the offer; they stay certified.)"""
+    with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
+        steps = list(_dfmpc_inputs_behind_the_shield(paper, "raised"))
+    refusals = {int(m.split(":")[0][2:]) for m in caplog.messages if "offered policy 'offered' is not certified" in m}
+    assert len(steps) == 10
+    for x, o, k, _, sol, (mu, M) in steps:
+        assert _worst(paper, np.array(sol.mu) + 3.0, np.array(sol.M), x, o, k) > 1.0
+        assert k in refusals
+        assert abs(mu[0] - (sol.mu[0] + 3.0)) > 1e-3
+        assert _worst(paper, mu, M, x, o, k) <= ROW_TOL
+
+
+def test_bad_offers_name_the_field(paper):
+    flt = SafetyFilter(paper, first_step_cache=False)
+    st = flt.structure
+    mu, M = np.zeros(st.n_mu), np.zeros((st.n_mu, st.N * st.m_o))
+    with pytest.raises(ValidationError, match="offer.mu"):
+        flt.offer(mu[:-1], M, paper.x0, paper.o0, 0)
+    anticausal = M.copy()
+    anticausal[0, 0] = 1.0  # u_0 reacting to v_0, which is not known when u_0 is applied
+    with pytest.raises(ValidationError, match="offer.M.*causal"):
+        flt.offer(mu, anticausal, paper.x0, paper.o0, 0)
 
 
 # ----------------------------------------------------------------------------- the disk cache

@@ -1,7 +1,7 @@
 """Residual learning on the DFMPC (dfmpc.agents.residual): the base input checked against the
 shield's plan shifted by hand, the proposal against base + scale * action, a zero correction behind
-the shield never corrected where the base is certified (and the certified shield moving the DFMPC's
-own input where it lies off the candidate's slice), and a trained residual agent evaluated the same
+the shield never corrected where the base is certified (the DFMPC's policy offered to the certified
+shield as an anchor), and a trained residual agent evaluated the same
 way by the gym wrapper and by ``build_controller`` (the evaluation's path)."""
 
 from __future__ import annotations
@@ -80,25 +80,18 @@ def _zero_correction_episode(base: str, mode: str) -> tuple[list[float], int]:
     return corrected, int(info["shield_episode"]["violations"])
 
 
-@pytest.mark.parametrize("base,mode", [("candidate", "certified"), ("candidate", "exact"), ("dfmpc", "exact")])
+@pytest.mark.parametrize(
+    "base,mode", [("candidate", "certified"), ("candidate", "exact"), ("dfmpc", "exact"), ("dfmpc", "certified")]
+)
 def test_a_zero_correction_is_never_corrected_where_the_base_is_certified(base, mode):
     """Action 0 proposes the base itself: the shifted candidate (certified by Proposition 2, and the
     centre of the certified shield's slice) or the DFMPC's own input (the first input of a feasible
-    policy, so inside the exact shield's interval of safe inputs): the shield passes it at every step
-    and nothing is violated.  Seed 3 of ``uniform`` is an episode where the certified shield does
-    correct the DFMPC's input (next test)."""
+    policy, so inside the exact shield's interval of safe inputs; the certified shield anchors on
+    the DFMPC's policy, which the base offers it): the shield passes it at every step and nothing
+    is violated.  Seed 3 of ``uniform`` is an episode where the certified shield without the offer
+    does correct the DFMPC's input (tests/test_certified.py)."""
     corrected, violations = _zero_correction_episode(base, mode)
     assert not corrected, (base, mode, corrected)
-    assert violations == 0
-
-
-def test_the_certified_shield_may_correct_the_dfmpcs_own_input():
-    """The certified shield certifies a proposal on the slice of its shifted candidate (the
-    candidate's feedback gains, docs/speed.md); the DFMPC's optimum has other gains, so its first
-    input can lie outside that slice though it is safe: the shield then moves it (the minimality the
-    certified mode gives up), and the applied input is still safe (no violation)."""
-    corrected, violations = _zero_correction_episode("dfmpc", "certified")
-    assert corrected and max(corrected) > 0.1
     assert violations == 0
 
 
