@@ -82,7 +82,7 @@ class BaseInput:
             if u is not None and self.shield is not None and sol.mu is not None and sol.M is not None:
                 # the DFMPC's policy as an anchor of the certified shield (which certifies it itself):
                 # then the base input itself is never corrected, and proposals near it less
-                self.shield.controller.offer(sol.mu, sol.M, x, o, k, source="residual-base")
+                self.shield.offer(sol.mu, sol.M, source="residual-base")
         if u is None and self.shield is not None:  # the candidate (or, at k = 0, the first-step policy)
             filt = self.shield.controller
             u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)

@@ -265,6 +265,13 @@ class DFMPCShield(Shield):
             **filter_options,
         )
 
+    def offer(self, mu: Any, M: Any, source: str = "offered") -> None:
+        """Offer a policy of one's own (``u = mu + M w``, e.g. a DFMPC solve's ``mu`` and ``M``) for
+        the next step at the environment's current state: the certified mode adds it to its anchors
+        once it is certified row by row (:meth:`~dfmpc.controllers.filter.SafetyFilter.offer`)."""
+        x, o, k = self.env.unwrapped.state  # type: ignore[attr-defined]
+        self.controller.offer(mu, M, x, o, k, source=source)
+
     def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:
         res = self.controller.act(x, o, k, proposal=proposed)
         if self.action != "replace" or res.fallback:

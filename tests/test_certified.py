@@ -208,7 +208,9 @@ def _dfmpc_inputs_behind_the_shield(paper, offer: str | None):
         sol = solver.solve(x, o, k)
         assert sol.feasible
         mu = np.array(sol.mu) + (3.0 if offer == "raised" else 0.0)
-        if offer is not None:
+        if offer == "own":
+            env.offer(mu, sol.M)  # the wrapper's offer: at the env's state
+        elif offer == "raised":
             env.controller.offer(mu, sol.M, x, o, k)
         _, _, term, trunc, info = env.step(base.physical_to_action(sol.u0, exact=True))
         mu_p, M_p = env.controller.plan
