@@ -4,7 +4,8 @@
 ``docs/experiments/<grid>/evaluation/`` evaluated (where they were named by the paths of the
 machine that trained them), for the 20k grid (``shielded-rl``), the 100k one
 (``shielded-rl-100k``), its PPO at beta = 5 (``shielded-rl-100k-beta5``) and the residual agent on
-the DFMPC's input (``shielded-rl-residual-dfmpc``).  Re-running some of
+the DFMPC's input (``shielded-rl-residual-dfmpc``, and ``-offered`` behind the shield that takes
+the DFMPC's policy).  Re-running some of
 their episodes with today's code must give the committed records: the same violations,
 interventions and fallbacks, and the same stage cost.  This fails if a committed model is not the
 evaluated one, or if the environment, the drivers or the shield changed what these episodes do
@@ -32,6 +33,7 @@ GRIDS = {
     "shielded-rl-100k": ("/work/rl100k/out/runs", None),  # the finished runs of its experiment.json
     "shielded-rl-100k-beta5": ("/work/ppobeta5/out/runs", None),
     "shielded-rl-residual-dfmpc": ("/work/resdfmpc/out/runs", None),
+    "shielded-rl-residual-dfmpc-offered": ("/work/frozen-R/run/out/runs", None),
 }
 CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl", "ppo:ppo/uniform/seed0/model.zip", "uniform", (0, 1)),
@@ -43,6 +45,18 @@ CELLS = [  # (grid, agent, driver, episodes)
     ("shielded-rl-100k-beta5", "ppo:ppo-shield-beta5/uniform/seed0/model.zip+shield:mode=exact", "uniform", (7,)),
     ("shielded-rl-residual-dfmpc", "sac:sac-residual-dfmpc/uniform/seed0/model.zip", "uniform", (59,)),  # 1 violation
     ("shielded-rl-residual-dfmpc", "sac:sac-residual-dfmpc/uniform/seed0/model.zip+shield:mode=exact", "uniform", (1,)),
+    (
+        "shielded-rl-residual-dfmpc-offered",
+        "sac:sac-residual-dfmpc/uniform/seed0/model.zip",
+        "uniform",
+        (2,),
+    ),  # 2 violations
+    (
+        "shielded-rl-residual-dfmpc-offered",
+        "sac:sac-residual-dfmpc/uniform/seed0/model.zip+shield:mode=exact",
+        "uniform",
+        (2,),
+    ),  # 3 interventions
 ]
 
 
