@@ -85,6 +85,8 @@ class SafetyFilter(RecedingHorizon):
     """
 
     objective = "filter"
+    #: the policy offered for the next act (:meth:`offer`): (measurement key, mu, M, source)
+    _offered: tuple[tuple[int, bytes, bytes], np.ndarray, np.ndarray, str] | None = None
 
     def __init__(
         self,
@@ -263,7 +265,7 @@ class SafetyFilter(RecedingHorizon):
     # ------------------------------------------------------------------ episode state
     def reset(self, seed: int | None = None) -> None:
         super().reset()
-        self._offered: tuple[tuple[int, bytes, bytes], np.ndarray, np.ndarray, str] | None = None
+        self._offered = None
         if self._slice is not None:
             self._slice.reset()  # the slice LP starts every episode from no basis
 
