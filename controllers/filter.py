@@ -164,33 +164,36 @@ class SafetyFilter(RecedingHorizon):
         delta = first.box.offset(x, o)
         if delta is None:
             return ()
-        st = self.structure
         W = self.dfmpc.admissible_set(0, o)
-        labels = self.dfmpc.ocp.labels(0)
         out = []
         for pol in first.policies:
             mu, M = pol.at(delta)
-            chk = check_candidate(
-                st,
-                mu,
-                M,
-                x,
-                o,
-                W,
-                oracle=self.dfmpc.ocp.oracle,
-                labels=labels,
-                want_points=self.want_points,
-                multipliers=pol.multipliers,
-            )
-            if chk.feasible and np.all(np.isfinite(chk.margins)):
-                out.append(Anchor(mu, M, chk, f"first-step:{pol.name}", pol.multipliers))
-            else:
-                log.info(
-                    "k=0: the first-step policy %r is not certified at this start (worst row %.3g)",
-                    pol.name,
-                    chk.max_violation,
-                )
+            anchor = self._certify(mu, M, x, o, 0, W, f"first-step:{pol.name}", pol.multipliers)
+            if anchor is not None:
+                out.append(anchor)
         return tuple(out)
+
+    def _certify(
+        self, mu: np.ndarray, M: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, source: str, lam: Any = None
+    ) -> Anchor | None:
+        """``(mu, M)`` as an anchor once every row is certified over ``W`` (``lam``: LP-duality
+        certificates to try first), else ``None`` (logged)."""
+        chk = check_candidate(
+            self.structure,
+            mu,
+            M,
+            x,
+            o,
+            W,
+            oracle=self.dfmpc.ocp.oracle,
+            labels=self.dfmpc.ocp.labels(k),
+            want_points=self.want_points,
+            multipliers=lam,
+        )
+        if chk.feasible and np.all(np.isfinite(chk.margins)):
+            return Anchor(mu, M, chk, source, lam)
+        log.info("k=%d: the policy %r is not certified at this state (worst row %.3g)", k, source, chk.max_violation)
+        return None
 
     # ------------------------------------------------------------------ offered policies
     def offer(self, mu: Any, M: Any, x: Any, o: Any, k: int, source: str = "offered") -> None:
@@ -225,13 +228,10 @@ class SafetyFilter(RecedingHorizon):
             log.info("k=%d: a policy offered for another measurement is not used", k)
             return step
         W = step.W if step.W is not None else self.dfmpc.admissible_set(k, o)
-        chk = check_candidate(
-            self.structure, mu, M, x, o, W, oracle=self.dfmpc.ocp.oracle, labels=self.dfmpc.ocp.labels(k)
-        )
-        if not chk.feasible or not np.all(np.isfinite(chk.margins)):
-            log.info("k=%d: the offered policy %r is not certified (worst row %.3g)", k, source, chk.max_violation)
+        anchor = self._certify(mu, M, x, o, k, W, source)
+        if anchor is None:
             return step
-        return dataclasses.replace(step, W=W, anchors=(*step.anchors, Anchor(mu, M, chk, source)))
+        return dataclasses.replace(step, W=W, anchors=(*step.anchors, anchor))
 
     def _check(
         self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int

@@ -238,7 +238,7 @@ def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog):
     from a run without the offer; they stay certified.)"""
     with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
         steps = list(_dfmpc_inputs_behind_the_shield(paper, "raised"))
-    refusals = {int(m.split(":")[0][2:]) for m in caplog.messages if "offered policy 'offered' is not certified" in m}
+    refusals = {int(m.split(":")[0][2:]) for m in caplog.messages if "policy 'offered' is not certified" in m}
     assert len(steps) == 10
     for x, o, k, _, sol, (mu, M) in steps:
         assert _worst(paper, np.array(sol.mu) + 3.0, np.array(sol.M), x, o, k) > 1.0
