@@ -26,22 +26,24 @@ def _pct_digits(values: list[float]) -> int:
     return 2 if any(0 < abs(v) < 0.0005 for v in values) else 1
 
 
-def _f(v: float | None, pct: bool = False, digits: int = 2) -> str:
+def _f(v: float | None, pct: bool = False, digits: int | None = None) -> str:
+    """``v`` with ``digits`` decimals (default: 2, or :func:`_pct_digits` of a percentage)."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    return f"{100 * v:.{_pct_digits([v])}f} %" if pct else f"{v:.{digits}f}"
+    if pct:
+        return f"{100 * v:.{_pct_digits([v]) if digits is None else digits}f} %"
+    return f"{v:.{2 if digits is None else digits}f}"
 
 
-def _spread(values: list[float], pct: bool = False, digits: int = 2) -> str:
+def _spread(values: list[float], pct: bool = False, digits: int | None = None) -> str:
     """The mean over seeds with the seeds' range: ``1.2 % [0.4, 2.0]``."""
     if not values:
         return "-"
     mean = sum(values) / len(values)
     if len(values) == 1 or min(values) == max(values):
         return _f(mean, pct, digits)
-    scale, d = (100.0, _pct_digits(values)) if pct else (1.0, digits)
-    head = f"{100 * mean:.{d}f} %" if pct else _f(mean, pct, digits)
-    return f"{head} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
+    scale, d = (100.0, _pct_digits(values)) if pct else (1.0, 2 if digits is None else digits)
+    return f"{_f(mean, pct, d)} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
 
 
 _AGENT = re.compile(r"/runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$")

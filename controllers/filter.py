@@ -204,7 +204,8 @@ class SafetyFilter(RecedingHorizon):
         Nothing about it is trusted: it is certified row by row over ``W_k``, like the shifted
         candidate, and left out (logged) when a row fails.  Certified, its slice joins the union hull,
         so a proposal on it is not corrected and others are corrected less.  The offer holds for one
-        ``act`` at that very measurement; the exact mode ignores it (its correction is already minimal).
+        ``act`` at that very measurement; the exact mode ignores it (its correction is already minimal),
+        and so does a filter without slices (``slice_filter=False``, which sends every step to the QP).
         """
         x, o, k = validate_measurement(self.scenario, x, o, k)
         st = self.structure
