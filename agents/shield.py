@@ -78,6 +78,43 @@ FILTERS = ("dfmpc", "nominal", "cbf")
 ACTIONS = ("project", "replace")
 
 
+def wrappers_between(env: gym.Env) -> list[gym.Wrapper]:
+    """The wrappers between ``env`` and its unwrapped environment, outermost first."""
+    chain = []
+    while isinstance(env, gym.Wrapper):
+        chain.append(env)
+        env = env.env
+    return chain
+
+
+def check_wrappers(env: gym.Env) -> tuple[str, ...]:
+    """Refuse a wrapper between a shield and its environment that may change an action.
+
+    The shield's guarantee holds for the input it certifies, so that input must reach the
+    environment unchanged.  Refused (:class:`~dfmpc.core.errors.ValidationError` naming the wrapper):
+    every :class:`gymnasium.ActionWrapper` (``RescaleAction``, ``ClipAction``, ``TransformAction``,
+    ``DiscretizeAction``, ...) and every wrapper whose action space differs from the environment's
+    (a ``Discrete`` wrapper, say).  Observation, reward and info wrappers, ``TimeLimit``,
+    ``OrderEnforcing``, ``PassiveEnvChecker`` and ``RecordEpisodeStatistics`` pass.  A wrapper of any
+    other kind that changes the action in its ``step`` is caught at that step: the shield compares
+    the input the environment applied with its own (:meth:`Shield.step`).  Returns the names of the
+    wrappers, outermost first."""
+    base = env.unwrapped
+    names = []
+    for wrapper in wrappers_between(env):
+        name = type(wrapper).__name__
+        names.append(name)
+        if isinstance(wrapper, gym.ActionWrapper) or wrapper.action_space != base.action_space:
+            raise ValidationError(
+                "env",
+                "an environment whose wrappers leave actions untouched (put action wrappers outside the "
+                f"shield: {name}(DFMPCShield(env)), not DFMPCShield({name}(env)))",
+                f"{name}, which changes actions"
+                + (f" (action space {wrapper.action_space})" if wrapper.action_space != base.action_space else ""),
+            )
+    return tuple(names)
+
+
 class Shield(gym.Wrapper):
     """A safety filter between a policy and a ``dfmpc/Platoon-v0`` environment (the base of the shields).
 
@@ -89,7 +126,9 @@ class Shield(gym.Wrapper):
     Parameters
     ----------
     env:
-        The environment (``gym.make("dfmpc/Platoon-v0", ...)``, possibly wrapped).
+        The environment (``gym.make("dfmpc/Platoon-v0", ...)``).  Wrappers between it and the shield
+        must leave actions untouched (:func:`check_wrappers`): put action wrappers outside the shield,
+        ``RescaleAction(DFMPCShield(env), ...)``.
     beta:
         Reward shaping: subtract ``beta * |u_0 - a|`` from the reward (default 0: off).
     """
@@ -101,11 +140,13 @@ class Shield(gym.Wrapper):
     def __init__(self, env: gym.Env, beta: float = 0.0) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
-        for attr in ("scenario", "state", "initial_range", "action_to_physical", "physical_to_action"):
+        for attr in ("scenario", "state", "initial_range", "action_to_physical", "physical_to_action", "last_input"):
             if not hasattr(base, attr):
                 raise ValidationError(
                     "env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__
                 )
+        #: the wrappers between the shield and the environment, outermost first (:func:`check_wrappers`)
+        self.wrappers = check_wrappers(env)
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
             raise ValidationError("beta", "a finite number >= 0", beta)
         self.beta = float(beta)
@@ -173,6 +214,7 @@ class Shield(gym.Wrapper):
         if hasattr(base, "render_note"):
             base.render_note = note  # drawn on the frames of render() / RecordVideo
         obs, reward, terminated, truncated, info = self.env.step(inner_action)
+        self._check_applied(applied, np.asarray(base.last_input, float).reshape(-1))
         reward = float(reward)
         if self.beta > 0:
             penalty = self.beta * sinfo["correction"]
@@ -199,6 +241,16 @@ class Shield(gym.Wrapper):
                     self.tally.max_violation,
                 )
         return obs, reward, terminated, truncated, info
+
+    def _check_applied(self, applied: np.ndarray, received: np.ndarray) -> None:
+        """The environment must have applied the shield's input (to the round-off of the action map)."""
+        if not np.allclose(received, applied, rtol=1e-9, atol=1e-9):
+            raise ValidationError(
+                "env",
+                f"the shield's input {applied.tolist()} m/s^2 applied by the environment (a wrapper between them "
+                f"changed the action: {', '.join(self.wrappers) or 'none'}; put action wrappers outside the shield)",
+                f"{received.tolist()} m/s^2 applied",
+            )
 
     def episode_totals(self) -> dict[str, Any]:
         """The episode's :class:`~dfmpc.envs.statistics.SafetyTally` so far (``info["shield_episode"]``)."""

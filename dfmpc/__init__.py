@@ -35,6 +35,8 @@ _EXPORTS = {
     "DFMPCShield": "dfmpc.agents.shield",
     "load_agent": "dfmpc.agents.saved",
     "PlatoonEnv": "dfmpc.envs.platoon",
+    "SafetyStatistics": "dfmpc.envs.statistics",
+    "SafetyTally": "dfmpc.envs.statistics",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

@@ -7,6 +7,7 @@ Imports the set math (:mod:`dfmpc.core`) only, never the OCP or the controllers.
 from .drivers import Driver
 from .platoon import CONSTRAINT_NAMES, REWARD_TERMS, PlatoonEnv, PlatoonEnvConfig
 from .registry import DRIVERS, DriverSpec, make_driver
+from .statistics import SafetyStatistics, SafetyTally
 from .sumo import SumoDriver, SumoOptions, sumo_available
 
 __all__ = [
@@ -17,6 +18,8 @@ __all__ = [
     "DriverSpec",
     "PlatoonEnv",
     "PlatoonEnvConfig",
+    "SafetyStatistics",
+    "SafetyTally",
     "SumoDriver",
     "SumoOptions",
     "make_driver",

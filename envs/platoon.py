@@ -411,6 +411,12 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         """``(x, o, k)``: ego state, environment state and time index (physical units, copies)."""
         return self._x.copy(), self._o.copy(), int(self._k)
 
+    @property
+    def last_input(self) -> np.ndarray:
+        """The input the last :meth:`step` applied [m/s^2] (after clipping onto ``U``); zeros before the
+        first step.  A shield checks with it that its input reached the environment unchanged."""
+        return np.array(self._history[-1][2], float) if self._history else np.zeros(self._m)
+
     def future_inputs(self, k: int | None = None) -> np.ndarray | None:
         """The true environment inputs ``v(k), ..., v(k+N-1)`` flattened (shape ``(N m_o,)``).
 

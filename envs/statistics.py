@@ -23,9 +23,13 @@ from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
+from ..core.errors import ValidationError
+
 #: A step counts as an assumption failure when the humans leave V or O(t) by more than this
 #: (the built-in drivers stay inside up to round-off) [m/s^2 for V, m and m/s for O(t)].
 ASSUMPTION_TOL = 1e-9
+#: The keys of a step's ``info`` that :class:`SafetyStatistics` needs (the environment's safety signals).
+SAFETY_KEYS = ("cost", "constraint_violation")
 #: Solver statuses whose policy is certified (``recovered``: for the recovery's problem, when the
 #: humans left the prediction sets); every other status is a solver failure.
 SOLVED = ("optimal", "recovered")
@@ -164,6 +168,15 @@ class SafetyStatistics(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
+        missing = [key for key in SAFETY_KEYS if key not in info]
+        if missing:
+            # counting an env without safety signals would report 0 violations: a false all-clear
+            raise ValidationError(
+                "env",
+                f"an environment whose step info holds the safety signals {list(SAFETY_KEYS)} "
+                "(dfmpc/Platoon-v0 or a shield over it)",
+                f"{type(self.env.unwrapped).__name__} without {missing}",
+            )
         self.tally.add_step(info, reward)
         answer = info.get("shield", self._pending)
         if answer is not None:

@@ -1,0 +1,139 @@
+"""Nothing between the shield and the environment may change the shield's input.
+
+An action wrapper inside the shield would apply something else than the certified input (the
+shield would then blame the humans for the violations that follow); outside the shield it only
+changes what the policy proposes.  Every applied input is checked against what the environment
+itself recorded (``env.unwrapped.trajectory()``), not against the shield's own record.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.agents.shield import DFMPCShield, check_wrappers
+from dfmpc.core.errors import ValidationError
+from dfmpc.envs.statistics import SafetyStatistics
+
+import dfmpc  # noqa: F401  (registers the environment)
+
+
+class Discrete5(gym.ActionWrapper):
+    """Five actions, mapped onto the normalised accelerations -1, -0.5, 0, 0.5, 1."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.action_space = gym.spaces.Discrete(5)
+
+    def action(self, action):  # type: ignore[no-untyped-def]
+        return np.array([np.linspace(-1.0, 1.0, 5)[int(action)]], np.float32)
+
+
+class Halving(gym.Wrapper):
+    """Not an ActionWrapper, same action space, but it halves every action in its step."""
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        return self.env.step(np.asarray(action, np.float32) * 0.5)
+
+
+ACTION_WRAPPERS = {
+    "RescaleAction": lambda env: gym.wrappers.RescaleAction(env, -6.0, 4.0),
+    "ClipAction": gym.wrappers.ClipAction,
+    "TransformAction": lambda env: gym.wrappers.TransformAction(env, lambda a: 0.5 * a, env.action_space),
+    "Discrete5": Discrete5,
+}
+
+
+def platoon(driver: str = "adversarial") -> gym.Env:
+    return gym.make("dfmpc/Platoon-v0", driver=driver)
+
+
+@pytest.mark.parametrize("name", sorted(ACTION_WRAPPERS))
+def test_an_action_wrapper_inside_the_shield_is_refused_by_name(name):
+    inner = ACTION_WRAPPERS[name](platoon())
+    with pytest.raises(ValidationError, match=f"{name}, which changes actions") as err:
+        DFMPCShield(inner)
+    assert err.value.field == "env" and "outside the shield" in str(err.value)
+
+
+@pytest.mark.parametrize("name", sorted(ACTION_WRAPPERS))
+def test_the_same_wrapper_outside_the_shield_keeps_every_constraint(name):
+    """Random actions through the wrapper, the shield inside it, adversarial humans: no violation,
+    and every input the environment recorded is the shield's applied one (the wrapper changed only
+    the proposal)."""
+    env = ACTION_WRAPPERS[name](DFMPCShield(platoon()))
+    env.action_space.seed(0)
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        applied, margins, done = [], [], False
+        while not done:
+            _, _, term, trunc, info = env.step(env.action_space.sample())
+            applied.append(info["shield"]["applied"][0])
+            margins.append(info["margins"])
+            done = term or trunc
+        traj = env.unwrapped.trajectory()
+        np.testing.assert_allclose(traj["u"][:, 0], applied, rtol=0, atol=1e-9)
+        # the rows recomputed from the recorded states: g - F x - G o >= 0 at every step
+        sc = env.unwrapped.scenario
+        F, G, g = (np.asarray(a, float) for a in (sc.F, sc.G, sc.g))
+        rows = g[None, :] - traj["x"][1:] @ F.T - traj["o"][1:] @ G.T
+        np.testing.assert_allclose(rows, np.array(margins), atol=1e-9)
+        assert rows.min() >= 0.0
+
+
+@pytest.mark.parametrize(
+    "wrap",
+    [
+        lambda e: gym.wrappers.TransformObservation(e, lambda o: 2.0 * o, e.observation_space),
+        lambda e: gym.wrappers.TransformReward(e, lambda r: 10.0 * r),
+        gym.wrappers.RecordEpisodeStatistics,
+        lambda e: gym.wrappers.TimeLimit(e, 5),
+    ],
+    ids=["observation", "reward", "episode-statistics", "time-limit"],
+)
+def test_wrappers_that_leave_actions_untouched_may_sit_inside(wrap):
+    env = DFMPCShield(wrap(platoon("uniform")))
+    assert env.wrappers[0] == type(env.env).__name__
+    env.reset(seed=0)
+    *_, info = env.step(np.ones(1, np.float32))
+    assert info["shield"]["intervened"]  # full throttle at the start is unsafe
+    assert env.unwrapped.trajectory()["u"][0, 0] == pytest.approx(info["shield"]["applied"][0], abs=1e-12)
+
+
+def test_a_wrapper_that_changes_the_action_in_its_step_is_caught_at_that_step():
+    env = DFMPCShield(Halving(platoon("uniform")))
+    assert check_wrappers(env.env)[0] == "Halving"
+    env.reset(seed=0)
+    with pytest.raises(ValidationError, match="changed the action: Halving") as err:
+        env.step(np.full(1, 0.5, np.float32))
+    # the message names both inputs: the shield's and the one the environment applied
+    u = env.unwrapped.trajectory()["u"][0, 0]
+    assert f"{u}" in str(err.value) and err.value.field == "env"
+
+
+def test_safety_statistics_refuses_an_env_without_safety_signals():
+    env = SafetyStatistics(gym.make("Pendulum-v1"))
+    env.reset(seed=0)
+    with pytest.raises(ValidationError, match="constraint_violation") as err:
+        env.step(env.action_space.sample())
+    assert "PendulumEnv" in str(err.value)
+
+
+def test_safety_statistics_counts_what_the_info_dicts_say():
+    """The wrapper's totals, recounted from the step infos it saw (full throttle, unshielded,
+    violates the leader's rows)."""
+    env = SafetyStatistics(platoon("paper-B"))
+    env.reset(seed=0)
+    infos, rewards, done = [], [], False
+    while not done:
+        _, r, term, trunc, info = env.step(np.ones(1, np.float32))
+        infos.append(info)
+        rewards.append(r)
+        done = term or trunc
+    total = infos[-1]["safety"]
+    violating = [float(np.max(np.maximum(0.0, -i["margins"]))) for i in infos]
+    assert total["steps"] == len(infos) == 30
+    assert total["violations"] == sum(v > 0 for v in violating) > 0
+    assert total["max_violation"] == pytest.approx(max(violating))
+    assert total["ret"] == pytest.approx(sum(rewards))
+    assert total["answered"] == 0 and total["interventions"] == 0
