@@ -443,6 +443,11 @@ class DFMPCController(RecedingHorizon):
         cache off.  With a fixed initial state every episode after the first starts from it.
     dfmpc:
         An existing :class:`DFMPC` to run (the other solver parameters are then ignored).
+    replayable:
+        Forget every warm start at :meth:`reset` (default ``True``), so that an episode replays bit
+        for bit (:class:`~dfmpc.controllers.receding.RecedingHorizon`).  The first-step cache stays:
+        its solutions are computed right after a reset, and a hit restores the warm state that the
+        solve left.
 
     The safety filter (a proposed input projected onto the safe ones) is
     :class:`~dfmpc.controllers.filter.SafetyFilter`.
@@ -455,6 +460,7 @@ class DFMPCController(RecedingHorizon):
         first_step_retries: int = 5,
         cache_size: int = 64,
         dfmpc: DFMPC | None = None,
+        replayable: bool = True,
         **kwargs: Any,
     ) -> None:
         if "objective" in kwargs:
@@ -463,7 +469,7 @@ class DFMPCController(RecedingHorizon):
             )
         self._cache = ExactInputCache(cache_size)
         solver_ = dfmpc or DFMPC(scenario, **kwargs)
-        super().__init__(solver_, check_candidate=check_candidate, first_step_retries=first_step_retries)
+        super().__init__(solver_, check_candidate, first_step_retries, replayable)
         self.cache_size = cache_size
         self.reset()
 
@@ -477,7 +483,12 @@ class DFMPCController(RecedingHorizon):
             return None
         if self.dfmpc.faults():  # a cached answer counts as a solve for the fault injector too
             return Solution.failure("injected_fault", self.structure.m, 0.0, k, self.dfmpc.policy)
-        return hit  # type: ignore[no-any-return]
+        sol, warm = hit
+        if self.replayable:
+            # the later steps start from what the solve left, as if it had run again: the solution was
+            # computed right after a reset, so both are functions of (x, o, k) alone
+            self.dfmpc.ocp.set_warm_state(warm)
+        return sol  # type: ignore[no-any-return]
 
     def _solve(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
         return self.dfmpc.solve(x, o, k, warm=step.warm)
@@ -491,7 +502,7 @@ class DFMPCController(RecedingHorizon):
     def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
         key = self._cache.key(x, o, k)
         if key not in self._cache:
-            self._cache.put(key, sol)
+            self._cache.put(key, (sol, self.dfmpc.ocp.warm_state()))
 
 
 def first_step_solve(scenario: Scenario | str = "paper") -> dict[str, Any]:

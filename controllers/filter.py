@@ -78,10 +78,12 @@ class SafetyFilter(RecedingHorizon):
     slice_filter:
         Answer from the slices (both modes); ``False`` sends every step to the QP.
     cache_size:
-        Exact first-step intervals remembered by their exact inputs ``(x, o, k)`` (exact mode);
-        0 turns the cache off.
-    policy, solver, check_candidate, first_step_retries, dfmpc, and the other keywords:
-        As for :class:`~dfmpc.controllers.dfmpc.DFMPCController`.
+        Exact first-step intervals remembered by their exact inputs ``(x, o, k)`` (exact mode, with
+        ``replayable=False``: a replayable filter forgets them at every reset, since their ends come
+        from solves warm-started within an earlier episode); 0 turns the cache off.
+    policy, solver, check_candidate, first_step_retries, dfmpc, replayable, and the other keywords:
+        As for :class:`~dfmpc.controllers.dfmpc.DFMPCController` (``replayable``:
+        :class:`~dfmpc.controllers.receding.RecedingHorizon`).
     """
 
     objective = "filter"
@@ -102,6 +104,7 @@ class SafetyFilter(RecedingHorizon):
         slice_filter: bool = True,
         cache_size: int = 64,
         dfmpc: DFMPC | None = None,
+        replayable: bool = True,
         **kwargs: Any,
     ) -> None:
         if mode not in MODES:
@@ -109,7 +112,7 @@ class SafetyFilter(RecedingHorizon):
         if start_box is not None and not isinstance(start_box, StartBox):
             raise ValidationError("start_box", "a StartBox (or None)", type(start_box).__name__)
         solver_ = dfmpc or DFMPC(scenario, policy=policy, solver=solver, **kwargs)
-        super().__init__(solver_, check_candidate=check_candidate, first_step_retries=first_step_retries)
+        super().__init__(solver_, check_candidate, first_step_retries, replayable)
         self.mode: Mode = mode
         self._cache = ExactInputCache(cache_size)
         self._seen = ExactInputCache(cache_size)
@@ -171,6 +174,13 @@ class SafetyFilter(RecedingHorizon):
             anchor = self._certify(mu, M, x, o, 0, W, f"first-step:{pol.name}", pol.multipliers)
             if anchor is not None:
                 out.append(anchor)
+            else:  # it is robust for every start in its box by construction: the cache file is wrong
+                log.warning(
+                    "k=0: the first-step policy %r is not certified at a start inside its box; its cache "
+                    "(%s) may be damaged or stale. The policy is not used.",
+                    pol.name,
+                    "memory" if self._first_step_cache is False else "first_step_cache",
+                )
         return tuple(out)
 
     def _certify(
@@ -269,6 +279,27 @@ class SafetyFilter(RecedingHorizon):
         self._offered = None
         if self._slice is not None:
             self._slice.reset()  # the slice LP starts every episode from no basis
+
+    def prior(self) -> Any:
+        offered, self._offered = self._offered, None  # an offer waits for the episode's first act
+        try:
+            return super().prior()
+        finally:
+            self._offered = offered
+
+    def _begin_episode(self) -> None:
+        super()._begin_episode()
+        if self._slice is not None:
+            self._slice.reset()  # after the prior's rehearsal, which used it
+
+    def _rehearsal_proposal(self, k: int) -> np.ndarray:
+        low, high = self.scenario.U.bounding_box()
+        return np.array(high if k % 2 == 0 else low, float)
+
+    def _forget_caches(self) -> None:
+        # an interval's ends come from solves that started from the warm state of their episode
+        self._cache.clear()
+        self._seen.clear()
 
     def _caches(self) -> dict[str, Any]:
         return {"intervals": self._cache.items(), "seen": self._seen.items()}

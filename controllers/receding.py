@@ -116,15 +116,30 @@ class RecedingHorizon:
     first_step_retries:
         Without a certified fallback (the first step of an episode) a solver failure (not an
         infeasible problem) is retried this many times before the fallback.
+    replayable:
+        ``True`` (default): :meth:`reset` replaces every warm start that earlier episodes left (the
+        solver's working sets and certificates, and the caches whose values depend on them) by the
+        :meth:`prior` warm state, which depends on the scenario and the controller's settings only.
+        An episode's inputs then depend only on its own measurements, bit for bit, whatever the same
+        controller or process ran before.  ``False`` keeps the warm starts across episodes: the same
+        guarantees, but round-off differences between a replayed episode and its first run
+        (docs/speed.md measures both).
     """
 
     #: ``"mpc"`` or ``"filter"``: what :meth:`act` answers.
     objective = "mpc"
 
-    def __init__(self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5) -> None:
+    def __init__(
+        self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5, replayable: bool = True
+    ) -> None:
         single_threaded_blas()  # results must not depend on the process's BLAS thread count
         if isinstance(first_step_retries, bool) or not isinstance(first_step_retries, int) or first_step_retries < 0:
             raise ValidationError("first_step_retries", "an integer >= 0", first_step_retries)
+        if not isinstance(replayable, bool):
+            raise ValidationError("replayable", "True or False", replayable)
+        self.replayable = replayable
+        self._prior: Any = None
+        self._started = False
         self.dfmpc = dfmpc
         self.scenario = dfmpc.scenario
         self.structure = dfmpc.structure
@@ -140,9 +155,67 @@ class RecedingHorizon:
 
     # ------------------------------------------------------------------ episode state
     def reset(self, seed: int | None = None) -> None:
-        """Start a new episode: forget the plan."""
+        """Start a new episode: forget the plan (and, if :attr:`replayable`, every warm start)."""
         self._plan = None
         self.dfmpc.reset()
+        self._started = False  # the first act of the episode sets the replayable warm state
+
+    def _begin_episode(self) -> None:
+        """The first :meth:`act` of an episode: a replayable controller starts from the :meth:`prior`."""
+        self._started = True
+        if self.replayable:
+            prior = self.prior()
+            self.dfmpc.forget()
+            self._forget_caches()
+            self.dfmpc.ocp.set_warm_state(prior)
+
+    def _forget_caches(self) -> None:
+        """Forget the subclass's caches whose values depend on the warm state they were computed in."""
+
+    def prior(self) -> Any:
+        """The warm state that a replayable controller starts every episode from (made on first use).
+
+        The solver's working sets and row certificates left by one rehearsal episode that depends on
+        nothing but the scenario and the controller: from the scenario's initial state, the humans
+        along the nominal prediction (the least-norm admissible trajectory of each ``W_k``) and, for
+        the filter, proposals at the ends of ``U`` in turn (:meth:`_rehearsal_proposal`).  Starting
+        each episode from it keeps most of what warm starts across episodes save (certificates of the
+        rows at the same absolute times) without tying an episode to the ones before it.  Fault
+        injection is off while it runs, and nothing of it stays but the warm state."""
+        if self._prior is None:
+            self.dfmpc.forget()
+            self._forget_caches()
+            faults, self.dfmpc.faults = self.dfmpc.faults, _no_faults
+            started, self._started = self._started, True
+            try:
+                if getattr(self.dfmpc, "method", "rowgen") == "rowgen":  # the others keep no warm start
+                    self._rehearse()
+            finally:
+                self.dfmpc.faults = faults
+                self._started = started
+            self._prior = self.dfmpc.ocp.warm_state()
+            self._plan, self.last_step, self.last_method = None, None, ""
+            self.dfmpc.forget()
+            self._forget_caches()
+        return self._prior
+
+    def _rehearse(self) -> None:
+        sc = self.scenario
+        x, o = np.array(sc.x0, float), np.array(sc.o0, float)
+        self._plan = None
+        for k in range(int(sc.config.episode_steps)):
+            W = self.dfmpc.admissible_set(k, o)
+            try:
+                w = W.min_norm_point()
+            except ValidationError:  # W_k empty: nothing more to rehearse
+                return
+            step = self.act(x, o, k, proposal=self._rehearsal_proposal(k))
+            x = np.asarray(sc.A, float) @ x + np.asarray(sc.B, float) @ np.asarray(step.u, float)
+            o = W.states(w)[1]
+
+    def _rehearsal_proposal(self, k: int) -> np.ndarray | None:
+        """The proposal of step ``k`` of the :meth:`prior`'s rehearsal (``None``: the controller takes none)."""
+        return None
 
     def warm_state(self) -> Any:
         """A copy of everything a solve may carry over from earlier episodes (the solver's working
@@ -151,10 +224,13 @@ class RecedingHorizon:
         return self.dfmpc.ocp.warm_state(), self._caches()
 
     def set_warm_state(self, state: Any) -> None:
+        """Put a :meth:`warm_state` back; after :meth:`reset` the episode then starts from it (not from
+        the :meth:`prior`)."""
         ocp_state, caches = state
         self.dfmpc.ocp.set_warm_state(ocp_state)
         self.dfmpc.forget_widened()
         self._set_caches(caches)
+        self._started = True
 
     def _caches(self) -> dict[str, Any]:
         """The subclass's caches that outlive an episode (see :meth:`warm_state`)."""
@@ -180,6 +256,8 @@ class RecedingHorizon:
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
         """The input at time ``k`` (``proposal``: the policy's input, for the safety filter)."""
         x, o, k = validate_measurement(self.scenario, x, o, k)
+        if not self._started:
+            self._begin_episode()
         t0 = time.perf_counter()
         a = self._proposal(proposal)
         candidate = self._candidate(o, k)
@@ -360,6 +438,10 @@ class RecedingHorizon:
 
     def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
         """Keep a first step's answer (called after every successful solve without a candidate)."""
+
+
+def _no_faults() -> bool:
+    return False
 
 
 class ExactInputCache:

@@ -182,6 +182,9 @@ class EpisodeRunner:
             env = self._env(spec, driver)
             ctrl = build_controller(spec, env)
             warm: list[Any] = []
+            for loop in _solvers(ctrl, env):
+                # the evaluation keeps its own episode state (below), the same in every worker
+                loop.replayable = False
             if _solvers(ctrl, env):
                 # warm the solver caches with one fixed episode and keep that state: every episode
                 # then starts from it (warm, and the same in every worker)

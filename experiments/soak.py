@@ -76,6 +76,7 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
             scenario = base.unwrapped.scenario  # type: ignore[attr-defined]
             ctrl = DFMPCController(scenario, fault_rate=fault_rate, fault_seed=seed)
         loop = ctrl if ctrl is not None else env.controller
+        loop.replayable = False  # the soak keeps its own episode state (below)
         # one fixed warm-up episode without faults, and its solver state kept: every episode starts
         # from it, so that its record does not depend on the episodes before it in this worker
         rate, loop.dfmpc.faults.rate = loop.dfmpc.faults.rate, 0.0

@@ -134,9 +134,13 @@ def test_a_wrong_gain_certificate_is_refused(paper, reference):
     assert seen_wrong > 0
 
 
-def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference):
+@pytest.mark.parametrize("replayable", [False, True])
+def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference, replayable):
+    """Without replayable episodes the exact filter remembers a start's interval from its second
+    visit on; a replayable filter forgets it at every reset (its ends come from solves warm-started
+    in an earlier episode), so it never answers from it.  Both answers are exact."""
     env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
-    ctrl = SafetyFilter(paper, mode="exact")
+    ctrl = SafetyFilter(paper, mode="exact", replayable=replayable)
     x, o = np.array(paper.x0), np.array(paper.o0)
     lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
     methods = []
@@ -147,6 +151,9 @@ def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference):
         assert res.u[0] == pytest.approx(min(max(prop, lo), hi), abs=1e-5)
         c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
         assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+    if replayable:
+        assert "cached_interval" not in methods
+        return
     assert methods[0] != "cached_interval" and set(methods[2:]) == {"cached_interval"}
     # the MPC's first step is cached as its solution; a different state is a miss
     mpc = DFMPCController(paper)
