@@ -23,6 +23,14 @@ def paper_dfmpc(paper):
     return DFMPC(paper)
 
 
+@pytest.fixture(scope="session")
+def paper_start_interval(paper):
+    """The exact safe first inputs ``(lo, hi)`` at the paper's start, by tests/independent.py's LPs."""
+    from independent import RobustLP
+
+    return RobustLP(paper, np.array(paper.x0, float), np.array(paper.o0, float), 0).first_input_range()
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

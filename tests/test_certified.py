@@ -24,7 +24,7 @@ from dfmpc.ocp import first_step
 from dfmpc.ocp.candidate import CandidateCheck, shift_disturbance_policy
 from dfmpc.ocp.dualized import DualizedOCP
 from dfmpc.ocp.first_step import StartBox, load_or_compute
-from independent import disturbance_to_state, worst_case_rows
+from independent import RobustLP, disturbance_to_state, worst_case_rows
 
 import dfmpc  # noqa: F401  (registers the environment)
 
@@ -160,13 +160,22 @@ def test_without_the_certification_the_independent_check_fails(paper, monkeypatc
     assert worst > 1e-3
 
 
-def test_shield_info_names_mode_and_path_and_exact_mode_projects(paper):
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), mode="exact")
-    env.reset(seed=0)
-    _, _, _, _, info = env.step(np.ones(1))
-    sh = info["shield"]
-    assert sh["mode"] == "exact" and sh["path"] in ("first_step", "rowgen", "cached_interval")
-    assert sh["intervened"]
+def test_shield_info_names_mode_and_path_and_exact_mode_projects(paper, paper_start_interval):
+    """Full throttle (4 m/s²) at the paper's start: the exact mode applies the upper end of the exact
+    safe interval (separate LPs), the certified mode an input inside it."""
+    _, hi = paper_start_interval
+    for mode in ("exact", "certified"):
+        env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), mode=mode)
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(np.ones(1))
+        sh = info["shield"]
+        assert sh["mode"] == mode and sh["path"] in ("first_step", "rowgen", "slice")
+        assert sh["proposed"][0] == 4.0 and sh["intervened"]
+        assert sh["correction"] == pytest.approx(4.0 - sh["applied"][0], abs=1e-12)
+        if mode == "exact":
+            assert sh["applied"][0] == pytest.approx(hi, abs=1e-5)
+        else:
+            assert sh["applied"][0] <= hi + 1e-7
     with pytest.raises(ValueError, match="mode"):
         DFMPCShield(gym.make("dfmpc/Platoon-v0"), mode="fast")
 
@@ -212,7 +221,8 @@ def _dfmpc_inputs_behind_the_shield(paper, offer: str | None):
             env.offer(mu, sol.M)  # the wrapper's offer: at the env's state
         elif offer == "raised":
             env.controller.offer(mu, sol.M, x, o, k)
-        _, _, term, trunc, info = env.step(base.physical_to_action(sol.u0, exact=True))
+        proposal = mu[:1] if offer == "raised" else sol.u0  # the refused policy's own input, to tempt it
+        _, _, term, trunc, info = env.step(np.clip(base.physical_to_action(proposal, exact=True), -1.0, 1.0))
         mu_p, M_p = env.controller.plan
         yield x, o, k, info, sol, (np.array(mu_p), np.array(M_p))
         done = term or trunc
@@ -232,19 +242,24 @@ def test_an_offered_policy_is_certified_and_its_own_input_then_passes(paper):
 
 
 def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog):
-    """Every first input raised by 3 m/s²: rows break (the separate LPs say so at every step), the
-    shield logs each refusal, and every applied plan keeps every row by the separate LPs.  (The
-    refusal's LPs leave certificates in the row oracle, so later certified intervals can differ
-    from a run without the offer; they stay certified.)"""
+    """Every first input raised by 3 m/s², and that raised input proposed: rows break (the separate
+    LPs say so at every step), so the shield must not apply that policy.  The applied input is the
+    first input of the shield's plan, and that plan keeps every row by the separate LPs; at the first
+    step it lies in the exact safe interval (separate LPs).
+    Each refusal is also logged.  (The refusal's LPs leave certificates in the row oracle, so later
+    certified intervals can differ from a run without the offer; they stay certified.)"""
     with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
         steps = list(_dfmpc_inputs_behind_the_shield(paper, "raised"))
     refusals = {int(m.split(":")[0][2:]) for m in caplog.messages if "policy 'offered' is not certified" in m}
     assert len(steps) == 10
-    for x, o, k, _, sol, (mu, M) in steps:
+    for x, o, k, info, sol, (mu, M) in steps:
         assert _worst(paper, np.array(sol.mu) + 3.0, np.array(sol.M), x, o, k) > 1.0
-        assert k in refusals
-        assert abs(mu[0] - (sol.mu[0] + 3.0)) > 1e-3
+        assert info["shield"]["applied"][0] == mu[0]  # the applied input starts the plan checked here
         assert _worst(paper, mu, M, x, o, k) <= ROW_TOL
+        assert k in refusals
+        if k == 0:
+            lo, hi = RobustLP(paper, x, o, 0).first_input_range()
+            assert lo - 1e-7 <= mu[0] <= hi + 1e-7
 
 
 def test_bad_offers_name_the_field(paper):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -12,14 +14,22 @@ from independent import RobustLP, disturbance_to_state, worst_case_rows
 import dfmpc  # noqa: F401  (registers the environment)
 
 
-def run(env, policy, seed, steps=None):
+def run(env, policy, seed, steps=None, check_every=None):
+    """One episode; with ``check_every``, every so many steps the shield's shifted candidate before
+    the step and its applied plan after it are kept in ``checks`` with the step's state."""
     obs, info = env.reset(seed=seed)
-    total = {"violations": 0, "max": 0.0, "infos": [], "actions": []}
+    total = {"violations": 0, "max": 0.0, "infos": [], "actions": [], "walls": [], "checks": []}
     done = False
     while not done:
         action = policy(obs, env)
         total["actions"].append(np.asarray(action, float).reshape(-1))
+        x, o, k = env.unwrapped.state
+        candidate = env.controller._candidate(o, k) if check_every and k % check_every == 0 else None
+        t0 = time.perf_counter()
         obs, r, term, trunc, info = env.step(action)
+        total["walls"].append(time.perf_counter() - t0)
+        if check_every and k % check_every == 0:
+            total["checks"].append((x, o, k, candidate, env.controller.plan, info))
         total["violations"] += int(info["cost"] > 0)
         total["max"] = max(total["max"], info["constraint_violation"])
         total["infos"].append(info)
@@ -53,25 +63,41 @@ def test_action_convention_matches_the_env():
         assert np.allclose(2 * (u - lo) / (hi - lo) - 1, a, atol=1e-6)
 
 
+def check_candidates_and_plans(scenario, checks):
+    """Every kept step's shifted candidate (Proposition 2) and applied plan keep every row over the
+    admissible set by separate LPs (tests/independent.py), whatever the shield reported; the shield's
+    ``candidate_feasible`` must agree."""
+    assert checks
+    for x, o, k, candidate, plan, info in checks:
+        if candidate is not None:
+            c, K = disturbance_to_state(scenario, *candidate)
+            assert np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)) <= 1e-7, k
+            assert info["shield"]["candidate_feasible"]
+        c, K = disturbance_to_state(scenario, *plan)
+        assert np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)) <= 1e-7, k
+        assert plan[0][0] == pytest.approx(info["shield"]["applied"][0], abs=1e-12)
+
+
 @pytest.mark.parametrize("driver", ["uniform", "adversarial"])
 def test_random_policy_behind_the_shield_is_safe(driver):
     env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver))
     rng = np.random.default_rng(0)
     for seed in range(2):
-        res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed)
+        res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed, check_every=6)
         assert res["violations"] == 0 and res["max"] == 0.0
         shield = [i["shield"] for i in res["infos"]]
         # the record's values, recomputed: the proposal is the action mapped affinely from
         # [-1, 1] onto U = [-6, 4]; the correction is |applied - proposed|; the applied input is
         # what the environment applied (info["u"]) and lies in U
-        for a, s, i in zip(res["actions"], shield, res["infos"]):
+        for a, s, i, wall in zip(res["actions"], shield, res["infos"], res["walls"]):
             assert s["proposed"][0] == pytest.approx(-6.0 + (float(a[0]) + 1.0) / 2.0 * 10.0, abs=1e-5)
             assert s["correction"] == pytest.approx(abs(s["applied"][0] - s["proposed"][0]), abs=1e-12)
             assert s["intervened"] == (s["correction"] > 1e-6)
             assert np.allclose(i["u"], s["applied"], atol=1e-9)
             assert -6.0 - 1e-9 <= s["applied"][0] <= 4.0 + 1e-9
-            assert s["status"] == "optimal" and not s["fallback"] and s["solve_time"] > 0
-        assert all(s["candidate_feasible"] for s in shield)
+            assert s["status"] == "optimal" and not s["fallback"]
+            assert 0 < s["solve_time"] <= wall  # inside the step, by an outside clock
+        check_candidates_and_plans(env.unwrapped.scenario, res["checks"])
         assert sum(s["intervened"] for s in shield) > 0  # random actions are often unsafe
         last = res["infos"][-1]
         ep = last["shield_episode"]
@@ -204,11 +230,12 @@ def test_shield_fallback_on_solver_failure_keeps_safety():
     """Every solve fails after the first step: the chain of candidates keeps the loop safe."""
     env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform"), fault_rate=1.0, fault_after=1)
     rng = np.random.default_rng(5)
-    res = run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=4)
+    res = run(env, lambda o, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=4, check_every=5)
     shield = [i["shield"] for i in res["infos"]]
     assert shield[0]["status"] == "optimal" and not shield[0]["fallback"]
     assert all(s["fallback"] and s["status"] == "injected_fault" for s in shield[1:])
-    assert all(s["candidate_feasible"] for s in shield)
+    # the fallback applies the shifted candidate: that plan, checked by separate LPs
+    check_candidates_and_plans(env.unwrapped.scenario, res["checks"])
     assert res["violations"] == 0
     assert res["infos"][-1]["shield_episode"]["fallbacks"] == len(shield) - 1
 

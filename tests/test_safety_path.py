@@ -1,0 +1,187 @@
+"""The safety path's verdicts, each checked against a computation of its own.
+
+A well-formed but wrong first-step cache, a shifted candidate that breaks a row while ``W_k`` is
+not empty, the candidate check's tolerance and the certified mode's convex combination of two
+anchors: in each case the input that the code applies is compared with the exact safe interval
+``[min u_0, max u_0]`` over ``Pi_k`` (the robust OCP dualized in tests/independent.py, one HiGHS LP
+per end), and the plans behind it with every row maximised by its own scipy LP.  None of these
+reads the code's own verdict.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
+from dfmpc.controllers.filter import SafetyFilter
+from dfmpc.core.worstcase import WorstCaseOracle
+from dfmpc.ocp.candidate import check_candidate
+from independent import RobustLP, disturbance_to_state, random_admissible_lifted, worst_case_rows
+
+#: An applied plan's rows may reach this (the row back-off is 1e-6; round-off of the LPs).
+ROW_TOL = 1e-7
+#: The candidate check's documented tolerance (round-off only; Proposition 2 makes the candidate
+#: feasible in exact arithmetic).  Written here, not read from the code, so that a change fails.
+CANDIDATE_TOL = 1e-7
+
+
+def worst_rows(scenario, mu, M, x, o, k, state: bool = True) -> np.ndarray:
+    """Every row of the policy ``u = mu + M w`` maximised over the lifted admissible set, minus its
+    bound, by separate LPs; with ``state``, also the rows of the measured state ``(x, o)`` itself
+    (which no input changes: the OCP constrains the steps 1..N)."""
+    c, K = disturbance_to_state(scenario, np.asarray(mu, float), np.asarray(M, float))
+    rows = worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)
+    if not state:
+        return rows
+    now = np.asarray(scenario.F, float) @ x + np.asarray(scenario.G, float) @ o - np.asarray(scenario.g, float)
+    return np.concatenate([rows, now])
+
+
+@pytest.fixture(scope="module")
+def start(paper, paper_start_interval):
+    return np.array(paper.x0, float), np.array(paper.o0, float), paper_start_interval
+
+
+# ----------------------------------------------------------------------------- the first-step cache
+@pytest.mark.parametrize("mode", ["certified", "exact"])
+def test_a_well_formed_but_wrong_first_step_cache_is_refused_and_the_input_stays_safe(
+    paper, start, tmp_path, caplog, mode
+):
+    """Every cached first-step policy's first input moved by +3 m/s² (key, shapes, causality and
+    finiteness kept, so the file loads): at the paper's start the policies break rows, the filter
+    refuses them (logged) and answers every proposal inside the exact safe interval."""
+    SafetyFilter(paper, mode=mode, first_step_cache=tmp_path).first_step_policies  # noqa: B018  (writes it)
+    [path] = tmp_path.glob("first-step-*.npz")
+    with np.load(path) as stored:
+        data = {name: np.array(stored[name]) for name in stored.files}
+    names = [str(n) for n in data["names"]]
+    for i in range(len(names)):
+        data[f"mu{i}"][0] += 3.0
+    np.savez(path, **data)
+    flt = SafetyFilter(paper, mode=mode, first_step_cache=tmp_path)
+    x, o, (lo, hi) = start
+    loaded = flt.first_step_policies
+    assert loaded is not None and [p.name for p in loaded.policies] == names
+    mpc = next(p for p in loaded.policies if p.name == "mpc")
+    assert mpc.mu[0] == pytest.approx(2.75 + 3.0, abs=1e-6)  # the wrong file was read
+    assert np.max(worst_rows(paper, mpc.mu, mpc.M, x, o, 0)) > 1.0  # and it is not robust
+    for a in (-6.0, -1.0, 2.75, 4.0, 5.75):
+        flt.reset()
+        with caplog.at_level(logging.WARNING, logger="dfmpc.controllers"):
+            res = flt.act(x, o, 0, proposal=[a])
+        u = float(res.u[0])
+        assert lo - 1e-7 <= u <= hi + 1e-7, (a, u, lo, hi)
+        assert u == pytest.approx(min(max(a, lo), hi), abs=1e-5 if mode == "exact" else hi - lo)
+        assert np.max(worst_rows(paper, res.solution.mu, res.solution.M, x, o, 0)) <= ROW_TOL
+    assert any("first-step policy" in m and "not certified" in m for m in caplog.messages)
+
+
+# ----------------------------------------------------------------------------- an infeasible candidate
+def one_step_then(paper, leader_accel: float, **kwargs):
+    """The DFMPC's step at the paper's start, then the humans' step with the leader at ``leader_accel``
+    (the follower keeps its speed): ``(controller, x(1), o(1), the shifted candidate before the check)``."""
+    ctrl = DFMPCController(paper, **kwargs)
+    x0, o0 = np.array(paper.x0, float), np.array(paper.o0, float)
+    first = ctrl.act(x0, o0, 0)
+    assert first.status == "optimal" and not first.fallback
+    x1 = paper.A @ x0 + paper.B @ first.u
+    o1 = paper.T @ o0 + paper.S @ np.array([leader_accel, 0.0])
+    return ctrl, x1, o1, ctrl._candidate(o1, 1)
+
+
+@pytest.mark.parametrize("leader_accel", [-2.2, -2.00005])
+def test_a_candidate_that_breaks_a_row_over_a_nonempty_set_is_reported_with_its_worst_row(paper, leader_accel):
+    """The leader brakes just beyond V = [-2, 1]: ``W_1`` is not empty, the shifted candidate (built
+    on an input outside V) breaks a row, and the check reports it with the worst row that separate
+    LPs find; the step's own solve then applies an input of the exact safe interval at ``(x(1), o(1))``.
+    At -2.2 the measured state itself already breaks a time-to-collision row by 0.4 m, which no input
+    changes: the solve recovers from it (status ``recovered``), with every row of the steps 1..N kept."""
+    ctrl, x1, o1, (mu_c, M_c) = one_step_then(paper, leader_accel)
+    assert not paper.admissible.build(1, o1).is_empty()
+    worst = float(np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1)))
+    assert worst > CANDIDATE_TOL  # independently: the candidate is not in Pi_1
+    res = ctrl.act(x1, o1, 1)
+    assert res.candidate_checked and not res.candidate_feasible
+    assert res.candidate_violation == pytest.approx(worst, rel=1e-6, abs=1e-9)
+    assert res.status in ("optimal", "recovered") and not res.fallback
+    lo, hi = RobustLP(paper, x1, o1, 1).first_input_range()
+    assert lo - 1e-7 <= float(res.u[0]) <= hi + 1e-7
+    assert np.max(worst_rows(paper, res.solution.mu, res.solution.M, x1, o1, 1, state=False)) <= ROW_TOL
+    state_breach = float(np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1)[-paper.F.shape[0] :]))
+    assert (res.status == "recovered") == (state_breach > 0)
+
+
+def test_a_candidate_inside_V_is_feasible_by_the_separate_lps_and_by_the_check(paper):
+    """The control case: the leader at V's lower bound (-2): the candidate keeps every row
+    (Proposition 2), by the separate LPs and by the check."""
+    ctrl, x1, o1, (mu_c, M_c) = one_step_then(paper, -2.0)
+    assert float(np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1))) <= CANDIDATE_TOL
+    res = ctrl.act(x1, o1, 1)
+    assert res.candidate_checked and res.candidate_feasible
+
+
+# ----------------------------------------------------------------------------- the check's tolerance
+@pytest.fixture(scope="module")
+def optimum(paper):
+    """The DFMPC's plan at the paper's start and its rows by separate LPs, with the rows' slopes in
+    ``mu_0`` (the rows are affine in ``mu`` for fixed gains: two evaluations give them)."""
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    sol = DFMPC(paper).solve(x, o, 0)
+    mu, M = np.array(sol.mu), np.array(sol.M)
+    r0 = worst_rows(paper, mu, M, x, o, 0)
+    e0 = np.zeros_like(mu)
+    e0[0] = 1.0
+    slope = worst_rows(paper, mu + e0, M, x, o, 0) - r0
+    return x, o, mu, M, r0, slope
+
+
+def shifted_to(optimum, violation: float):
+    """The plan with ``mu_0`` moved up until its worst row is ``violation`` (rows affine in ``mu_0``)."""
+    x, o, mu, M, r0, slope = optimum
+    up = slope > 1e-12
+    s = float(np.min((violation - r0[up]) / slope[up]))  # the first row to reach it
+    moved = mu.copy()
+    moved[0] += s
+    return moved, M
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0, 100.0])
+def test_the_candidate_checks_tolerance_separates_round_off_from_a_violation(paper, optimum, factor):
+    """A policy whose worst row is ``factor`` times the tolerance (1e-7), by the separate LPs, is
+    feasible for the check below the tolerance and infeasible above it, with that worst row."""
+    x, o, *_ = optimum
+    mu, M = shifted_to(optimum, factor * CANDIDATE_TOL)
+    worst = float(np.max(worst_rows(paper, mu, M, x, o, 0)))
+    assert worst == pytest.approx(factor * CANDIDATE_TOL, rel=1e-3)
+    ctrl = DFMPC(paper)
+    W = ctrl.admissible_set(0, o)
+    for oracle in (WorstCaseOracle(tol=1e-9), None):  # certified bounds first, or one LP per row
+        chk = check_candidate(ctrl.structure, mu, M, x, o, W, oracle=oracle, labels=ctrl.ocp.labels(0))
+        assert chk.feasible == (factor < 1.0)
+        if factor > 1.0:
+            assert chk.max_violation == pytest.approx(worst, rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- the certified hull
+def test_a_proposal_between_two_anchors_slices_starts_their_convex_combination(paper, start, rng):
+    """At the paper's start the slices of the first-step ``mpc`` and ``min_u0`` policies are
+    disjoint (about [2.03, 2.75] and [-4.25, -3.59] m/s²): a proposal between them passes unchanged
+    on the segment between the two end policies, whose every row the separate LPs keep."""
+    x, o, (lo, hi) = start
+    flt = SafetyFilter(paper, first_step_cache=False)
+    hull = 0
+    for a in (-3.0, -1.0, 0.0, 1.5):
+        flt.reset()
+        res = flt.act(x, o, 0, proposal=[a])
+        assert float(res.u[0]) == a and lo <= a <= hi and not res.fallback
+        hull += res.solution.info.get("pass_check") == "hull"
+        assert np.max(worst_rows(paper, res.solution.mu, res.solution.M, x, o, 0)) <= ROW_TOL
+        # and the next step's candidate, shifted from that plan, stays in Pi_1 (Proposition 2) for
+        # humans that keep the prediction sets (a random admissible trajectory, drawn independently)
+        o_traj, _ = random_admissible_lifted(paper, 0, o, rng)
+        x1, o1 = paper.A @ x + paper.B @ res.u, o_traj[1]
+        mu_c, M_c = flt._candidate(o1, 1)
+        assert np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1)) <= CANDIDATE_TOL
+    assert hull == 4  # every proposal here lies in the gap between the two slices
