@@ -16,6 +16,7 @@ _EXPORTS = {
     "NominalShield": "dfmpc.agents.shield",
     "CBFShield": "dfmpc.agents.shield",
     "make_shield": "dfmpc.agents.shield",
+    "Proposal": "dfmpc.agents.shield",
     "DFMPCPolicy": "dfmpc.agents.policy",
     "load_agent": "dfmpc.agents.saved",
     "save_agent": "dfmpc.agents.saved",

@@ -13,8 +13,8 @@ lower the cost but never break the guarantee.  Two bases:
   every start in the box, computed once); a DFMPC solve only where neither exists.
 * ``base="dfmpc"``: the DFMPC's own input at every step (a
   :class:`~dfmpc.controllers.dfmpc.DFMPC` solve at the measured state), one solve per step; where
-  the solve fails, the candidate as above.  Its policy is offered to the shield
-  (:meth:`~dfmpc.controllers.filter.SafetyFilter.offer`), which certifies it and adds its slice to
+  the solve fails, the candidate as above.  Its policy is offered to the shield with the proposal
+  (:class:`~dfmpc.agents.shield.Proposal`), which certifies it and adds its slice to
   the certified mode's anchors, so that the base input itself is never corrected.
 
 ``info["residual"]``: ``base`` (which), ``base_input`` and ``proposed`` [m/s^2], ``base_time`` [s]
@@ -29,35 +29,33 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from ..controllers.plan import Offer
 from ..core.errors import ValidationError
 
 #: The base inputs of :class:`ResidualDFMPC`.
 BASES = ("candidate", "dfmpc")
 
 
-def find_shield(env: gym.Env) -> Any:
-    """The :class:`~dfmpc.agents.shield.DFMPCShield` in ``env``'s chain of wrappers, or ``None``."""
-    from .shield import DFMPCShield
-
-    e: Any = env
-    while e is not None:
-        if isinstance(e, DFMPCShield):
-            return e
-        e = getattr(e, "env", None)
-    return None
-
-
 class BaseInput:
-    """The base input of a step at the environment's state ``(x, o, k)`` (module docstring)."""
+    """The base input of a step at the environment's state ``(x, o, k)`` (module docstring).
+
+    ``env`` is the environment the agent acts on: a :class:`~dfmpc.agents.shield.DFMPCShield` itself
+    (its candidate is the base ``"candidate"``, and it takes the DFMPC's offered policy), or, for
+    ``base="dfmpc"`` only, any ``dfmpc/Platoon-v0`` environment.
+    """
 
     def __init__(self, env: gym.Env, base: str) -> None:
+        from .shield import DFMPCShield
+
         if base not in BASES:
             raise ValidationError("residual.base", f"one of {list(BASES)}", base)
         self.base = base
         self.env: Any = env.unwrapped
-        self.shield = find_shield(env)
+        self.shield: DFMPCShield | None = env if isinstance(env, DFMPCShield) else None
         if base == "candidate" and self.shield is None:
-            raise ValidationError("residual.base", "'dfmpc' without a DFMPCShield in the env", base)
+            raise ValidationError(
+                "residual.base", "'dfmpc' unless the environment is a DFMPCShield (the candidate is its)", base
+            )
         #: the stateless DFMPC solver of ``base="dfmpc"``: its plans are never applied as they are (the
         #: correction and the shield move them), so a closed loop's candidate would be meaningless
         self.solver: Any = None
@@ -71,27 +69,25 @@ class BaseInput:
         if self.solver is not None:
             self.solver.reset()
 
-    def __call__(self) -> tuple[np.ndarray, float]:
-        """``(u_base [m/s^2], seconds it took)`` at the environment's current state."""
+    def __call__(self) -> tuple[np.ndarray, float, Offer | None]:
+        """``(u_base [m/s^2], seconds it took, the DFMPC's policy to offer the shield or None)`` at the
+        environment's current state."""
         x, o, k = self.env.state
         t0 = time.perf_counter()
-        u = None
+        u, offer = None, None
         if self.solver is not None:
             sol = self.solver.solve(x, o, k)
-            u = np.asarray(sol.u0, float) if sol.feasible else None
-            if u is not None and self.shield is not None and sol.mu is not None and sol.M is not None:
+            if sol.feasible and sol.mu is not None and sol.M is not None:
+                u = np.asarray(sol.u0, float)
                 # the DFMPC's policy as an anchor of the certified shield (which certifies it itself):
                 # then the base input itself is never corrected, and proposals near it less
-                self.shield.offer(sol.mu, sol.M, source="residual-base")
+                offer = Offer(np.asarray(sol.mu), np.asarray(sol.M), "residual-base")
         if u is None and self.shield is not None:  # the candidate (or, at k = 0, the first-step policy)
-            filt = self.shield.controller
-            u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)
-            if u is None:  # no plan to shift (a fallback dropped it), or a start outside the box
-                sol = filt.dfmpc.solve(x, o, k)
-                u = np.asarray(sol.u0, float) if sol.feasible else None
+            u = self.shield.candidate_input()
         if u is None:
             u = np.zeros(self.env.scenario.m)  # nothing solved: no base (the shield filters the proposal)
-        return np.asarray(u, float).reshape(-1), time.perf_counter() - t0
+        offer = offer if self.shield is not None else None
+        return np.asarray(u, float).reshape(-1), time.perf_counter() - t0, offer
 
 
 class ResidualDFMPC(gym.Wrapper):
@@ -100,8 +96,8 @@ class ResidualDFMPC(gym.Wrapper):
     Parameters
     ----------
     env:
-        ``dfmpc/Platoon-v0``, possibly wrapped; with ``base="candidate"`` a
-        :class:`~dfmpc.agents.shield.DFMPCShield` must be in its chain.
+        A :class:`~dfmpc.agents.shield.DFMPCShield` (required for ``base="candidate"``, and the one that
+        takes the DFMPC's offered policy), or any ``dfmpc/Platoon-v0`` environment for ``base="dfmpc"``.
     base:
         ``"candidate"`` (default) or ``"dfmpc"``.
     scale:
@@ -124,9 +120,10 @@ class ResidualDFMPC(gym.Wrapper):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(env.unwrapped.scenario.m,), dtype=np.float32)  # type: ignore[attr-defined]
         self._u_base = np.zeros(env.unwrapped.scenario.m)  # type: ignore[attr-defined]
         self._base_time = 0.0
+        self._offer: Offer | None = None
 
     def _observe(self, obs: Any) -> np.ndarray:
-        self._u_base, self._base_time = self.base_input()
+        self._u_base, self._base_time, self._offer = self.base_input()
         normalised = np.clip(self.env.unwrapped.physical_to_action(self._u_base, exact=True), -1.0, 1.0)  # type: ignore[attr-defined]
         return np.concatenate([np.asarray(obs, np.float32).reshape(-1), np.asarray(normalised, np.float32)])
 
@@ -147,7 +144,12 @@ class ResidualDFMPC(gym.Wrapper):
         u = self.proposal(action)
         inner = np.clip(self.env.unwrapped.physical_to_action(u, exact=True), -1.0, 1.0)  # type: ignore[attr-defined]
         base, base_time = self._u_base.copy(), self._base_time
-        obs, reward, terminated, truncated, info = self.env.step(inner)
+        if self._offer is not None:
+            from .shield import Proposal
+
+            obs, reward, terminated, truncated, info = self.env.step(Proposal(inner, self._offer))
+        else:
+            obs, reward, terminated, truncated, info = self.env.step(inner)
         info["residual"] = {
             "base": self.base_input.base,
             "base_input": base,

@@ -34,6 +34,15 @@ shifted candidate from the last solved step is applied and logged.
 
 The wrapper needs the physical state, so it is a :class:`gymnasium.Wrapper` (not an
 ``ActionWrapper``); it reads ``env.unwrapped.state`` and the start box ``env.unwrapped.initial_range``.
+
+**Order of wrappers.**  The shield certifies the input it hands to the environment, so nothing
+between them may change it: action wrappers go *outside* the shield,
+``RescaleAction(DFMPCShield(env), -6.0, 4.0)``, where they change only what the policy proposes.
+Inside, the shield refuses them at construction (:func:`check_wrappers`: every ``ActionWrapper``
+and every wrapper with another action space, named in the error), and at every step it compares
+the input that the environment applied (``env.unwrapped.last_input``) with its own and raises on a
+mismatch.  Observation, reward and info wrappers, ``TimeLimit``, ``OrderEnforcing`` and
+``PassiveEnvChecker`` may sit inside.
 Works inside SB3's ``DummyVecEnv`` and ``SubprocVecEnv`` (guard the script with
 ``if __name__ == "__main__":`` for the latter).
 
@@ -55,6 +64,7 @@ episode totals (the per-episode recursive-feasibility log): ``steps``, ``interve
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -64,6 +74,7 @@ from ..controllers.base import Controller, StepResult
 from ..controllers.baselines import BaselineController, NominalMPC
 from ..controllers.cbf import RobustCBFFilter
 from ..controllers.filter import MODES, Mode, SafetyFilter
+from ..controllers.plan import Offer
 from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
 from ..envs.statistics import ASSUMPTION_TOL, SafetyTally
@@ -115,6 +126,17 @@ def check_wrappers(env: gym.Env) -> tuple[str, ...]:
     return tuple(names)
 
 
+@dataclass(frozen=True, eq=False)
+class Proposal:
+    """A normalised action with a policy offered to the certified shield in the same step
+    (:class:`~dfmpc.controllers.plan.Offer`, e.g. a DFMPC solve's ``mu`` and ``M``): the shield
+    certifies the policy row by row and, once certified, lets proposals on its slice pass.  Pass it
+    to :meth:`Shield.step` in place of the action; the exact mode and the baselines ignore the offer."""
+
+    action: Any
+    offer: Offer | None = None
+
+
 class Shield(gym.Wrapper):
     """A safety filter between a policy and a ``dfmpc/Platoon-v0`` environment (the base of the shields).
 
@@ -163,14 +185,18 @@ class Shield(gym.Wrapper):
         return obs, info
 
     def filter(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        """The safe input for a proposed (normalised) action, without stepping the environment."""
+        """The safe input for a proposed (normalised) action, without stepping the environment; the
+        action may be a :class:`Proposal` (an action with an offered policy)."""
+        offer = None
+        if isinstance(action, Proposal):
+            action, offer = action.action, action.offer
         a = np.asarray(action, dtype=float).reshape(-1)
         if not np.all(np.isfinite(a)):
             raise ValidationError("action", "finite values", a)
         base: Any = self.env.unwrapped
         proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), dtype=float).reshape(-1)
         x, o, k = base.state
-        res = self._answer(x, o, k, proposed)
+        res = self._answer(x, o, k, proposed, offer)
         applied = np.asarray(res.u, float).reshape(-1)
         correction = float(np.linalg.norm(applied - proposed))
         path = f"fallback:{res.fallback_kind}" if res.fallback else str(res.solution.info.get("method", res.status))
@@ -196,8 +222,8 @@ class Shield(gym.Wrapper):
         }
         return applied, info
 
-    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:
-        """The controller's answer to the proposed input [m/s^2]."""
+    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray, offer: Offer | None = None) -> StepResult:
+        """The controller's answer to the proposed input [m/s^2] (the baselines take no offer)."""
         return self.controller.act(x, o, k, proposal=proposed)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -317,15 +343,21 @@ class DFMPCShield(Shield):
             **filter_options,
         )
 
-    def offer(self, mu: Any, M: Any, source: str = "offered") -> None:
-        """Offer a policy of one's own (``u = mu + M w``, e.g. a DFMPC solve's ``mu`` and ``M``) for
-        the next step at the environment's current state: the certified mode adds it to its anchors
-        once it is certified row by row (:meth:`~dfmpc.controllers.filter.SafetyFilter.offer`)."""
+    def candidate_input(self) -> np.ndarray:
+        """The first input of the shield's own plan at the environment's state [m/s^2]: the shifted
+        candidate (Proposition 2), at the first step of an episode the first-step ``"mpc"`` policy,
+        and where neither exists (a fallback dropped the plan, a start outside the box) the DFMPC's
+        own solve; zeros when that fails too.  A residual agent's ``base="candidate"``."""
         x, o, k = self.env.unwrapped.state  # type: ignore[attr-defined]
-        self.controller.offer(mu, M, x, o, k, source=source)
+        filt = self.controller
+        u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)
+        if u is None:
+            sol = filt.dfmpc.solve(x, o, k)
+            u = np.asarray(sol.u0, float) if sol.feasible else None
+        return np.zeros(self.env.unwrapped.scenario.m) if u is None else np.asarray(u, float)  # type: ignore[attr-defined]
 
-    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray) -> StepResult:
-        res = self.controller.act(x, o, k, proposal=proposed)
+    def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray, offer: Offer | None = None) -> StepResult:
+        res = self.controller.act(x, o, k, proposal=proposed, offer=offer)
         if self.action != "replace" or res.fallback:
             return res
         if float(np.linalg.norm(np.asarray(res.u, float) - proposed)) <= INTERVENTION_THRESHOLD:

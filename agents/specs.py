@@ -276,13 +276,29 @@ class LearnedController(_ActionController):
         if self.residual is None:
             return self._step(self.agent.predict(obs, deterministic=True)[0], k)
         base, scale = self.residual
-        u_base, _ = base()
+        u_base, _, offer = base()
         seen = np.concatenate([obs, np.clip(self.env.physical_to_action(u_base, exact=True), -1.0, 1.0)])
         correction = np.clip(np.asarray(self.agent.predict(seen, deterministic=True)[0], float), -1.0, 1.0)
         lo, hi = self.env.scenario.U.bounding_box()
         u = np.clip(u_base + scale * correction, lo, hi)
         action = np.clip(self.env.physical_to_action(u, exact=True), -1.0, 1.0)
-        return unsolved_step(u, k, {"action": action, "base_input": u_base})
+        info: dict[str, Any] = {"action": action, "base_input": u_base}
+        if offer is not None:
+            info["offer"] = offer  # the DFMPC's policy, for the certified shield that filters the action
+        return unsolved_step(u, k, info)
+
+
+def env_action(res: StepResult, env: Any) -> Any:
+    """What a closed loop passes to ``env.step`` for a controller's step: a policy's own action as it
+    is, a controller's input exactly (float64: a float32 round trip would move it by ~1e-7 m/s^2),
+    and with an offered policy both as a :class:`~dfmpc.agents.shield.Proposal` for the shield."""
+    base = env.unwrapped
+    action = res.info["action"] if "action" in res.info else base.physical_to_action(res.u, exact=True)
+    if res.info.get("offer") is not None:
+        from .shield import Proposal
+
+        return Proposal(action, res.info["offer"])
+    return action
 
 
 class BrakeController:

@@ -19,7 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 from dfmpc.agents.residual import BaseInput
-from dfmpc.agents.shield import DFMPCShield
+from dfmpc.agents.shield import DFMPCShield, Proposal
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.experiments.evaluate import episode_seed
 from dfmpc.experiments.provenance import source_commit
@@ -49,8 +49,9 @@ def run(episodes: int, seed: int, base: str, mode: str = "certified") -> dict:
             total, done = 0.0, False
             while not done:
                 x, o, k = env.unwrapped.state
-                u = proposer()[0] if name == "base" else dfmpc.act(x, o, k).u
-                _, _, term, trunc, info = env.step(env.unwrapped.physical_to_action(u, exact=True))
+                u, _, offer = proposer() if name == "base" else (dfmpc.act(x, o, k).u, 0.0, None)
+                action = env.unwrapped.physical_to_action(u, exact=True)
+                _, _, term, trunc, info = env.step(action if offer is None else Proposal(action, offer))
                 applied = info["shield"]["applied"] if name == "base" else u  # what the shield let through
                 total += _stage_cost(env, np.asarray(x, float), np.asarray(applied, float))
                 violations[name] += int(info["cost"] > 0)

@@ -29,7 +29,8 @@ from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure, state_feedback_from_disturbance
 from ..ocp.warmstart import COLD, WarmStart
 from .base import validate_measurement
-from .receding import CandidateStep, ExactInputCache, RecedingHorizon
+from .plan import CachedStep, ExactInputCache, StepContext
+from .receding import CandidateStep, RecedingHorizon
 from .settings import ControllerSettings
 
 log = logging.getLogger("dfmpc.controllers")
@@ -467,31 +468,30 @@ class DFMPCController(RecedingHorizon):
             raise ValidationError(
                 "objective", "no objective (the safety filter is dfmpc.controllers.SafetyFilter)", kwargs["objective"]
             )
-        self._cache = ExactInputCache(cache_size)
+        self._cache: ExactInputCache[CachedStep] = ExactInputCache(cache_size)
         solver_ = dfmpc or DFMPC(scenario, **kwargs)
         super().__init__(solver_, check_candidate, first_step_retries, replayable)
         self.cache_size = cache_size
         self.reset()
 
-    def _fast(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+    def _fast(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution | None:
         """A first step seen before, from the exact-input cache (the MPC's solution is a function of
         ``(x, o, k)``)."""
         if step.candidate is not None:
             return None
-        hit = self._cache.get(self._cache.key(x, o, k))
+        hit = self._cache.get(ctx.key)
         if hit is None:
             return None
         if self.dfmpc.faults():  # a cached answer counts as a solve for the fault injector too
-            return Solution.failure("injected_fault", self.structure.m, 0.0, k, self.dfmpc.policy)
-        sol, warm = hit
+            return Solution.failure("injected_fault", self.structure.m, 0.0, ctx.k, self.dfmpc.policy)
         if self.replayable:
             # the later steps start from what the solve left, as if it had run again: the solution was
             # computed right after a reset, so both are functions of (x, o, k) alone
-            self.dfmpc.ocp.set_warm_state(warm)
-        return sol  # type: ignore[no-any-return]
+            self.dfmpc.ocp.set_warm_state(hit.warm)
+        return hit.solutions[0]
 
-    def _solve(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
-        return self.dfmpc.solve(x, o, k, warm=step.warm)
+    def _solve(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution:
+        return self.dfmpc.solve(ctx.x, ctx.o, ctx.k, warm=step.warm)
 
     def _caches(self) -> dict[str, Any]:
         return {"first_steps": self._cache.items()}
@@ -499,10 +499,9 @@ class DFMPCController(RecedingHorizon):
     def _set_caches(self, caches: dict[str, Any]) -> None:
         self._cache.set_items(caches.get("first_steps", {}))
 
-    def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
-        key = self._cache.key(x, o, k)
-        if key not in self._cache:
-            self._cache.put(key, (sol, self.dfmpc.ocp.warm_state()))
+    def _remember(self, ctx: StepContext, a: np.ndarray | None, sol: Solution) -> None:
+        if ctx.key not in self._cache:
+            self._cache.put(ctx.key, CachedStep((sol,), self.dfmpc.ocp.warm_state()))
 
 
 def first_step_solve(scenario: Scenario | str = "paper") -> dict[str, Any]:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Hashable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +35,23 @@ from ..ocp.candidate import CandidateCheck, check_candidate, realized_input, shi
 from ..ocp.solution import Solution
 from ..ocp.warmstart import COLD, WarmStart
 from .base import StepResult, emergency_input, project_onto_input_set, stop_input, validate_measurement
+from .plan import CachedStep, ExactInputCache, Offer, Plan, StepContext, StepKey
+
+__all__ = [
+    "ASSUMPTION_EVIDENCE",
+    "EMPTY",
+    "FALLBACK_KINDS",
+    "RETRYABLE",
+    "Anchor",
+    "CachedStep",
+    "CandidateStep",
+    "ExactInputCache",
+    "Offer",
+    "Plan",
+    "RecedingHorizon",
+    "StepContext",
+    "StepKey",
+]
 
 log = logging.getLogger("dfmpc.controllers")
 
@@ -150,8 +166,8 @@ class RecedingHorizon:
         self.last_method = ""
         #: the last step's candidate check, by its (k, x, o) (its warm start serves another solve at
         #: that step: the shield's replace action)
-        self.last_step: tuple[tuple[int, bytes, bytes], CandidateStep] | None = None
-        self._plan: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int] | None = None
+        self.last_step: tuple[StepKey, CandidateStep] | None = None
+        self._plan: Plan | None = None
 
     # ------------------------------------------------------------------ episode state
     def reset(self, seed: int | None = None) -> None:
@@ -239,53 +255,47 @@ class RecedingHorizon:
     def _set_caches(self, caches: dict[str, Any]) -> None:
         pass
 
-    def episode_state(self) -> Any:
+    def episode_state(self) -> Plan | None:
         """The state the next step builds on (the last plan); see :meth:`restore`."""
         return self._plan
 
-    def restore(self, state: Any) -> None:
+    def restore(self, state: Plan | None) -> None:
         """Go back to an :meth:`episode_state` (e.g. to ask several questions at one step)."""
         self._plan = state
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The current plan ``(mu, M)`` (the last solution or the fallback policy applied instead)."""
-        return None if self._plan is None else (self._plan[0], self._plan[1])
+        if self._plan is None:
+            return None
+        assert self._plan.M is not None
+        return self._plan.mu, self._plan.M
 
     # ------------------------------------------------------------------ the step
-    def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
-        """The input at time ``k`` (``proposal``: the policy's input, for the safety filter)."""
-        x, o, k = validate_measurement(self.scenario, x, o, k)
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None, offer: Offer | None = None) -> StepResult:
+        """The input at time ``k`` (``proposal``: the policy's input, for the safety filter; ``offer``:
+        a policy of the caller's that the certified filter may build on, :class:`Offer`)."""
+        ctx = StepContext(*validate_measurement(self.scenario, x, o, k))
         if not self._started:
             self._begin_episode()
         t0 = time.perf_counter()
         a = self._proposal(proposal)
-        candidate = self._candidate(o, k)
-        step = self._check(candidate, x, o, k)
-        sol = self._fast(a, step, x, o, k)
-        retries = 0
+        candidate = self._candidate(ctx.o, ctx.k)
+        step = self._check(candidate, ctx, offer)
+        sol = self._fast(a, step, ctx)
         if sol is not None and sol.status == "empty_admissible_set":
             # the certified rows held vacuously over an empty W_k (no LP ran to notice)
-            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", ctx.k)
             step = dataclasses.replace(EMPTY, candidate=candidate)
             sol = None
+        retries = 0
         if sol is None:
-            sol = self._solve(a, step, x, o, k)
-            while not sol.feasible and self._retry(step, sol) and retries < self.first_step_retries:
-                retries += 1
-                log.warning(
-                    "k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)",
-                    k,
-                    sol.status,
-                    retries,
-                    self.first_step_retries,
-                )
-                sol = self._solve(a, step, x, o, k)
+            sol, retries = self._solve_with_retries(a, step, ctx)
         if sol.feasible and candidate is None:
-            self._remember(x, o, k, a, sol)
-        self.last_step = ((k, x.tobytes(), o.tobytes()), step)
+            self._remember(ctx, a, sol)
+        self.last_step = (ctx.key, step)
         self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
-        u, fallback, kind = self._apply(sol, step, x, o, k)
+        u, fallback, kind = self._apply(sol, step, ctx)
         return StepResult(
             u=u,
             fallback=fallback,
@@ -295,22 +305,36 @@ class RecedingHorizon:
             candidate_checked=step.checked,
             candidate_violation=step.violation,
             solve_time=time.perf_counter() - t0,
-            k=k,
+            k=ctx.k,
             info={"retries": retries} if retries else {},
         )
+
+    def _solve_with_retries(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> tuple[Solution, int]:
+        """The QP's answer, retried (:meth:`_retry`) while no certified fallback exists."""
+        sol = self._solve(a, step, ctx)
+        retries = 0
+        while not sol.feasible and self._retry(step, sol) and retries < self.first_step_retries:
+            retries += 1
+            log.warning(
+                "k=%d: solver status %s and no candidate yet: retrying the solve (%d/%d)",
+                ctx.k,
+                sol.status,
+                retries,
+                self.first_step_retries,
+            )
+            sol = self._solve(a, step, ctx)
+        return sol, retries
 
     def _retry(self, step: CandidateStep, sol: Solution) -> bool:
         """Retry a failed first solve: no certified fallback exists yet."""
         return step.candidate is None and not step.anchors and sol.status in RETRYABLE
 
-    def _apply(
-        self, sol: Solution, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int
-    ) -> tuple[np.ndarray, bool, str]:
+    def _apply(self, sol: Solution, step: CandidateStep, ctx: StepContext) -> tuple[np.ndarray, bool, str]:
         """The applied input, whether it is a fallback, and which (:data:`FALLBACK_KINDS`); updates the plan."""
-        st = self.structure
+        st, x, o, k = self.structure, ctx.x, ctx.o, ctx.k
         if sol.feasible:
             assert sol.mu is not None and sol.M is not None
-            self._plan = (np.array(sol.mu), np.array(sol.M), x, o, k)
+            self._plan = Plan(np.array(sol.mu), np.array(sol.M), x, o, k)
             return np.array(sol.u0), False, ""
         if self._assumption_failed(sol, step):
             # the humans left the prediction sets and no certified plan exists: neither the shifted
@@ -323,7 +347,7 @@ class RecedingHorizon:
             return u, True, "stop"
         if step.candidate is not None:
             mu_c, M_c = step.candidate
-            self._plan = (mu_c, M_c, x, o, k)
+            self._plan = Plan(mu_c, M_c, x, o, k)
             u = mu_c[: st.m].copy()
             log.info("k=%d: solver status %s; applying the shifted candidate", k, sol.status)
             # with recovery, also keep the ego's own speed rows (no braking into reverse)
@@ -340,7 +364,7 @@ class RecedingHorizon:
             # a certified policy of this step (the filter's first-step policy): as good a fallback
             # as the candidate, and Proposition 2 builds on it from the next step on
             anchor = step.anchors[0]
-            self._plan = (np.array(anchor.mu), np.array(anchor.M), x, o, k)
+            self._plan = Plan(np.array(anchor.mu), np.array(anchor.M), x, o, k)
             log.info("k=%d: solver status %s; applying the certified %s policy", k, sol.status, anchor.source)
             return np.array(anchor.mu[: st.m]), True, "anchor"
         self._plan = None
@@ -365,25 +389,26 @@ class RecedingHorizon:
         return None if candidate is None else np.array(candidate[0][: self.structure.m])
 
     def _candidate(self, o: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        if self._plan is None:
+        """The last plan shifted to ``(o, k)`` (Proposition 2); ``None`` when it is not of step ``k - 1``."""
+        plan = self._plan
+        if plan is None or k != plan.k + 1:
             return None
-        mu, M, x_prev, o_prev, k_prev = self._plan
-        if k != k_prev + 1:
-            return None
-        v = realized_input(self.structure, o_prev, o)
-        return shift_disturbance_policy(self.structure, mu, M, x_prev, v)
+        assert plan.M is not None and plan.o is not None
+        v = realized_input(self.structure, plan.o, o)
+        return shift_disturbance_policy(self.structure, plan.mu, plan.M, plan.x, v)
 
     #: Compute the face points of certified rows in the candidate check (the KKT proof of the
     #: exact filter and the master's cutting planes use them).
     want_points = True
 
     def _check(
-        self, candidate: tuple[np.ndarray, np.ndarray] | None, x: np.ndarray, o: np.ndarray, k: int
+        self, candidate: tuple[np.ndarray, np.ndarray] | None, ctx: StepContext, offer: Offer | None = None
     ) -> CandidateStep:
-        """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm start."""
+        """Check the shifted candidate over ``W_k`` (Proposition 2) and collect its warm start
+        (``offer``: see :meth:`act`; this loop has no use for it)."""
         if candidate is None or not self.check_candidate:
             return CandidateStep(candidate=candidate)
-        st = self.structure
+        st, x, o, k = self.structure, ctx.x, ctx.o, ctx.k
         W = self.dfmpc.admissible_set(k, o)
         labels = self.dfmpc.ocp.labels(k)
         mu_c, M_c = candidate
@@ -428,54 +453,17 @@ class RecedingHorizon:
             raise ValidationError("proposal", "None (the DFMPC controller takes no proposal)", proposal)
         return None
 
-    def _fast(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution | None:
+    def _fast(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution | None:
         """An answer without a QP, or ``None``."""
         return None
 
-    def _solve(self, a: np.ndarray | None, step: CandidateStep, x: np.ndarray, o: np.ndarray, k: int) -> Solution:
+    def _solve(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution:
         """The answer by the QP."""
         raise NotImplementedError
 
-    def _remember(self, x: np.ndarray, o: np.ndarray, k: int, a: np.ndarray | None, sol: Solution) -> None:
+    def _remember(self, ctx: StepContext, a: np.ndarray | None, sol: Solution) -> None:
         """Keep a first step's answer (called after every successful solve without a candidate)."""
 
 
 def _no_faults() -> bool:
     return False
-
-
-class ExactInputCache:
-    """A small FIFO cache keyed by the exact inputs ``(k, x, o)`` of a step (bytes of the floats)."""
-
-    def __init__(self, size: int) -> None:
-        if isinstance(size, bool) or not isinstance(size, int) or size < 0:
-            raise ValidationError("cache_size", "an integer >= 0", size)
-        self.size = size
-        self._items: dict[Hashable, Any] = {}
-
-    @staticmethod
-    def key(x: np.ndarray, o: np.ndarray, k: int) -> Hashable:
-        return (k, x.tobytes(), o.tobytes())
-
-    def get(self, key: Hashable) -> Any:
-        return self._items.get(key) if self.size > 0 else None
-
-    def __contains__(self, key: Hashable) -> bool:
-        return key in self._items
-
-    def put(self, key: Hashable, value: Any) -> None:
-        if self.size <= 0:
-            return
-        self._items[key] = value
-        while len(self._items) > self.size:
-            self._items.pop(next(iter(self._items)))
-
-    def clear(self) -> None:
-        self._items.clear()
-
-    def items(self) -> dict[Hashable, Any]:
-        """A copy of the entries (oldest first)."""
-        return dict(self._items)
-
-    def set_items(self, items: dict[Hashable, Any]) -> None:
-        self._items = dict(items)

@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, parse_controller, shield_env
+from ..agents.specs import LEARNED, SIMPLE, ControllerSpec, build_controller, env_action, parse_controller, shield_env
 from ..controllers.base import NO_SOLVE, Controller
 from ..controllers.factory import CONTROLLERS
 from ..core.config import options_with
@@ -220,9 +220,7 @@ class EpisodeRunner:
         while not done:
             x, o, k = base.state
             res = ctrl.act(x, o, k)
-            # a policy's own action as it is; a controller's input exactly (float64, not float32)
-            action = res.info["action"] if "action" in res.info else base.physical_to_action(res.u, exact=True)
-            obs, reward, terminated, truncated, info = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(env_action(res, env))
             tally.add_step(info, reward)
             if "shield" in info:
                 tally.add_answer(info["shield"])  # the shield answered (whatever proposed)

@@ -27,15 +27,14 @@ FORMATS = (".gif", ".mp4", ".png")
 
 def _policy(spec: Any, env: Any, seed: int) -> Any:
     """``obs -> action`` of a controller spec of ``dfmpc evaluate`` (:func:`~dfmpc.agents.specs.build_controller`)."""
-    from ..agents.specs import build_controller
+    from ..agents.specs import build_controller, env_action
 
     base = env.unwrapped
     ctrl = build_controller(spec, env)
     ctrl.reset(seed + 17)  # a random policy's draws are not the environment's
 
     def act(obs: Any) -> np.ndarray:
-        res = ctrl.act(*base.state)
-        return res.info["action"] if "action" in res.info else base.physical_to_action(res.u, exact=True)
+        return env_action(ctrl.act(*base.state), env)
 
     return act
 

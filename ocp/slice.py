@@ -114,86 +114,76 @@ class CandidateSlice:
             return None
         return np.asarray(h.getSolution().col_value, float)
 
-    def filter(
+    def answer(
         self,
         a: float,
         mu_c: np.ndarray,
-        M_c: np.ndarray,
         margins: np.ndarray,
         exact: np.ndarray,
         points: dict[int, np.ndarray],
         exact_row: Callable[[int], tuple[float, np.ndarray] | None],
-        prove: bool = True,
-        kkt: bool = True,
-        offset: bool = False,
+        how: str = "exact",
     ) -> SliceResult | None:
-        """The exact filtered input for the proposal ``a``, or ``None`` when the slice cannot prove it.
+        """The filtered input for the proposal ``a`` on the slice of the certified policy ``(mu_c, M_c)``,
+        or ``None`` when the slice cannot give it.
 
-        ``margins`` are certified lower bounds on the candidate's row margins (``-`` worst row
-        value), ``exact`` marks those that are exact with their worst case in ``points``, and
-        ``exact_row(j)`` returns ``(exact margin, worst case)`` of robust row ``j`` by LP.  The
-        arrays are updated in place when a row is refined.  With ``prove=False`` an end point whose
-        KKT certificate fails is returned all the same (``info["proved"] = False``): still a certified
-        policy in ``Pi_k``, the best one on this slice; ``kkt=False`` does not compute the certificate
-        at all.  ``offset=True`` also answers when the candidate itself misses the back-off by
-        round-off (its margins in ``[0, backoff)``): both ends of the slice polytope, which then does
-        not contain the candidate, come from two LPs (:meth:`_interval`).
+        ``margins`` are certified lower bounds on the policy's row margins (``-`` worst row value),
+        ``exact`` marks those that are exact with their worst case in ``points``, and ``exact_row(j)``
+        returns ``(exact margin, worst case)`` of robust row ``j`` by LP; rows refined on the way are
+        refined in copies (the arguments are not changed).  ``how`` (:data:`HOW`):
+
+        * ``"exact"``: an end point only with its KKT certificate (the exact filter's answer);
+        * ``"best"``: the KKT certificate is computed, but an end point without it is returned all the
+          same (``info["proved"] = False``): still a certified policy in ``Pi_k``, the best on this slice;
+        * ``"certified"``: no certificate, and an answer also when the policy itself misses the back-off
+          by round-off (its margins in ``[0, backoff)``): both ends of the slice polytope, which then
+          does not contain it, come from two LPs (:meth:`_interval`).
         """
-        st = self.structure
-        mu_c = np.asarray(mu_c, float)
-        s = float(a - mu_c[0])
-        slack = margins - self.backoff
-        if np.min(margins) < 0:
-            return None  # the candidate is not certified: leave it to the QP
-        lp_calls = 0
+        prove, kkt, offset = HOW[how]
+        rows = _Rows(np.array(margins, float), np.array(exact, bool), dict(points), exact_row)
+        if np.min(rows.margins) < 0:
+            return None  # the policy is not certified: leave it to the QP
         if offset:
             # rows below the back-off whose margin is only a bound: their exact margins first
-            short = [int(j) for j in self._rows[slack[self._rows] < 0] if st.robust[j] and not exact[j]]
-            for j in short:
-                got = exact_row(j)
-                lp_calls += 1
-                if got is None:
-                    return None
-                margins[j], exact[j], points[j] = got[0], True, got[1]
-            slack = margins - self.backoff
+            short = [int(j) for j in self._rows[rows.margins[self._rows] < self.backoff] if self.structure.robust[j]]
+            if rows.refine(short) is None:
+                return None
+        slack = rows.margins - self.backoff
         if np.min(slack[self._rows], initial=np.inf) < 0:
-            # the candidate itself does not keep the back-off
-            return self._interval(a, mu_c, slack, lp_calls) if offset else None
-        G0 = st.Gam[:, 0]
-        # the proposal with the candidate's continuation
-        direct = slack - G0 * s
+            # the policy itself does not keep the back-off
+            return self._interval(a, mu_c, slack, rows.lp_calls) if offset else None
+        # the proposal with the policy's continuation
+        direct = slack - self.structure.Gam[:, 0] * float(a - mu_c[0])
         if np.min(direct) >= 0:
-            mu = mu_c.copy()
+            mu = np.asarray(mu_c, float).copy()
             mu[0] = a
             return SliceResult("passed", np.array([a]), mu, float(np.min(direct)) + self.backoff)
+        return self._towards_end(a, np.asarray(mu_c, float), rows, prove, kkt)
+
+    def _towards_end(self, a: float, mu_c: np.ndarray, rows: _Rows, prove: bool, kkt: bool) -> SliceResult | None:
+        """The end of the slice on the proposal's side (rows refined by LP while they move it): a pass
+        when the proposal lies before it, else the end point (with its KKT residual when ``kkt``)."""
+        st = self.structure
+        s = float(a - mu_c[0])
         sign = 1.0 if s > 0 else -1.0
+        slack = rows.margins - self.backoff
         for _ in range(3):
             dmu = self._end(slack, sign)
             if dmu is None:
                 return None
-            if sign * (s - dmu[0]) <= 0:  # the proposal lies between the candidate and the end point
-                t = s / dmu[0]
-                mu = mu_c + t * dmu
+            if sign * (s - dmu[0]) <= 0:  # the proposal lies between the policy and the end point
+                mu = mu_c + (s / dmu[0]) * dmu
                 mu[0] = a
                 left = slack - st.Gam @ (mu - mu_c)
                 if np.min(left) + self.backoff < 0:
                     return None
-                return SliceResult("passed", np.array([a]), mu, float(np.min(left)) + self.backoff, lp_calls)
+                return SliceResult("passed", np.array([a]), mu, float(np.min(left)) + self.backoff, rows.lp_calls)
             left = slack - st.Gam @ dmu
             active = np.flatnonzero(left <= ACTIVE_TOL)
-            refine = [int(j) for j in active if st.robust[j] and not exact[j]]
-            if not refine:
-                break
-            moved = False
-            for j in refine:
-                got = exact_row(j)
-                lp_calls += 1
-                if got is None:
-                    return None
-                margin, w = got
-                moved |= margin > margins[j] + ACTIVE_TOL
-                margins[j], exact[j], points[j] = margin, True, w
-            slack = margins - self.backoff
+            moved = rows.refine([int(j) for j in active if st.robust[j] and not rows.exact[j]])
+            if moved is None:
+                return None
+            slack = rows.margins - self.backoff
             if not moved:
                 break
         else:
@@ -202,32 +192,30 @@ class CandidateSlice:
             # the rows kept moving: the last end stays certified (refining only raised the margins)
             left = slack - st.Gam @ dmu
             active = np.flatnonzero(left <= ACTIVE_TOL)
-        # KKT of  max sign*mu_0  over Pi_k  at (mu_c + dmu, M_c)
+        residual = self._kkt_residual(active, rows, sign) if kkt else np.inf
+        if np.min(left) + self.backoff < 0 or (prove and residual > KKT_TOL):
+            return None
+        mu = mu_c + dmu
+        info = {"kkt_residual": float(residual), "active_rows": int(active.size), "proved": bool(residual <= KKT_TOL)}
+        return SliceResult("projected", mu[:1].copy(), mu, float(np.min(left)) + self.backoff, rows.lp_calls, info)
+
+    def _kkt_residual(self, active: np.ndarray, rows: _Rows, sign: float) -> float:
+        """Residual of the KKT conditions of ``max sign*mu_0`` over ``Pi_k`` at the end point, by NNLS over
+        the active rows' subgradients (``inf`` when a robust active row has no exact worst case)."""
+        st = self.structure
         cols: list[np.ndarray] = []
         for row in (int(j) for j in active):
             grad_M = np.zeros(st.n_M)
             if st.robust[row]:
-                if not exact[row] or row not in points:
-                    cols = []
-                    break
-                grad_M = st.gain_gradient(row, points[row])
+                if not rows.exact[row] or row not in rows.points:
+                    return np.inf
+                grad_M = st.gain_gradient(row, rows.points[row])
             cols.append(np.concatenate([st.Gam[row], grad_M]))
+        if not cols:
+            return np.inf
         target = np.zeros(st.n_theta)
         target[0] = sign
-        residual = np.inf
-        if cols and kkt:
-            _, residual = nnls(np.array(cols).T, target)
-        if np.min(left) + self.backoff < 0 or (prove and residual > KKT_TOL):
-            return None
-        mu = mu_c + dmu
-        return SliceResult(
-            "projected",
-            mu[:1].copy(),
-            mu,
-            float(np.min(left)) + self.backoff,
-            lp_calls,
-            {"kkt_residual": float(residual), "active_rows": int(active.size), "proved": bool(residual <= KKT_TOL)},
-        )
+        return float(nnls(np.array(cols).T, target)[1])
 
     def _interval(self, a: float, mu_c: np.ndarray, slack: np.ndarray, lp_calls: int = 0) -> SliceResult | None:
         """Both ends of ``{dmu : Gam dmu <= slack}`` (two LPs), the proposal clipped to them and the
@@ -254,6 +242,37 @@ class CandidateSlice:
         """Forget the LP's basis: the next end starts cold (its answer depends on its data only)."""
         self._h.clearSolver()
         self._sign = 0.0
+
+
+#: ``how`` of :meth:`CandidateSlice.answer`: (only a proved end point, compute the KKT residual,
+#: answer a policy that misses the back-off by round-off)
+HOW = {"exact": (True, True, False), "best": (False, True, False), "certified": (False, False, True)}
+
+
+@dataclass
+class _Rows:
+    """The row margins of one answer, refined by exact LPs on the way (copies of the caller's)."""
+
+    margins: np.ndarray
+    exact: np.ndarray
+    points: dict[int, np.ndarray]
+    exact_row: Callable[[int], tuple[float, np.ndarray] | None]
+    lp_calls: int = 0
+
+    def refine(self, rows: list[int]) -> bool | None:
+        """The exact margins of ``rows`` that are still bounds: did any rise by more than
+        :data:`ACTIVE_TOL`?  ``None`` when an LP does not end optimal."""
+        moved = False
+        for j in rows:
+            if self.exact[j]:
+                continue
+            got = self.exact_row(j)
+            self.lp_calls += 1
+            if got is None:
+                return None
+            moved |= got[0] > self.margins[j] + ACTIVE_TOL
+            self.margins[j], self.exact[j], self.points[j] = got[0], True, got[1]
+        return moved
 
 
 def _csc(G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,11 +14,12 @@ import logging
 import gymnasium as gym
 import numpy as np
 import pytest
-from dfmpc.agents.shield import DFMPCShield
+from dfmpc.agents.shield import DFMPCShield, Proposal
+from dfmpc.controllers import anchors, receding
 from dfmpc.controllers import filter as filter_module
-from dfmpc.controllers import receding
 from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.controllers.filter import SafetyFilter
+from dfmpc.controllers.plan import Offer
 from dfmpc.core.errors import ValidationError
 from dfmpc.ocp import first_step
 from dfmpc.ocp.candidate import CandidateCheck, shift_disturbance_policy
@@ -155,7 +156,7 @@ def test_without_the_certification_the_independent_check_fails(paper, monkeypatc
         return CandidateCheck(True, -1.0, np.ones(n), 0, np.asarray(mu[:1]), {}, np.ones(n, dtype=bool))
 
     monkeypatch.setattr(receding, "check_candidate", trusting)
-    monkeypatch.setattr(filter_module, "check_candidate", trusting)
+    monkeypatch.setattr(anchors, "check_candidate", trusting)
     worst = max(_worst(paper, *plan, x, o, k) for _, x, o, k, _, plan in _shielded_steps("adversarial", 5, episodes=1))
     assert worst > 1e-3
 
@@ -217,12 +218,11 @@ def _dfmpc_inputs_behind_the_shield(paper, offer: str | None):
         sol = solver.solve(x, o, k)
         assert sol.feasible
         mu = np.array(sol.mu) + (3.0 if offer == "raised" else 0.0)
-        if offer == "own":
-            env.offer(mu, sol.M)  # the wrapper's offer: at the env's state
-        elif offer == "raised":
-            env.controller.offer(mu, sol.M, x, o, k)
         proposal = mu[:1] if offer == "raised" else sol.u0  # the refused policy's own input, to tempt it
-        _, _, term, trunc, info = env.step(np.clip(base.physical_to_action(proposal, exact=True), -1.0, 1.0))
+        action = np.clip(base.physical_to_action(proposal, exact=True), -1.0, 1.0)
+        if offer is not None:  # the policy travels with the proposal
+            action = Proposal(action, Offer(mu, np.array(sol.M)))
+        _, _, term, trunc, info = env.step(action)
         mu_p, M_p = env.controller.plan
         yield x, o, k, info, sol, (np.array(mu_p), np.array(M_p))
         done = term or trunc
@@ -267,11 +267,13 @@ def test_bad_offers_name_the_field(paper):
     st = flt.structure
     mu, M = np.zeros(st.n_mu), np.zeros((st.n_mu, st.N * st.m_o))
     with pytest.raises(ValidationError, match="offer.mu"):
-        flt.offer(mu[:-1], M, paper.x0, paper.o0, 0)
+        flt.act(paper.x0, paper.o0, 0, proposal=[0.0], offer=Offer(mu[:-1], M))
     anticausal = M.copy()
     anticausal[0, 0] = 1.0  # u_0 reacting to v_0, which is not known when u_0 is applied
     with pytest.raises(ValidationError, match="offer.M.*causal"):
-        flt.offer(mu, anticausal, paper.x0, paper.o0, 0)
+        flt.act(paper.x0, paper.o0, 0, proposal=[0.0], offer=Offer(mu, anticausal))
+    with pytest.raises(ValidationError, match="offer: expected an Offer"):
+        flt.act(paper.x0, paper.o0, 0, proposal=[0.0], offer=(mu, M))
 
 
 # ----------------------------------------------------------------------------- the disk cache

@@ -185,7 +185,7 @@ def test_the_exact_shields_plans_keep_the_back_off_in_the_soaks_closest_episode(
     for _ in range(12):
         x, o, k = env.unwrapped.state
         env.step(rng.uniform(-1.0, 1.0, size=1))
-        mu, M, *_ = loop._plan
+        mu, M = loop._plan.mu, loop._plan.M
         c, K = disturbance_to_state(sc, mu, M)
         worst.append(float(np.max(worst_case_rows(sc, sc.terminal.X_f, c, K, x, o, k))))
     assert max(worst) <= -5e-7, worst

@@ -175,14 +175,14 @@ def test_passed_proposals_are_exact_and_their_plans_are_robustly_feasible(regula
     if regularization is not None:
         ctrl.dfmpc.settings.filter_regularization = regularization
     certified = []
-    real = ctrl._pass_through
+    real = ctrl.qp._pass_through
 
     def counting(*args, **kwargs):  # the real method, counted
         out = real(*args, **kwargs)
         certified.append(out is not None)
         return out
 
-    ctrl._pass_through = counting
+    ctrl.qp._pass_through = counting
     sc = env.unwrapped.scenario
     rng = np.random.default_rng(7)
     env.reset(seed=11)

@@ -1,0 +1,269 @@
+"""Mutation testing of the safety path with mutmut: how many deliberate bugs the tests catch.
+
+``python benchmarks/mutation.py [--max-children 2] [--mutants GLOB ...] [--report-only] [--out docs/mutation]``
+
+mutmut changes the code one small step at a time (an operator, a constant, a condition, a dropped
+argument) and runs the tests that reach the changed function; a mutant that no test notices
+*survives*.  Its settings are ``[tool.mutmut]`` in pyproject.toml: the files of the safety path
+(``only_mutate``), the tests that guard it (``pytest_add_cli_args_test_selection``) and the mutation
+types left out (strings: log and error texts).
+
+The project maps its layer folders under ``dfmpc`` (``core/`` is ``dfmpc.core``), and mutmut imports
+the mutated code from a copy of the source tree, so this script first *stages* the package in its
+installed layout (``build/mutation/dfmpc/core``, ...) with the tests and pyproject.toml, then runs
+``mutmut run`` there.  Results are kept in ``build/mutation/mutants/``: a second run only tests the
+mutants whose code or tests changed (mutmut's own cache), so an interrupted run resumes.
+
+The report (``--out``: ``result.json`` and ``README.md``) counts mutants generated, killed,
+survived and timed out, per file, and lists every survivor with its diff and a verdict: a reason
+from ``docs/mutation/equivalent.yaml`` (a mutant that cannot change any applied input or reported
+verdict), ``log`` (only the arguments of a logging call change), or ``missing test``.  The score is
+killed / (generated - equivalent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGE = ROOT / "build" / "mutation"
+#: The layer folders and where they live in the installed package (pyproject.toml's package-dir).
+LAYERS = {"dfmpc": "dfmpc", "core": "dfmpc/core", "ocp": "dfmpc/ocp", "controllers": "dfmpc/controllers"}
+LAYERS |= {
+    "envs": "dfmpc/envs",
+    "agents": "dfmpc/agents",
+    "experiments": "dfmpc/experiments",
+    "configs": "dfmpc/configs",
+}
+#: Files of docs/ that the selected tests read (``also_copy`` in ``[tool.mutmut]`` takes them along)
+DOCS = ("docs/bad-input.md",)
+#: pytest's options for the staged run: the project's, without pytest-xdist (mutmut forks per mutant)
+ADDOPTS = "--import-mode=importlib -p no:cacheprovider -m 'not slow and not sweep'"
+
+
+def stage() -> None:
+    """Copy the package in its installed layout, the tests and pyproject.toml under :data:`STAGE`;
+    only files whose content changed are rewritten, so mutmut's cache sees what changed."""
+    STAGE.mkdir(parents=True, exist_ok=True)
+    wanted: set[Path] = set()
+    for folder, target in LAYERS.items():
+        for src in (ROOT / folder).rglob("*"):
+            if src.is_file() and "__pycache__" not in src.parts and src.suffix in (".py", ".yaml"):
+                wanted.add(_copy(src, STAGE / target / src.relative_to(ROOT / folder)))
+    for doc in DOCS:
+        wanted.add(_copy(ROOT / doc, STAGE / doc))
+    for src in (ROOT / "tests").rglob("*.py"):
+        if "__pycache__" not in src.parts:
+            wanted.add(_copy(src, STAGE / "tests" / src.relative_to(ROOT / "tests")))
+    text = (ROOT / "pyproject.toml").read_text()
+    text = re.sub(r"^addopts = .*$", f'addopts = "{ADDOPTS}"', text, count=1, flags=re.M)
+    dest = STAGE / "pyproject.toml"
+    if not dest.exists() or dest.read_text() != text:
+        dest.write_text(text)
+    for old in [p for p in (STAGE / "dfmpc").rglob("*") if p.is_file()] + list((STAGE / "tests").rglob("*.py")):
+        if old not in wanted and "__pycache__" not in old.parts:
+            old.unlink()
+
+
+def _copy(src: Path, dest: Path) -> Path:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    data = src.read_bytes()
+    if not dest.exists() or dest.read_bytes() != data:
+        dest.write_bytes(data)
+    return dest
+
+
+def safety_path() -> list[str]:
+    """The mutants counted: ``[tool.dfmpc.mutation] mutants`` of pyproject.toml (globs of mutmut's names)."""
+    import tomllib
+
+    return list(tomllib.loads((ROOT / "pyproject.toml").read_text("utf-8"))["tool"]["dfmpc"]["mutation"]["mutants"])
+
+
+def counted(name: str, globs: list[str]) -> bool:
+    import fnmatch
+
+    return any(fnmatch.fnmatchcase(name, g) for g in globs)
+
+
+def mutmut(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "SDL_VIDEODRIVER": "offscreen", "PYTHONDONTWRITEBYTECODE": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "mutmut", *args], cwd=STAGE, env=env, text=True, capture_output=True, check=check
+    )
+
+
+# ----------------------------------------------------------------------------- the report
+def results() -> dict[str, str]:
+    """Every mutant's status (``killed``, ``survived``, ``timeout``, ``no tests``, ...), by name."""
+    out = mutmut("results", "--all", "true").stdout
+    status = {}
+    for line in out.splitlines():
+        name, sep, state = line.strip().rpartition(": ")
+        if sep and name:
+            status[name] = state.strip()
+    return status
+
+
+def diff_of(name: str) -> str:
+    return mutmut("show", name, check=False).stdout
+
+
+def changed_lines(diff: str) -> tuple[str, list[int]]:
+    """The mutated file and the lines of the original that the mutant changes."""
+    path, lines, line = "", [], 0
+    for row in diff.splitlines():
+        if row.startswith("--- "):
+            path = row[4:].strip().removeprefix("a/")
+        elif row.startswith("@@"):
+            line = int(re.match(r"@@ -(\d+)", row).group(1))  # type: ignore[union-attr]
+        elif row.startswith("-") and not row.startswith("---"):
+            lines.append(line)
+            line += 1
+        elif row.startswith(" "):
+            line += 1
+    return path, lines
+
+
+def log_spans(path: Path) -> list[tuple[int, int]]:
+    """Line spans of the logging calls (``log.info(...)``, ``warnings.warn(...)``) of a source file."""
+    spans = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            owner = node.func.value
+            if isinstance(owner, ast.Name) and owner.id in ("log", "logger", "warnings"):
+                spans.append((node.lineno, node.end_lineno or node.lineno))
+    return spans
+
+
+def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, Any]]:
+    survivors = []
+    spans: dict[str, list[tuple[int, int]]] = {}
+    for name, state in sorted(status.items()):
+        if state not in ("survived", "no tests", "suspicious"):
+            continue
+        diff = diff_of(name)
+        path, lines = changed_lines(diff)
+        if path and path not in spans:
+            spans[path] = log_spans(STAGE / path) if (STAGE / path).exists() else []
+        in_log = bool(lines) and all(any(a <= n <= b for a, b in spans.get(path, [])) for n in lines)
+        verdict = reasons.get(name) or ("log: only a logging call's arguments change" if in_log else "missing test")
+        survivors.append(
+            {"name": name, "status": state, "file": path, "lines": lines, "verdict": verdict, "diff": diff}
+        )
+    return survivors
+
+
+def summarize(status: dict[str, str], survivors: list[dict[str, Any]]) -> dict[str, Any]:
+    counts: dict[str, int] = {}
+    per_file: dict[str, dict[str, int]] = {}
+    for name, state in status.items():
+        counts[state] = counts.get(state, 0) + 1
+        module = name.split(".x_")[0].split(".x")[0]
+        per_file.setdefault(module, {}).setdefault(state, 0)
+        per_file[module][state] += 1
+    equivalent = sum(1 for s in survivors if s["verdict"] != "missing test")
+    generated = len(status)
+    killed = counts.get("killed", 0) + counts.get("timeout", 0)
+    return {
+        "generated": generated,
+        "by_status": counts,
+        "equivalent": equivalent,
+        "missing_tests": sum(1 for s in survivors if s["verdict"] == "missing test"),
+        "score": killed / max(1, generated - equivalent),
+        "per_module": per_file,
+    }
+
+
+def load_reasons(path: Path) -> dict[str, str]:
+    if not path.exists():
+        return {}
+    import yaml
+
+    data = yaml.safe_load(path.read_text()) or {}
+    return {str(k): str(v) for k, v in data.items()}
+
+
+def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, Any]], meta: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    record = {**meta, **summary, "survivors": survivors}
+    (out / "result.json").write_text(json.dumps(record, indent=1) + "\n")
+    lines = [
+        "# Mutation testing of the safety path",
+        "",
+        f"Generated by `{meta['command']}` at commit `{meta['commit']}` on {meta['date']}, "
+        f"{meta['machine']}; mutmut {meta['mutmut']}, {meta['seconds'] / 3600:.1f} h.",
+        "Settings: `[tool.mutmut]` in pyproject.toml. The data: [result.json](result.json).",
+        "",
+        f"**Score {100 * summary['score']:.1f} %**: {summary['by_status'].get('killed', 0)} killed "
+        f"and {summary['by_status'].get('timeout', 0)} timed out of {summary['generated']} mutants, "
+        f"{summary['equivalent']} of them equivalent (below), {summary['missing_tests']} survivors without an "
+        "explanation.",
+        "",
+        "| module | " + " | ".join(sorted(summary["by_status"])) + " |",
+        "|---|" + "---|" * len(summary["by_status"]),
+    ]
+    for module, counts in sorted(summary["per_module"].items()):
+        lines.append(
+            f"| `{module}` | " + " | ".join(str(counts.get(s, 0)) for s in sorted(summary["by_status"])) + " |"
+        )
+    lines += ["", "## Survivors", ""]
+    if not survivors:
+        lines.append("None.")
+    for s in survivors:
+        lines += [
+            f"- `{s['name']}` ({s['status']}, `{s['file']}` line {', '.join(map(str, s['lines']))}): {s['verdict']}"
+        ]
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1, help="mutants tested at once")
+    ap.add_argument("--mutants", nargs="*", default=[], help="only these mutant names (globs)")
+    ap.add_argument("--report-only", action="store_true", help="report the cached results, run nothing")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "mutation", help="the report's folder")
+    args = ap.parse_args()
+    stage()
+    t0 = time.perf_counter()
+    globs = safety_path()
+    if not args.report_only:
+        run = subprocess.run(
+            [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *(args.mutants or globs)],
+            cwd=STAGE,
+            env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
+        )
+        if run.returncode not in (0, 1):
+            sys.exit(run.returncode)
+    seconds = time.perf_counter() - t0
+    import mutmut as mm
+    from dfmpc.experiments.bench import machine
+    from dfmpc.experiments.provenance import source_commit
+
+    status = {name: state for name, state in results().items() if counted(name, globs)}
+    survivors = verdicts(status, load_reasons(args.out / "equivalent.yaml"))
+    summary = summarize(status, survivors)
+    mach = machine()
+    meta = {
+        "command": "python benchmarks/mutation.py" + (" --report-only" if args.report_only else ""),
+        "commit": source_commit(),
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{mach.get('cpu', '?')}, {mach.get('cpus')} cores",
+        "mutmut": getattr(mm, "__version__", "?"),
+        "seconds": seconds,
+    }
+    write_report(args.out, summary, survivors, meta)
+    print(json.dumps({k: v for k, v in summary.items() if k != "per_module"}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
