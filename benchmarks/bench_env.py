@@ -1,6 +1,6 @@
 """Speed of ``dfmpc/Platoon-v0`` without a controller: env steps per second and reset time per driver.
 
-Goals of issue 3 for the default ``uniform`` driver: at least 5,000 steps/s and a reset of at most
+Goals for the default ``uniform`` driver: at least 5,000 steps/s and a reset of at most
 50 ms (the trajectory is planned at reset, the step only indexes the plan).  The reactive drivers
 (``idm``, ``adversarial``) solve LPs in every step and are reported for information.
 

@@ -10,8 +10,8 @@ from pathlib import Path
 def source_commit() -> str:
     """The git commit of the code (``-dirty`` with uncommitted changes).
 
-    ``DFMPC_COMMIT`` in the environment wins (a frozen copy outside the checkout, started by a
-    script that knows its commit); ``"unknown"`` outside a checkout.
+    ``DFMPC_COMMIT`` in the environment wins (for an installed copy of a commit, run outside its
+    checkout: set it to that commit); ``"unknown"`` outside a checkout.
     """
     if os.environ.get("DFMPC_COMMIT"):
         return os.environ["DFMPC_COMMIT"]

@@ -9,7 +9,9 @@ Produces in ``--out DIR``:
 * ``feasible_regions.png`` - where DFMPC, open-loop robust MPC and multi-stage MPC are feasible at
   k = 0 over a grid of ego initial states (the conservatism argument of the introduction);
 * ``problem_size.png`` - variables and constraints of the fully dualized OCP against N;
-* ``summary.json`` - the keys listed in the issue, and ``claims.json`` with the verdicts.
+* ``summary.json`` - the DFMPC's feasibility, objective and input at k = 0, the open-loop robust
+  MPC's feasibility at k = 0, whether X(5) of A and B are disjoint, the closed loops, the
+  feasible-region areas and the figures; ``claims.json`` with the verdicts.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-# Issue 31's last PPO goal (violations without the shield < 1 % of the steps at 100k): PPO behind the
+# The last PPO goal (violations without the shield < 1 % of the steps at 100k): PPO behind the
 # certified shield with a 5x larger correction penalty (beta = 5; shielded-rl-100k has beta = 1, at
 # which the agents violate at 1.5-1.8 % of the steps without the shield), 3 seeds x 100k steps, the
 # same evaluation as shielded-rl-100k (interventions with the exact shield).

@@ -1,8 +1,8 @@
-# The shielded-RL grid of shielded-rl.yaml at the budget that fitted (issue 15): 20k steps per run
-# instead of 100k.  Behind the shield training ran at 7.8 (PPO) and 11-12.5 (SAC) steps/s on the
-# 2-core machine of the brief, so the 100k grid needs about 24 core-hours of training; this one
-# took 5.7 (343.6 min summed over its 24 runs), and its evaluation about 2 h on 2 jobs (the half
-# with every shielded agent took 83 min).  The runs
+# The shielded-RL grid of shielded-rl.yaml at 20k steps per run instead of 100k.  Behind the shield
+# training ran at 4.9-7.8 (PPO) and 11.3-12.5 (SAC) steps/s on a 2-core machine
+# (docs/experiments/shielded-rl/runs/*/uniform/seed*/run.json), so the 100k grid needs about 28
+# core-hours of training at these rates; this one took 5.7 (343.6 min summed over its 24 runs,
+# docs/experiments/shielded-rl/experiment.json).  The runs
 # that docs/experiments/shielded-rl/ evaluates were trained in stages of shielded-rl.yaml
 # (--until 20000) and evaluated with this file:
 #   dfmpc experiment shielded-rl-20k --out DIR --jobs 2 --resume

@@ -1,6 +1,7 @@
-# The grid that fits one session on 2 cores (training behind the shield ran at ~7 steps/s here, so
-# one 100k-step shielded run takes about 4 h of one core): 2048 steps per run, 3 seeds, 5 held-out
-# evaluation episodes per driver.  The goal budget is configs/experiments/shielded-rl.yaml.
+# A short grid (training behind the shield ran at 5.4-12.6 steps/s on 2 cores,
+# docs/experiments/shielded-rl-short/runs/*/uniform/seed*/run.json, so one 100k-step shielded run
+# takes 2-5 h of one core): 2048 steps per run, 3 seeds, 5 held-out evaluation episodes per driver.
+# The goal budget is configs/experiments/shielded-rl.yaml.
 name: shielded-rl-short
 timesteps: 2048
 curve_every: 256

@@ -1,7 +1,8 @@
-# The goal of the shielded-RL experiment (issue 15): PPO and SAC, 3 seeds, 100k steps behind the
-# shield, the safe-RL baselines without it, 100 evaluation episodes per driver on held-out seeds.
-# Behind the shield training runs at 5-17 steps/s on this 2-core machine, so a 100k-step run takes
-# 2-5 h of one core: run it in stages, every run checkpointed and resumed,
+# The goal of the shielded-RL experiment: PPO and SAC, 3 seeds, 100k steps behind the shield, the
+# safe-RL baselines without it, 100 evaluation episodes per driver on held-out seeds.  Behind the
+# shield training ran at 4.9-12.5 steps/s on a 2-core machine
+# (docs/experiments/shielded-rl/runs/*/uniform/seed*/run.json), so a 100k-step run takes 2-6 h of
+# one core: run it in stages, every run checkpointed and resumed,
 #   dfmpc experiment shielded-rl --out DIR --jobs 2 --resume --until 10000   # then 20000, ...
 # (or spread the runs over a cluster with --backend ray).  The shielded variants are the configs'
 # defaults, chosen in docs/experiments/shielded-rl-short (beta = 1; SAC stores the proposal);
