@@ -33,6 +33,7 @@ from ..ocp.solution import Solution
 from ..ocp.structure import OCPStructure
 from .base import StepResult, emergency_input, unchecked_step, validate_measurement
 from .dfmpc import DFMPC
+from .plan import Plan
 
 
 def _scenario(scenario: Scenario | str) -> Scenario:
@@ -42,7 +43,7 @@ def _scenario(scenario: Scenario | str) -> Scenario:
 class OpenLoopRobustMPC(DFMPC):
     """Robust MPC with one open-loop input sequence (``K = 0``); exact, via the DFMPC solver."""
 
-    def __init__(self, scenario: Scenario | str = "paper", solver: str = "PIQP", **kwargs: Any) -> None:
+    def __init__(self, scenario: Scenario | str = "paper", solver: str | None = None, **kwargs: Any) -> None:
         super().__init__(_scenario(scenario), policy="disturbance", solver=solver, feedback=False, **kwargs)
 
 
@@ -381,7 +382,7 @@ class BaselineController:
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        self._plan: tuple[np.ndarray, np.ndarray, int] | None = None
+        self._plan: Plan | None = None  # an input sequence (M = None), shifted on a failed solve
         if hasattr(self.mpc, "reset"):
             self.mpc.reset()
 
@@ -392,15 +393,15 @@ class BaselineController:
         m = self.scenario.m
         if sol.feasible:
             assert sol.mu is not None
-            self._plan = (np.array(sol.mu), x, k)
+            self._plan = Plan(np.array(sol.mu), None, x, None, k)
             u, fallback, kind = np.array(sol.u0), False, ""
-        elif self._plan is not None and k == self._plan[2] + 1 and self._plan[0].size >= 2 * m:
-            mu, x_prev, _ = self._plan
+        elif self._plan is not None and k == self._plan.k + 1 and self._plan.mu.size >= 2 * m:
+            mu, x_prev = self._plan.mu, self._plan.x
             st = self.structure
             # shifted sequence, with the terminal controller appended (the K = 0 candidate)
             x_N = st.Abar[st.N * st.n :] @ x_prev + st.Bbar[st.N * st.n :] @ mu
             new = np.concatenate([mu[m:], st.kappa @ x_N])
-            self._plan = (new, x, k)
+            self._plan = Plan(new, None, x, None, k)
             u, fallback, kind = new[:m].copy(), True, "previous-plan"
         else:
             self._plan = None

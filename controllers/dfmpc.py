@@ -17,6 +17,7 @@ import dataclasses
 import logging
 import time
 from collections.abc import Hashable
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -67,27 +68,28 @@ class FaultInjector:
         return hit
 
 
-class DFMPC:
-    """The DFMPC optimal control problem, eq. (OCP).
+@dataclass(frozen=True)
+class DFMPCConfig:
+    """Every setting of :class:`DFMPC`, in one object (validated on creation).
 
-    Parameters
+    Attributes
     ----------
-    scenario:
-        A :class:`~dfmpc.core.scenario.Scenario` or a built-in scenario name (``"paper"``).
     policy:
         ``"disturbance"`` (``u = mu + M v``, default) or ``"state"`` (``u = c + K o``).  They give the
         same optimum (Remark in section 2.2); the solver works in the disturbance form and the
         ``"state"`` solution also carries ``(c, K)``.
     solver:
-        QP solver for the master problems: ``"PIQP"`` (default) with Clarabel as fallback, or any
-        cvxpy QP solver name.
+        QP solver for the master problems: ``"PIQP"`` with Clarabel as fallback, or any cvxpy QP
+        solver name.  ``None`` (default): the one of ``rowgen.qp`` (PIQP unless set there); given both
+        ways, they must agree.
     method:
         ``"rowgen"`` (exact row generation, fast; default) or ``"dualized"`` (the straightforward
         cvxpy formulation with every row dualized; slow, the reference).
     feedback:
         ``False`` gives the open-loop robust MPC (``K = 0``).
-    settings:
-        The row-generation solver's :class:`~dfmpc.ocp.rowgen.RowGenSettings` (copied).
+    rowgen:
+        The row-generation solver's :class:`~dfmpc.ocp.rowgen.RowGenSettings` (copied; ``None``: the
+        defaults).
     control:
         :class:`~dfmpc.controllers.settings.ControllerSettings`: the recovery when the humans leave
         the prediction sets, the candidate band and the shortcut before the QP.
@@ -98,62 +100,95 @@ class DFMPC:
         naming the first one that fails (``dfmpc check`` prints the full report).
     """
 
-    def __init__(
-        self,
-        scenario: Scenario | str = "paper",
-        policy: Policy = "disturbance",
-        solver: str = "PIQP",
-        method: Method = "rowgen",
-        feedback: bool = True,
-        settings: RowGenSettings | None = None,
-        control: ControllerSettings | None = None,
-        fault_rate: float = 0.0,
-        fault_seed: int | None = None,
-        fault_after: int = 0,
-        strict: bool = False,
-    ) -> None:
+    policy: Policy = "disturbance"
+    solver: str | None = None
+    method: Method = "rowgen"
+    feedback: bool = True
+    rowgen: RowGenSettings | None = None
+    control: ControllerSettings = field(default_factory=ControllerSettings)
+    fault_rate: float = 0.0
+    fault_seed: int | None = None
+    fault_after: int = 0
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICIES:
+            raise ValidationError("policy", f"one of {list(POLICIES)}", self.policy)
+        if self.method not in METHODS:
+            raise ValidationError("method", f"one of {list(METHODS)}", self.method)
+        if self.rowgen is not None and not isinstance(self.rowgen, RowGenSettings):
+            raise ValidationError("rowgen", "a RowGenSettings (or None)", type(self.rowgen).__name__)
+        own = (self.rowgen or RowGenSettings()).qp.solver
+        solver = self.solver if self.solver is not None else own
+        if not isinstance(solver, str) or solver.upper() not in SOLVERS:
+            raise ValidationError("solver", f"one of {list(SOLVERS)}", solver)
+        if self.solver is not None and self.rowgen is not None and own.upper() != self.solver.upper():
+            raise ValidationError("solver", f"the solver of rowgen.qp ({own!r}), or leave one of them unset", solver)
+        if not isinstance(self.control, ControllerSettings):
+            raise ValidationError("control", "a ControllerSettings", type(self.control).__name__)
+
+    @property
+    def qp_solver(self) -> str:
+        """The QP solver the masters use (upper case)."""
+        return (self.solver if self.solver is not None else (self.rowgen or RowGenSettings()).qp.solver).upper()
+
+
+class DFMPC:
+    """The DFMPC optimal control problem, eq. (OCP).
+
+    Parameters
+    ----------
+    scenario:
+        A :class:`~dfmpc.core.scenario.Scenario` or a built-in scenario name (``"paper"``).
+    config:
+        A :class:`DFMPCConfig` (default: its defaults).
+    **fields:
+        Fields of :class:`DFMPCConfig` that replace the config's (``DFMPC(s, solver="CLARABEL")``);
+        an unknown name is an error.
+    """
+
+    def __init__(self, scenario: Scenario | str = "paper", config: DFMPCConfig | None = None, **fields: Any) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
         if not isinstance(scenario, Scenario):
             raise ValidationError("scenario", "a Scenario or a built-in scenario name", scenario)
-        if policy not in POLICIES:
-            raise ValidationError("policy", f"one of {list(POLICIES)}", policy)
-        if method not in METHODS:
-            raise ValidationError("method", f"one of {list(METHODS)}", method)
-        if not isinstance(solver, str) or solver.upper() not in SOLVERS:
-            raise ValidationError("solver", f"one of {list(SOLVERS)}", solver)
-        if policy == "state" and np.linalg.matrix_rank(scenario.S) < scenario.S.shape[1]:
+        if config is not None and not isinstance(config, DFMPCConfig):
+            raise ValidationError("config", "a DFMPCConfig (or None)", type(config).__name__)
+        known = {f.name for f in dataclasses.fields(DFMPCConfig)}
+        unknown = sorted(set(fields) - known)
+        if unknown:
+            raise ValidationError(unknown[0], f"a field of DFMPCConfig ({', '.join(sorted(known))})", unknown[0])
+        config = dataclasses.replace(config or DFMPCConfig(), **{k: v for k, v in fields.items() if v is not None})
+        if config.policy == "state" and np.linalg.matrix_rank(scenario.S) < scenario.S.shape[1]:
             raise ValidationError(
                 "policy",
                 "'disturbance' when S has no full column rank",
-                policy,
+                config.policy,
                 "the state-feedback form cannot express every disturbance feedback then",
             )
-        if strict:
+        if config.strict:
             from ..core.checks import require_assumptions
 
             require_assumptions(scenario)
         self.scenario = scenario
-        self.policy = policy
-        self.method = method
-        self.feedback = feedback
+        self.config = config
+        self.policy, self.method, self.feedback = config.policy, config.method, config.feedback
+        self.solver = config.qp_solver
         # a copy: the caller's settings (and a solver shared through them) stay untouched
-        settings = copy.deepcopy(settings) if settings is not None else RowGenSettings()
-        fallbacks = tuple(s for s in ("CLARABEL",) if s != solver.upper())
-        settings.qp = dataclasses.replace(settings.qp, solver=solver.upper(), fallbacks=fallbacks)
+        settings = copy.deepcopy(config.rowgen) if config.rowgen is not None else RowGenSettings()
+        fallbacks = tuple(s for s in ("CLARABEL",) if s != self.solver)
+        settings.qp = dataclasses.replace(settings.qp, solver=self.solver, fallbacks=fallbacks)
+        #: the row-generation solver's settings (a copy of ``config.rowgen``, with the config's solver)
         self.settings = settings
-        if control is not None and not isinstance(control, ControllerSettings):
-            raise ValidationError("control", "a ControllerSettings", type(control).__name__)
-        self.control = control or ControllerSettings()
-        self.solver = solver.upper()
-        self.ocp = RowGenerationOCP(scenario, feedback=feedback, settings=settings)
+        self.control = config.control
+        self.ocp = RowGenerationOCP(scenario, feedback=config.feedback, settings=settings)
         self.structure: OCPStructure = self.ocp.structure
         self._reference = None
-        if method == "dualized":
+        if config.method == "dualized":
             from ..ocp.dualized import DualizedOCP
 
-            self._reference = DualizedOCP(scenario, policy=policy, feedback=feedback, solver=self.solver)
-        self.faults = FaultInjector(fault_rate, fault_seed, fault_after)
+            self._reference = DualizedOCP(scenario, policy=self.policy, feedback=self.feedback, solver=self.solver)
+        self.faults = FaultInjector(config.fault_rate, config.fault_seed, config.fault_after)
         self._widened: tuple[int, bytes, AdmissibleSet] | None = None
 
     @property
@@ -187,57 +222,20 @@ class DFMPC:
 
         ``warm`` holds what the step's candidate check found (:class:`~dfmpc.ocp.warmstart.WarmStart`);
         it changes the work done, never the result.  With a certified anchor and its margins, the
-        unconstrained optimum is tried first (see :meth:`_unconstrained`).
+        unconstrained optimum is tried first (see :func:`unconstrained_optimum`).
         """
         x, o, k = validate_measurement(self.scenario, x, o, k)
         t0 = time.perf_counter()
-        m = self.scenario.m
         if self.faults():
-            return Solution.failure("injected_fault", m, time.perf_counter() - t0, k, self.policy)
-        sc = self.scenario
-        recover = self.control.recovery == "resolve"
+            return self._failure("injected_fault", k, t0)
         recovery: dict[str, Any] = {}
-        margins = sc.g - sc.F @ x - sc.G @ o
-        if np.min(margins) < -self.settings.tol:
-            row, by = int(np.argmin(margins)), float(-np.min(margins))
-            if not recover:
-                return Solution.failure(
-                    "invalid_state",
-                    m,
-                    time.perf_counter() - t0,
-                    k,
-                    self.policy,
-                    reason=f"x(k) violates constraint row {row} by {by:.3g}",
-                )
-            # the OCP constrains steps 1..N only: solve from the measured state anyway
-            recovery["invalid_state"] = by
-            log.warning("k=%d: x(k) violates constraint row %d by %.3g; solving from it (recovery)", k, row, by)
-        W = self.admissible_set(k, o)
-        try:
-            w_hat = sc.nominal_chooser(W)
-        except EmptySetError:
-            if not recover:
-                return Solution.failure(
-                    "empty_admissible_set",
-                    m,
-                    time.perf_counter() - t0,
-                    k,
-                    self.policy,
-                    reason="no admissible environment trajectory from o(k)",
-                )
-            W, widened = self._widen(W, k, o)
-            recovery.update(widened)
-            log.warning(
-                "k=%d: W_k is empty (the humans left the prediction sets); solving on W_k widened by %.3g "
-                "in %d rows (recovery)",
-                k,
-                recovery["widened"],
-                recovery["widened_rows"],
-            )
-            try:
-                w_hat = sc.nominal_chooser(W)
-            except EmptySetError:
-                return Solution.failure("empty_admissible_set", m, time.perf_counter() - t0, k, self.policy, **recovery)
+        failed = self._check_state(x, o, k, recovery, t0)
+        if failed is not None:
+            return failed
+        found = self._nominal(k, o, recovery, t0)
+        if isinstance(found, Solution):
+            return found
+        W, w_hat = found
         if recovery:
             # the candidate's margins were certified over another set
             warm = dataclasses.replace(warm, margins=None)
@@ -249,91 +247,109 @@ class DFMPC:
             and self.control.unconstrained_shortcut
             and (proposal is not None or objective != "filter")
         ):
-            shortcut = self._unconstrained(x, o, k, w_hat, objective, proposal, warm.anchor, warm.margins, t0)
+            shortcut = unconstrained_optimum(self, x, o, k, w_hat, objective, proposal, warm.anchor, warm.margins, t0)
             if shortcut is not None:
                 return shortcut
         if self._reference is not None and objective == "mpc":
-            # the rows backed off as in row generation, so that the row check below confirms them
-            out = self._reference.solve(x, o, k, w_hat=w_hat, margin=self.settings.backoff)
-            if out["status"] not in ("optimal", "optimal_inaccurate"):
-                return Solution.failure(out["status"], m, time.perf_counter() - t0, k, self.policy)
-            theta = out["theta"]
-            # numerical honesty: the independent LP check must confirm the robust rows
-            ok, max_violation = self._row_check(theta, x, o, W, None)
-            if not ok:
-                return Solution.failure(
-                    "numerical_check_failed", m, time.perf_counter() - t0, k, self.policy, max_violation=max_violation
-                )
-            objective_value = out["objective"]
-            info: dict[str, Any] = {"method": "dualized", "iterations": out["iterations"]}
+            out = self._solve_reference(x, o, k, W, w_hat, t0)
         else:
-            res = self.ocp.solve(
-                x, o, k, objective=objective, proposal=proposal, warm=warm, W=W, w_hat=w_hat, fixed_u0=fixed_u0
-            )
-            info = dict(res.info)
-            info["method"] = "rowgen"
-            if recovery:
-                info["recovery"] = recovery
-            if res.status != "optimal" or res.theta is None:
-                return Solution.failure(res.status, m, time.perf_counter() - t0, k, self.policy, info=info)
-            theta = res.theta
-            objective_value = res.objective
-        sol = self._solution(theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
+            out = self._solve_rowgen(x, o, k, W, w_hat, objective, proposal, warm, fixed_u0, recovery, t0)
+        if isinstance(out, Solution):
+            return out
+        theta, objective_value, info = out
+        sol = policy_solution(self, theta, x, o, k, w_hat, objective_value, time.perf_counter() - t0, info)
         if recovery:
             # certified, but for the recovery's problem (from an invalid x(k), or over a widened
             # W_k), not for the paper's OCP: a status of its own
             return dataclasses.replace(sol, status="recovered", info={**sol.info, "recovery": recovery})
         return sol
 
-    def _unconstrained(
+    def _failure(self, status: str, k: int, t0: float, **info: Any) -> Solution:
+        return Solution.failure(status, self.scenario.m, time.perf_counter() - t0, k, self.policy, **info)
+
+    def _check_state(
+        self, x: np.ndarray, o: np.ndarray, k: int, recovery: dict[str, Any], t0: float
+    ) -> Solution | None:
+        """``invalid_state`` when ``x(k)`` breaks its own rows (or, with recovery, a note in ``recovery``)."""
+        sc = self.scenario
+        margins = sc.g - sc.F @ x - sc.G @ o
+        if np.min(margins) >= -self.settings.tol:
+            return None
+        row, by = int(np.argmin(margins)), float(-np.min(margins))
+        if self.control.recovery != "resolve":
+            return self._failure("invalid_state", k, t0, reason=f"x(k) violates constraint row {row} by {by:.3g}")
+        # the OCP constrains steps 1..N only: solve from the measured state anyway
+        recovery["invalid_state"] = by
+        log.warning("k=%d: x(k) violates constraint row %d by %.3g; solving from it (recovery)", k, row, by)
+        return None
+
+    def _nominal(
+        self, k: int, o: np.ndarray, recovery: dict[str, Any], t0: float
+    ) -> tuple[AdmissibleSet, np.ndarray] | Solution:
+        """``(W_k, the nominal environment inputs)``; with recovery, ``W_k`` widened when it is empty."""
+        sc = self.scenario
+        W = self.admissible_set(k, o)
+        try:
+            return W, sc.nominal_chooser(W)
+        except EmptySetError:
+            if self.control.recovery != "resolve":
+                return self._failure(
+                    "empty_admissible_set", k, t0, reason="no admissible environment trajectory from o(k)"
+                )
+        W, widened = self._widen(W, k, o)
+        recovery.update(widened)
+        log.warning(
+            "k=%d: W_k is empty (the humans left the prediction sets); solving on W_k widened by %.3g in %d rows "
+            "(recovery)",
+            k,
+            recovery["widened"],
+            recovery["widened_rows"],
+        )
+        try:
+            return W, sc.nominal_chooser(W)
+        except EmptySetError:
+            return self._failure("empty_admissible_set", k, t0, **recovery)
+
+    def _solve_reference(
+        self, x: np.ndarray, o: np.ndarray, k: int, W: AdmissibleSet, w_hat: np.ndarray, t0: float
+    ) -> tuple[np.ndarray, float, dict[str, Any]] | Solution:
+        """The straightforward formulation (every row dualized), its rows then certified by LPs."""
+        assert self._reference is not None
+        # the rows backed off as in row generation, so that the row check below confirms them
+        out = self._reference.solve(x, o, k, w_hat=w_hat, margin=self.settings.backoff)
+        if out["status"] not in ("optimal", "optimal_inaccurate"):
+            return self._failure(out["status"], k, t0)
+        # numerical honesty: the independent LP check must confirm the robust rows
+        ok, max_violation = self._row_check(out["theta"], x, o, W, None)
+        if not ok:
+            return self._failure("numerical_check_failed", k, t0, max_violation=max_violation)
+        return out["theta"], out["objective"], {"method": "dualized", "iterations": out["iterations"]}
+
+    def _solve_rowgen(
         self,
         x: np.ndarray,
         o: np.ndarray,
         k: int,
+        W: AdmissibleSet,
         w_hat: np.ndarray,
-        objective: str,
+        objective: Literal["mpc", "filter"],
         proposal: Any,
-        anchor: np.ndarray,
-        anchor_margins: np.ndarray,
+        warm: WarmStart,
+        fixed_u0: Any,
+        recovery: dict[str, Any],
         t0: float,
-    ) -> Solution | None:
-        """The optimum when no robust row is active, certified without a QP, or ``None``.
-
-        The cost depends on the policy only through the nominal inputs ``u_hat = mu + M w_hat``, and
-        ``mu`` alone can produce any ``u_hat``.  So ``theta_0 = (mu_0, M_anchor)``, with ``mu_0`` the
-        unconstrained minimiser of ``J`` for the anchor's gains, minimises the master's objective
-        (``J`` plus the proximal term on the gains, which is 0 there) with no constraint at all; for
-        the filter, ``theta_0`` is the anchor with ``u_0 := proposal`` (objective 0).  Every row is
-        affine in ``mu`` with the same ``w``-coefficients for ``theta_0`` and the anchor, so its worst
-        case moves by exactly ``Gam_j (mu_0 - mu_anchor)``: the anchor's certified margins give
-        certified margins of ``theta_0`` by one matrix-vector product.  When every row keeps the
-        master's back-off, ``theta_0`` is feasible, hence the exact optimum of the OCP.
-        """
-        st = self.structure
-        n_mu = st.n_mu
-        anchor = np.asarray(anchor, float)
-        H, f, c0 = st.cost(x, w_hat)
-        if objective == "filter":
-            mu = anchor[:n_mu].copy()
-            mu[: st.m] = np.atleast_1d(np.asarray(proposal, float))
-        else:
-            mu = np.linalg.solve(H[:n_mu, :n_mu], -(f[:n_mu] + H[:n_mu, n_mu:] @ anchor[n_mu:]))
-        margins = np.asarray(anchor_margins, float) - st.Gam @ (mu - anchor[:n_mu])
-        if not np.all(np.isfinite(margins)) or np.min(margins) < self.settings.backoff:
-            return None
-        theta = np.concatenate([mu, anchor[n_mu:]])
-        info: dict[str, Any] = {
-            "method": "unconstrained",
-            "rounds": 0,
-            "lp_calls": 0,
-            "qp_iterations": 0,
-            "qp_time": 0.0,
-            "working_rows": 0,
-            "min_margin": float(np.min(margins)),
-        }
-        if objective == "filter":
-            info["filter"] = "passed"  # u_0 is the proposal itself
-        return self._solution(theta, x, o, k, w_hat, st.cost_value(theta, H, f, c0), time.perf_counter() - t0, info)
+    ) -> tuple[np.ndarray, float, dict[str, Any]] | Solution:
+        """The row generation's answer (:mod:`dfmpc.ocp.rowgen`)."""
+        res = self.ocp.solve(
+            x, o, k, objective=objective, proposal=proposal, warm=warm, W=W, w_hat=w_hat, fixed_u0=fixed_u0
+        )
+        info = dict(res.info)
+        info["method"] = "rowgen"
+        if recovery:
+            info["recovery"] = recovery
+        if res.status != "optimal" or res.theta is None:
+            return Solution.failure(res.status, self.scenario.m, time.perf_counter() - t0, k, self.policy, info=info)
+        return res.theta, res.objective, info
 
     def admissible_set(self, k: int, o: np.ndarray) -> AdmissibleSet:
         """``W_k`` at ``o(k)``, or its least widening when a solve at this ``(k, o)`` found it empty
@@ -369,42 +385,6 @@ class DFMPC:
         ok = chk.all_ok and np.max(-b[st.deterministic], initial=-np.inf) <= self.settings.tol
         return bool(ok), chk.max_violation
 
-    def _solution(
-        self,
-        theta: np.ndarray,
-        x: np.ndarray,
-        o: np.ndarray,
-        k: int,
-        w_hat: np.ndarray,
-        objective_value: float,
-        elapsed: float,
-        info: dict[str, Any],
-    ) -> Solution:
-        st = self.structure
-        mu, M = st.split(theta)
-        x_hat, u_hat, o_hat = st.nominal_trajectories(theta, x, o, w_hat)
-        c = K = None
-        if self.policy == "state":
-            c, K = state_feedback_from_disturbance(st, mu, M)
-        return Solution(
-            status="optimal",
-            feasible=True,
-            u0=mu[: st.m].copy(),
-            objective=objective_value,
-            solve_time=elapsed,
-            k=k,
-            policy=self.policy,
-            mu=mu,
-            M=M,
-            c=c,
-            K=K,
-            x_hat=x_hat,
-            u_hat=u_hat,
-            o_hat=o_hat,
-            w_hat=w_hat,
-            info=info,
-        )
-
     def wrap(
         self, theta: np.ndarray, x: np.ndarray, o: np.ndarray, k: int, W: Any, info: dict[str, Any], elapsed: float
     ) -> Solution:
@@ -420,11 +400,99 @@ class DFMPC:
                 "empty_admissible_set", self.scenario.m, elapsed, k, self.policy, reason="W_k is empty"
             )
         H, f, c0 = self.structure.cost(x, w_hat)
-        sol = self._solution(theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
+        sol = policy_solution(self, theta, x, o, k, w_hat, self.structure.cost_value(theta, H, f, c0), elapsed, info)
         hit = self._widened
         if hit is not None and W is hit[2]:  # certified over the recovery's widened W_k
             return dataclasses.replace(sol, status="recovered")
         return sol
+
+
+def unconstrained_optimum(
+    dfmpc: DFMPC,
+    x: np.ndarray,
+    o: np.ndarray,
+    k: int,
+    w_hat: np.ndarray,
+    objective: str,
+    proposal: Any,
+    anchor: np.ndarray,
+    anchor_margins: np.ndarray,
+    t0: float,
+) -> Solution | None:
+    """The optimum when no robust row is active, certified without a QP, or ``None``.
+
+    The cost depends on the policy only through the nominal inputs ``u_hat = mu + M w_hat``, and
+    ``mu`` alone can produce any ``u_hat``.  So ``theta_0 = (mu_0, M_anchor)``, with ``mu_0`` the
+    unconstrained minimiser of ``J`` for the anchor's gains, minimises the master's objective
+    (``J`` plus the proximal term on the gains, which is 0 there) with no constraint at all; for
+    the filter, ``theta_0`` is the anchor with ``u_0 := proposal`` (objective 0).  Every row is
+    affine in ``mu`` with the same ``w``-coefficients for ``theta_0`` and the anchor, so its worst
+    case moves by exactly ``Gam_j (mu_0 - mu_anchor)``: the anchor's certified margins give
+    certified margins of ``theta_0`` by one matrix-vector product.  When every row keeps the
+    master's back-off, ``theta_0`` is feasible, hence the exact optimum of the OCP.
+    """
+    st = dfmpc.structure
+    n_mu = st.n_mu
+    anchor = np.asarray(anchor, float)
+    H, f, c0 = st.cost(x, w_hat)
+    if objective == "filter":
+        mu = anchor[:n_mu].copy()
+        mu[: st.m] = np.atleast_1d(np.asarray(proposal, float))
+    else:
+        mu = np.linalg.solve(H[:n_mu, :n_mu], -(f[:n_mu] + H[:n_mu, n_mu:] @ anchor[n_mu:]))
+    margins = np.asarray(anchor_margins, float) - st.Gam @ (mu - anchor[:n_mu])
+    if not np.all(np.isfinite(margins)) or np.min(margins) < dfmpc.settings.backoff:
+        return None
+    theta = np.concatenate([mu, anchor[n_mu:]])
+    info: dict[str, Any] = {
+        "method": "unconstrained",
+        "rounds": 0,
+        "lp_calls": 0,
+        "qp_iterations": 0,
+        "qp_time": 0.0,
+        "working_rows": 0,
+        "min_margin": float(np.min(margins)),
+    }
+    if objective == "filter":
+        info["filter"] = "passed"  # u_0 is the proposal itself
+    return policy_solution(dfmpc, theta, x, o, k, w_hat, st.cost_value(theta, H, f, c0), time.perf_counter() - t0, info)
+
+
+def policy_solution(
+    dfmpc: DFMPC,
+    theta: np.ndarray,
+    x: np.ndarray,
+    o: np.ndarray,
+    k: int,
+    w_hat: np.ndarray,
+    objective_value: float,
+    elapsed: float,
+    info: dict[str, Any],
+) -> Solution:
+    st = dfmpc.structure
+    mu, M = st.split(theta)
+    x_hat, u_hat, o_hat = st.nominal_trajectories(theta, x, o, w_hat)
+    c = K = None
+    if dfmpc.policy == "state":
+        c, K = state_feedback_from_disturbance(st, mu, M)
+    return Solution(
+        status="optimal",
+        feasible=True,
+        u0=mu[: st.m].copy(),
+        objective=objective_value,
+        solve_time=elapsed,
+        k=k,
+        policy=dfmpc.policy,
+        mu=mu,
+        M=M,
+        c=c,
+        K=K,
+        x_hat=x_hat,
+        u_hat=u_hat,
+        o_hat=o_hat,
+        w_hat=w_hat,
+        info=info,
+    )
 
 
 class DFMPCController(RecedingHorizon):

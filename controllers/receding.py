@@ -120,56 +120,23 @@ class CandidateStep:
 EMPTY = CandidateStep(checked=True, feasible=False, violation=float("inf"))
 
 
-class RecedingHorizon:
-    """The closed loop around a :class:`~dfmpc.controllers.dfmpc.DFMPC` solver (module docstring).
+class EpisodeState:
+    """The episode-level state of :class:`RecedingHorizon`: reset, the replayable :meth:`prior`, and
+    the warm state a caller may copy and restore (:meth:`warm_state`).  Kept apart from the step, which
+    only reads it."""
 
-    Parameters
-    ----------
-    dfmpc:
-        The stateless solver.
-    check_candidate:
-        Check the shifted candidate at every step (default ``True``).
-    first_step_retries:
-        Without a certified fallback (the first step of an episode) a solver failure (not an
-        infeasible problem) is retried this many times before the fallback.
-    replayable:
-        ``True`` (default): :meth:`reset` replaces every warm start that earlier episodes left (the
-        solver's working sets and certificates, and the caches whose values depend on them) by the
-        :meth:`prior` warm state, which depends on the scenario and the controller's settings only.
-        An episode's inputs then depend only on its own measurements, bit for bit, whatever the same
-        controller or process ran before.  ``False`` keeps the warm starts across episodes: the same
-        guarantees, but round-off differences between a replayed episode and its first run
-        (docs/speed.md measures both).
-    """
+    dfmpc: Any
+    scenario: Any
+    replayable: bool
+    _prior: Any
+    _started: bool
+    _plan: Plan | None
+    last_step: tuple[StepKey, CandidateStep] | None
+    last_method: str
 
-    #: ``"mpc"`` or ``"filter"``: what :meth:`act` answers.
-    objective = "mpc"
+    def act(self, x: Any, o: Any, k: int, proposal: Any = None, offer: Offer | None = None) -> StepResult:
+        raise NotImplementedError
 
-    def __init__(
-        self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5, replayable: bool = True
-    ) -> None:
-        single_threaded_blas()  # results must not depend on the process's BLAS thread count
-        if isinstance(first_step_retries, bool) or not isinstance(first_step_retries, int) or first_step_retries < 0:
-            raise ValidationError("first_step_retries", "an integer >= 0", first_step_retries)
-        if not isinstance(replayable, bool):
-            raise ValidationError("replayable", "True or False", replayable)
-        self.replayable = replayable
-        self._prior: Any = None
-        self._started = False
-        self.dfmpc = dfmpc
-        self.scenario = dfmpc.scenario
-        self.structure = dfmpc.structure
-        self.check_candidate = bool(check_candidate)
-        self.first_step_retries = first_step_retries
-        #: How the last step was answered: "slice", "first_step", "cached_interval", "rowgen",
-        #: "unconstrained", ... or the failed solve's status.
-        self.last_method = ""
-        #: the last step's candidate check, by its (k, x, o) (its warm start serves another solve at
-        #: that step: the shield's replace action)
-        self.last_step: tuple[StepKey, CandidateStep] | None = None
-        self._plan: Plan | None = None
-
-    # ------------------------------------------------------------------ episode state
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode: forget the plan (and, if :attr:`replayable`, every warm start)."""
         self._plan = None
@@ -262,6 +229,56 @@ class RecedingHorizon:
     def restore(self, state: Plan | None) -> None:
         """Go back to an :meth:`episode_state` (e.g. to ask several questions at one step)."""
         self._plan = state
+
+
+class RecedingHorizon(EpisodeState):
+    """The closed loop around a :class:`~dfmpc.controllers.dfmpc.DFMPC` solver (module docstring).
+
+    Parameters
+    ----------
+    dfmpc:
+        The stateless solver.
+    check_candidate:
+        Check the shifted candidate at every step (default ``True``).
+    first_step_retries:
+        Without a certified fallback (the first step of an episode) a solver failure (not an
+        infeasible problem) is retried this many times before the fallback.
+    replayable:
+        ``True`` (default): :meth:`reset` replaces every warm start that earlier episodes left (the
+        solver's working sets and certificates, and the caches whose values depend on them) by the
+        :meth:`prior` warm state, which depends on the scenario and the controller's settings only.
+        An episode's inputs then depend only on its own measurements, bit for bit, whatever the same
+        controller or process ran before.  ``False`` keeps the warm starts across episodes: the same
+        guarantees, but round-off differences between a replayed episode and its first run
+        (docs/speed.md measures both).
+    """
+
+    #: ``"mpc"`` or ``"filter"``: what :meth:`act` answers.
+    objective = "mpc"
+
+    def __init__(
+        self, dfmpc: Any, check_candidate: bool = True, first_step_retries: int = 5, replayable: bool = True
+    ) -> None:
+        single_threaded_blas()  # results must not depend on the process's BLAS thread count
+        if isinstance(first_step_retries, bool) or not isinstance(first_step_retries, int) or first_step_retries < 0:
+            raise ValidationError("first_step_retries", "an integer >= 0", first_step_retries)
+        if not isinstance(replayable, bool):
+            raise ValidationError("replayable", "True or False", replayable)
+        self.replayable = replayable
+        self._prior: Any = None
+        self._started = False
+        self.dfmpc = dfmpc
+        self.scenario = dfmpc.scenario
+        self.structure = dfmpc.structure
+        self.check_candidate = bool(check_candidate)
+        self.first_step_retries = first_step_retries
+        #: How the last step was answered: "slice", "first_step", "cached_interval", "rowgen",
+        #: "unconstrained", ... or the failed solve's status.
+        self.last_method = ""
+        #: the last step's candidate check, by its (k, x, o) (its warm start serves another solve at
+        #: that step: the shield's replace action)
+        self.last_step: tuple[StepKey, CandidateStep] | None = None
+        self._plan: Plan | None = None
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -408,43 +425,7 @@ class RecedingHorizon:
         (``offer``: see :meth:`act`; this loop has no use for it)."""
         if candidate is None or not self.check_candidate:
             return CandidateStep(candidate=candidate)
-        st, x, o, k = self.structure, ctx.x, ctx.o, ctx.k
-        W = self.dfmpc.admissible_set(k, o)
-        labels = self.dfmpc.ocp.labels(k)
-        mu_c, M_c = candidate
-        chk = check_candidate(
-            st,
-            mu_c,
-            M_c,
-            x,
-            o,
-            W,
-            oracle=self.dfmpc.ocp.oracle,
-            labels=labels,
-            want_points=self.want_points,
-            exact_above=-0.5 * self.dfmpc.settings.backoff,
-        )
-        if np.any(np.isposinf(chk.margins)):
-            # an LP over W_k was infeasible: W_k is empty, so no environment trajectory is admissible
-            # from o(k) - the humans left the prediction sets.  The rows then hold vacuously; do not
-            # build on them (the solve reports "empty_admissible_set" and the candidate is applied).
-            log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
-            return CandidateStep(candidate=candidate, checked=True, feasible=False, violation=float("inf"))
-        near = np.flatnonzero(chk.margins <= self.dfmpc.control.candidate_band)
-        rows = frozenset(labels[j] for j in near if st.robust[j])
-        points = {labels[j]: w for j, w in chk.points.items()}
-        if not chk.feasible:
-            log.warning(
-                "k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
-                k,
-                chk.max_violation,
-            )
-            warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c))
-            return CandidateStep(candidate, True, False, chk.max_violation, chk, W, (), warm)
-        # certified lower bounds on every row's margin (every row was certified)
-        warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c), margins=chk.margins)
-        anchor = Anchor(mu_c, M_c, chk, "candidate")
-        return CandidateStep(candidate, True, True, chk.max_violation, chk, W, (anchor,), warm)
+        return check_shifted_candidate(self.dfmpc, candidate, ctx, self.want_points)
 
     # ------------------------------------------------------------------ what subclasses answer
     def _proposal(self, proposal: Any) -> np.ndarray | None:
@@ -463,6 +444,50 @@ class RecedingHorizon:
 
     def _remember(self, ctx: StepContext, a: np.ndarray | None, sol: Solution) -> None:
         """Keep a first step's answer (called after every successful solve without a candidate)."""
+
+
+def check_shifted_candidate(
+    dfmpc: Any, candidate: tuple[np.ndarray, np.ndarray], ctx: StepContext, want_points: bool
+) -> CandidateStep:
+    """The shifted candidate checked row by row over ``W_k`` (Proposition 2), with the warm start it
+    gives the step's solve; ``want_points``: also the face points of rows certified without an LP."""
+    st, x, o, k = dfmpc.structure, ctx.x, ctx.o, ctx.k
+    W = dfmpc.admissible_set(k, o)
+    labels = dfmpc.ocp.labels(k)
+    mu_c, M_c = candidate
+    chk = check_candidate(
+        st,
+        mu_c,
+        M_c,
+        x,
+        o,
+        W,
+        oracle=dfmpc.ocp.oracle,
+        labels=labels,
+        want_points=want_points,
+        exact_above=-0.5 * dfmpc.settings.backoff,
+    )
+    if np.any(np.isposinf(chk.margins)):
+        # an LP over W_k was infeasible: W_k is empty, so no environment trajectory is admissible
+        # from o(k) - the humans left the prediction sets.  The rows then hold vacuously; do not
+        # build on them (the solve reports "empty_admissible_set" and the candidate is applied).
+        log.warning("k=%d: the admissible set W_k is empty: the humans left the prediction sets", k)
+        return CandidateStep(candidate=candidate, checked=True, feasible=False, violation=float("inf"))
+    near = np.flatnonzero(chk.margins <= dfmpc.control.candidate_band)
+    rows = frozenset(labels[j] for j in near if st.robust[j])
+    points = {labels[j]: w for j, w in chk.points.items()}
+    if not chk.feasible:
+        log.warning(
+            "k=%d: the shifted candidate is infeasible (worst row %.3g): an assumption is violated",
+            k,
+            chk.max_violation,
+        )
+        warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c))
+        return CandidateStep(candidate, True, False, chk.max_violation, chk, W, (), warm)
+    # certified lower bounds on every row's margin (every row was certified)
+    warm = WarmStart(rows=rows, points=points, anchor=st.join(mu_c, M_c), margins=chk.margins)
+    anchor = Anchor(mu_c, M_c, chk, "candidate")
+    return CandidateStep(candidate, True, True, chk.max_violation, chk, W, (anchor,), warm)
 
 
 def _no_faults() -> bool:

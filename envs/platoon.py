@@ -7,101 +7,56 @@ human-driven leader (vehicle 1) and follower (vehicle 2), ``o = (p_o1, v_o1, p_o
 drivers (:mod:`dfmpc.envs.drivers`) keep the standing assumption ``v(t) in V``, ``o(t) in O(t)``.
 
 The environment uses the set math of :mod:`dfmpc.core` only; controllers run outside it.
+
+## Arguments
+``gym.make("dfmpc/Platoon-v0", driver="idm", render_mode="rgb_array", **overrides)``:
+``scenario`` (a built-in name, a YAML path, a mapping, a ``ScenarioConfig`` or a
+``Scenario``), ``driver``, ``render_mode`` (``"rgb_array"`` or ``"human"``), the fields of
+:class:`PlatoonEnvConfig`, dotted scenario keys ``"scenario.<key>"`` (for example
+``**{"scenario.platoon.tau": 2.0}``) or ``scenario_overrides={...}``.
+
+## For controllers
+``env.unwrapped.scenario``, ``state`` (``(x, o, k)``), ``driver``, ``future_inputs(k)``
+(the true planned ``v(k..k+N-1)`` flattened, ``None`` for reactive drivers),
+``action_to_physical`` and ``physical_to_action``, ``trajectory()``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections import OrderedDict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
-from dfmpc.core.config import from_mapping, replace_path
-from dfmpc.core.errors import ConfigError, ValidationError, as_vector
-from dfmpc.core.scenario import Scenario, ScenarioConfig, load_scenario
+from dfmpc.core.errors import ValidationError
+from dfmpc.core.scenario import Scenario, ScenarioConfig
 from dfmpc.core.threads import single_threaded_blas
 from dfmpc.core.trajectories import planning_steps
 from gymnasium import spaces
 
-from .drivers import Driver, chebyshev_center, scenario_cache
-from .registry import DRIVERS, make_driver
+from .construction import (
+    MIN_INITIAL_RADIUS,
+    PlatoonEnvConfig,
+    episode_start,
+    initial_range,
+    input_box,
+    make_config,
+    make_scenario,
+    observation_bounds,
+    require_platoon,
+    set_boxes,
+    warn_short_time_limit,
+)
+from .drivers import Driver
+from .registry import make_driver
+from .signals import REWARD_TERMS, assumption_distance, clip_action, reward_terms, step_info, trajectory_of
 from .statistics import SafetyTally
 
-__all__ = ["CONSTRAINT_NAMES", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig"]
+__all__ = ["CONSTRAINT_NAMES", "MIN_INITIAL_RADIUS", "REWARD_TERMS", "PlatoonEnv", "PlatoonEnvConfig", "set_boxes"]
 
 #: Names of the six constraint rows of the paper's ``F x + G o <= g`` (platoon scenarios).
 CONSTRAINT_NAMES = ("leader_gap", "follower_gap", "max_speed", "min_speed", "leader_ttc", "follower_ttc")
-
-
-#: Names of the reward terms, as reported in ``info["reward_terms"]``.
-REWARD_TERMS = ("stage_cost", "violation", "unsafe", "action_clip")
-
-#: Smallest Chebyshev radius of ``W_ep`` accepted for a randomized initial state [m/s^2].
-MIN_INITIAL_RADIUS = 1e-3
-
-
-@dataclass(frozen=True)
-class PlatoonEnvConfig:
-    """Settings of :class:`PlatoonEnv`; every field is a ``gym.make`` keyword.
-
-    Unknown keys raise :class:`~dfmpc.core.errors.ConfigError`; bad values raise
-    :class:`~dfmpc.core.errors.ValidationError`.  Both name the field.
-    """
-
-    #: Episode length [steps of dt]; ``None``: the scenario's ``episode_steps`` (30 for "paper").
-    episode_steps: int | None = None
-    #: Human-driver model, a key of :data:`dfmpc.envs.registry.DRIVERS`.
-    driver: str = "uniform"
-    #: Keyword options of the driver (for example ``{"burn_in": 100}`` for ``uniform``).
-    driver_options: dict[str, Any] = field(default_factory=dict)
-    #: Reward term ``stage_cost = -stage_cost_scale * l(x_k, u_k)`` [1 / cost unit].
-    stage_cost_scale: float = 1e-3
-    #: Reward term ``violation = -violation_weight * constraint_violation`` [1 / m].
-    violation_weight: float = 0.0
-    #: Reward term ``unsafe = -unsafe_weight * cost`` (cost is 1 on a step with a violation).
-    unsafe_weight: float = 0.0
-    #: Reward term ``action_clip = -clip_weight * |a - clip(a, -1, 1)|`` (normalized action units).
-    clip_weight: float = 0.0
-    #: End the episode (terminated=True) at the first step that violates a constraint.
-    terminate_on_violation: bool = False
-    #: Draw the initial state at random around the scenario's (see ``initial_*_noise``).
-    randomize_initial_state: bool = False
-    #: Half-width of the initial position range of each vehicle [m].
-    initial_position_noise: float = 2.0
-    #: Half-width of the initial speed range of each vehicle [m/s].
-    initial_speed_noise: float = 1.0
-    #: Rejection-sampling attempts for a randomized initial state.
-    max_initial_attempts: int = 200
-    #: Rendered frame size [px].
-    screen_width: int = 800
-    screen_height: int = 200
-
-    def __post_init__(self) -> None:
-        if self.episode_steps is not None and self.episode_steps < 1:
-            raise ValidationError("episode_steps", "an integer >= 1 (or null)", self.episode_steps)
-        if self.driver not in DRIVERS:
-            raise ValidationError("driver", f"one of {sorted(DRIVERS)}", self.driver)
-        for name in (
-            "stage_cost_scale",
-            "violation_weight",
-            "unsafe_weight",
-            "clip_weight",
-            "initial_position_noise",
-            "initial_speed_noise",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValidationError(name, "a finite number >= 0", value)
-        if self.max_initial_attempts < 1:
-            raise ValidationError("max_initial_attempts", "an integer >= 1", self.max_initial_attempts)
-        for name in ("screen_width", "screen_height"):
-            if not (16 <= getattr(self, name) <= 8192):
-                raise ValidationError(name, "an integer in [16, 8192] [px]", getattr(self, name))
-        object.__setattr__(self, "driver_options", dict(self.driver_options))
 
 
 class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -161,21 +116,12 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``l`` is evaluated at the state and input of the step; the safety terms at the new state.
 
-    ## Safety signals (``info``, every step, evaluated at the new state ``(x_{k+1}, o_{k+1})``)
-    * ``cost``: 1.0 when any row of ``F x + G o <= g`` is violated, else 0.0 (Safety-Gymnasium);
-    * ``constraint_violation``: the largest violation ``max_r max(0, -margin_r)`` (m for the gap
-      and TTC rows, m/s for the speed rows), 0 if none;
-    * ``margins``: ``g - F x - G o``, 6 rows named in :data:`CONSTRAINT_NAMES`;
-    * ``assumption_violation``: how far the humans left the prediction sets at this step, the
-      larger of ``assumption_violation_v`` (``v(k)`` outside ``V``) and ``assumption_violation_o``
-      (``o(k+1)`` outside ``O(k+1)``), 0 when the standing assumption holds; every guarantee of
-      the DFMPC and the shield rests on it;
-    * ``stage_cost``: the MPC stage cost ``l(x_k, u_k)`` of the step (not Safety-Gymnasium's
-      ``cost``; the reward's ``stage_cost`` term is ``-stage_cost_scale`` times it);
-    * running totals ``episode_cost``, ``episode_violations``, ``episode_max_violation``,
-      ``episode_return``, ``episode_stage_cost``, ``episode_assumption_failures`` (steps with an
-      assumption violation above 1e-9), ``episode_max_assumption_violation`` (SB3's ``Monitor``
-      keeps only the last step's info).
+    ## Safety signals and info
+    Every step's ``info`` holds the safety signals at the new state (``cost``: 1.0 when a row of
+    ``F x + G o <= g`` is violated, as in Safety-Gymnasium; ``constraint_violation`` [m, m/s];
+    ``margins``, named in :data:`CONSTRAINT_NAMES`; ``assumption_violation``: how far the humans left
+    the prediction sets), the stage cost, the state and inputs, and the episode's running totals:
+    :mod:`dfmpc.envs.signals` lists them all.
 
     ## Starting State
     The scenario's ``x(0) = (-60, 8)``, ``o(0) = (-45.5, 8, -75.5, 8)`` by default.  With
@@ -191,22 +137,6 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     * Termination at a constraint violation only with ``terminate_on_violation=True``
       (off by default).
 
-    ## Arguments
-    ``gym.make("dfmpc/Platoon-v0", driver="idm", render_mode="rgb_array", **overrides)``:
-    ``scenario`` (a built-in name, a YAML path, a mapping, a ``ScenarioConfig`` or a
-    ``Scenario``), ``driver``, ``render_mode`` (``"rgb_array"`` or ``"human"``), the fields of
-    :class:`PlatoonEnvConfig`, dotted scenario keys ``"scenario.<key>"`` (for example
-    ``**{"scenario.platoon.tau": 2.0}``) or ``scenario_overrides={...}``.
-
-    ## Info
-    ``x``, ``o``, ``k`` (after the step), ``u`` (applied acceleration [m/s^2]), ``v`` (the
-    humans' accelerations of the step [m/s^2]), ``action`` (clipped normalized action),
-    ``action_clipped``, ``action_clip_amount``, the safety signals above, ``reward_terms``.
-
-    ## For controllers
-    ``env.unwrapped.scenario``, ``state`` (``(x, o, k)``), ``driver``, ``future_inputs(k)``
-    (the true planned ``v(k..k+N-1)`` flattened, ``None`` for reactive drivers),
-    ``action_to_physical`` and ``physical_to_action``, ``trajectory()``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012  (Gymnasium's convention)
@@ -225,35 +155,26 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValidationError("render_mode", f"None or one of {self.metadata['render_modes']}", render_mode)
         self.render_mode = render_mode
-        self.config = self._make_config(config, driver, overrides)
-        self.scenario = self._make_scenario(scenario, scenario_overrides, overrides)
+        self.config = make_config(config, driver, overrides)
+        self.scenario = make_scenario(scenario, scenario_overrides, overrides)
         s, c = self.scenario, self.config
         self.episode_steps = int(c.episode_steps if c.episode_steps is not None else s.config.episode_steps)
         self.planning_steps = planning_steps(s, self.episode_steps)
         self.driver: Driver = make_driver(c.driver, **c.driver_options)
-        needs_platoon = (
-            c.driver in ("idm", "paper-A", "paper-B") or render_mode is not None or c.randomize_initial_state
-        )
-        if needs_platoon and not s.is_platoon:
-            what = (
-                "rendering"
-                if render_mode is not None
-                else ("randomize_initial_state" if c.randomize_initial_state else f"driver {c.driver!r}")
-            )
-            raise ValidationError("scenario", f"a platoon scenario ({what} needs one)", s.name)
+        require_platoon(s, c, render_mode)
 
         # matrices as plain float64 arrays (the step is a handful of small products)
         self._A, self._B = np.array(s.A), np.array(s.B)
         self._T, self._S = np.array(s.T), np.array(s.S)
         self._F, self._G, self._g = np.array(s.F), np.array(s.G), np.array(s.g)
         self._Q, self._R = np.array(s.Q), np.array(s.R)
-        self._u_low, self._u_high = self._input_box()
+        self._u_low, self._u_high = input_box(self)
         self._u_mid = 0.5 * (self._u_high + self._u_low)
         self._u_half = 0.5 * (self._u_high - self._u_low)
         self._n_x, self._m, self._n_o, self._m_o = s.n_x, s.m, s.n_o, s.m_o
-        self._initial_low, self._initial_high = self._initial_range()
+        self._initial_low, self._initial_high = initial_range(self)
 
-        low, high = self._observation_bounds()
+        low, high = observation_bounds(self)
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._obs_low, self._obs_high = self.observation_space.low, self.observation_space.high
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(self._m,), dtype=np.float32)
@@ -263,124 +184,14 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._started = False
         self._done = False
-        self._tally = SafetyTally()
+        #: the episode's safety tally (:class:`~dfmpc.envs.statistics.SafetyTally`): its steps here, and
+        #: what answered them when a shield or a controller's loop adds it
+        self.tally = SafetyTally()
         self._warned_limit = False
         self._history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._renderer: Any = None
         #: a second text line on rendered frames, e.g. the shield's correction (set by wrappers)
         self.render_note: tuple[str, bool] | None = None
-
-    # ------------------------------------------------------------------ construction helpers
-    @staticmethod
-    def _make_config(config: Any, driver: str | None, overrides: dict[str, Any]) -> PlatoonEnvConfig:
-        if config is None:
-            base = PlatoonEnvConfig()
-        elif isinstance(config, PlatoonEnvConfig):
-            base = config
-        elif isinstance(config, Mapping):
-            base = from_mapping(PlatoonEnvConfig, config, prefix="config")
-        else:
-            raise ValidationError("config", "a PlatoonEnvConfig or a mapping", config)
-        fields = {f.name for f in dataclasses.fields(PlatoonEnvConfig)}
-        changes: dict[str, Any] = {}
-        for key in list(overrides):
-            if key.startswith("scenario."):
-                continue
-            if key not in fields:
-                known = ", ".join(
-                    sorted(fields | {"scenario", "scenario_overrides", "scenario.<key>", "render_mode", "config"})
-                )
-                raise ConfigError(key, f"one of the known keys ({known})", key, "unknown key")
-            changes[key] = overrides[key]
-        if driver is not None:
-            changes["driver"] = driver
-        if changes:
-            merged = {f.name: getattr(base, f.name) for f in dataclasses.fields(PlatoonEnvConfig)}
-            merged.update(changes)
-            base = from_mapping(PlatoonEnvConfig, merged)
-        return base
-
-    @staticmethod
-    def _make_scenario(
-        scenario: Any, scenario_overrides: Mapping[str, Any] | None, overrides: dict[str, Any]
-    ) -> Scenario:
-        dotted = {k[len("scenario.") :]: v for k, v in overrides.items() if k.startswith("scenario.")}
-        if scenario_overrides is not None:
-            if not isinstance(scenario_overrides, Mapping):
-                raise ValidationError("scenario_overrides", "a mapping of dotted scenario keys", scenario_overrides)
-            dotted = {**dict(scenario_overrides), **dotted}
-        try:
-            if isinstance(scenario, Scenario):
-                if not dotted:
-                    return scenario
-                config = scenario.config
-            else:
-                from dfmpc.core.scenario import scenario_config
-
-                config = scenario_config(scenario)
-            for key, value in dotted.items():
-                config = replace_path(config, key.replace("__", "."), value)
-            return _shared_scenario(config)
-        except ValidationError as exc:
-            raise _prefixed(exc, "scenario") from None
-
-    def _input_box(self) -> tuple[np.ndarray, np.ndarray]:
-        U = self.scenario.U
-        low, high = _set_boxes(self.scenario)["U"]
-        corners = np.array(np.meshgrid(*zip(low, high))).reshape(U.dim, -1).T if U.dim <= 10 else np.zeros((0, U.dim))
-        if corners.shape[0] == 0 or not all(U.contains(c, tol=1e-12) for c in corners):
-            raise ValidationError("scenario.input_set", "an axis-aligned box U (the action is scaled onto it)", U.H)
-        return np.asarray(low, float), np.asarray(high, float)
-
-    def _initial_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """Box of the initial states this env may start from (x then o)."""
-        s, c = self.scenario, self.config
-        nominal = np.concatenate([s.x0, s.o0])
-        if not s.is_platoon:
-            return nominal.copy(), nominal.copy()
-        # double integrators: (position, speed) pairs
-        noise = np.tile([c.initial_position_noise, c.initial_speed_noise], nominal.size // 2)
-        return nominal - noise, nominal + noise
-
-    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Interval hull of every reachable ``(x, o, k)`` over the episode, padded for float32."""
-        s = self.scenario
-        n_x = self._n_x
-        x_lo, x_hi = self._initial_low[:n_x], self._initial_high[:n_x]
-        o_lo, o_hi = self._initial_low[n_x:], self._initial_high[n_x:]
-        boxes = _set_boxes(s)
-        V_lo, V_hi = boxes["V"]
-        O_boxes = boxes["O"]
-
-        def propagate(
-            M: np.ndarray, E: np.ndarray, lo: np.ndarray, hi: np.ndarray, in_lo: np.ndarray, in_hi: np.ndarray, box: Any
-        ) -> tuple[np.ndarray, np.ndarray]:
-            overall_lo, overall_hi = lo.copy(), hi.copy()
-            for t in range(self.episode_steps):
-                center, radius = 0.5 * (lo + hi), 0.5 * (hi - lo)
-                in_c, in_r = 0.5 * (in_lo + in_hi), 0.5 * (in_hi - in_lo)
-                c_next = M @ center + E @ in_c
-                r_next = np.abs(M) @ radius + np.abs(E) @ in_r
-                lo, hi = c_next - r_next, c_next + r_next
-                if box is not None:
-                    b_lo, b_hi = box(t + 1)
-                    lo, hi = np.maximum(lo, b_lo), np.minimum(hi, b_hi)
-                overall_lo, overall_hi = np.minimum(overall_lo, lo), np.maximum(overall_hi, hi)
-            return overall_lo, overall_hi
-
-        def O_box(t: int) -> tuple[np.ndarray, np.ndarray]:
-            return O_boxes[s.prediction.window_index(t)]
-
-        ex_lo, ex_hi = propagate(self._A, self._B, x_lo, x_hi, self._u_low, self._u_high, None)
-        eo_lo, eo_hi = propagate(self._T, self._S, o_lo, o_hi, V_lo, V_hi, O_box)
-        low = np.concatenate([ex_lo, eo_lo, [0.0]])
-        high = np.concatenate([ex_hi, eo_hi, [float(self.episode_steps)]])
-        pad = 1e-6 * np.maximum(1.0, np.abs(np.concatenate([low, high]))).reshape(2, -1).max(axis=0) + 1e-3
-        low, high = low - pad, high + pad
-        low[-1], high[-1] = 0.0, float(self.episode_steps)
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-            raise ValidationError("observation_space", "finite bounds", (low, high))
-        return low.astype(np.float32), high.astype(np.float32)
 
     # ------------------------------------------------------------------ action conversion
     def action_to_physical(self, action: Any, clip: bool = True) -> np.ndarray:
@@ -428,42 +239,17 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far: ``t`` [s], ``x`` (K+1, 2), ``o`` (K+1, 4), ``u`` (K, 1), ``v`` (K, 2)."""
-        xs = [self._history_x0] + [h[0] for h in self._history] if self._started else [self._x]
-        os_ = [self._history_o0] + [h[1] for h in self._history] if self._started else [self._o]
-        us = [h[2] for h in self._history]
-        vs = [h[3] for h in self._history]
-        return {
-            "t": np.arange(len(xs)) * self.scenario.dt,
-            "x": np.array(xs),
-            "o": np.array(os_),
-            "u": np.array(us).reshape(-1, self._m),
-            "v": np.array(vs).reshape(-1, self._m_o),
-        }
+        return trajectory_of(self)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        limit = getattr(self.spec, "max_episode_steps", None) if self.spec is not None else None
-        if limit is not None and limit < self.episode_steps and not self._warned_limit:
-            self._warned_limit = True
-            gym.logger.warn(
-                f"episode_steps={self.episode_steps} but the TimeLimit of gym.make cuts episodes at "
-                f"max_episode_steps={limit}: pass max_episode_steps={self.episode_steps} to gym.make as well"
-            )
+        if not self._warned_limit:
+            self._warned_limit = warn_short_time_limit(self)
         rng = self.np_random
-        fixed = self.driver.initial_state(rng, self.scenario, self.episode_steps)
-        if fixed is not None:  # a recorded episode starts where the recording does
-            if options:
-                raise ValidationError(
-                    f"options.{sorted(options)[0]}",
-                    f"no initial-state options with the driver {self.driver.name!r} (it starts from its recording)",
-                    sorted(options)[0],
-                )
-            x0, o0 = (np.asarray(z, float).copy() for z in fixed)
-        else:
-            x0, o0 = self._initial_state(rng, options or {})
+        x0, o0 = episode_start(self, rng, options or {})
         self.driver.reset(rng, self.scenario, o0, self.planning_steps)
         self._x, self._o, self._k = x0, o0, 0
         self._history_x0, self._history_o0 = x0.copy(), o0.copy()
@@ -471,14 +257,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._started, self._done = True, False
         self._reset_totals()
         margins = self._margins()
-        info = self._info(
-            margins,
-            np.zeros(self._m),
-            np.zeros(self._m_o),
-            np.zeros(self._m, np.float32),
-            False,
-            0.0,
-            dict.fromkeys(REWARD_TERMS, 0.0),
+        zeros = dict.fromkeys(REWARD_TERMS, 0.0)
+        info = step_info(
+            self, margins, np.zeros(self._m), np.zeros(self._m_o), np.zeros(self._m, np.float32), 0.0, zeros
         )
         info["driver"] = self.driver.name
         if self.render_mode == "human":
@@ -492,16 +273,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("PlatoonEnv: call reset() before step()")
         if self._done:
             raise RuntimeError("PlatoonEnv: the episode has ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (self._m,):
-            if a.size != self._m:
-                raise ValidationError("action", f"an array of shape ({self._m},)", a)
-            a = a.reshape(self._m)
-        if not np.all(np.isfinite(a)):
-            raise ValidationError("action", "finite values in [-1, 1] (no NaN or inf)", a)
-        a_clipped = np.clip(a, -1.0, 1.0)
-        clip_amount = float(np.max(np.abs(a - a_clipped)))
-        clipped = clip_amount > 0.0
+        a_clipped, clip_amount = clip_action(action, self._m)
         u = np.clip(self._u_mid + self._u_half * a_clipped, self._u_low, self._u_high)
 
         x, o, k = self._x, self._o, self._k
@@ -515,24 +287,18 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         margins = self._margins()
         violation = float(max(0.0, -float(np.min(margins))))
         cost = 1.0 if violation > 0.0 else 0.0
-        c = self.config
-        terms = {
-            "stage_cost": -c.stage_cost_scale * stage,
-            "violation": -c.violation_weight * violation,
-            "unsafe": -c.unsafe_weight * cost,
-            "action_clip": -c.clip_weight * clip_amount,
-        }
+        terms = reward_terms(self.config, stage, violation, cost, clip_amount)
         reward = float(sum(terms.values()))
-        v_out, o_out = self._assumption_distance(k, o, v, self._o)
+        v_out, o_out = assumption_distance(self.scenario, k, o, v, self._o)
         assumption = max(v_out, o_out)
-        self._tally.add_step(
+        self.tally.add_step(
             {"cost": cost, "constraint_violation": violation, "assumption_violation": assumption, "stage_cost": stage},
             reward,
         )
-        terminated = bool(c.terminate_on_violation and cost > 0)
+        terminated = bool(self.config.terminate_on_violation and cost > 0)
         truncated = bool(self._k >= self.episode_steps)
         self._done = terminated or truncated
-        info = self._info(margins, u, v, a_clipped.astype(np.float32), clipped, clip_amount, terms)
+        info = step_info(self, margins, u, v, a_clipped.astype(np.float32), clip_amount, terms)
         info["stage_cost"] = stage
         info["assumption_violation"] = assumption
         info["assumption_violation_v"] = v_out
@@ -568,57 +334,6 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         super().close()
 
     # ------------------------------------------------------------------ internals
-    def _initial_state(self, rng: np.random.Generator, options: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        s = self.scenario
-        unknown = sorted(set(options) - {"x", "o"})
-        if unknown:
-            raise ValidationError(f"options.{unknown[0]}", "reset options among ['o', 'x']", unknown[0])
-        if "x" in options or "o" in options:
-            x = as_vector(options.get("x", s.x0), "options.x", self._n_x)
-            o = as_vector(options.get("o", s.o0), "options.o", self._n_o)
-            lo, hi = self._initial_low, self._initial_high
-            for name, value, l, h in (
-                ("options.x", x, lo[: self._n_x], hi[: self._n_x]),
-                ("options.o", o, lo[self._n_x :], hi[self._n_x :]),
-            ):
-                if np.any(value < l - 1e-9) or np.any(value > h + 1e-9):
-                    raise ValidationError(
-                        name,
-                        f"a state in the initial range [{np.round(l, 4).tolist()}, {np.round(h, 4).tolist()}]",
-                        value,
-                        "the observation bounds assume it; change initial_*_noise or the scenario's initial state",
-                    )
-            s.validate_initial_state(x, o, field="options")
-            self._check_viable(o, "options.o")
-            return x.copy(), o.copy()
-        if not self.config.randomize_initial_state:
-            return np.array(s.x0, float), np.array(s.o0, float)
-        lo, hi = self._initial_low, self._initial_high
-        O0 = s.O(0)
-        for _ in range(self.config.max_initial_attempts):
-            z = lo + rng.random(lo.size) * (hi - lo)
-            x, o = z[: self._n_x], z[self._n_x :]
-            if not O0.contains(o) or np.any(self._g - self._F @ x - self._G @ o < 0):
-                continue
-            _, radius = chebyshev_center(s, self.planning_steps, o)
-            if np.isfinite(radius) and radius >= MIN_INITIAL_RADIUS:
-                return x, o
-        raise ValidationError(
-            "randomize_initial_state",
-            "an initial range that contains admissible states",
-            f"none in {self.config.max_initial_attempts} attempts",
-            "reduce initial_position_noise / initial_speed_noise",
-        )
-
-    def _check_viable(self, o: np.ndarray, field_name: str) -> None:
-        _, radius = chebyshev_center(self.scenario, self.planning_steps, o)
-        if not (np.isfinite(radius) and radius >= 0):
-            raise ValidationError(
-                field_name,
-                "an environment state from which an admissible trajectory exists (non-empty W_ep)",
-                o,
-            )
-
     def _margins(self) -> np.ndarray:
         return self._g - self._F @ self._x - self._G @ self._o
 
@@ -636,100 +351,10 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._clipped = float(np.max(np.abs(obs.astype(float) - raw)) if np.any(obs != raw.astype(np.float32)) else 0.0)
         return obs
 
-    def _assumption_distance(self, k: int, o: np.ndarray, v: np.ndarray, o_next: np.ndarray) -> tuple[float, float]:
-        """How far the humans left the prediction sets at this step (the standing assumption):
-        ``max(0, max(H v - h))`` over ``V_{0|k}`` and the same for ``o(k+1)`` over ``O(k+1)``."""
-        sets = self.scenario.prediction
-        H_v, h_v = sets.input_sets(k, o)[0]
-        H_o, h_o = sets.state_sets(k + 1, o_next)[0]
-        v_out = float(max(0.0, float(np.max(H_v @ v - h_v))))
-        o_out = float(max(0.0, float(np.max(H_o @ o_next - h_o))))
-        return v_out, o_out
-
     def _reset_totals(self) -> None:
-        self._tally = SafetyTally()
-
-    def _info(
-        self,
-        margins: np.ndarray,
-        u: np.ndarray,
-        v: np.ndarray,
-        action: np.ndarray,
-        clipped: bool,
-        clip_amount: float,
-        terms: dict[str, float],
-    ) -> dict[str, Any]:
-        violation = float(max(0.0, -float(np.min(margins))))
-        t = self._tally
-        return {
-            "x": self._x.copy(),
-            "o": self._o.copy(),
-            "k": int(self._k),
-            "u": np.array(u, float),
-            "v": np.array(v, float),
-            "action": np.array(action, np.float32),
-            "action_clipped": bool(clipped),
-            "action_clip_amount": float(clip_amount),
-            "cost": 1.0 if violation > 0.0 else 0.0,
-            "constraint_violation": violation,
-            "margins": margins.copy(),
-            "reward_terms": dict(terms),
-            # the running totals of the episode (SafetyTally's definitions, docs/records.md)
-            "episode_cost": float(t.violations),
-            "episode_violations": int(t.violations),
-            "episode_max_violation": float(t.max_violation),
-            "episode_return": float(t.ret),
-            "episode_stage_cost": float(t.stage_cost),
-            "episode_assumption_failures": int(t.assumption_failures),
-            "episode_max_assumption_violation": float(t.max_assumption_violation),
-        }
+        self.tally = SafetyTally()
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_renderer"] = None  # pygame surfaces do not pickle; rebuilt on the next render()
         return state
-
-
-def _set_boxes(scenario: Scenario) -> dict[str, Any]:
-    """Bounding boxes of ``U``, ``V`` and every window of ``O(t)`` (LPs, once per scenario)."""
-
-    def compute() -> dict[str, Any]:
-        return {
-            "U": scenario.U.bounding_box(),
-            "V": scenario.V.bounding_box(),
-            "O": [w.set.bounding_box() for w in scenario.prediction.windows],
-        }
-
-    return scenario_cache(scenario).memo(("boxes",), compute, per_state=False)  # type: ignore[no-any-return]
-
-
-_SCENARIOS: OrderedDict[ScenarioConfig, Scenario] = OrderedDict()
-
-
-def _shared_scenario(config: ScenarioConfig) -> Scenario:
-    """One :class:`Scenario` per configuration and process (a few kept).
-
-    Scenarios are immutable, and sharing them lets every environment of a process (a
-    ``DummyVecEnv``, the envs of a test run) share the cached admissible-set matrices and the
-    drivers' per-scenario results instead of rebuilding them.
-    """
-    scenario = _SCENARIOS.get(config)
-    if scenario is None:
-        scenario = load_scenario(config)
-        _SCENARIOS[config] = scenario
-        if len(_SCENARIOS) > 8:
-            _SCENARIOS.popitem(last=False)
-    else:
-        _SCENARIOS.move_to_end(config)
-    return scenario
-
-
-def _prefixed(exc: ValidationError, prefix: str) -> ValidationError:
-    """The same error with ``prefix.`` in front of its field (type, expected value and hint kept)."""
-    # not copy.copy: ValidationError cannot be rebuilt from its args alone
-    cls = type(exc)
-    new = Exception.__new__(cls)
-    new.__dict__.update(exc.__dict__)
-    new.field = f"{prefix}.{exc.field}"
-    new.args = (f"{prefix}.{exc.args[0]}" if exc.args else new.field,)
-    return new

@@ -91,6 +91,120 @@ class RowGenSettings:
     qp: QPSettings = field(default_factory=QPSettings)
 
 
+def master_objective(
+    st: OCPStructure,
+    settings: RowGenSettings,
+    query: _Query,
+    anchor: np.ndarray | None,
+    H: np.ndarray,
+    f: np.ndarray,
+    scale: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The master's objective ``theta' H_obj theta + 2 f_obj' theta`` (before scaling by ``scale``)."""
+    if query.objective == "filter":
+        if query.proposal is None:
+            raise ValueError("proposal: expected the proposed input for objective='filter', received None")
+        # ||u_0 - a||^2 + eps ||theta_rest - anchor_rest||^2: the regularizer does not involve
+        # u_0, so a safe proposal comes back exactly (u_0 = a) and an unsafe one is projected;
+        # it makes the rest of the plan unique (the closest to the candidate) and the QP
+        # strongly convex.  (Everything is divided by `scale` because the master multiplies by it.)
+        a = np.atleast_1d(np.asarray(query.proposal, float))
+        m = st.m
+        eps = settings.filter_regularization
+        center = np.zeros(st.n_theta) if anchor is None else np.asarray(anchor, float)
+        H_obj = np.diag(np.full(st.n_theta, eps / scale))
+        f_obj = -(eps / scale) * center
+        H_obj[:m, :m] = np.eye(m) / scale
+        f_obj[:m] = -a / scale
+        return H_obj, f_obj
+    if anchor is None or settings.anchor <= 0 or not st.n_M:
+        return H, f
+    # tiny proximal term on the feedback gains towards a feasible policy (the candidate): the
+    # cost does not depend on the gains in most directions, and without an anchor the
+    # relaxation may return gains that violate rows outside the working set
+    rho = settings.anchor / scale
+    H_obj, f_obj = H.copy(), f.copy()
+    idx = np.arange(st.n_mu, st.n_theta)
+    H_obj[idx, idx] += rho
+    f_obj[idx] -= rho * np.asarray(anchor)[idx]
+    return H_obj, f_obj
+
+
+def master_qp(
+    st: OCPStructure,
+    det: np.ndarray,
+    backoff: float,
+    R: np.ndarray,
+    P: np.ndarray,
+    q: np.ndarray,
+    d: np.ndarray,
+    cuts: list[tuple[int, np.ndarray]] | None,
+) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, int]:
+    """The master's constraints in ``z = (theta, lambda_1, ..., lambda_|R|)``: ``(Aeq, beq, Gin, hin,
+    number of multipliers)``.  Each row ``j`` of ``R`` is dualized against ``{w : P w <= q}``
+    (``P' lambda_j = a_j(theta)``, ``q' lambda_j <= b_j(theta)``, module docstring), the deterministic
+    rows ``det`` act on ``mu`` only, and ``cuts`` are cutting planes of rows outside ``R`` at known
+    points of ``W``; every inequality is tightened by ``backoff``."""
+    nR, nW = R.size, P.shape[0]
+    n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
+    n_z = n_th + nR * nW
+    Aeq, beq = _dual_equalities(st, R, P, n_z)
+    # inequalities  q' lambda_j + Gam_j mu <= -d_j - backoff ; deterministic rows on mu only
+    Gmu = np.vstack([st.Gam[R, :n_mu], st.Gam[det, :n_mu]])
+    Gtop = sp.hstack([sp.csr_matrix(Gmu), sp.csr_matrix((nR + det.size, n_M))], format="csr")
+    qblock = sp.vstack(
+        [
+            sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(q[None, :]), format="csr"),
+            sp.csr_matrix((det.size, nR * nW)),
+        ],
+        format="csr",
+    )
+    Gin = sp.hstack([Gtop, qblock], format="csc")
+    hin = np.concatenate([-d[R] - backoff, -d[det] - backoff])
+    if cuts:
+        # cutting planes  d_j + Gam_j (mu + M w) + Sw_j w <= 0  at known points w of W
+        js = np.array([j for j, _ in cuts], dtype=int)
+        ws = np.array([w for _, w in cuts])
+        C = np.zeros((js.size, n_z))
+        C[:, :n_mu] = st.Gam[js, :n_mu]
+        if n_M:
+            C[:, n_mu:n_th] = st.Gam_t[js] * ws[:, st.midx[:, 1]]
+        Gin = sp.vstack([Gin, sp.csr_matrix(C)], format="csc")
+        hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - backoff])
+    return Aeq, beq, Gin, hin, nR * nW
+
+
+def _dual_equalities(st: OCPStructure, R: np.ndarray, P: np.ndarray, n_z: int) -> tuple[sp.csc_matrix, np.ndarray]:
+    """``P' lambda_j - Dm_j m = Sw_j`` for every row ``j`` of ``R`` (``m``: the gains' entries)."""
+    nR, nw = R.size, P.shape[1]
+    n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
+    if n_M:
+        Gt = st.Gam_t[R]  # (nR, n_M)
+        rows = (np.arange(nR)[:, None] * nw + st.midx[None, :, 1]).ravel()
+        cols = np.tile(n_mu + np.arange(n_M), nR)
+        vals = -Gt.ravel()
+        keep = vals != 0
+        Dm = sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(nR * nw, n_z))
+    else:
+        Dm = sp.csc_matrix((nR * nw, n_z))
+    lam_block = sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(P.T), format="csr")
+    Aeq = Dm + sp.hstack([sp.csr_matrix((nR * nw, n_th)), lam_block], format="csc")
+    return Aeq, st.Sw[R].ravel()
+
+
+@dataclass
+class _Rounds:
+    """The state of one row generation: the working set, the known worst cases of rows outside it,
+    and the verdict so far."""
+
+    R: np.ndarray
+    known: dict[int, np.ndarray]
+    status: str = "max_iterations"
+    theta: np.ndarray | None = None
+    check: RowCheck | None = None
+    retried_full: bool = False
+
+
 @dataclass
 class MasterOutcome:
     status: str
@@ -180,58 +294,18 @@ class RowGenerationOCP:
         fixed_u0: np.ndarray | None = None,
         settings: QPSettings | None = None,
     ) -> QPResult:
-        st = self.structure
-        P = W.P[Wrows]
-        q = W.q[Wrows]
-        nR, nW, nw = R.size, P.shape[0], P.shape[1]
-        n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
-        n_z = n_th + nR * nW
-        # equalities  P' lambda_j - Dm_j m = Sw_j
-        if n_M:
-            Gt = st.Gam_t[R]  # (nR, n_M)
-            rows = (np.arange(nR)[:, None] * nw + st.midx[None, :, 1]).ravel()
-            cols = np.tile(n_mu + np.arange(n_M), nR)
-            vals = -Gt.ravel()
-            keep = vals != 0
-            Dm = sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(nR * nw, n_z))
-        else:
-            Dm = sp.csc_matrix((nR * nw, n_z))
-        PT = sp.csr_matrix(P.T)
-        lam_block = sp.kron(sp.eye(nR, format="csr"), PT, format="csr")
-        Aeq = Dm + sp.hstack([sp.csr_matrix((nR * nw, n_th)), lam_block], format="csc")
-        beq = st.Sw[R].ravel()
-        # inequalities  q' lambda_j + Gam_j mu <= -d_j - backoff ; deterministic rows on mu only
-        det = self._det_idx
-        Gmu = np.vstack([st.Gam[R, :n_mu], st.Gam[det, :n_mu]])
-        Gtop = sp.hstack([sp.csr_matrix(Gmu), sp.csr_matrix((nR + det.size, n_M))], format="csr")
-        qblock = sp.vstack(
-            [
-                sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(q[None, :]), format="csr"),
-                sp.csr_matrix((det.size, nR * nW)),
-            ],
-            format="csr",
-        )
-        Gin = sp.hstack([Gtop, qblock], format="csc")
-        backoff = self.settings.backoff
-        hin = np.concatenate([-d[R] - backoff, -d[det] - backoff])
-        if cuts:
-            # cutting planes  d_j + Gam_j (mu + M w) + Sw_j w <= 0  at known points w of W
-            js = np.array([j for j, _ in cuts], dtype=int)
-            ws = np.array([w for _, w in cuts])
-            C = np.zeros((js.size, n_z))
-            C[:, :n_mu] = st.Gam[js, :n_mu]
-            if n_M:
-                C[:, n_mu:n_th] = st.Gam_t[js] * ws[:, st.midx[:, 1]]
-            Gin = sp.vstack([Gin, sp.csr_matrix(C)], format="csc")
-            hin = np.concatenate([hin, -d[js] - np.einsum("ij,ij->i", st.Sw[js], ws) - backoff])
-        Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((nR * nW, nR * nW))], format="csc")
-        cq = np.concatenate([2 * scale * f, np.zeros(nR * nW)])
-        lo = np.concatenate([np.full(n_th, -np.inf), np.zeros(nR * nW)])
+        """The master QP with the rows ``R`` dualized against the rows ``Wrows`` of ``W`` (:func:`master_qp`)."""
+        data = master_qp(self.structure, self._det_idx, self.settings.backoff, R, W.P[Wrows], W.q[Wrows], d, cuts)
+        Aeq, beq, Gin, hin, n_lam = data
+        n_th = self.structure.n_theta
+        Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((n_lam, n_lam))], format="csc")
+        cq = np.concatenate([2 * scale * f, np.zeros(n_lam)])
+        lo = np.concatenate([np.full(n_th, -np.inf), np.zeros(n_lam)])
         hi = None
         if fixed_u0 is not None:  # u_0 = mu_0 pinned (the shield's "is this input safe?" question)
-            hi = np.full(n_z, np.inf)
-            lo[: st.m] = fixed_u0
-            hi[: st.m] = fixed_u0
+            hi = np.full(n_th + n_lam, np.inf)
+            lo[: self.structure.m] = fixed_u0
+            hi[: self.structure.m] = fixed_u0
         return solve_qp(Pq, cq, Aeq, beq, Gin, hin, lo, hi, settings or self.settings.qp)
 
     # ------------------------------------------------------------------ solve
@@ -288,39 +362,6 @@ class RowGenerationOCP:
                 return retry
         return out
 
-    def _objective(
-        self, query: _Query, anchor: np.ndarray | None, H: np.ndarray, f: np.ndarray, scale: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The master's objective ``theta' H_obj theta + 2 f_obj' theta`` (before scaling by ``scale``)."""
-        st = self.structure
-        if query.objective == "filter":
-            if query.proposal is None:
-                raise ValueError("proposal: expected the proposed input for objective='filter', received None")
-            # ||u_0 - a||^2 + eps ||theta_rest - anchor_rest||^2: the regularizer does not involve
-            # u_0, so a safe proposal comes back exactly (u_0 = a) and an unsafe one is projected;
-            # it makes the rest of the plan unique (the closest to the candidate) and the QP
-            # strongly convex.  (Everything is divided by `scale` because the master multiplies by it.)
-            a = np.atleast_1d(np.asarray(query.proposal, float))
-            m = st.m
-            eps = self.settings.filter_regularization
-            center = np.zeros(st.n_theta) if anchor is None else np.asarray(anchor, float)
-            H_obj = np.diag(np.full(st.n_theta, eps / scale))
-            f_obj = -(eps / scale) * center
-            H_obj[:m, :m] = np.eye(m) / scale
-            f_obj[:m] = -a / scale
-            return H_obj, f_obj
-        if anchor is None or self.settings.anchor <= 0 or not st.n_M:
-            return H, f
-        # tiny proximal term on the feedback gains towards a feasible policy (the candidate): the
-        # cost does not depend on the gains in most directions, and without an anchor the
-        # relaxation may return gains that violate rows outside the working set
-        rho = self.settings.anchor / scale
-        H_obj, f_obj = H.copy(), f.copy()
-        idx = np.arange(st.n_mu, st.n_theta)
-        H_obj[idx, idx] += rho
-        f_obj[idx] -= rho * np.asarray(anchor)[idx]
-        return H_obj, f_obj
-
     def _working_set(
         self, query: _Query, warm: WarmStart, labels: list[Hashable]
     ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
@@ -349,10 +390,9 @@ class RowGenerationOCP:
         info: dict[str, Any] = {"rounds": 0, "lp_calls": 0, "qp_iterations": 0, "qp_time": 0.0}
         H, f, c0 = st.cost(x, w_hat)
         scale = 1.0 / max(1.0, c0)
-        H_obj, f_obj = self._objective(query, warm.anchor, H, f, scale)
+        H_obj, f_obj = master_objective(self.structure, self.settings, query, warm.anchor, H, f, scale)
         d = st.d(x, o)
         labels = self.labels(k)
-        robust = self._robust_idx
         Wrows = self.multiplier_rows(W)
         R, known = self._working_set(query, warm, labels)
         info["warm_rows"] = int(R.size)
@@ -364,63 +404,81 @@ class RowGenerationOCP:
             # give up early rather than iterate for long)
             qp_settings = dataclasses.replace(qp_settings, confirm_infeasible=False, fallbacks=(), max_iter=60)
             fixed_u0 = np.atleast_1d(np.asarray(fixed_u0, float))
-        status, theta, check = "max_iterations", None, None
-        retried_full = False
+        run = _Rounds(R, known)
         for rnd in range(self.settings.max_rounds):
             info["rounds"] = rnd + 1
-            in_R = set(R.tolist())
-            cuts = [(j, w) for j, w in known.items() if j not in in_R]
-            res = self._master(R, W, Wrows, d, H_obj, f_obj, scale, cuts, fixed_u0=fixed_u0, settings=qp_settings)
+            in_R = set(run.R.tolist())
+            cuts = [(j, w) for j, w in run.known.items() if j not in in_R]
+            res = self._master(run.R, W, Wrows, d, H_obj, f_obj, scale, cuts, fixed_u0=fixed_u0, settings=qp_settings)
             info["qp_iterations"] += res.iterations
             info["qp_time"] += res.solver_time
             info["solver"] = res.solver
             info["attempts"] = res.attempts
-            if not res.ok:
-                if res.status != "infeasible" and fixed_u0 is None and not retried_full and R.size < robust.size:
-                    # a numerical failure on part of the rows: the master with every row dualized
-                    # is better conditioned on thin admissible sets (one retry)
-                    retried_full = True
-                    info["retried_on_all_rows"] = res.status
-                    log.info("k=%d: master %s on %d of %d rows; retrying on all", k, res.status, R.size, robust.size)
-                    R = robust.copy()
-                    continue
-                # an infeasible relaxation means an infeasible OCP (no need to add rows)
-                status, theta = res.status, None
+            done = (
+                self._certify_round(run, res, query, W, labels, info) if res.ok else self._failed(run, res, query, info)
+            )
+            if done:
                 break
-            assert res.x is not None
-            theta = res.x[: st.n_theta]
-            A_rows, b_rows = st.rows_at(theta, x, o)
-            check = self.oracle.check(W, A_rows[robust], b_rows[robust], [labels[j] for j in robust])
-            info["lp_calls"] += check.lp_calls
-            for i_, w in check.witness.items():
-                known[int(robust[i_])] = w
-            bad = robust[~check.ok]
-            if bad.size == 0:
-                # deterministic rows are exact in the master up to solver tolerance: verify them too
-                det = self._det_idx
-                if det.size and np.max(-b_rows[det]) > self.settings.tol:
-                    status, theta = "numerical_check_failed", None
-                else:
-                    status = "optimal"
-                break
-            new = np.setdiff1d(bad, R)
-            if new.size == 0:
-                # rows already dualized came out violated: the QP answer is not accurate enough
-                if not retried_full:
-                    retried_full = True
-                    log.info("k=%d: dualized rows violated by %.2e after the master; retrying", k, check.max_violation)
-                    R = robust.copy()
-                    continue
-                status, theta = "numerical_check_failed", None
-                info["max_violation"] = check.max_violation
-                break
-            R = np.union1d(R, new)
-        info["working_rows"] = int(R.size)
+        info["working_rows"] = int(run.R.size)
         info["solve_time"] = time.perf_counter() - t0
-        if status != "optimal" or theta is None or check is None:
-            return MasterOutcome(status, None, float("nan"), check, W, w_hat, info)
-        info["active_rows"] = self._remember(k, labels, -check.value)
-        return MasterOutcome("optimal", theta, st.cost_value(theta, H, f, c0), check, W, w_hat, info)
+        if run.status != "optimal" or run.theta is None or run.check is None:
+            return MasterOutcome(run.status, None, float("nan"), run.check, W, w_hat, info)
+        info["active_rows"] = self._remember(k, labels, -run.check.value)
+        return MasterOutcome("optimal", run.theta, st.cost_value(run.theta, H, f, c0), run.check, W, w_hat, info)
+
+    def _failed(self, run: _Rounds, res: QPResult, query: _Query, info: dict[str, Any]) -> bool:
+        """A master that did not solve: retry once with every row dualized (a numerical failure on part
+        of the rows), else stop with its status.  ``True`` when the rounds end."""
+        robust = self._robust_idx
+        if res.status != "infeasible" and query.fixed_u0 is None and not run.retried_full and run.R.size < robust.size:
+            # the master with every row dualized is better conditioned on thin admissible sets (one retry)
+            run.retried_full = True
+            info["retried_on_all_rows"] = res.status
+            log.info("k=%d: master %s on %d of %d rows; retrying on all", query.k, res.status, run.R.size, robust.size)
+            run.R = robust.copy()
+            return False
+        # an infeasible relaxation means an infeasible OCP (no need to add rows)
+        run.status, run.theta = res.status, None
+        return True
+
+    def _certify_round(
+        self, run: _Rounds, res: QPResult, query: _Query, W: AdmissibleSet, labels: list[Hashable], info: dict[str, Any]
+    ) -> bool:
+        """Certify every robust row at the master's policy: accept it, add the violated rows, or (rows
+        of the working set violated) retry on all rows once.  ``True`` when the rounds end."""
+        st, robust = self.structure, self._robust_idx
+        assert res.x is not None
+        run.theta = res.x[: st.n_theta]
+        A_rows, b_rows = st.rows_at(run.theta, query.x, query.o)
+        check = self.oracle.check(W, A_rows[robust], b_rows[robust], [labels[j] for j in robust])
+        run.check = check
+        info["lp_calls"] += check.lp_calls
+        for i_, w in check.witness.items():
+            run.known[int(robust[i_])] = w
+        bad = robust[~check.ok]
+        if bad.size == 0:
+            # deterministic rows are exact in the master up to solver tolerance: verify them too
+            det = self._det_idx
+            if det.size and np.max(-b_rows[det]) > self.settings.tol:
+                run.status, run.theta = "numerical_check_failed", None
+            else:
+                run.status = "optimal"
+            return True
+        new = np.setdiff1d(bad, run.R)
+        if new.size == 0:
+            # rows already dualized came out violated: the QP answer is not accurate enough
+            if not run.retried_full:
+                run.retried_full = True
+                log.info(
+                    "k=%d: dualized rows violated by %.2e after the master; retrying", query.k, check.max_violation
+                )
+                run.R = robust.copy()
+                return False
+            run.status, run.theta = "numerical_check_failed", None
+            info["max_violation"] = check.max_violation
+            return True
+        run.R = np.union1d(run.R, new)
+        return False
 
     def remember(self, k: int, margins: np.ndarray) -> int:
         """Warm start for the next step from certified lower bounds on every row's margin (all rows,

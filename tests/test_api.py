@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from dfmpc.agents.policy import DFMPCPolicy
 from dfmpc.agents.shield import DFMPCShield
-from dfmpc.controllers.dfmpc import DFMPC, DFMPCController
+from dfmpc.controllers.dfmpc import DFMPC, DFMPCConfig, DFMPCController
 from dfmpc.core.errors import ValidationError
 from dfmpc.ocp.rowgen import RowGenSettings
 from dfmpc.ocp.solution import Solution
+from shifted import worst_row
 
 import dfmpc  # noqa: F401  (registers the environment)
 
@@ -21,12 +22,26 @@ import dfmpc  # noqa: F401  (registers the environment)
 def test_controllers_do_not_share_or_change_the_callers_settings(paper):
     settings = RowGenSettings()
     before = settings.qp
-    a = DFMPC(paper, settings=settings, solver="PIQP")
-    b = DFMPC(paper, settings=settings, solver="CLARABEL")
+    a = DFMPC(paper, rowgen=settings)
+    b = DFMPC(paper, DFMPCConfig(rowgen=settings))
     assert settings.qp is before and settings.qp.solver == "PIQP"
-    assert a.settings is not settings and a.settings.qp.solver == "PIQP" and b.settings.qp.solver == "CLARABEL"
+    assert a.settings is not settings and b.settings is not a.settings and a.settings.qp.solver == "PIQP"
     a.settings.backoff = 1e-3
     assert b.settings.backoff == settings.backoff != 1e-3
+
+
+def test_the_qp_solver_is_set_in_one_place(paper):
+    """No argument silently overrides the settings: a solver given both ways must agree, and a
+    setting of another name is refused."""
+    from dfmpc.ocp.qp import QPSettings
+
+    clarabel = RowGenSettings(qp=QPSettings(solver="CLARABEL"))
+    assert DFMPC(paper, rowgen=clarabel).settings.qp.solver == "CLARABEL"
+    assert DFMPC(paper, rowgen=clarabel, solver="clarabel").solver == "CLARABEL"
+    with pytest.raises(ValidationError, match="solver: expected the solver of rowgen.qp"):
+        DFMPC(paper, rowgen=clarabel, solver="PIQP")
+    with pytest.raises(ValidationError, match="settings: expected a field of DFMPCConfig"):
+        DFMPC(paper, settings=clarabel)
 
 
 def test_a_steps_status_is_its_solutions_and_cannot_disagree_with_it(paper):
@@ -53,7 +68,13 @@ def test_policy_predict_names_a_bad_observation(paper):
     with pytest.raises(ValidationError, match="observation"):
         policy.predict(np.where(np.arange(obs.size) == 0, np.nan, obs))
     action, _ = policy.predict(obs)
-    assert action.shape == (1,)
+    assert action.shape == (1,) and action.dtype == np.float32
+    # the DFMPC's first input at the paper's start (its policy certified by every row's own LP, at
+    # the paper's optimal cost), mapped from U = [-6, 4] onto [-1, 1]
+    sol = policy.last.solution
+    assert sol.objective == pytest.approx(10968.914, rel=1e-5)
+    assert worst_row(paper, (sol.mu, sol.M), paper.x0, paper.o0, 0) <= 1e-6
+    assert -6.0 + 5.0 * (float(action[0]) + 1.0) == pytest.approx(float(sol.u0[0]), abs=1e-5)
 
 
 def test_shield_nan_action_is_a_validation_error():
