@@ -365,3 +365,113 @@ def sequence_cost(scenario, x, u) -> float:  # type: ignore[no-untyped-def]
         J += float(xs @ Q @ xs + u[t] @ R @ u[t])
         xs = A @ xs + B @ u[t]
     return J + float(xs @ P @ xs)
+
+
+# ----------------------------------------------------------------------------- the paper's assumptions, by LPs here
+def _support(H, h, direction) -> float:  # type: ignore[no-untyped-def]
+    """max direction' x over {x : H x <= h} by a scipy LP (inf when unbounded)."""
+    res = linprog(-np.asarray(direction, float), A_ub=H, b_ub=h, bounds=(None, None), method="highs")
+    if res.status == 3:
+        return float("inf")
+    assert res.status == 0, res.message
+    return float(-res.fun)
+
+
+def _excess(outer_H, outer_h, inner_H, inner_h) -> float:  # type: ignore[no-untyped-def]
+    """How far {inner} leaves {outer}: max over outer's rows of (support of inner) - offset."""
+    return max(_support(inner_H, inner_h, row) - b for row, b in zip(outer_H, outer_h))
+
+
+def chebyshev_radius(scenario, k: int, o_k) -> float:  # type: ignore[no-untyped-def]
+    """The radius of the largest ball in the admissible set of eq. (O_pred), in the coordinates of the
+    environment inputs (v_0, ..., v_{N-1}): the states o_i are eliminated by the dynamics."""
+    _, _, Aub, bub, n_o, m_o, N = lifted_admissible_set(scenario, k, np.asarray(o_k, float))
+    T, S = np.asarray(scenario.T, float), np.asarray(scenario.S, float)
+    Phi, phi = np.zeros((N * n_o, N * m_o)), np.zeros(N * n_o)
+    o = np.asarray(o_k, float)
+    for i in range(1, N + 1):  # o_i = T^i o_k + sum_j T^(i-1-j) S v_j
+        o = T @ o
+        phi[(i - 1) * n_o : i * n_o] = o
+        for j in range(i):
+            Phi[(i - 1) * n_o : i * n_o, j * m_o : (j + 1) * m_o] = np.linalg.matrix_power(T, i - 1 - j) @ S
+    A = Aub[:, : N * n_o] @ Phi + Aub[:, N * n_o :]
+    b = bub - Aub[:, : N * n_o] @ phi
+    norms = np.linalg.norm(A, axis=1)
+    keep = norms > 0
+    assert np.all(b[~keep] >= 0)
+    cost = np.zeros(A.shape[1] + 1)
+    cost[-1] = -1.0
+    res = linprog(
+        cost,
+        A_ub=np.hstack([A[keep], norms[keep, None]]),
+        b_ub=b[keep],
+        bounds=[(None, None)] * A.shape[1] + [(0, None)],
+        method="highs",
+    )
+    assert res.status in (0, 2), res.message
+    return float(res.x[-1]) if res.status == 0 else float("-inf")
+
+
+def assumption_numbers(scenario, k_max: int | None = None) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """The numbers behind Assumptions 2, 3, 6 and the ball of the paper, from the scenario's data:
+    the LQR law from scipy's DARE (compared with the terminal law the scenario uses), X_f, the target
+    region O_f, O(t), U and the admissible set at (0, o(0)); every containment is a scipy LP per row.
+
+    ``kappa_error``: max |kappa - K_dare|; ``xf_bounded``: 1 when every coordinate is bounded on X_f;
+    ``origin_margin``: min h of X_f; ``input_excess``: kappa X_f outside U; ``invariance_excess``:
+    (A + B kappa) X_f outside X_f; ``spectral_radius`` of A + B kappa; ``row_excess``: the largest
+    row of F x + G o - g over X_f x O_f; ``prediction_excess``: O(k + N) outside O_f for k < k_max
+    (default 2 N); ``cost_decrease``: the largest eigenvalue of A_K'P A_K - P + Q + kappa'R kappa;
+    ``radius``: the Chebyshev radius of the admissible set at k = 0."""
+    A, B = np.asarray(scenario.A, float), np.asarray(scenario.B, float)
+    Q, R = np.asarray(scenario.Q, float), np.asarray(scenario.R, float)
+    P = terminal_cost_matrix(scenario)
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    term = scenario.terminal
+    kappa = np.asarray(term.kappa, float)
+    Hf, hf = np.asarray(term.X_f.H, float), np.asarray(term.X_f.h, float)
+    A_K = A + B @ kappa
+    n = A.shape[0]
+    box = [_support(Hf, hf, s * e) for e in np.eye(n) for s in (1.0, -1.0)]
+    HU, hU = np.asarray(scenario.U.H, float), np.asarray(scenario.U.h, float)
+    target = scenario.target_region
+    Ht, ht = np.asarray(target.H, float), np.asarray(target.h, float)
+    F, G, g = (np.asarray(a, float) for a in (scenario.F, scenario.G, scenario.g))
+    rows = [
+        (_support(Hf, hf, F[r]) if np.any(F[r]) else 0.0) + (_support(Ht, ht, G[r]) if np.any(G[r]) else 0.0) - g[r]
+        for r in range(F.shape[0])
+    ]
+    N = scenario.N
+    k_max = 2 * N if k_max is None else k_max
+    pred = max(_excess(Ht, ht, scenario.O(k + N).H, scenario.O(k + N).h) for k in range(k_max))
+    D = A_K.T @ P @ A_K - P + Q + kappa.T @ R @ kappa
+    return {
+        "kappa_error": float(np.max(np.abs(kappa - K))),
+        "xf_bounded": float(all(np.isfinite(box))),
+        "origin_margin": float(np.min(hf)),
+        "input_excess": float(max(_support(Hf, hf, row @ kappa) - b for row, b in zip(HU, hU))),
+        "invariance_excess": float(max(_support(Hf, hf, row @ A_K) - b for row, b in zip(Hf, hf))),
+        "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A_K)))),
+        "row_excess": float(max(rows)),
+        "prediction_excess": float(pred),
+        "cost_decrease": float(np.max(np.linalg.eigvalsh(0.5 * (D + D.T)))),
+        "radius": chebyshev_radius(scenario, 0, scenario.o0),
+    }
+
+
+def assumptions_hold(numbers: dict[str, float], tol: float = 1e-7) -> dict[str, bool]:
+    """The verdicts of Assumptions 2, 3, 6 and the ball from :func:`assumption_numbers` (LP round-off
+    ``tol``; the cost decrease is 0 in exact arithmetic for the LQR law, so only round-off is allowed)."""
+    return {
+        "2": bool(
+            numbers["kappa_error"] <= 1e-6
+            and numbers["xf_bounded"] == 1.0
+            and numbers["origin_margin"] > 0
+            and numbers["input_excess"] <= tol
+            and numbers["invariance_excess"] <= tol
+            and numbers["spectral_radius"] < 1
+        ),
+        "3": bool(numbers["row_excess"] <= tol and numbers["prediction_excess"] <= tol),
+        "6": bool(numbers["cost_decrease"] <= 1e-8),
+        "ball": bool(numbers["radius"] > 1e-6),
+    }

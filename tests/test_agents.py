@@ -62,10 +62,24 @@ def test_model_zip_carries_its_scaling_and_moves_alone(sac_run, tmp_path):
 
 
 def test_plain_sb3_loads_a_dfmpc_model(sac_run):
+    import torch
     from stable_baselines3 import SAC
 
     model = SAC.load(str(sac_run / "model.zip"), device="cpu")  # SB3 ignores dfmpc.json
-    assert model.observation_space.shape == (7,)
+    scale = np.array([50, 5, 50, 5, 50, 5, 10], np.float32)
+    # it was trained on the scaled observations: its space is the environment's divided by the scale
+    env = gym.make("dfmpc/Platoon-v0")
+    raw = env.observation_space
+    assert np.allclose(model.observation_space.low, raw.low / scale, rtol=1e-6)
+    assert np.allclose(model.observation_space.high, raw.high / scale, rtol=1e-6)
+    assert np.array_equal(model.action_space.low, [-1.0]) and np.array_equal(model.action_space.high, [1.0])
+    assert model.num_timesteps == 60
+    # the same network as dfmpc's loader gives, parameter for parameter, and the same actions
+    agent = load_agent(sac_run / "model.zip")
+    ours, theirs = agent.model.policy.state_dict(), model.policy.state_dict()
+    assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
+    obs, _ = env.reset(seed=7)
+    assert np.array_equal(model.predict(obs / scale, deterministic=True)[0], agent.predict(obs)[0])
 
 
 def test_wrong_prefix_and_missing_scaling_are_clear_errors(sac_run, tmp_path):

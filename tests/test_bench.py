@@ -4,31 +4,64 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
 from dfmpc.experiments.bench import run_bench
 
 
-def _peak_rss_mb() -> float:
-    """The process's peak resident set so far, read from /proc (not from getrusage, as the bench does)."""
+def _status_mb(key: str) -> float:
+    """A size of /proc/self/status in MB (not from getrusage, as the bench reads it)."""
     for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
+        if line.startswith(f"{key}:"):
             return int(line.split()[1]) / 1024.0
-    raise AssertionError("no VmHWM in /proc/self/status")
+    raise AssertionError(f"no {key} in /proc/self/status")
+
+
+class ResidentSampler:
+    """The largest resident set (VmRSS) seen by a thread that reads /proc every few milliseconds while
+    the block runs: a lower bound on the peak, measured outside the code under test."""
+
+    def __enter__(self):
+        import threading
+
+        self.largest = _status_mb("VmRSS")
+        self._stop = threading.Event()
+
+        def sample():
+            while not self._stop.wait(0.005):
+                self.largest = max(self.largest, _status_mb("VmRSS"))
+
+        self._thread = threading.Thread(target=sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        return False
 
 
 def test_quick_bench_writes_agreeing_figures(tmp_path):
-    before = _peak_rss_mb()
-    result = run_bench(quick=True, out=tmp_path, include="dfmpc,reference,memory")
+    import time
+
+    with ResidentSampler() as sampled:
+        t0 = time.perf_counter()
+        result = run_bench(quick=True, out=tmp_path, include="dfmpc,reference,memory")
+        wall = time.perf_counter() - t0
     on_disk = json.loads((tmp_path / "bench.json").read_text())
     assert on_disk["quick"] is True and on_disk["N"] == 12
     d = on_disk["dfmpc"]
     assert d["steps"] == 60 and d["unsolved_steps"] == 0 and d["fallbacks"] == 0
     assert d["step"]["n"] == 59 and 0 < d["step"]["p50_ms"] <= d["step"]["p95_ms"]
+    # 59 steps take at least 59 / 2 times the median each (the upper half): within the call's wall
+    assert 59 / 2 * d["step"]["p50_ms"] <= 1e3 * wall
     ref = on_disk["reference"]
     # the optimized solver and the straightforward formulation agree on the same states
     assert ref["states"] == 6 and ref["verdict_mismatches"] == 0
     assert ref["objective_rel_diff_max"] <= 1e-6
-    # the recorded peak lies between the peaks read from /proc before and after the run (1 MB slack)
-    assert before - 1.0 <= on_disk["memory"]["peak_rss_mb"] <= _peak_rss_mb() + 1.0
+    # the recorded peak is at least every resident size sampled during the run and at most the
+    # kernel's high-water mark read afterwards (1 MB slack: the pages move between the readings)
+    assert sampled.largest - 1.0 <= on_disk["memory"]["peak_rss_mb"] <= _status_mb("VmHWM") + 1.0
     assert result["speedup_p50_vs_reference"] == on_disk["speedup_p50_vs_reference"]
 
 
@@ -36,6 +69,7 @@ def test_lower_bound_benchmark_solves_relaxations_of_the_optimum(tmp_path):
     """benchmarks/bench_bound.py: the master with only the active rows is a relaxation of the OCP,
     so its optimum is never above the controller's (checked per state; timings are only recorded)."""
     import importlib.util
+    import time
     from pathlib import Path
 
     path = Path(__file__).parent.parent / "benchmarks" / "bench_bound.py"
@@ -43,19 +77,27 @@ def test_lower_bound_benchmark_solves_relaxations_of_the_optimum(tmp_path):
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    t0 = time.perf_counter()
     assert mod.main(["--episodes", "1", "--steps", "4", "--repeat", "1", "--out", str(tmp_path)]) == 0
+    wall = time.perf_counter() - t0
     out = json.loads((tmp_path / "bench_bound.json").read_text())
     assert out["states"] == 4 and out["bound_unsolved"] == 0
     for row in out["rows"]:
         # J(theta*) - J(relaxation) >= 0 up to the solver tolerance and the master's row back-off
         assert row["objective_rel_gap"] >= -1e-6, row
-    assert out["bound"]["p50_ms"] > 0
+    # the p50 is the median of the bound solves the rows record, and those solves and the controller's
+    # steps, run one after the other inside the call, fit in its wall by a clock outside the benchmark
+    ok = [row for row in out["rows"] if row["bound_status"] == "optimal"]
+    assert out["bound"]["p50_ms"] == pytest.approx(1e3 * float(np.median([row["bound_s"] for row in ok])))
+    assert all(row["bound_s"] > 0 and row["step_s"] > 0 for row in out["rows"])
+    assert sum(row["bound_s"] + row["step_s"] for row in out["rows"]) <= wall
 
 
 def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
     """benchmarks/bench_episodes.py: its episodes are evaluate's (same seed, same record), and its
     comparison names the outcome fields that differ and sums the walls per controller."""
     import importlib.util
+    import time
     from pathlib import Path
 
     from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller
@@ -65,8 +107,12 @@ def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    t0 = time.perf_counter()
     recs = mod.run([("brake", "idm")], episodes=2, seed=3, random_start=True)
+    wall = time.perf_counter() - t0
+    # each episode's wall is a positive part of the call's, by a clock outside the benchmark
     assert [r["episode"] for r in recs] == [0, 1] and all(r["wall"] > 0 for r in recs)
+    assert sum(r["wall"] for r in recs) <= wall
     # the same episode through evaluate's runner, independently
     ref = EpisodeRunner("paper", None, True).run(parse_controller("brake"), "idm", 1, episode_seed(3, "idm", 1))
     assert {k: ref[k] for k in mod.OUTCOME} == {k: recs[1][k] for k in mod.OUTCOME}

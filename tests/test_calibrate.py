@@ -9,10 +9,13 @@ import csv
 
 import numpy as np
 import pytest
+from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.core.errors import ValidationError
 from dfmpc.core.scenario import load_scenario
 from dfmpc.envs.sumo import sumo_available
 from dfmpc.experiments.calibrate import calibrate, fit_rows
+from independent import assumption_numbers, assumptions_hold
+from shifted import worst_row
 
 
 def test_union_bound_gives_the_joint_coverage():
@@ -134,10 +137,16 @@ def test_calibrate_writes_checked_scenarios_that_contain_the_observations(tmp_pa
     base = load_scenario("paper")
     assert not all(base.V.contains(v, tol=1e-6) for v in a)  # SUMO's humans leave the paper's V
     for r in rows[1:]:
-        assert r["check_passes"] is True  # dfmpc check on the written YAML
         fitted = load_scenario(r["scenario"])
+        # dfmpc check on the written YAML, recomputed by the scipy LPs of tests/independent.py
+        # (Assumption 1 holds by construction for the absolute-time sets O(t) the YAML writes)
+        held = assumptions_hold(assumption_numbers(fitted))
+        assert r["check_passes"] is all(held.values()) is True, held
         assert fitted.O(0).contains(fitted.o0)  # a quantile never cuts the initial state out
-    assert rows[-1]["dfmpc_feasible_k0"] is True
+    # feasible at k = 0 on the hull: a policy of the DFMPC that every row's own LP certifies
+    sol = DFMPC(hull).solve(hull.x0, hull.o0, 0)
+    feasible = sol.feasible and worst_row(hull, (sol.mu, sol.M), hull.x0, hull.o0, 0) <= 1e-6
+    assert rows[-1]["dfmpc_feasible_k0"] is feasible is True
     for name in ("tradeoff.csv", "tradeoff.md", "tradeoff.png", "calibration.json"):
         assert (tmp_path / name).stat().st_size > 0
 

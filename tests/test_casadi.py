@@ -7,6 +7,7 @@ per module and shared by the tests.
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -48,8 +49,19 @@ def states(paper):
 
 
 @pytest.fixture(scope="module")
-def solutions(casadi_ocp, states):
-    return [casadi_ocp.solve(x, o, k) for x, o, k in states]
+def timed_solutions(casadi_ocp, states):
+    """Each state's solve and the seconds of the call by a clock outside the solver."""
+    out = []
+    for x, o, k in states:
+        t0 = time.perf_counter()
+        res = casadi_ocp.solve(x, o, k)
+        out.append((res, time.perf_counter() - t0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def solutions(timed_solutions):
+    return [res for res, _ in timed_solutions]
 
 
 def _check_agreement(out, ref):
@@ -79,12 +91,13 @@ def test_ipopt_solves_a_small_nlp_with_a_known_optimum():
 
 
 @pytest.mark.slow  # about 15 s per IPOPT solve
-def test_k0_objective_matches_reference(paper, reference, solutions, states):
+def test_k0_objective_matches_reference(paper, reference, timed_solutions, states):
     x, o, k = states[0]
-    out = solutions[0]
+    out, wall = timed_solutions[0]
     _check_agreement(out, reference.solve(x, o, k))
     assert out["objective"] == pytest.approx(10968.914, rel=1e-6)
-    assert out["iterations"] > 0 and out["solve_time"] > 0
+    # the reported time is a part of the call's, as measured around it
+    assert out["iterations"] > 0 and 0 < out["solve_time"] <= wall
 
 
 @pytest.mark.slow

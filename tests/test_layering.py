@@ -49,12 +49,47 @@ def test_import_dfmpc_is_light_and_registers_the_env():
     imported_after("import gymnasium as gym, dfmpc\nassert 'dfmpc/Platoon-v0' in gym.registry")
 
 
-def test_generic_top_level_names_are_not_installed():
-    import importlib.util
+GENERIC = ("envs", "agents", "controllers", "configs", "core", "ocp", "experiments")
 
-    for name in ("envs", "agents", "controllers", "configs", "core", "ocp"):
-        spec = importlib.util.find_spec(name)
-        assert spec is None or "site-packages" not in str(spec.origin or spec.submodule_search_locations), name
+
+def test_generic_top_level_names_are_not_installed(tmp_path):
+    """The wheel that setuptools builds from the tree (as pip does for a non-editable install) holds
+    the one import name ``dfmpc``: every layer folder's modules land under it, and a process importing
+    from the unpacked wheel finds the layers there and none of the generic names."""
+    import os
+    import shutil
+    import zipfile
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    for folder in sorted({*LAYERS, "dfmpc", "configs"}):  # a folder the build needs besides these fails it
+        shutil.copytree(ROOT / folder, src / folder, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    build = "import sys, setuptools.build_meta as b; b.build_wheel(sys.argv[1])"
+    subprocess.run([sys.executable, "-c", build, str(tmp_path / "dist")], cwd=src, capture_output=True, check=True)
+    (wheel,) = (tmp_path / "dist").glob("*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = set(zf.namelist())
+        zf.extractall(tmp_path / "site")
+    dist_info = "-".join(wheel.name.split("-")[:2]) + ".dist-info"  # dfmpc-<version>-py3-none-any.whl
+    assert {n.split("/")[0] for n in names} == {"dfmpc", dist_info}
+    for folder, (package, _) in LAYERS.items():
+        modules = [p.relative_to(ROOT / folder).as_posix() for p in (ROOT / folder).rglob("*.py")]
+        missing = [m for m in modules if f"{package.replace('.', '/')}/{m}" not in names]
+        assert modules and not missing, (folder, missing)
+    site = str(tmp_path / "site")
+    probe = (
+        "import importlib.util, dfmpc.core, dfmpc.envs\n"
+        "print(dfmpc.core.__file__, dfmpc.envs.__file__)\n"
+        f"print(*[n for n in {GENERIC!r} if importlib.util.find_spec(n) is not None])"
+    )
+    env = {**os.environ, "PYTHONPATH": site}
+    out = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    files, generic = (out.stdout.splitlines() + [""])[:2]
+    assert all(f.startswith(site) for f in files.split()) and len(files.split()) == 2, files
+    assert generic == "", generic
 
 
 # ----------------------------------------------------------------------------- static import graph

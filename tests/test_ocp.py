@@ -14,8 +14,18 @@ from independent import disturbance_to_state, random_admissible_lifted, worst_ca
 
 
 @pytest.fixture(scope="module")
-def sol0(paper_dfmpc, paper):
-    return paper_dfmpc.solve(paper.x0, paper.o0, 0)
+def timed_sol0(paper_dfmpc, paper):
+    """The solve at k = 0 and the seconds it took by a clock outside the solver."""
+    import time
+
+    t0 = time.perf_counter()
+    sol = paper_dfmpc.solve(paper.x0, paper.o0, 0)
+    return sol, time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def sol0(timed_sol0):
+    return timed_sol0[0]
 
 
 def test_dfmpc_feasible_and_open_loop_infeasible_at_k0(paper, sol0):
@@ -139,7 +149,7 @@ def test_candidate_check_detects_an_infeasible_policy(paper, sol0, paper_dfmpc):
     assert abs(chk.max_violation - np.max(worst)) <= 1e-6
 
 
-def test_solution_fields(sol0, paper):
+def test_solution_fields(sol0, timed_sol0, paper):
     N = paper.N
     assert sol0.x_hat.shape == (N + 1, 2) and sol0.u_hat.shape == (N, 1) and sol0.o_hat.shape == (N + 1, 4)
     assert np.allclose(sol0.x_hat[0], paper.x0)
@@ -151,7 +161,8 @@ def test_solution_fields(sol0, paper):
     # the nominal trajectory follows the dynamics
     for i in range(N):
         assert np.allclose(sol0.x_hat[i + 1], paper.A @ sol0.x_hat[i] + paper.B @ sol0.u_hat[i])
-    assert sol0.solve_time > 0
+    # the reported time is a part of the call's, as measured around it
+    assert 0 < sol0.solve_time <= timed_sol0[1]
 
 
 def test_solver_choice_clarabel_agrees(paper, sol0):

@@ -204,6 +204,16 @@ def test_margin_input_maximizes_the_smallest_next_margin():
 
 
 # ----------------------------------------------------------------------------- every fallback kind, from its cause
+#: The fallback kinds that the tests of their causes below produced (test_every_fallback_kind_...)
+OBSERVED: set[str] = set()
+
+
+def observed(res):
+    """The step's fallback kind, noted as produced by a test of its cause."""
+    OBSERVED.add(res.fallback_kind)
+    return res.fallback_kind
+
+
 def _after_one_step(recovery, leader_accel, speed=None):
     """A DFMPC controller whose every solve after the first fails (fault injection), one solved step
     at the paper's start, then the humans' step with the leader's input ``leader_accel`` (the
@@ -235,7 +245,7 @@ def test_fallback_candidate_is_the_shifted_plan_when_the_humans_stay_in_V():
     s, first, v, res, _ = _after_one_step("none", -2.0)  # -2 is V's lower bound: inside
     u_c = _shifted_first_input(first, v)
     assert -6.0 < u_c < 4.0  # a certified candidate keeps U
-    assert res.fallback and res.fallback_kind == "candidate" and res.candidate_feasible
+    assert res.fallback and observed(res) == "candidate" and res.candidate_feasible
     assert float(res.u[0]) == pytest.approx(u_c, abs=1e-9)
 
 
@@ -243,7 +253,7 @@ def test_fallback_candidate_projected_when_its_gains_react_to_an_input_outside_V
     s, first, v, res, _ = _after_one_step("none", -6.0)  # outside V = [-2, 1]
     u_c = _shifted_first_input(first, v)
     assert u_c < -6.0  # the candidate asks for more braking than U holds
-    assert res.fallback and res.fallback_kind == "candidate-projected" and not res.candidate_feasible
+    assert res.fallback and observed(res) == "candidate-projected" and not res.candidate_feasible
     assert float(res.u[0]) == pytest.approx(-6.0, abs=1e-9)  # the closest input of U = [-6, 4]
 
 
@@ -252,7 +262,7 @@ def test_fallback_stop_brakes_to_standstill_after_an_assumption_failure():
     in U, here at 3 m/s, where the projected candidate would be -6."""
     s, first, v, res, x1 = _after_one_step("resolve", -6.0, speed=3.0)
     assert _shifted_first_input(first, v) < -6.0
-    assert res.fallback and res.fallback_kind == "stop"
+    assert res.fallback and observed(res) == "stop"
     assert float(res.u[0]) == pytest.approx(-3.0, abs=1e-7)
     assert x1[1] + float(res.u[0]) == pytest.approx(0.0, abs=1e-7)  # standstill, not reverse
 
@@ -274,7 +284,7 @@ def test_fallback_emergency_without_any_certified_input(paper, cause):
         assert stop.fallback_kind == "stop" and float(stop.u[0]) == pytest.approx(-6.0, abs=1e-9)
     res = ctrl.act(x, o, 0)
     assert res.status == ("injected_fault" if cause == "solver" else "invalid_state")
-    assert res.fallback and res.fallback_kind == "emergency"
+    assert res.fallback and observed(res) == "emergency"
     grid = np.linspace(-10, 10, 2001)
     in_U = grid[[bool(np.all(paper.U.H @ [g] <= paper.U.h + 1e-12)) for g in grid]]
     assert float(res.u[0]) == pytest.approx(in_U[np.argmin(np.abs(in_U))], abs=1e-12)
@@ -289,7 +299,7 @@ def test_fallback_anchor_is_a_certified_first_input_of_the_safety_filter(paper):
     shield = SafetyFilter(paper, fault_rate=1.0, first_step_cache=False)
     x, o = np.array(paper.x0, float), np.array(paper.o0, float)
     res = shield.act(x, o, 0, proposal=np.array([4.0]))
-    assert res.fallback and res.fallback_kind == "anchor"
+    assert res.fallback and observed(res) == "anchor"
     lo, hi = RobustLP(paper, x, o, 0).first_input_range()
     assert lo - 1e-6 <= float(res.u[0]) <= hi + 1e-6
 
@@ -326,7 +336,7 @@ def test_fallback_previous_plan_shifts_the_baseline_sequence_then_appends_the_lq
     K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     for k in range(1, N + 1):
         res = ctrl.act(xs[k], o, k)  # the nominal states: the shifted plan stays the plan
-        assert res.fallback and res.fallback_kind == "previous-plan", k
+        assert res.fallback and observed(res) == "previous-plan", k
         expected = plan[k, 0] if k < N else (K @ xs[N]).item()
         assert float(res.u[0]) == pytest.approx(expected, abs=1e-7), k
 
@@ -350,20 +360,35 @@ def test_fallback_cbf_slack_when_no_input_keeps_every_barrier(paper):
     feas = linprog([0.0], A_ub=np.vstack([s.F @ s.B, s.U.H]), b_ub=np.concatenate([rhs, s.U.h]), bounds=(None, None))
     assert feas.status == 2  # infeasible
     res = RobustCBFFilter(s, gamma=gamma).act(x, o, 0, proposal=np.array([0.0]))
-    assert res.fallback and res.fallback_kind == "cbf-slack" and res.status != "optimal"
+    assert res.fallback and observed(res) == "cbf-slack" and res.status != "optimal"
     assert -6.0 - 1e-9 <= float(res.u[0]) <= 4.0 + 1e-9
 
 
-def test_every_fallback_kind_has_a_test_of_its_cause():
-    """The kinds tested above are exactly the documented ones (a new kind needs a test of its cause)."""
+def test_every_fallback_kind_has_a_test_of_its_cause(paper):
+    """The kinds that the tests above produce from their causes are exactly the documented ones (the
+    ``fallback_kind`` entry of StepResult, which FALLBACK_KINDS is part of): a new kind needs a test
+    that produces it.  The tests that did not run before this one (a selection) are run here."""
+    import inspect
+    import re
     import sys
 
+    from dfmpc.controllers.base import StepResult
     from dfmpc.controllers.receding import FALLBACK_KINDS
 
-    tested = {"candidate", "candidate-projected", "stop", "emergency", "anchor", "previous-plan", "cbf-slack"}
-    names = {n for n in dir(sys.modules[__name__]) if n.startswith("test_fallback_") and "_stays_" not in n}
-    assert len(names) == 7
-    assert set(FALLBACK_KINDS) - {""} | {"previous-plan", "cbf-slack"} == tested
+    entry = StepResult.__doc__.split("fallback_kind:")[1].split("candidate_feasible:")[0]
+    documented = set(re.findall(r'``"([^"`]*)"``', entry))
+    assert set(FALLBACK_KINDS) <= documented and "" in documented
+    module = sys.modules[__name__]
+    producers = [getattr(module, n) for n in dir(module) if n.startswith("test_fallback_") and "_stays_" not in n]
+    if not documented - {""} <= OBSERVED:
+        for test in producers:
+            marks = [m for m in getattr(test, "pytestmark", []) if m.name == "parametrize"]
+            cases = [{marks[0].args[0]: v} for v in marks[0].args[1]] if marks else [{}]
+            wants_paper = "paper" in inspect.signature(test).parameters
+            for case in cases:
+                test(**case, **({"paper": paper} if wants_paper else {}))
+    assert OBSERVED == documented - {""}, (sorted(OBSERVED), sorted(documented))
+    assert len(producers) == len(OBSERVED)  # one test per kind
 
 
 def test_the_stop_input_is_inside_U_to_the_last_bit(paper):

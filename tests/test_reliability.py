@@ -11,10 +11,13 @@ from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers import rollout
 from dfmpc.controllers.dfmpc import DFMPCController
 from dfmpc.core.trajectories import episode_set, extreme_point, random_trajectory, state_functional
+from shifted import KeepsCandidates, worst_row
 
 import dfmpc  # noqa: F401
 
 STEPS = 20
+#: Proposition 2 makes the shifted candidate feasible in exact arithmetic: only round-off is allowed
+ROUND_OFF = 1e-7
 
 
 def closed_loop(scenario, ctrl, o_traj, steps=STEPS):
@@ -30,13 +33,21 @@ def test_fault_injection_is_seeded_and_logged(paper, caplog):
     ctrl = DFMPCController(paper, fault_rate=0.2, fault_seed=7)
     H = STEPS + paper.N
     o_traj = episode_set(paper, H).states(random_trajectory(paper, np.random.default_rng(1), steps=H))
+    keep = KeepsCandidates(ctrl, range(STEPS))
     with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
-        x, results, worst = closed_loop(paper, ctrl, o_traj)
+        x, results, worst = closed_loop(paper, keep, o_traj)
     faults = [r for r in results if r.status == "injected_fault"]
     assert 1 <= len(faults) <= STEPS // 2
     assert all(r.fallback and r.fallback_kind == "candidate" for r in faults)
     assert sum("applying the shifted candidate" in m for m in caplog.messages) == len(faults)
-    assert worst == 0.0 and all(r.candidate_feasible for r in results)
+    assert worst == 0.0
+    # each fault applied the shifted candidate, and that candidate is in Pi_k by separate LPs (its
+    # recorded worst row, a certified upper bound, is not below theirs)
+    for r in faults:
+        policy, xk, ok = keep.kept[r.k]
+        assert float(r.u[0]) == policy[0][0]
+        lp = worst_row(paper, policy, xk, ok, r.k)
+        assert lp <= ROUND_OFF and r.candidate_violation >= lp - ROUND_OFF, (r.k, lp, r.candidate_violation)
     # the same seed injects the same faults
     ctrl2 = DFMPCController(paper, fault_rate=0.2, fault_seed=7)
     _, results2, _ = closed_loop(paper, ctrl2, o_traj)
@@ -52,10 +63,15 @@ def test_every_solve_failing_after_the_first_step_is_still_safe_and_converges(pa
         ctrl.reset()
         ctrl.dfmpc.faults.calls = 0  # fault_after counts from the first solve of the episode
         o_traj = W.states(random_trajectory(paper, np.random.default_rng(seed), steps=H))
-        x, results, worst = closed_loop(paper, ctrl, o_traj, steps=30)
+        # the first candidate (the optimal plan shifted) and the last of the chain, each by separate LPs
+        keep = KeepsCandidates(ctrl, (1, 29))
+        x, results, worst = closed_loop(paper, keep, o_traj, steps=30)
         assert results[0].status == "optimal"
         assert all(r.fallback_kind == "candidate" for r in results[1:])
-        assert worst == 0.0 and all(r.candidate_feasible for r in results)
+        assert worst == 0.0 and sorted(keep.kept) == [1, 29]
+        for k, (policy, xk, ok) in keep.kept.items():
+            assert float(results[k].u[0]) == policy[0][0]  # the applied input is this candidate's
+            assert worst_row(paper, policy, xk, ok, k) <= ROUND_OFF, k
         # the candidate ends in the LQR law on X_f: the state converges to the origin
         assert np.linalg.norm(x) < 1e-2
 
@@ -72,11 +88,16 @@ def vertex_like(paper, step, index, sign):
 @pytest.mark.parametrize("index,sign", [(0, 1), (0, -1), (2, 1), (2, -1)])  # leader / follower, ahead / back
 def test_degenerate_admissible_sets_do_not_crash_or_violate(paper, step, index, sign):
     o_traj = vertex_like(paper, step, index, sign)
-    ctrl = DFMPCController(paper)
-    x, results, worst = closed_loop(paper, ctrl, o_traj)
+    # the candidate at the extreme step (o(k) on the face of O(k): W_k can lose its interior), by LPs
+    keep = KeepsCandidates(DFMPCController(paper), (step,))
+    x, results, worst = closed_loop(paper, keep, o_traj)
     assert worst == 0.0
     assert all(r.status == "optimal" or r.fallback_kind == "candidate" for r in results)
-    assert all(r.candidate_feasible for r in results)
+    assert list(keep.kept) == [step]
+    for k, (policy, xk, ok) in keep.kept.items():
+        lp = worst_row(paper, policy, xk, ok, k)
+        assert results[k].candidate_checked and lp <= ROUND_OFF, (k, lp)
+        assert results[k].candidate_violation >= lp - ROUND_OFF, (k, lp, results[k].candidate_violation)
 
 
 def test_extreme_trajectories_make_later_sets_degenerate(paper):

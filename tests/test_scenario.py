@@ -33,10 +33,28 @@ def test_terminal_set_matches_scenario_md(paper):
 
 
 def test_assumptions_hold_for_the_paper_scenario(paper):
+    """The report's verdicts against the assumptions recomputed from the scenario's data with scipy
+    LPs (tests/independent.py): the LQR law from the DARE, kappa X_f in U, the invariance of X_f, the
+    rows on X_f x O_f, O(k + N) in O_f, the cost decrease and the ball in the admissible set.
+    Assumption 1 holds by construction for O_(i|k) = O(k + i), the sets of eq. (O_pred)."""
+    from independent import assumption_numbers, assumptions_hold
+
     report = check_assumptions(paper)
-    assert report.holds, report.format()
-    numbers = {r.name: r.numbers for r in report.reports}
-    assert numbers["Assumption 7 (ball in the admissible set)"]["min_radius"] > 0.01
+    numbers = assumption_numbers(paper)
+    held = assumptions_hold(numbers)
+    verdicts = {r.name.split(" (")[0]: r.holds for r in report.reports}
+    assert verdicts == {
+        "Assumption 1": True,
+        "Assumption 2": held["2"],
+        "Assumption 3": held["3"],
+        "Assumption 6": held["6"],
+        "Assumption 7": held["ball"],
+    }
+    assert all(held.values()) and report.holds, report.format()
+    # the margins are real ones, not round-off: the LQR law keeps U with room, X_f has the origin inside
+    assert numbers["input_excess"] < -1.0 and numbers["origin_margin"] >= 0.05 and numbers["spectral_radius"] < 0.5
+    ball = {r.name: r.numbers for r in report.reports}["Assumption 7 (ball in the admissible set)"]["min_radius"]
+    assert ball == pytest.approx(numbers["radius"], rel=1e-6) and numbers["radius"] > 0.01
 
 
 def test_a_scenario_that_violates_assumption_3_is_reported():

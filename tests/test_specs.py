@@ -11,7 +11,10 @@ from dfmpc.agents.specs import ControllerSpec, build_controller, parse_controlle
 from dfmpc.controllers.base import NO_SOLVE, Controller
 from dfmpc.controllers.factory import CONTROLLERS, make_controller
 from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.core.trajectories import paper_environment
 from dfmpc.envs.registry import DriverSpec, make_driver
+from independent import RobustLP, sequence_qp
+from shifted import worst_row
 
 import dfmpc  # noqa: F401  (registers the environment)
 
@@ -91,13 +94,51 @@ def test_the_random_policy_is_seeded_by_reset():
     np.testing.assert_array_equal(np.array(draws[0]), expected)
 
 
-def test_make_controller_returns_a_controller():
+def test_make_controller_builds_the_named_controller(paper):
+    """Each name's controller at the paper's start, against a computation of its own here: the DFMPC's
+    policy certified by every row's scipy LP at the paper's optimal cost, no open-loop (K = 0) policy
+    by the independent dualized LP, and the sequence MPCs' plans and costs from cvxpy along their
+    environment inputs (tests/independent.py)."""
     import importlib.util
 
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    W = paper.admissible.build(0, o)
+    future = np.asarray(paper_environment(paper, "A"), float).reshape(-1, paper.m_o)
+    tree = None
     for name in CONTROLLERS:
         if name == "multistage-dompc" and importlib.util.find_spec("do_mpc") is None:
             continue  # the optional extra [dompc]
-        assert isinstance(make_controller(name), Controller)
+        ctrl = make_controller(name)
+        assert isinstance(ctrl, Controller)
+        if name == "dfmpc":  # the stateless solve (a first act would rehearse a whole episode)
+            sol = ctrl.dfmpc.solve(x, o, 0)
+            assert sol.feasible and worst_row(paper, (sol.mu, sol.M), x, o, 0) <= 1e-6
+            assert sol.objective == pytest.approx(10968.914, rel=1e-5)
+            continue
+        if name == "open-loop-rmpc":
+            assert ctrl.dfmpc.solve(x, o, 0).status == "infeasible"
+            lp = RobustLP(paper, x, o, 0)
+            for i, (kind, _, _) in enumerate(lp.slots):
+                if kind == "K":
+                    lp.bounds[i] = (0.0, 0.0)
+            assert lp.lp(np.zeros(lp.n_y)).status == 2  # infeasible
+            continue
+        if name == "nominal-mpc":
+            branches = [(paper.nominal_chooser(W), lambda t: (t, None))]
+        elif name == "clairvoyant":
+            ctrl.mpc.set_future(future)
+            branches = [(future[: paper.N], lambda t: (t, None))]
+        else:  # the tree on the branches of the project's multi-stage MPC
+            tree = tree or make_controller("multistage").mpc.branch_inputs(W)
+            branches = [(w, lambda t, b=b: (t, b if t > 0 else None)) for b, w in enumerate(tree)]
+        status, value, u = sequence_qp(paper, x, o, None, branches=branches)
+        res = ctrl.act(x, o, 0)
+        assert status == "optimal" and res.status == "optimal" and not res.fallback, name
+        assert res.solution.objective == pytest.approx(value, rel=1e-6), name
+        assert float(res.u[0]) == pytest.approx(float(u[(0, None)][0]), abs=1e-4), name
+        if len(branches) == 1:  # one sequence: the whole plan
+            plan = np.concatenate([u[(t, None)] for t in range(paper.N)])
+            assert np.allclose(res.solution.mu, plan, atol=1e-3), name
 
 
 def test_workers_receive_specs_not_text():

@@ -17,32 +17,83 @@ import dfmpc  # noqa: F401  (registers the environment)
 
 def test_the_definitions_count_recovered_apart_from_failures():
     t = SafetyTally()
-    for status, fallback in (("optimal", False), ("recovered", False), ("solver_error", True), ("infeasible", True)):
+    answers = (  # status, fallback, intervened, correction [m/s^2], candidate's worst row
+        ("optimal", False, True, 0.5, -1e-3),
+        ("recovered", False, False, 0.0, -2e-3),
+        ("solver_error", True, True, 1.25, 5e-9),
+        ("infeasible", True, True, 2.0, float("nan")),  # an unchecked value: not a maximum
+    )
+    for status, fallback, intervened, correction, worst in answers:
         t.add_step({"cost": 0.0, "constraint_violation": 0.0, "stage_cost": 1.0}, reward=-1.0)
-        t.add_answer({"status": status, "fallback": fallback, "candidate_checked": True, "candidate_feasible": True})
+        t.add_answer(
+            {
+                "status": status,
+                "fallback": fallback,
+                "intervened": intervened,
+                "correction": correction,
+                "candidate_checked": True,
+                "candidate_feasible": True,
+                "candidate_violation": worst,
+            }
+        )
     t.add_step({"cost": 1.0, "constraint_violation": 0.25, "assumption_violation": 2e-9})
     s = t.summary()
     assert (s["steps"], s["answered"], s["recovered"], s["solver_failures"], s["fallbacks"]) == (5, 4, 1, 2, 2)
     assert (s["violations"], s["max_violation"], s["assumption_failures"]) == (1, 0.25, 1)
     assert s["stage_cost"] == 4.0 and s["ret"] == -4.0 and s["candidate_feasible_all"]
+    # 3 of the 4 answers moved the proposal, by 3.75 m/s^2 in all: 0.9375 per answered step
+    assert (s["interventions"], s["correction"], s["mean_correction"]) == (3, 3.75, 0.9375)
+    assert (s["candidate_checked"], s["candidate_feasible"], s["max_candidate_violation"]) == (4, 4, 5e-9)
+    # one infeasible candidate among the checked ones: not all feasible
+    t.add_answer({"status": "optimal", "fallback": False, "candidate_checked": True, "candidate_feasible": False})
+    t.add_answer({"status": "optimal", "fallback": False, "candidate_checked": False, "candidate_feasible": False})
+    s = t.summary()
+    assert (s["answered"], s["candidate_checked"], s["candidate_feasible"]) == (6, 5, 4)
+    assert not s["candidate_feasible_all"] and s["mean_correction"] == 3.75 / 6
 
 
 def test_the_wrapper_the_env_and_the_shield_agree_on_an_episode():
     env = SafetyStatistics(DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=8)))
     env.reset(seed=3)
     rng = np.random.default_rng(0)
-    shield_infos, done = [], False
+    infos, rewards, done = [], [], False
     while not done:
-        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
-        shield_infos.append(info["shield"])
+        _, reward, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
+        infos.append(info)
+        rewards.append(float(reward))
         done = term or trunc
-    safety, shield_ep = info["safety"], info["shield_episode"]
-    assert safety == shield_ep  # the shield counts through the same tally
-    assert safety["steps"] == 8 == len(shield_infos)
-    assert safety["interventions"] == sum(s["intervened"] for s in shield_infos) > 0
-    assert safety["correction"] == pytest.approx(sum(s["correction"] for s in shield_infos))
-    assert info["episode_violations"] == safety["violations"] == 0
-    assert info["episode_stage_cost"] == pytest.approx(safety["stage_cost"])
+    shield_infos = [i["shield"] for i in infos]
+    # the episode's totals recounted here from the steps' infos by the definitions (docs/records.md)
+    corrections = [float(np.linalg.norm(np.asarray(s["applied"]) - np.asarray(s["proposed"]))) for s in shield_infos]
+    checked = [s for s in shield_infos if s["candidate_checked"]]
+    expected = {
+        "steps": len(infos),
+        "violations": sum(float(i["cost"]) > 0 for i in infos),
+        "assumption_failures": sum(float(i.get("assumption_violation", 0.0)) > 1e-9 for i in infos),
+        "answered": len(shield_infos),
+        "interventions": sum(c > 1e-6 for c in corrections),
+        "fallbacks": sum(bool(s["fallback"]) for s in shield_infos),
+        "recovered": sum(s["status"] == "recovered" for s in shield_infos),
+        "solver_failures": sum(s["status"] not in ("optimal", "recovered") for s in shield_infos),
+        "candidate_checked": len(checked),
+        "candidate_feasible": sum(bool(s["candidate_feasible"]) for s in checked),
+        "candidate_feasible_all": all(s["candidate_feasible"] for s in checked),
+    }
+    sums = {
+        "max_violation": max(float(i["constraint_violation"]) for i in infos),
+        "max_assumption_violation": max(float(i.get("assumption_violation", 0.0)) for i in infos),
+        "correction": sum(corrections),
+        "mean_correction": sum(corrections) / len(shield_infos),
+        "max_candidate_violation": max(float(s["candidate_violation"]) for s in checked),
+        "stage_cost": sum(float(i["stage_cost"]) for i in infos),
+        "ret": sum(rewards),
+    }
+    for totals in (info["safety"], info["shield_episode"]):  # the wrapper's, and the shield's own
+        assert {key: totals[key] for key in expected} == expected
+        assert {key: totals[key] for key in sums} == pytest.approx(sums, rel=1e-12, abs=1e-12)
+    assert expected["steps"] == 8 and expected["interventions"] > 0 and len(checked) == 7
+    assert info["episode_violations"] == expected["violations"] == 0
+    assert info["episode_stage_cost"] == pytest.approx(sums["stage_cost"])
 
 
 def test_evaluate_rates_are_recomputed_from_the_records(tmp_path):

@@ -28,8 +28,40 @@ def read_episodes(path):
         return list(csv.DictReader(fh))
 
 
+def record_shielded_steps(monkeypatch):
+    """Every step of the shields made while the test runs: the environment's state before it, the
+    step's info, and the shield's controller with its plan after it (the next step's candidate shifts it)."""
+    from dfmpc.agents.shield import Shield
+
+    steps = []
+    real = Shield.step
+
+    def step(self, action):
+        x, o, k = self.env.unwrapped.state
+        out = real(self, action)
+        done, ctrl = out[2] or out[3], self.controller
+        steps.append(dict(k=k, x=np.array(x), o=np.array(o), info=out[4], done=done, plan=ctrl.plan, controller=ctrl))
+        return out
+
+    monkeypatch.setattr(Shield, "step", step)
+    return steps
+
+
+def split_episodes(steps):
+    episodes, current = [], []
+    for s in steps:
+        current.append(s)
+        if s["done"]:
+            episodes.append(current)
+            current = []
+    return episodes
+
+
 @pytest.mark.parametrize("algo,driver", [("ppo", "uniform"), ("sac", "adversarial")])
-def test_shielded_training_has_no_violation(tmp_path, algo, driver):
+def test_shielded_training_has_no_violation(tmp_path, monkeypatch, algo, driver):
+    from shifted import shifted, worst_row
+
+    steps = record_shielded_steps(monkeypatch)
     cfg = small(load_train_config(algo, timesteps=STEPS, seed=1, shield=True, driver=driver))
     cfg = dataclasses.replace(cfg, checkpoint_every=60)  # a checkpoint falls inside the run
     summary = train(cfg, tmp_path, progress_bar=False)
@@ -52,7 +84,21 @@ def test_shielded_training_has_no_violation(tmp_path, algo, driver):
         "timesteps",
     ]
     assert all(int(r["violations"]) == 0 and float(r["max_violation"]) == 0.0 for r in rows)
-    assert all(r["candidate_feasible_all"] == "True" for r in rows)
+    # the log's columns recounted from the steps' infos: the episodes' violations and interventions,
+    # and every checked candidate's worst row within round-off of feasible (Proposition 2)
+    episodes = split_episodes(steps)
+    assert len(episodes) == len(rows) and sum(map(len, episodes)) == STEPS
+    for row, ep in zip(rows, episodes):
+        assert int(row["violations"]) == sum(float(s["info"]["cost"]) > 0 for s in ep) == 0
+        assert int(row["interventions"]) == sum(bool(s["info"]["shield"]["intervened"]) for s in ep)
+        checked = [s["info"]["shield"]["candidate_violation"] for s in ep if s["info"]["shield"]["candidate_checked"]]
+        assert len(checked) == len(ep) - 1 and max(checked) <= 1e-7
+        assert row["candidate_feasible_all"] == "True"
+    # two of the shifted candidates (the first episode's first, the last episode's last) by separate LPs
+    for ep, at in ((episodes[0], 1), (episodes[-1], len(episodes[-1]) - 1)):
+        before, now = ep[at - 1], ep[at]
+        policy = shifted(before["controller"], before["plan"], before["x"], before["o"], now["o"])
+        assert worst_row(before["controller"].scenario, policy, now["x"], now["o"], now["k"]) <= 1e-7
     assert all(r["assumption_failures"] == "0" for r in rows)  # the built-in drivers keep V and O(t)
     assert sum(int(r["interventions"]) for r in rows) > 0  # the shield did work
     assert all(int(r["length"]) == 30 for r in rows)
