@@ -101,7 +101,7 @@ class SafetyFilter(RecedingHorizon):
         first_step: Sequence[str] = FIRST_STEP,
         first_step_cache: Path | str | bool | None = None,
         policy: Policy = "disturbance",
-        solver: str = "PIQP",
+        solver: str | None = None,
         check_candidate: bool = True,
         first_step_retries: int = 5,
         slice_filter: bool = True,
