@@ -24,7 +24,7 @@ did not finish 3 masters in about 10 minutes).
 Usage::
 
     python benchmarks/bench_bound.py --out benchmarks/results            # about 2 minutes
-    python benchmarks/bench_bound.py --episodes 2 --steps 10 --kkt --out /tmp/bound
+    python benchmarks/bench_bound.py --episodes 2 --steps 10 --kkt --out results/bound
 
 Prints a table and writes ``bench_bound.json`` to ``--out``.  It records figures; it asserts none.
 """

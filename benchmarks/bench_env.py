@@ -7,7 +7,7 @@ Goals for the default ``uniform`` driver: at least 5,000 steps/s and a reset of 
 Usage::
 
     python benchmarks/bench_env.py --out benchmarks/results
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_env.py --out /tmp/bench   # one BLAS thread
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_env.py --out results/bench   # one BLAS thread
 
 Prints a table and writes ``bench_env.json`` to ``--out``.  Step times exclude resets; the
 ``episode`` column is the throughput of whole episodes including their reset.

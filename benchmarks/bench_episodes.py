@@ -8,8 +8,8 @@ compare both the times and the records.
 
 Usage::
 
-    python benchmarks/bench_episodes.py --cells dfmpc@sumo:model=IDM:sigma=0.0 --episodes 3 --out /tmp/a.json
-    python benchmarks/bench_episodes.py --compare /tmp/before.json /tmp/after.json
+    python benchmarks/bench_episodes.py --cells dfmpc@sumo:model=IDM:sigma=0.0 --episodes 3 --out before.json
+    python benchmarks/bench_episodes.py --compare before.json after.json
 
 ``--cells`` takes ``controller@driver`` items separated by ``;``; ``--seed`` and ``--random-start``
 (on by default) are evaluate's.  docs/assumptions.md ("A warm start with no near-active row")

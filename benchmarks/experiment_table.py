@@ -46,7 +46,11 @@ def _spread(values: list[float], pct: bool = False, digits: int | None = None) -
     return f"{_f(mean, pct, d)} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
 
 
-_AGENT = re.compile(r"/runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$")
+#: An agent of the evaluation: ``ALGO:../runs/VARIANT/DRIVER/seedK/model.zip[+shield...]`` (relative to
+#: ``evaluation/``, as ``dfmpc experiment`` names it), or the absolute path of an older record.
+_AGENT = re.compile(
+    r"^\w+:(?:.*/)?runs/(?P<variant>[^/]+)/(?P<driver>[^/]+)/seed(?P<seed>\d+)/model\.zip(?P<shield>\+shield\S*)?$"
+)
 
 
 def per_seed(folder: Path, driver: str) -> dict[tuple[str, bool], list[dict]]:

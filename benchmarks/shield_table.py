@@ -30,8 +30,9 @@ NAMES = {
     "random+shield:filter=cbf": "robust CBF",
 }
 REFERENCE = "random+shield"
-#: A trained agent of an experiment folder: ``ALGO:.../runs/VARIANT/DRIVER/seedK/model.zip``.
-_AGENT = re.compile(r"^\w+:.*/runs/(?P<variant>[^/]+)/[^/]+/seed(?P<seed>\d+)/model\.zip$")
+#: A trained agent of an experiment folder: ``ALGO:PATH/runs/VARIANT/DRIVER/seedK/model.zip``, ``PATH``
+#: relative to the records' folder (``../../../experiments/GRID``) or a placeholder (``<lost>``).
+_AGENT = re.compile(r"^\w+:(?:.*/)?runs/(?P<variant>[^/]+)/[^/]+/seed(?P<seed>\d+)/model\.zip$")
 
 
 def _reference(controller: str) -> str:

@@ -16,6 +16,12 @@ marked ``not applicable``.
 Outputs (all written atomically): ``results.csv``, ``results.json``, ``results.md``,
 ``episodes.jsonl`` (raw per-episode records; ``--resume`` skips the ones already there),
 ``failure_rates.png``, ``costs.png``, ``solve_times.png``.
+
+The records name a learned agent given by a relative path (``ppo:runs/ppo/model.zip``, relative to
+the working directory) by its path relative to the output folder (``ppo:../runs/ppo/model.zip`` for
+``--out evaluation``): the records then name the same file wherever the folders are moved or cloned
+together (:func:`record_name`, read back by :func:`resolve_controller`).  An absolute path is the
+user's own input and is kept as given.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import math
 import os
 import time
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -651,6 +657,9 @@ class EvaluateOptions:
     progress: bool = True
     #: do not print the episodes' log lines
     quiet: bool = False
+    #: the folder the relative model paths of ``ALGO:PATH`` controllers start from (default: the working
+    #: directory); the records name them relative to ``out`` whatever this is
+    relative_to: str | None = None
 
     def settings(self) -> dict[str, Any]:
         """What a resumed evaluation must share with the one it continues (``run.json``)."""
@@ -676,10 +685,10 @@ def evaluate(
     rows (also written to ``out``).  ``options`` (or :class:`EvaluateOptions` fields as keywords)
     say how."""
     opts = options_with(EvaluateOptions, options, {**fields, "episodes": episodes, "seed": seed})
-    specs = [parse_controller(c) for c in controllers]
+    specs = [resolve_controller(record_name(c, out, opts.relative_to), out) for c in controllers]
     driver_specs = [DriverSpec.parse(d, "--drivers") for d in drivers]
     check_inputs(opts.episodes, opts.jobs, opts.scenario)
-    records = _start(out, opts)
+    records = _start(out, opts, specs)
     done = {(r["controller"], r["driver"], r["episode"]) for r in records}
     tasks = [
         EpisodeTask(s, d, i, episode_seed(opts.seed, str(d), i), opts.scenario, opts.steps, opts.random_start)
@@ -692,9 +701,10 @@ def evaluate(
     return _finish(out, specs, [str(d) for d in driver_specs], opts, records)
 
 
-def _start(out: Path, opts: EvaluateOptions) -> list[dict[str, Any]]:
+def _start(out: Path, opts: EvaluateOptions, specs: Sequence[ControllerSpec] = ()) -> list[dict[str, Any]]:
     """``run.json`` (unfinished) and ``episodes.jsonl`` ready to append to; the records already there
-    on ``resume`` (with the same settings; a torn last line dropped)."""
+    on ``resume`` (with the same settings; a torn last line dropped; an agent that older records name
+    by another path to the same model file renamed as ``specs`` name it, see :func:`_renamed`)."""
     out.mkdir(parents=True, exist_ok=True)
     settings = opts.settings()
     if opts.resume:
@@ -705,9 +715,85 @@ def _start(out: Path, opts: EvaluateOptions) -> list[dict[str, Any]]:
         if log_path.exists():
             log_path.unlink()
         return []
-    records = read_records(log_path)
+    records = _renamed(read_records(log_path), specs, out)
     write_atomic(log_path, "".join(json.dumps(r, default=float) + "\n" for r in records))
     return records
+
+
+def _learned_parts(text: str) -> tuple[str, str, str] | None:
+    """``(algo, path, shield suffix)`` of a learned agent's spec ``ALGO:PATH[+shield...]`` (split as
+    :func:`~dfmpc.agents.specs.parse_controller` does), ``None`` for the other specs."""
+    core, sep, tail = text.strip().rpartition("+shield")
+    if not sep:
+        core, tail = text.strip(), ""
+    base, colon, path = core.partition(":")
+    if base not in LEARNED or not colon or not path:
+        return None
+    return base, path, sep + tail
+
+
+def record_name(controller: str | ControllerSpec, out: str | Path, relative_to: str | Path | None = None) -> str:
+    """The name the records of an evaluation in ``out`` give ``controller``: a learned agent's relative
+    model path, read from ``relative_to`` (default: the working directory), restated relative to
+    ``out``; an absolute path (the user's own input) and the other specs as given."""
+    text = controller.text if isinstance(controller, ControllerSpec) else str(controller)
+    parts = _learned_parts(text)
+    if parts is None or Path(parts[1]).is_absolute():
+        return text.strip()
+    algo, path, tail = parts
+    # abspath normalizes too: "evaluation/../runs" is "runs" even before "evaluation" exists
+    model = os.path.abspath(os.path.join(os.fspath(relative_to) if relative_to is not None else os.getcwd(), path))
+    try:
+        rel = os.path.relpath(model, os.path.abspath(out))
+    except ValueError:  # another drive than ``out`` (Windows): no relative path exists
+        return f"{algo}:{model}{tail}"
+    return f"{algo}:{Path(rel).as_posix()}{tail}"
+
+
+def resolve_controller(name: str, folder: str | Path) -> ControllerSpec:
+    """The spec of a controller as the records in ``folder`` name it (:func:`record_name`): a relative
+    model path is read from ``folder``; ``text`` stays the name, ``path`` is the model file's absolute
+    path (the workers load it whatever their working directory)."""
+    parts = _learned_parts(name)
+    if parts is None:
+        return parse_controller(name)
+    algo, path, tail = parts
+    # normalized: ``folder`` need not exist yet (``../runs/...`` of an evaluation folder not yet made)
+    spec = parse_controller(f"{algo}:{os.path.normpath(os.path.join(os.path.abspath(folder), path))}{tail}")
+    return replace(spec, text=name.strip(), path=os.path.abspath(spec.path) if spec.path else None)
+
+
+def _model_key(text: str, folder: str | Path) -> tuple[str, str] | None:
+    """The model file (absolute, normalized) and shield suffix a learned spec names, its relative path
+    read from ``folder``; ``None`` for the other specs."""
+    parts = _learned_parts(text)
+    if parts is None:
+        return None
+    _, path, tail = parts
+    model = os.path.abspath(os.path.join(os.fspath(folder), path))
+    if os.path.isdir(model):
+        model = os.path.join(model, "model.zip")
+    return os.path.normcase(os.path.normpath(model)), tail
+
+
+def _renamed(records: list[dict[str, Any]], specs: Sequence[ControllerSpec], out: Path) -> list[dict[str, Any]]:
+    """``records`` with the agents that ``specs`` name otherwise renamed as ``specs`` name them.  Records
+    written before the names were relative to ``out`` hold the path as given (relative to the working
+    directory, or absolute: an experiment's): the same model file and shield is the same agent, so its
+    evaluated episodes are kept on ``--resume`` instead of run again."""
+    names = {s.text for s in specs}
+    keys = {k: s.text for s in specs if s.learned and (k := _model_key(s.text, out)) is not None}
+    if not keys:
+        return records
+    renamed = []
+    for r in records:
+        name = r.get("controller", "")
+        if name not in names:
+            key = _model_key(name, os.getcwd())  # an older record: relative to where it was run, or absolute
+            if key in keys:
+                r = {**r, "controller": keys[key]}
+        renamed.append(r)
+    return renamed
 
 
 def _collect(tasks: list[EpisodeTask], opts: EvaluateOptions, log_path: Path) -> list[dict[str, Any]]:

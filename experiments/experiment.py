@@ -31,12 +31,18 @@ skips the episodes it has):
 * ``curves.csv`` and ``curves.png``/``.pdf``: per training-step bin, the mean and the 95 % CI
   (Student t over seeds) of the episode return, the realized stage cost ``sum l(x_k, u_k)``, the
   violating steps per episode, the intervention rate and the mean correction [m/s^2];
-* ``evaluation/``: ``dfmpc evaluate``'s results for every agent and the references;
+* ``evaluation/``: ``dfmpc evaluate``'s results for every agent and the references; the agents are
+  named by their model's path relative to ``evaluation/`` (``ppo:../runs/ppo/uniform/seed0/model.zip``),
+  so the folder can be moved or cloned and still be resumed, summarized and re-evaluated;
 * ``summary.md``/``summary.json``: one row per (variant, shield at evaluation, driver), averaged
   over seeds, with the training violation rate next to the evaluation's;
 * ``training.md``/``training.json``: where training stands (steps, training violation rate, the
   curve metrics over each run's last ``curve_every`` steps), at every call and stage;
 * ``experiment.json``: the resolved grid, the commit, the wall times.
+
+The files of ``--out`` name its folders relative to themselves, not by the machine's paths: a run
+trains in its own folder, so its ``run.json`` names it ``"out": "."``, ``experiment.json``
+``"runs/<variant>/<driver>/seed<k>"`` and its ``model.zip`` the TensorBoard folder ``tb``.
 
 Runs are independent tasks (:func:`~dfmpc.experiments.backends.run_tasks`): ``--jobs N`` local
 processes or ``--backend ray`` (one Ray task per run; ``RAY_ADDRESS`` or ``--ray-address`` for an
@@ -51,6 +57,7 @@ import csv
 import io
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -127,6 +134,15 @@ class Run:
 
     def folder(self, out: Path) -> Path:
         return out / "runs" / self.variant / self.driver / f"seed{self.seed}"
+
+    @property
+    def key(self) -> str:
+        """The run's name in ``experiment.json`` and its folder relative to ``out/runs``."""
+        return f"{self.variant}/{self.driver}/seed{self.seed}"
+
+
+#: The evaluation's folder in ``--out``: its records name the agents relative to it.
+EVALUATION = "evaluation"
 
 
 # ----------------------------------------------------------------------------- config
@@ -248,11 +264,38 @@ def _train_task(task: tuple[dict[str, Any], str, bool]) -> dict[str, Any]:
     data, folder, resume = task
     from ..agents.train import TrainConfig, train
 
-    tc = from_mapping(TrainConfig, data)
     out = Path(folder)
-    summary = train(tc, out, progress_bar=False, resume=resume)
-    write_json(out / "run.json", summary)
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(data["env"])
+    scenario = str(env.get("scenario", ""))
+    if scenario and not Path(scenario).is_absolute() and Path(scenario).is_file():
+        if resume and _saved_scenario(out) == scenario:
+            # a run started before runs trained in their folders: its config names the scenario as given
+            summary = train(from_mapping(TrainConfig, data), out, progress_bar=False, resume=resume)
+            write_json(out / "run.json", summary)
+            return summary
+        # a scenario file given relative to the working directory, restated relative to the run's folder
+        env["scenario"] = Path(os.path.relpath(Path(scenario).resolve(), out.resolve())).as_posix()
+    tc = from_mapping(TrainConfig, {**data, "env": env})
+    # the run trains in its folder (a fresh process per run: the change of directory ends with it), so
+    # what it writes names that folder "." (run.json's "out", the model's tensorboard_log "tb"): the
+    # files mean the same wherever the experiment's folder is moved
+    here = os.getcwd()
+    os.chdir(out)
+    try:
+        summary = train(tc, Path("."), progress_bar=False, resume=resume)
+        write_json(Path("run.json"), summary)
+    finally:
+        os.chdir(here)
     return summary
+
+
+def _saved_scenario(folder: Path) -> str | None:
+    """The scenario in the ``config.yaml`` of a run's folder (``None`` without one)."""
+    try:
+        return str(((load_yaml(folder / "config.yaml") or {}).get("env") or {}).get("scenario"))
+    except (OSError, ConfigError, ValidationError, AttributeError):
+        return None
 
 
 def _finished(folder: Path, timesteps: int) -> bool:
@@ -417,8 +460,12 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 
 # ----------------------------------------------------------------------------- evaluation
-def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, str, int, bool]]:
-    """``dfmpc evaluate`` controller names of the trained agents -> (variant, driver, seed, shielded)."""
+def agent_controllers(cfg: ExperimentConfig, out: Path | None = None) -> dict[str, tuple[str, str, int, bool]]:
+    """``dfmpc evaluate`` controller names of the trained agents -> (variant, driver, seed, shielded).
+
+    A name holds the model's path relative to the evaluation's folder (``out/evaluation``), where the
+    records that name it are: ``ppo:../runs/ppo/uniform/seed0/model.zip+shield``, the same in every
+    copy of the folder (``out`` is not part of it)."""
     names: dict[str, tuple[str, str, int, bool]] = {}
     for variant, over in cfg.variants.items():
         trained_shielded = bool((over.get("shield") or {}).get("enabled", True))
@@ -427,7 +474,7 @@ def agent_controllers(cfg: ExperimentConfig, out: Path) -> dict[str, tuple[str, 
         needs_shield = residual is not None and residual.base == "candidate"
         for driver in cfg.drivers:
             for s in cfg.seeds:
-                path = Run(variant, driver, s).folder(out) / "model.zip"
+                path = (Run(variant, driver, s).folder(Path("..")) / "model.zip").as_posix()
                 for shield in cfg.evaluation.shield:
                     if shield and not trained_shielded and not cfg.evaluation.shield_unshielded_agents:
                         continue
@@ -703,7 +750,7 @@ def _train_runs(cfg: ExperimentConfig, out: Path, runs: list[Run], target: int, 
         folder = r.folder(out)
         if opts.resume and _finished(folder, target):
             continue
-        tasks.append((to_mapping(train_config(cfg, r, target)), str(folder), opts.resume))
+        tasks.append((to_mapping(train_config(cfg, r, target)), os.path.abspath(folder), opts.resume))
     # the runs behind the shield are the long ones: they go first, so that the pool ends together
     tasks.sort(key=lambda t: not t[0]["shield"]["enabled"])
     workers = Workers(opts.jobs, opts.backend, opts.ray_address)
@@ -723,12 +770,18 @@ def _write_training(cfg: ExperimentConfig, out: Path) -> None:
 
 
 def _run_info(runs: list[Run], out: Path) -> dict[str, Any]:
-    """The ``run.json`` of every run that has one, by ``variant/driver/seed<k>``."""
-    return {
-        f"{r.variant}/{r.driver}/seed{r.seed}": json.loads((r.folder(out) / "run.json").read_text())
-        for r in runs
-        if (r.folder(out) / "run.json").is_file()
-    }
+    """The ``run.json`` of every run that has one, by ``variant/driver/seed<k>``; its ``out`` (the run's
+    folder, ``"."`` in its own ``run.json``) restated relative to ``out``, where ``experiment.json`` is."""
+    info = {}
+    for r in runs:
+        path = r.folder(out) / "run.json"
+        if path.is_file():
+            run = json.loads(path.read_text())
+            # "." of a run's own run.json, or an older run's absolute path of this folder
+            if run.get("out") in (".", os.path.abspath(r.folder(out))):
+                run["out"] = f"runs/{r.key}"
+            info[r.key] = run
+    return info
 
 
 def _evaluate_agents(
@@ -745,7 +798,8 @@ def _evaluate_agents(
         list(cfg.evaluation.drivers),
         cfg.evaluation.episodes,
         cfg.evaluation.seed,
-        out / "evaluation",
+        out / EVALUATION,
+        relative_to=str(out / EVALUATION),  # the names are relative to the records' folder already
         jobs=opts.jobs,
         backend=opts.backend,
         resume=opts.resume,

@@ -338,3 +338,166 @@ def test_residual_agents_are_evaluated_behind_the_shield_only(tmp_path):
     # the DFMPC's own solve as the base, or no residual at all: evaluated without the shield too
     for variant in ("ppo-shield", "sac-residual-dfmpc", "sac-plain"):
         assert {v[3] for v in names.values() if v[0] == variant} == {False, True}, variant
+
+
+# ----------------------------------------------------------------------------- a folder that travels
+def _machine_paths(folder: Path, *paths: Path) -> list[str]:
+    """``file: path`` for every text file (and model zip member) of ``folder`` that names one of ``paths``."""
+    import zipfile
+
+    needles = {str(p) for p in paths} | {str(p.resolve()) for p in paths}
+    found = []
+    for f in sorted(folder.rglob("*")):
+        if not f.is_file() or f.suffix in (".png", ".pdf", ".pkl"):
+            continue
+        if f.suffix == ".zip":
+            with zipfile.ZipFile(f) as zf:
+                texts = [(f"{f}!{n}", zf.read(n).decode("utf-8")) for n in ("data", "dfmpc.json") if n in zf.namelist()]
+        else:
+            try:
+                texts = [(str(f), f.read_text())]
+            except UnicodeDecodeError:  # TensorBoard's event files
+                continue
+        found += [f"{where}: {n}" for where, text in texts for n in needles if n in text]
+    return found
+
+
+def test_the_folder_names_no_path_of_its_machine(grid):
+    """The records name the agents relative to ``evaluation/``, the runs relative to the file that names
+    them (``"out": "."`` in a run's run.json, ``runs/<key>`` in experiment.json, ``tb`` in its model)."""
+    import zipfile
+
+    _, out, info = grid
+    assert _machine_paths(out, out, out.parent) == []
+    run = json.loads((out / "evaluation" / "run.json").read_text())
+    assert "ppo:../runs/ppo-shield/uniform/seed0/model.zip+shield:mode=exact" in run["controllers"]
+    assert "ppo:../runs/ppo-lagrangian/uniform/seed1/model.zip" in run["controllers"]
+    for key, entry in info["runs"].items():
+        assert entry["out"] == f"runs/{key}"
+        folder = out / "runs" / key
+        assert json.loads((folder / "run.json").read_text())["out"] == "."
+        with zipfile.ZipFile(folder / "model.zip") as zf:
+            assert json.loads(zf.read("data"))["tensorboard_log"] == "tb"
+        assert (folder / "tb").is_dir()  # the TensorBoard logs went into the run's own folder
+
+
+def _hidden(out: Path):
+    """The grid's folder renamed while the block runs: nothing may read it through an old path."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def block():
+        away = out.with_name(out.name + "-away")
+        out.rename(away)
+        try:
+            yield away
+        finally:
+            away.rename(out)
+
+    return block()
+
+
+def test_a_moved_experiment_resumes_summarizes_and_evaluates(grid, tmp_path):
+    """The grid copied elsewhere and its first folder out of the way: ``--resume`` trains and evaluates
+    nothing again and writes the same summary; the README's table of the copy is the original's; a
+    record's agent re-runs its episode from the copy; one more evaluation episode is evaluated with the
+    copy's models; and the copy names no path of the first folder."""
+    import importlib.util
+    import shutil
+
+    from dfmpc.experiments.evaluate import EpisodeRunner, read_records, resolve_controller
+
+    path, out, _ = grid
+    moved = tmp_path / "elsewhere" / "copy"
+    shutil.copytree(out, moved)
+    spec = importlib.util.spec_from_file_location(
+        "experiment_table", Path(__file__).parents[1] / "benchmarks" / "experiment_table.py"
+    )
+    assert spec is not None and spec.loader is not None
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    first_table = table.table(out, "uniform")
+    records = read_records(out / "evaluation" / "episodes.jsonl")
+    with _hidden(out) as away:
+        models = {p: p.stat().st_mtime_ns for p in (moved / "runs").rglob("model.zip")}
+        info = run_experiment(path, moved, resume=True)
+        assert info["complete"]
+        assert {p: p.stat().st_mtime_ns for p in (moved / "runs").rglob("model.zip")} == models
+        assert read_records(moved / "evaluation" / "episodes.jsonl") == records  # no episode run again
+        assert json.loads((moved / "summary.json").read_text()) == json.loads((away / "summary.json").read_text())
+        assert table.table(moved, "uniform") == first_table
+
+        rec = next(
+            r for r in records if r["controller"].startswith("ppo:../runs/ppo-shield/") and "+shield" in r["controller"]
+        )
+        agent = resolve_controller(rec["controller"], moved / "evaluation")
+        assert agent.path is not None and Path(agent.path).is_relative_to(moved) and Path(agent.path).is_file()
+        again = EpisodeRunner("paper", 5, random_start=True).run(agent, rec["driver"], rec["episode"], rec["seed"])
+        for key in ("controller", "steps", "violations", "interventions", "fallbacks", "stage_cost", "correction"):
+            assert again[key] == rec[key], key
+
+        more = tmp_path / "more.yaml"
+        more.write_text(path.read_text().replace("  episodes: 1\n", "  episodes: 2\n"))
+        run_experiment(more, moved, resume=True)
+        now = read_records(moved / "evaluation" / "episodes.jsonl")
+        assert now[: len(records)] == records
+        added = now[len(records) :]
+        assert {r["controller"] for r in added} == {r["controller"] for r in records} and {
+            r["episode"] for r in added
+        } == {1}
+        rows = json.loads((moved / "summary.json").read_text())["rows"]
+        assert rows and all(r["episodes"] == 2 * r["seeds"] for r in rows)
+    assert _machine_paths(moved, out, away, out.parent) == []
+
+
+def test_resume_keeps_the_episodes_older_records_named_by_absolute_paths(grid, tmp_path):
+    """Records written before the names were relative hold the machine's path of each model: resumed in
+    the same place, those episodes are the same agents' (renamed, not run again)."""
+    import shutil
+
+    from dfmpc.experiments.evaluate import read_records
+
+    path, out, _ = grid
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    log = old / "evaluation" / "episodes.jsonl"
+    records = read_records(log)
+    log.write_text(log.read_text().replace('"ppo:../runs/', f'"ppo:{old}/runs/'))
+    assert f"ppo:{old}/runs/" in log.read_text()
+    run_experiment(path, old, resume=True)
+    assert read_records(log) == records  # renamed back, none evaluated again
+    assert json.loads((old / "summary.json").read_text()) == json.loads((out / "summary.json").read_text())
+
+
+def test_evaluate_names_a_relative_agent_from_its_records_folder(grid, tmp_path, monkeypatch):
+    """``dfmpc evaluate --controllers ppo:PATH``: a path relative to the working directory is named
+    relative to ``--out`` in the records, an absolute one as given; a resume from another folder, with
+    the path spelt from there, or over records that name it as an older version did (relative to the
+    working directory), evaluates nothing again."""
+    import shutil
+
+    from dfmpc.experiments.evaluate import read_records
+
+    _, out, _ = grid
+    (tmp_path / "models").mkdir()
+    model = tmp_path / "models" / "model.zip"
+    shutil.copy(out / "runs" / "ppo-shield" / "uniform" / "seed0" / "model.zip", model)
+    monkeypatch.chdir(tmp_path)
+    args = ["--drivers", "uniform", "--episodes", "1", "--steps", "3", "--out", str(tmp_path / "e")]
+    assert main(["evaluate", "--controllers", f"ppo:models/model.zip,ppo:{model}+shield:mode=exact", *args]) == 0
+    log = tmp_path / "e" / "episodes.jsonl"
+    names = [r["controller"] for r in read_records(log)]
+    assert names == ["ppo:../models/model.zip", f"ppo:{model}+shield:mode=exact"]
+    assert json.loads((tmp_path / "e" / "run.json").read_text())["controllers"] == names
+
+    monkeypatch.chdir(tmp_path / "models")
+    assert main(["evaluate", "--controllers", f"ppo:model.zip,ppo:{model}+shield:mode=exact", *args, "--resume"]) == 0
+    assert [r["controller"] for r in read_records(log)] == names  # the same agents: nothing run again
+
+    monkeypatch.chdir(tmp_path)
+    log.write_text(log.read_text().replace('"ppo:../models/model.zip"', '"ppo:models/model.zip"'))
+    assert (
+        main(["evaluate", "--controllers", f"ppo:models/model.zip,ppo:{model}+shield:mode=exact", *args, "--resume"])
+        == 0
+    )
+    assert [r["controller"] for r in read_records(log)] == names
