@@ -248,76 +248,96 @@ class WorstCaseOracle:
         A = np.asarray(A, float)
         b = np.asarray(b, float)
         n = A.shape[0]
-        ok = np.zeros(n, dtype=bool)
-        value = np.full(n, np.nan)
-        is_exact = np.zeros(n, dtype=bool)
-        witness: dict[int, np.ndarray] = {}
-        method = [""] * n
-        lp_calls = 0
-
-        # 1. box bound, vectorised over rows; rows with A_j = 0 are deterministic and exact
-        box = np.maximum(A * W.lower, A * W.upper).sum(axis=1) - b
-        zero = ~np.any(A != 0, axis=1)
-        if not exact:
-            settled = box <= self.tol
-        else:
-            settled = zero
-        ok[settled] = box[settled] <= self.tol
-        value[settled] = box[settled]
-        is_exact[zero] = True
-        for jb in np.flatnonzero(settled):
-            method[jb] = "box"
-
-        todo = np.flatnonzero(~settled)
+        out = RowCheck(np.zeros(n, dtype=bool), np.full(n, np.nan), np.zeros(n, dtype=bool), {}, [""] * n)
+        todo = self._box_stage(W, A, b, exact, out)
         dual_bound = np.full(n, np.inf)
-        represented_rows = np.zeros(n, dtype=bool)
-        if self.use_cache and labels is not None and not exact and todo.size:
-            dual_bound[todo], represented_rows[todo] = self._dual_bounds(W, A, todo, labels)
+        represented = np.zeros(n, dtype=bool)
+        use_cache = self.use_cache and labels is not None and not exact
+        if use_cache and todo.size:
+            assert labels is not None
+            dual_bound[todo], represented[todo] = self._dual_bounds(W, A, todo, labels)
         for j_ in todo:
             j = int(j_)
-            a, bj = A[j], b[j]
             key = labels[j] if labels is not None else None
-            if self.use_cache and key is not None and not exact:
-                represented = bool(represented_rows[j])
-                if dual_bound[j] <= bj + self.tol:
-                    ok[j], value[j], method[j] = True, dual_bound[j] - bj, "dual"
-                    if want_points:
-                        S = W.rows_of_keys(self._duals[key][0])
-                        pt = self._face_point(W, S) if S.size else None
-                        if pt is not None:
-                            witness[j] = pt
-                            is_exact[j] = a @ pt - bj >= value[j] - EXACT_TOL * (1.0 + abs(bj))
+            if use_cache and key is not None:
+                if self._by_certificate(W, A[j], b[j], j, key, dual_bound[j], bool(represented[j]), want_points, out):
                     continue
-                if key in self._cache and not represented:
-                    S = W.rows_of_keys(self._cache[key])
-                    if S.size:
-                        verdict, val, pt = self._certificate(W, a, bj, S, want_points)
-                        if pt is not None:
-                            witness[j] = pt
-                        if verdict == "ok":
-                            ok[j], value[j], method[j] = True, val, "cert"
-                            # the bound is the exact maximum when the face point attains it
-                            is_exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
-                            continue
-            status, vmax, w = self._lp(W, a, key)
-            lp_calls += 1
-            method[j] = "lp"
-            if status == "optimal" and w is not None:
-                value[j] = vmax - bj
-                is_exact[j] = True
-                ok[j] = value[j] <= self.tol
-                witness[j] = w
-            elif status == "infeasible":
-                # W is empty: every row's maximum over it is -inf (the rows hold vacuously; callers
-                # treat an empty W as an error).  That holds for the rows not reached yet too, so
-                # stop here instead of proving the same infeasibility once per row.
-                value[:], ok[:], is_exact[:] = -np.inf, True, True
-                witness.clear()
-                method = ["empty"] * n
-                break
-            else:
-                value[j], ok[j] = np.inf, False
-        return RowCheck(ok, value, is_exact, witness, method, lp_calls)
+            if self._by_lp(W, A[j], b[j], j, key, out):
+                break  # W is empty: every row is settled
+        return out
+
+    def _box_stage(self, W: AdmissibleSet, A: np.ndarray, b: np.ndarray, exact: bool, out: RowCheck) -> np.ndarray:
+        """1. the box bound, vectorised over rows (rows with ``A_j = 0`` are deterministic and exact);
+        returns the rows it does not settle."""
+        box = np.maximum(A * W.lower, A * W.upper).sum(axis=1) - b
+        zero = ~np.any(A != 0, axis=1)
+        settled = box <= self.tol if not exact else zero
+        out.ok[settled] = box[settled] <= self.tol
+        out.value[settled] = box[settled]
+        out.exact[zero] = True
+        for jb in np.flatnonzero(settled):
+            out.method[jb] = "box"
+        return np.flatnonzero(~settled)
+
+    def _by_certificate(
+        self,
+        W: AdmissibleSet,
+        a: np.ndarray,
+        bj: float,
+        j: int,
+        key: Hashable,
+        dual_bound: float,
+        represented: bool,
+        want_points: bool,
+        out: RowCheck,
+    ) -> bool:
+        """2. row ``j`` by its stored multipliers (weak duality) or its cached active set (NNLS);
+        ``True`` when that settles it."""
+        if dual_bound <= bj + self.tol:
+            out.ok[j], out.value[j], out.method[j] = True, dual_bound - bj, "dual"
+            if want_points:
+                S = W.rows_of_keys(self._duals[key][0])
+                pt = self._face_point(W, S) if S.size else None
+                if pt is not None:
+                    out.witness[j] = pt
+                    out.exact[j] = a @ pt - bj >= out.value[j] - EXACT_TOL * (1.0 + abs(bj))
+            return True
+        if key not in self._cache or represented:
+            return False
+        S = W.rows_of_keys(self._cache[key])
+        if not S.size:
+            return False
+        verdict, val, pt = self._certificate(W, a, bj, S, want_points)
+        if pt is not None:
+            out.witness[j] = pt
+        if verdict != "ok":
+            return False
+        out.ok[j], out.value[j], out.method[j] = True, val, "cert"
+        # the bound is the exact maximum when the face point attains it
+        out.exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
+        return True
+
+    def _by_lp(self, W: AdmissibleSet, a: np.ndarray, bj: float, j: int, key: Hashable | None, out: RowCheck) -> bool:
+        """3. row ``j`` by its LP; ``True`` when the LP found ``W`` empty (then every row is settled)."""
+        status, vmax, w = self._lp(W, a, key)
+        out.lp_calls += 1
+        out.method[j] = "lp"
+        if status == "optimal" and w is not None:
+            out.value[j] = vmax - bj
+            out.exact[j] = True
+            out.ok[j] = out.value[j] <= self.tol
+            out.witness[j] = w
+            return False
+        if status == "infeasible":
+            # W is empty: every row's maximum over it is -inf (the rows hold vacuously; callers
+            # treat an empty W as an error).  That holds for the rows not reached yet too, so
+            # stop here instead of proving the same infeasibility once per row.
+            out.value[:], out.ok[:], out.exact[:] = -np.inf, True, True
+            out.witness.clear()
+            out.method[:] = ["empty"] * len(out.method)
+            return True
+        out.value[j], out.ok[j] = np.inf, False
+        return False
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

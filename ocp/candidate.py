@@ -121,6 +121,50 @@ class CandidateCheck:
 CANDIDATE_TOL = 1e-7
 
 
+def _certified_rows(
+    st: OCPStructure,
+    A: np.ndarray,
+    b: np.ndarray,
+    W: AdmissibleSet,
+    oracle: WorstCaseOracle,
+    labels: list | None,
+    want_points: bool,
+    multipliers: np.ndarray | None,
+    exact_above: float | None,
+) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], int]:
+    """Every row's worst value over ``W`` (certified upper bounds, exact where marked), by the
+    ``multipliers`` first, then the oracle, then exact LPs above ``exact_above`` (:func:`check_candidate`):
+    ``(values, exact, points, lp_calls)``."""
+    is_exact = np.ones(A.shape[0], dtype=bool)
+    robust = np.flatnonzero(st.robust)
+    values = -b.copy()  # deterministic rows: a_j = 0, exact
+    lp_calls = 0
+    if multipliers is not None:
+        lam = multipliers[robust]
+        residual = A[robust] - lam @ W.P
+        bound = lam @ W.q + np.sum(np.maximum(residual * W.lower, residual * W.upper), axis=1) - b[robust]
+        proved = bound <= oracle.tol
+        values[robust[proved]] = bound[proved]
+        is_exact[robust[proved]] = False
+        robust = robust[~proved]
+    chk = oracle.check(
+        W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust], want_points=want_points
+    )
+    values[robust] = chk.value
+    is_exact[robust] = chk.exact
+    lp_calls += chk.lp_calls
+    points = {int(robust[i]): w for i, w in chk.witness.items()}
+    if exact_above is not None:
+        rows_all = np.flatnonzero(st.robust)
+        loose = rows_all[(values[rows_all] > exact_above) & ~is_exact[rows_all] & np.isfinite(values[rows_all])]
+        for j in loose:
+            got = oracle.exact_row(W, A[j], float(b[j]), None if labels is None else labels[j])
+            lp_calls += 1
+            if got is not None:
+                values[j], is_exact[j], points[int(j)] = -got[0], True, got[1]
+    return values, is_exact, points, lp_calls
+
+
 def check_candidate(
     structure: OCPStructure,
     mu: np.ndarray,
@@ -154,38 +198,13 @@ def check_candidate(
     A, b = st.rows_at(theta, x, o)
     state_margin = sc.g - sc.F @ x - sc.G @ o
     tol = CANDIDATE_TOL
-    points: dict[int, np.ndarray] = {}
-    is_exact = np.ones(A.shape[0], dtype=bool)
     if oracle is None or exact:
         values = exact_row_maxima(W, A, b)
-        lp_calls = A.shape[0]
+        lp_calls, points, is_exact = A.shape[0], {}, np.ones(A.shape[0], dtype=bool)
     else:
-        robust = np.flatnonzero(st.robust)
-        values = -b.copy()  # deterministic rows: a_j = 0, exact
-        lp_calls = 0
-        if multipliers is not None:
-            lam = multipliers[robust]
-            residual = A[robust] - lam @ W.P
-            bound = lam @ W.q + np.sum(np.maximum(residual * W.lower, residual * W.upper), axis=1) - b[robust]
-            proved = bound <= (oracle.tol if oracle is not None else tol)
-            values[robust[proved]] = bound[proved]
-            is_exact[robust[proved]] = False
-            robust = robust[~proved]
-        chk = oracle.check(
-            W, A[robust], b[robust], None if labels is None else [labels[j] for j in robust], want_points=want_points
+        values, is_exact, points, lp_calls = _certified_rows(
+            st, A, b, W, oracle, labels, want_points, multipliers, exact_above
         )
-        values[robust] = chk.value
-        is_exact[robust] = chk.exact
-        lp_calls += chk.lp_calls
-        points = {int(robust[i]): w for i, w in chk.witness.items()}
-        if exact_above is not None:
-            rows_all = np.flatnonzero(st.robust)
-            loose = rows_all[(values[rows_all] > exact_above) & ~is_exact[rows_all] & np.isfinite(values[rows_all])]
-            for j in loose:
-                got = oracle.exact_row(W, A[j], float(b[j]), None if labels is None else labels[j])
-                lp_calls += 1
-                if got is not None:
-                    values[j], is_exact[j], points[int(j)] = -got[0], True, got[1]
     worst = float(max(np.max(values), np.max(-state_margin)))
     feasible = bool(worst <= tol)
     u0 = np.asarray(mu[: st.m], float).copy()
