@@ -44,6 +44,20 @@ LAYERS |= {
     "experiments": "dfmpc/experiments",
     "configs": "dfmpc/configs",
 }
+#: What the counted mutants cover, and what is left out and why (the report's "Scope").
+SCOPE = (
+    "The safety path: the filter and its projections (both modes, the QP path, the anchors and offers), "
+    "the candidate check, the fallbacks and the recovery's inputs, the slice, the first-step policies' "
+    "use and their disk cache, the row certification (`core/worstcase.py`), the environment's safety "
+    "signals and starts, the drivers' projections onto the prediction sets, the tally and the shield's "
+    "wrapper. Left out: the first-step policies' QP (a wrong policy is refused at use by its row-by-row "
+    "certificate, which `tests/test_safety_path.py` checks with a damaged cache), the human models' own "
+    "accelerations (IDM's, the adversary's objective: the projection onto the prediction sets keeps "
+    "whatever they propose, and that projection is counted), the row generation and the QP solvers (an "
+    "answer is accepted only once every row is certified, which is counted), the exact filter's interval "
+    "cache (forgotten at every reset of a replayable episode, the default), and log and error texts "
+    "(string mutations are off)."
+)
 #: Files of docs/ that the selected tests read (``also_copy`` in ``[tool.mutmut]`` takes them along)
 DOCS = ("docs/bad-input.md",)
 #: pytest's options for the staged run: the project's, without pytest-xdist (mutmut forks per mutant)
@@ -52,8 +66,12 @@ ADDOPTS = "--import-mode=importlib -p no:cacheprovider -m 'not slow and not swee
 
 def stage() -> None:
     """Copy the package in its installed layout, the tests and pyproject.toml under :data:`STAGE`;
-    only files whose content changed are rewritten, so mutmut's cache sees what changed."""
+    only files whose content changed are rewritten, so mutmut's cache sees what changed.  The commit
+    of the staged code goes to ``STAGE/COMMIT`` (the report names it)."""
     STAGE.mkdir(parents=True, exist_ok=True)
+    from dfmpc.experiments.provenance import source_commit
+
+    (STAGE / "COMMIT").write_text(source_commit() + "\n")
     wanted: set[Path] = set()
     for folder, target in LAYERS.items():
         for src in (ROOT / folder).rglob("*"):
@@ -216,6 +234,8 @@ def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, A
         lines.append(
             f"| `{module}` | " + " | ".join(str(counts.get(s, 0)) for s in sorted(summary["by_status"])) + " |"
         )
+    lines += ["", "## Scope", "", SCOPE, "", "The counted mutants (`[tool.dfmpc.mutation] mutants`):", ""]
+    lines += [f"- `{g}`" for g in meta["globs"]]
     lines += ["", "## Survivors", ""]
     if not survivors:
         lines.append("None.")
@@ -233,10 +253,13 @@ def main() -> None:
     ap.add_argument("--report-only", action="store_true", help="report the cached results, run nothing")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "mutation", help="the report's folder")
     args = ap.parse_args()
-    stage()
     t0 = time.perf_counter()
     globs = safety_path()
-    if not args.report_only:
+    if args.report_only:
+        staged = (STAGE / "COMMIT").read_text().strip() if (STAGE / "COMMIT").exists() else "unknown"
+    else:
+        stage()
+        staged = (STAGE / "COMMIT").read_text().strip()
         run = subprocess.run(
             [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *(args.mutants or globs)],
             cwd=STAGE,
@@ -247,7 +270,6 @@ def main() -> None:
     seconds = time.perf_counter() - t0
     import mutmut as mm
     from dfmpc.experiments.bench import machine
-    from dfmpc.experiments.provenance import source_commit
 
     status = {name: state for name, state in results().items() if counted(name, globs)}
     survivors = verdicts(status, load_reasons(args.out / "equivalent.yaml"))
@@ -255,11 +277,12 @@ def main() -> None:
     mach = machine()
     meta = {
         "command": "python benchmarks/mutation.py" + (" --report-only" if args.report_only else ""),
-        "commit": source_commit(),
+        "commit": staged,
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{mach.get('cpu', '?')}, {mach.get('cpus')} cores",
         "mutmut": getattr(mm, "__version__", "?"),
         "seconds": seconds,
+        "globs": globs,
     }
     write_report(args.out, summary, survivors, meta)
     print(json.dumps({k: v for k, v in summary.items() if k != "per_module"}, indent=1))
