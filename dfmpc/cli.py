@@ -1,19 +1,24 @@
-"""The ``dfmpc`` command line.
+"""The ``dfmpc`` command line: one :class:`Command` object per subcommand, its parser and its handler
+side by side (in the manner of ``click`` commands).
 
 Subcommands (each imports its layer lazily)::
 
-    dfmpc check [CONFIG] [--json]          assumption checks; exit 1 when one fails
-    dfmpc solve [CONFIG] [--k K]           one OCP solve from the scenario's initial state
-    dfmpc bench [--quick] --out DIR        speed benchmark (bench.json)
-    dfmpc reproduce --out DIR              the paper's simulation and claims
-    dfmpc train --algo ppo ...             SB3 training behind the shield
-    dfmpc evaluate --controllers ...       constraint-violation rates across controllers and drivers
-    dfmpc soak --episodes 10000 ...        soak run of the shield with a random policy
-    dfmpc experiment CONFIG --out DIR      a training grid: learning curves, baselines, evaluation
-    dfmpc video --controller ... --out F   one rendered episode as a GIF, MP4 or frame strip
-    dfmpc calibrate --driver D --out DIR   prediction sets fitted to a driver; the trade-off of set widths
+    dfmpc check [--scenario S] [--json]        assumption checks; exit 1 when one fails
+    dfmpc solve [--scenario S] [--k K]         one OCP solve from the scenario's initial state
+    dfmpc bench [--quick] --out DIR            speed benchmark (bench.json)
+    dfmpc reproduce --out DIR                  the paper's simulation and claims
+    dfmpc train --algo ppo --out DIR           SB3 training behind the shield
+    dfmpc evaluate --controllers ... --out DIR constraint-violation rates across controllers and drivers
+    dfmpc soak --episodes 10000 --out DIR      soak run of the shield with a random policy
+    dfmpc experiment NAME --out DIR            a training grid: learning curves, baselines, evaluation
+    dfmpc video --controller ... --out DIR     one rendered episode as a GIF, MP4 or frame strip
+    dfmpc calibrate --driver D --out DIR       prediction sets fitted to a driver; the trade-off of set widths
 
-A non-empty --out needs --resume (continue it) or --overwrite (replace this command's results).
+One name per meaning: ``--scenario`` (a built-in name or a YAML path) on every command that takes a
+scenario, ``--out`` always a folder, ``--timesteps`` the training steps and ``--episode-steps`` an
+episode's length, ``--shield-mode`` the shield's mode.  A non-empty ``--out`` needs ``--overwrite``
+(replace this command's results) or, where the command can continue, ``--resume``.  Every command's
+options object is built field by field from its parser, so a flag renamed on one side fails at once.
 """
 
 from __future__ import annotations
@@ -21,8 +26,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 
 class _Deprecated(argparse.Action):
@@ -36,36 +42,40 @@ class _Deprecated(argparse.Action):
     def __call__(
         self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
     ) -> None:
-        import warnings
-
-        warnings.warn(
-            f"{option} is deprecated and will be removed in the next release: use {self.new}",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        print(f"dfmpc: warning: {option} is deprecated, use {self.new}", file=sys.stderr)
+        _warn_deprecated(str(option), self.new)
         setattr(namespace, self.dest, values)
 
 
-def _deprecated(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
-    p.add_argument(old, dest=dest, action=_Deprecated, new=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+def _warn_deprecated(old: str, new: str) -> None:
+    warnings.warn(f"{old} is deprecated and will be removed in the next release: use {new}", DeprecationWarning, 3)
+    print(f"dfmpc: warning: {old} is deprecated, use {new}", file=sys.stderr)
 
 
-def _scenario_arg(p: argparse.ArgumentParser) -> None:
+def _deprecated(p: argparse.ArgumentParser, old: str, new: str, dest: str, **kwargs: Any) -> None:
     p.add_argument(
-        "scenario",
-        nargs="?",
-        default="paper",
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path (default: paper)",
+        old, dest=dest, action=_Deprecated, new=new, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs
     )
 
 
-def _scenario_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
-    )
-    _deprecated(p, "--config", "--scenario", "scenario")
+def _scenario_option(p: argparse.ArgumentParser, positional: bool = False, default: str | None = "paper") -> None:
+    """``--scenario``; ``positional``: the old positional form too (deprecated, see :func:`_scenario`)."""
+    help_text = "built-in scenario name or scenario YAML path"
+    p.add_argument("--scenario", default=default, metavar="SCENARIO", help=help_text)
+    if positional:
+        p.add_argument("legacy_scenario", nargs="?", default=None, metavar="SCENARIO", help=argparse.SUPPRESS)
+
+
+def _scenario(args: argparse.Namespace) -> str:
+    """The scenario of a command: ``--scenario``, or the deprecated positional form (not both, unless equal)."""
+    from .core.errors import ValidationError
+
+    legacy = getattr(args, "legacy_scenario", None)
+    if legacy is None:
+        return str(args.scenario)
+    _warn_deprecated(f"the positional scenario {legacy!r}", f"--scenario {legacy}")
+    if args.scenario not in ("paper", legacy):
+        raise ValidationError("--scenario", "one scenario", f"{legacy} and --scenario {args.scenario}")
+    return str(legacy)
 
 
 def _out_dir(args: argparse.Namespace) -> Path:
@@ -93,144 +103,15 @@ def _out_args(p: argparse.ArgumentParser, what: str) -> None:
     _flag(p, "--overwrite", "write into a non-empty --out, replacing this command's results there")
 
 
-def _options(cls: Any, args: argparse.Namespace, **given: Any) -> Any:
-    """A command's options object: every field of ``cls`` that the command's parser has, from ``args``
-    (``given`` for those that need parsing first)."""
-    import dataclasses
-
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{**{n: getattr(args, n) for n in names if hasattr(args, n)}, **given})
-
-
-def cmd_check(args: argparse.Namespace) -> int:
-    from .controllers.dfmpc import first_step_solve
-    from .core.checks import check_assumptions
-    from .core.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)
-    report = check_assumptions(scenario)
-    first = first_step_solve(scenario)
-    if args.json:
-        # "holds": the assumptions; "passes": they hold and the OCP has a solution at k = 0 (the exit code)
-        passes = bool(report.holds and first["feasible"])
-        print(json.dumps({**report.to_dict(), "first_step": first, "passes": passes}, indent=2))
-    else:
-        print(report.format())
-        print(
-            f"[{'holds ' if first['feasible'] else 'FAILS '}] the OCP from the scenario's initial state at k = 0: "
-            f"{first['status']}"
-            + (f", J* = {first['objective']:.6g}, u_0 = {first['u0']}" if first["feasible"] else "")
-        )
-        if report.holds and not first["feasible"]:
-            print(
-                "The assumptions hold, but the DFMPC has no solution from this initial state: the sets "
-                "leave the ego no robust input (try a wider gap between the humans, a narrower V or a "
-                "wider U; docs/scenario.md)."
-            )
-    return 0 if report.holds and first["feasible"] else 1
-
-
-def cmd_solve(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from .controllers.dfmpc import DFMPC
-    from .core.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)
-    sol = DFMPC(scenario, policy=args.policy, method=args.method).solve(scenario.x0, scenario.o0, args.k)
-    out = {
-        "status": sol.status,
-        "feasible": sol.feasible,
-        "objective": sol.objective,
-        "u0": np.asarray(sol.u0).tolist(),
-        "solve_time_s": sol.solve_time,
-    }
-    print(json.dumps(out, indent=2))
-    return 0 if sol.feasible else 1
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    from .experiments.bench import BenchOptions, run_bench
-
-    run_bench(_out_dir(args), _options(BenchOptions, args))
-    return 0
-
-
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments.reproduce import ReproduceOptions, reproduce
-
-    summary = reproduce(_out_dir(args), _options(ReproduceOptions, args))
-    return 0 if summary.get("all_claims_hold", False) else 1
-
-
-def cmd_train(args: argparse.Namespace) -> int:
-    from .agents.train import TrainOptions, train_command
-
-    return train_command(args.out, args.overwrite, _options(TrainOptions, args))
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .experiments.evaluate import EvaluateOptions, evaluate_command
-
-    options = _options(EvaluateOptions, args)
-    return evaluate_command(args.controllers, args.drivers, args.out, args.overwrite, options)
-
-
-def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .experiments.calibrate import CalibrateOptions, calibrate_command
-
-    options = _options(CalibrateOptions, args)
-    return calibrate_command(args.driver, args.out, args.overwrite, args.quantiles, options)
-
-
-def cmd_soak(args: argparse.Namespace) -> int:
-    from .experiments.soak import SoakOptions, soak
-
-    options = _options(
-        SoakOptions,
-        args,
-        drivers=tuple(d.strip() for d in args.drivers.split(",") if d.strip()),
-        shield_modes=tuple(m.strip() for m in args.shield_modes.split(",")),
+def _episode_steps(p: argparse.ArgumentParser, what: str = "episode length") -> None:
+    p.add_argument(
+        "--episode-steps", dest="episode_steps", type=int, default=None, help=f"{what} (default: the scenario's)"
     )
-    out = _out_dir(args)
-    s = soak(options, out, resume=args.resume)
-    untimed = (
-        f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)"
-        if s["unrecorded_episodes"]
-        else ""
-    )
-    print(
-        f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s{untimed}: "
-        f"{s['violations']} violating steps, "
-        f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
-        f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}"
-    )
-    return 0 if s["violations"] == 0 else 1
+    _deprecated(p, "--steps", "--episode-steps", "episode_steps", type=int)
 
 
-def cmd_experiment(args: argparse.Namespace) -> int:
-    from .experiments.experiment import ExperimentOptions, experiment_command
-
-    options = _options(ExperimentOptions, args, evaluate_agents=not args.no_evaluation)
-    return experiment_command(_experiment_name(args), args.out, args.overwrite, options)
-
-
-def _experiment_name(args: argparse.Namespace) -> str:
-    """The one experiment of ``dfmpc experiment``: the positional name or ``--experiment`` (both only
-    when they agree)."""
-    from .core.errors import ValidationError
-
-    name = args.experiment_option or args.experiment
-    if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
-        got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
-        raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
-    return str(name)
-
-
-def cmd_video(args: argparse.Namespace) -> int:
-    from .experiments.video import VideoOptions, video_command
-
-    return video_command(args.controller, args.driver, args.out, args.overwrite, _options(VideoOptions, args))
+def _listed(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
 
 
 EVALUATE_HELP = """\
@@ -249,15 +130,6 @@ options as name:key=value:..., e.g. sumo:model=IDM:sigma=0.5 or replay:path=DIR:
 of a driver has the same seed for every controller."""
 
 
-def _sub(sub: Any, name: str, help_text: str, description: str | None = None) -> argparse.ArgumentParser:
-    return sub.add_parser(
-        name,
-        help=help_text,
-        description=description or help_text[0].upper() + help_text[1:] + ".",
-        formatter_class=_Formatter,
-    )
-
-
 class _Formatter(argparse.RawDescriptionHelpFormatter):
     """Descriptions kept as written; an option's default shown unless it is None, False or already said."""
 
@@ -269,196 +141,374 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         return text
 
 
-def _add_check(sub: Any) -> None:
-    p = _sub(sub, "check", "check the paper's assumptions for a scenario")
-    _scenario_arg(p)
-    _flag(p, "--json", "print the report as JSON")
-    p.set_defaults(func=cmd_check)
+class Command:
+    """A subcommand: :meth:`arguments` declares its parser, :meth:`run` handles the parsed arguments."""
+
+    name: ClassVar[str] = ""
+    help: ClassVar[str] = ""
+    description: ClassVar[str | None] = None
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        raise NotImplementedError
+
+    def run(self, args: argparse.Namespace) -> int:
+        raise NotImplementedError
 
 
-def _add_solve(sub: Any) -> None:
-    p = _sub(sub, "solve", "solve the OCP once from the scenario's initial state")
-    _scenario_arg(p)
-    p.add_argument("--k", type=int, default=0, help="time index of the solve")
-    p.add_argument(
-        "--policy",
-        choices=["disturbance", "state"],
-        default="disturbance",
-        help="u = mu + M v (disturbance) or u = c + K o (state feedback)",
-    )
-    p.add_argument(
-        "--method",
-        choices=["rowgen", "dualized"],
-        default="rowgen",
-        help="the fast exact solver or the straightforward dualized reference",
-    )
-    p.set_defaults(func=cmd_solve)
+class Check(Command):
+    name = "check"
+    help = "check the paper's assumptions for a scenario"
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        _scenario_option(p, positional=True)
+        _flag(p, "--json", "print the report as JSON")
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .controllers.dfmpc import first_step_solve
+        from .core.checks import check_assumptions
+        from .core.scenario import load_scenario
+
+        scenario = load_scenario(_scenario(args))
+        report = check_assumptions(scenario)
+        first = first_step_solve(scenario)
+        passes = bool(report.holds and first["feasible"])
+        if args.json:
+            # "holds": the assumptions; "passes": they hold and the OCP has a solution at k = 0 (the exit code)
+            print(json.dumps({**report.to_dict(), "first_step": first, "passes": passes}, indent=2))
+            return 0 if passes else 1
+        print(report.format())
+        print(
+            f"[{'holds ' if first['feasible'] else 'FAILS '}] the OCP from the scenario's initial state at k = 0: "
+            f"{first['status']}"
+            + (f", J* = {first['objective']:.6g}, u_0 = {first['u0']}" if first["feasible"] else "")
+        )
+        if report.holds and not first["feasible"]:
+            print(
+                "The assumptions hold, but the DFMPC has no solution from this initial state: the sets "
+                "leave the ego no robust input (try a wider gap between the humans, a narrower V or a "
+                "wider U; docs/scenario.md)."
+            )
+        return 0 if passes else 1
 
 
-def _add_bench(sub: Any) -> None:
-    p = _sub(sub, "bench", "speed benchmark; writes DIR/bench.json")
-    _scenario_arg(p)
-    _flag(p, "--quick", "small run (a few minutes)")
-    _out_args(p, "writes DIR/bench.json")
-    p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
-    p.add_argument(
-        "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
-    )
-    p.set_defaults(func=cmd_bench)
+class Solve(Command):
+    name = "solve"
+    help = "solve the OCP once from the scenario's initial state"
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        _scenario_option(p, positional=True)
+        p.add_argument("--k", type=int, default=0, help="time index of the solve")
+        p.add_argument(
+            "--policy",
+            choices=["disturbance", "state"],
+            default="disturbance",
+            help="u = mu + M v (disturbance) or u = c + K o (state feedback)",
+        )
+        p.add_argument(
+            "--method",
+            choices=["rowgen", "dualized"],
+            default="rowgen",
+            help="the fast exact solver or the straightforward dualized reference",
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        import numpy as np
+
+        from .controllers.dfmpc import DFMPC
+        from .core.scenario import load_scenario
+
+        scenario = load_scenario(_scenario(args))
+        sol = DFMPC(scenario, policy=args.policy, method=args.method).solve(scenario.x0, scenario.o0, args.k)
+        out = {
+            "status": sol.status,
+            "feasible": sol.feasible,
+            "objective": sol.objective,
+            "u0": np.asarray(sol.u0).tolist(),
+            "solve_time_s": sol.solve_time,
+        }
+        print(json.dumps(out, indent=2))
+        return 0 if sol.feasible else 1
 
 
-def _add_reproduce(sub: Any) -> None:
-    p = _sub(sub, "reproduce", "reproduce the paper's simulation and claims")
-    _out_args(p, "figures, summary.json and claims.json")
-    _scenario_option(p)
-    p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
-    p.set_defaults(func=cmd_reproduce)
+class Bench(Command):
+    name = "bench"
+    help = "speed benchmark; writes DIR/bench.json"
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        _scenario_option(p, positional=True)
+        _flag(p, "--quick", "small run (a few minutes)")
+        _out_args(p, "writes DIR/bench.json")
+        p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
+        p.add_argument(
+            "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
+        )
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.bench import BenchOptions
+
+        return BenchOptions(quick=args.quick, scenario=_scenario(args), seed=args.seed, include=args.include)
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.bench import run_bench
+
+        run_bench(_out_dir(args), self.options(args))
+        return 0
 
 
-def _add_train(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "train",
-        "train an SB3 agent (behind the DFMPC shield by default)",
+class Reproduce(Command):
+    name = "reproduce"
+    help = "reproduce the paper's simulation and claims"
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        _out_args(p, "figures, summary.json and claims.json")
+        _scenario_option(p)
+        p.add_argument("--grid", type=int, default=None, help="points per axis of the feasible-region grid")
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.reproduce import ReproduceOptions
+
+        return ReproduceOptions(scenario=args.scenario, grid=args.grid)
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.reproduce import reproduce
+
+        summary = reproduce(_out_dir(args), self.options(args))
+        return 0 if summary.get("all_claims_hold", False) else 1
+
+
+class Train(Command):
+    name = "train"
+    help = "train an SB3 agent (behind the DFMPC shield by default)"
+    description = (
         "Train an SB3 agent on dfmpc/Platoon-v0, behind the DFMPC shield unless --no-shield.\n"
         "Options left out come from the training YAML (configs/train/<algo>.yaml by default).\n"
-        "PPO collects whole rollouts (n_steps x n_envs), so --timesteps is rounded up to them.",
-    )
-    p.add_argument("--algo", choices=["ppo", "sac", "td3"], required=True, help="SB3 algorithm")
-    p.add_argument(
-        "--shield",
-        dest="shield",
-        action="store_true",
-        default=None,
-        help="train behind the shield (default: the YAML's shield.enabled)",
-    )
-    p.add_argument("--no-shield", dest="shield", action="store_false", default=None, help="train without the shield")
-    p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
-    p.add_argument(
-        "--train-config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)"
-    )
-    _deprecated(p, "--config", "--train-config", "train_config")
-    _train_env_args(p)
-    _out_args(p, "model.zip, config.yaml, episodes.csv, tb/")
-    _flag(p, "--resume", "continue from DIR/checkpoints (written every checkpoint_every steps); --timesteps may grow")
-    p.set_defaults(func=cmd_train)
-
-
-def _train_env_args(p: argparse.ArgumentParser) -> None:
-    """The options of ``dfmpc train`` that override the training YAML's environment: the scenario, the
-    driver, the vector env and the shield's mode."""
-    p.add_argument(
-        "--scenario",
-        default=None,
-        metavar="SCENARIO",
-        help="built-in scenario name or scenario YAML path (default: the training YAML's env.scenario)",
-    )
-    p.add_argument(
-        "--driver",
-        default=None,
-        help="human driver: uniform, idm, adversarial, vertex, paper-A, paper-B (default: the YAML's)",
-    )
-    p.add_argument(
-        "--n-envs",
-        type=int,
-        default=None,
-        help="parallel environments (default: the YAML's); N > 1 runs one process each (SubprocVecEnv)",
-    )
-    p.add_argument(
-        "--vec-env",
-        choices=["dummy", "subproc"],
-        default=None,
-        help="SB3 vector env: dummy (one process) or subproc (default: the YAML's, subproc with --n-envs > 1)",
-    )
-    p.add_argument(
-        "--shield-mode",
-        choices=["certified", "exact"],
-        default=None,
-        help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
+        "PPO collects whole rollouts (n_steps x n_envs), so --timesteps is rounded up to them."
     )
 
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("--algo", choices=["ppo", "sac", "td3"], required=True, help="SB3 algorithm")
+        p.add_argument(
+            "--shield", dest="shield", action="store_true", default=None,
+            help="train behind the shield (default: the YAML's shield.enabled)",
+        )  # fmt: skip
+        p.add_argument(
+            "--no-shield", dest="shield", action="store_false", default=None, help="train without the shield"
+        )
+        p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the YAML's)")
+        p.add_argument("--seed", type=int, default=0, help="seed of the agent and the environments")
+        p.add_argument(
+            "--train-config", default=None, metavar="YAML", help="training YAML (default: configs/train/<algo>.yaml)"
+        )
+        _scenario_option(p, default=None)
+        p.add_argument(
+            "--driver",
+            default=None,
+            help="human driver: uniform, idm, adversarial, vertex, paper-A, paper-B (default: the YAML's)",
+        )
+        p.add_argument(
+            "--n-envs", type=int, default=None,
+            help="parallel environments (default: the YAML's); N > 1 runs one process each (SubprocVecEnv)",
+        )  # fmt: skip
+        p.add_argument(
+            "--vec-env", choices=["dummy", "subproc"], default=None,
+            help="SB3 vector env: dummy (one process) or subproc (default: the YAML's, subproc with --n-envs > 1)",
+        )  # fmt: skip
+        p.add_argument(
+            "--shield-mode", choices=["certified", "exact"], default=None,
+            help="certified (every input certified, fast) or exact (minimal correction); default: the YAML's",
+        )  # fmt: skip
+        _out_args(p, "model.zip, config.yaml, episodes.csv, tb/")
+        _flag(
+            p,
+            "--resume",
+            "continue the run in DIR from its checkpoints, to its own total steps (or a larger --timesteps)",
+        )
 
-def _add_evaluate(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "evaluate",
-        "constraint-violation rates across controllers and drivers",
+    def options(self, args: argparse.Namespace) -> Any:
+        from .agents.train import TrainOptions
+
+        return TrainOptions(
+            algo=args.algo,
+            train_config=args.train_config,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            shield=args.shield,
+            shield_mode=args.shield_mode,
+            driver=args.driver,
+            scenario=args.scenario,
+            n_envs=args.n_envs,
+            vec_env=args.vec_env,
+            resume=args.resume,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .agents.train import train_command
+
+        return train_command(args.out, args.overwrite, self.options(args))
+
+
+class Evaluate(Command):
+    name = "evaluate"
+    help = "constraint-violation rates across controllers and drivers"
+    description = (
         "Constraint-violation rates across controllers and drivers (Wilson intervals, paired seeds).\n\n"
-        + EVALUATE_HELP,
+        + EVALUATE_HELP
     )
-    p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
-    p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
-    p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the paired episodes")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (same numbers for any value)")
-    _backend_args(p)
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
-    _flag(
-        p,
-        "--random-start",
-        "draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
-    )
-    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
-    _flag(p, "--quiet", "no log lines of the episodes (solver fallbacks, humans outside the sets)")
-    _out_args(p, "results.{csv,json,md}, episodes.jsonl, plots")
-    _scenario_option(p)
-    p.set_defaults(func=cmd_evaluate)
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("--controllers", required=True, help="comma-separated controllers (see above)")
+        p.add_argument("--drivers", default="uniform,idm,adversarial,paper-A,paper-B", help="comma-separated drivers")
+        p.add_argument("--episodes", type=int, default=200, help="episodes per controller and driver")
+        p.add_argument("--seed", type=int, default=0, help="base seed of the paired episodes")
+        p.add_argument("--jobs", type=int, default=1, help="worker processes (same numbers for any value)")
+        _backend_args(p)
+        _episode_steps(p)
+        _flag(
+            p, "--random-start",
+            "draw each episode's initial state (from its seed); a deterministic driver otherwise repeats one episode",
+        )  # fmt: skip
+        _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
+        _flag(p, "--quiet", "no log lines of the episodes (solver fallbacks, humans outside the sets)")
+        _out_args(p, "results.{csv,json,md}, episodes.jsonl, plots")
+        _scenario_option(p)
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.evaluate import EvaluateOptions
+
+        return EvaluateOptions(
+            episodes=args.episodes,
+            seed=args.seed,
+            scenario=args.scenario,
+            steps=args.episode_steps,
+            random_start=args.random_start,
+            jobs=args.jobs,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            resume=args.resume,
+            quiet=args.quiet,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.evaluate import evaluate_command
+
+        return evaluate_command(args.controllers, args.drivers, args.out, args.overwrite, self.options(args))
 
 
-def _add_calibrate(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "calibrate",
-        "fit V and the driving rows of O(t) to a driver's observed steps; the trade-off of set widths",
+class Calibrate(Command):
+    name = "calibrate"
+    help = "fit V and the driving rows of O(t) to a driver's observed steps; the trade-off of set widths"
+    description = (
         "Fit V and the driving rows of O(t) to what a driver does (e.g. sumo:model=IDM:sigma=0.5), at\n"
         "each quantile: writes DIR/scenarios/calibrated-q*.yaml, checks them (dfmpc check, DFMPC at\n"
-        "k = 0) and evaluates dfmpc and random+shield on held-out seeds (DIR/tradeoff.{csv,md,png}).",
+        "k = 0) and evaluates dfmpc and random+shield on held-out seeds (DIR/tradeoff.{csv,md,png})."
     )
-    p.add_argument("--driver", required=True, help="the observed driver, with options (name:key=value:...)")
-    p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
-    p.add_argument("--episodes", type=int, default=20, help="observed episodes")
-    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
-    p.add_argument("--eval-steps", type=int, default=None, help="evaluation episode length (default: the scenario's)")
-    p.add_argument(
-        "--controller", default="nominal-mpc", help="the ego while observing (an evaluate controller, random, brake)"
-    )
-    p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
-    _flag(
-        p, "--fit-target", "widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)"
-    )
-    _flag(
-        p,
-        "--random-start",
-        "draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
-    )
-    _out_args(p, "observations.csv, scenarios/, tradeoff.*")
-    _scenario_option(p)
-    p.set_defaults(func=cmd_calibrate)
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("--driver", required=True, help="the observed driver, with options (name:key=value:...)")
+        p.add_argument("--quantiles", default="0.9,0.99,0.999,1", help="comma-separated shares of steps inside")
+        p.add_argument("--episodes", type=int, default=20, help="observed episodes")
+        p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per fitted scenario (0: none)")
+        p.add_argument(
+            "--eval-episode-steps", dest="eval_episode_steps", type=int, default=None,
+            help="evaluation episode length (default: the scenario's)",
+        )  # fmt: skip
+        _deprecated(p, "--eval-steps", "--eval-episode-steps", "eval_episode_steps", type=int)
+        p.add_argument(
+            "--controller",
+            default="nominal-mpc",
+            help="the ego while observing (an evaluate controller, random, brake)",
+        )
+        p.add_argument("--seed", type=int, default=0, help="base seed (the evaluation uses held-out seeds)")
+        _flag(
+            p,
+            "--fit-target",
+            "widen the target region's rows to the observations too (t >= N; dfmpc check: Assumption 3)",
+        )
+        _flag(
+            p,
+            "--random-start",
+            "draw each observed and evaluated episode's initial state (a deterministic driver repeats one)",
+        )
+        _out_args(p, "observations.csv, scenarios/, tradeoff.*")
+        _scenario_option(p)
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.calibrate import CalibrateOptions
+
+        return CalibrateOptions(
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            controller=args.controller,
+            seed=args.seed,
+            scenario=args.scenario,
+            eval_steps=args.eval_episode_steps,
+            fit_target=args.fit_target,
+            random_start=args.random_start,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.calibrate import calibrate_command
+
+        return calibrate_command(args.driver, args.out, args.overwrite, args.quantiles, self.options(args))
 
 
-def _add_soak(sub: Any) -> None:
-    p = _sub(sub, "soak", "many shielded random-policy episodes; violations, fallbacks, failures")
-    p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
-    p.add_argument("--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin")
-    p.add_argument(
-        "--controller",
-        choices=["shield", "dfmpc", "both"],
-        default="shield",
-        help="a random policy behind the shield, the DFMPC itself, or both alternately",
-    )
-    p.add_argument(
-        "--shield-modes",
-        default="certified",
-        help="comma-separated shield modes, round-robin: certified, exact (default: certified)",
-    )
-    _flag(p, "--random-start", "draw each episode's initial state from its seed")
-    p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes")
-    _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
-    _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
-    p.set_defaults(func=cmd_soak)
+class Soak(Command):
+    name = "soak"
+    help = "many shielded random-policy episodes; violations, fallbacks, failures"
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("--episodes", type=int, default=10_000, help="number of episodes")
+        p.add_argument(
+            "--drivers", default="uniform,idm,adversarial,vertex", help="comma-separated drivers, round-robin"
+        )
+        p.add_argument(
+            "--closed-loop", dest="closed_loop", choices=["shield", "dfmpc", "both"], default="shield",
+            help="a random policy behind the shield, the DFMPC itself, or both alternately",
+        )  # fmt: skip
+        _deprecated(p, "--controller", "--closed-loop", "closed_loop")
+        p.add_argument(
+            "--shield-mode", dest="shield_mode", default="certified",
+            help="the shield's mode: certified or exact, or both comma-separated (round-robin)",
+        )  # fmt: skip
+        _deprecated(p, "--shield-modes", "--shield-mode", "shield_mode")
+        _flag(p, "--random-start", "draw each episode's initial state from its seed")
+        p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
+        p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
+        p.add_argument("--jobs", type=int, default=1, help="worker processes")
+        _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
+        _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.soak import SoakOptions
+
+        return SoakOptions(
+            episodes=args.episodes,
+            drivers=_listed(args.drivers),
+            fault_rate=args.fault_rate,
+            seed=args.seed,
+            jobs=args.jobs,
+            controller=args.closed_loop,
+            shield_modes=_listed(args.shield_mode),
+            random_start=args.random_start,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.soak import soak
+
+        out = _out_dir(args)
+        s = soak(self.options(args), out, resume=args.resume)
+        untimed = (
+            f" (+ {s['unrecorded_episodes']} resumed episodes without a wall-time record)"
+            if s["unrecorded_episodes"]
+            else ""
+        )
+        print(
+            f"{s['episodes']} episodes ({s['steps']} steps) in {s['wall_time_s']:.0f} s{untimed}: "
+            f"{s['violations']} violating steps, "
+            f"{s['fallbacks']} fallbacks ({s['logged_fallbacks']} logged), {s['solver_failures']} solver failures, "
+            f"candidate feasible at {100 * s['candidate_feasible_rate']:.2f} % of checked steps -> {out / 'soak.json'}"
+        )
+        return 0 if s["violations"] == 0 else 1
 
 
 def _builtin_experiments() -> list[str]:
@@ -468,67 +518,123 @@ def _builtin_experiments() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def _add_experiment(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "experiment",
-        "a grid of training runs with learning curves, baselines and evaluation",
-        "Train every variant x driver x seed of an experiment YAML (behind the shield or not, with\n"
-        "cost penalties or a Lagrangian multiplier), record learning curves (mean and 95 % CI over\n"
-        "seeds), then evaluate every agent with and without the shield next to the DFMPC.\n"
-        f"Built-in experiments: {', '.join(_builtin_experiments())} (configs/experiments/).",
-    )
-    p.add_argument(
-        "experiment",
-        nargs="?",
-        default=None,
-        metavar="EXPERIMENT",
-        help="built-in experiment name or experiment YAML path",
-    )
-    p.add_argument(
-        "--experiment", dest="experiment_option", default=None, metavar="EXPERIMENT", help="the same, as an option"
-    )
-    p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
-    _backend_args(p)
-    _flag(p, "--resume", "keep finished runs and evaluated episodes in DIR")
-    _flag(p, "--no-evaluation", "train and plot the curves only")
-    p.add_argument(
-        "--until",
-        type=int,
-        default=None,
-        metavar="STEPS",
-        help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
-    )
-    _flag(
-        p, "--report", "train nothing: write the curves and training.md from the logs in DIR (also of a running grid)"
-    )
-    _out_args(p, "runs/, curves.{csv,png,pdf}, summary.md, ...")
-    p.set_defaults(func=cmd_experiment)
+class Experiment(Command):
+    name = "experiment"
+    help = "a grid of training runs with learning curves, baselines and evaluation"
+
+    @property
+    def description(self) -> str:  # type: ignore[override]
+        return (
+            "Train every variant x driver x seed of an experiment YAML (behind the shield or not, with\n"
+            "cost penalties or a Lagrangian multiplier), record learning curves (mean and 95 % CI over\n"
+            "seeds), then evaluate every agent with and without the shield next to the DFMPC.\n"
+            f"Built-in experiments: {', '.join(_builtin_experiments())} (configs/experiments/)."
+        )
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "experiment", nargs="?", default=None, metavar="EXPERIMENT",
+            help="built-in experiment name or experiment YAML path",
+        )  # fmt: skip
+        p.add_argument(
+            "--experiment", dest="experiment_option", default=None, metavar="EXPERIMENT", help="the same, as an option"
+        )
+        p.add_argument("--jobs", type=int, default=1, help="runs (and evaluation episodes) in parallel")
+        _backend_args(p)
+        _flag(p, "--resume", "keep finished runs and evaluated episodes in DIR")
+        _flag(p, "--no-evaluation", "train and plot the curves only")
+        p.add_argument(
+            "--until", type=int, default=None, metavar="STEPS",
+            help="train every run to at most STEPS this call (a stage; --resume --until MORE trains on)",
+        )  # fmt: skip
+        _flag(
+            p,
+            "--report",
+            "train nothing: write the curves and training.md from the logs in DIR (also of a running grid)",
+        )
+        _out_args(p, "runs/, curves.{csv,png,pdf}, summary.md, ...")
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.experiment import ExperimentOptions
+
+        return ExperimentOptions(
+            jobs=args.jobs,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            resume=args.resume,
+            evaluate_agents=not args.no_evaluation,
+            until=args.until,
+            report=args.report,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.experiment import experiment_command
+
+        return experiment_command(self.experiment_name(args), args.out, args.overwrite, self.options(args))
+
+    @staticmethod
+    def experiment_name(args: argparse.Namespace) -> str:
+        """The positional name or ``--experiment`` (both only when they agree)."""
+        from .core.errors import ValidationError
+
+        name = args.experiment_option or args.experiment
+        if name is None or (args.experiment_option and args.experiment and args.experiment_option != args.experiment):
+            got = None if name is None else f"{args.experiment} and --experiment {args.experiment_option}"
+            raise ValidationError("EXPERIMENT", "one built-in experiment name or experiment YAML path", got)
+        return str(name)
 
 
-def _add_video(sub: Any) -> None:
-    p = _sub(
-        sub,
-        "video",
-        "render one episode as a GIF, an MP4 (RecordVideo) or a frame strip",
+class Video(Command):
+    name = "video"
+    help = "render one episode as a GIF, an MP4 (RecordVideo) or a frame strip"
+    description = (
         "Render one episode: the road and cars, the red light, the gap bars and, behind the shield,\n"
-        "the proposed and applied inputs.  .gif and .png need nothing more; .mp4 uses Gymnasium's\n"
-        "RecordVideo (pip install -e '.[video]').\n\n" + EVALUATE_HELP.split("Drivers:")[0].strip(),
+        "the proposed and applied inputs, into DIR/<controller>-<driver>-seed<N>.<format>.  gif and\n"
+        "png need nothing more; mp4 uses Gymnasium's RecordVideo (pip install -e '.[video]').\n\n"
+        + EVALUATE_HELP.split("Drivers:")[0].strip()
     )
-    p.add_argument("--controller", default="random+shield", help="one controller, as for evaluate")
-    p.add_argument("--driver", default="adversarial", help="human driver")
-    p.add_argument("--seed", type=int, default=0, help="episode seed")
-    p.add_argument("--steps", type=int, default=None, help="episode length (default: the scenario's)")
-    p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
-    p.add_argument(
-        "--scenario", default="paper", metavar="SCENARIO", help="built-in scenario name or scenario YAML path"
-    )
-    p.add_argument("--out", required=True, metavar="FILE", help="FILE.gif, FILE.mp4 or FILE.png")
-    _flag(p, "--overwrite", "replace an existing FILE")
-    p.set_defaults(func=cmd_video)
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        p.add_argument("--controller", default="random+shield", help="one controller, as for evaluate")
+        p.add_argument("--driver", default="adversarial", help="human driver")
+        p.add_argument("--seed", type=int, default=0, help="episode seed")
+        _episode_steps(p)
+        p.add_argument("--format", choices=["gif", "mp4", "png"], default="gif", help="the file's format")
+        p.add_argument("--strip", type=int, default=0, help="also write a strip of this many frames (.strip.png)")
+        _scenario_option(p)
+        _out_args(p, "the folder of the video")
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.video import VideoOptions
+
+        return VideoOptions(seed=args.seed, steps=args.episode_steps, strip=args.strip, scenario=args.scenario)
+
+    def target(self, args: argparse.Namespace) -> Path:
+        """The video's file: in ``--out`` (an ``--out`` naming a file, the old form, is read as its folder
+        and name, with a warning)."""
+        out = Path(args.out)
+        if out.suffix.lower() in (".gif", ".mp4", ".png"):
+            _warn_deprecated(f"--out {out} (a file)", f"--out {out.parent} --format {out.suffix[1:].lower()}")
+            return out
+        stem = f"{args.controller}-{args.driver}-seed{args.seed}".replace(":", "_").replace("/", "_").replace("+", "_")
+        return out / f"{stem}.{args.format}"
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.video import video_command
+
+        target = self.target(args)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return video_command(args.controller, args.driver, target, args.overwrite, self.options(args))
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: The subcommands, in the order of ``dfmpc --help``.
+COMMANDS: tuple[Command, ...] = (
+    Check(), Solve(), Bench(), Reproduce(), Train(), Evaluate(), Calibrate(), Soak(), Experiment(), Video(),
+)  # fmt: skip
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The top-level parser and each command's own parser, by name."""
     parser = argparse.ArgumentParser(
         prog="dfmpc",
         description="dfmpc: disturbance-feedback MPC in uncertain environments (robust OCP, platoon env, shield, "
@@ -536,17 +642,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
-    _add_check(sub)
-    _add_solve(sub)
-    _add_bench(sub)
-    _add_reproduce(sub)
-    _add_train(sub)
-    _add_evaluate(sub)
-    _add_calibrate(sub)
-    _add_soak(sub)
-    _add_experiment(sub)
-    _add_video(sub)
-    return parser
+    parsers = {}
+    for command in COMMANDS:
+        description = command.description or command.help[0].upper() + command.help[1:] + "."
+        p = sub.add_parser(command.name, help=command.help, description=description, formatter_class=_Formatter)
+        command.arguments(p)
+        p.set_defaults(handler=command)
+        parsers[command.name] = p
+    return parser, parsers
 
 
 def _version() -> str:
@@ -560,14 +663,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .experiments.backends import single_threaded_blas
 
     single_threaded_blas()
-
-    parser = build_parser()
+    parser, parsers = build_parser()
     args, extra = parser.parse_known_args(argv)
-    if extra:  # an unknown option of a subcommand: let that subcommand's parser say so (with its usage)
-        subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        subparsers.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    if extra:  # an unknown option of a subcommand: that subcommand's parser says so (with its usage)
+        parsers[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
-        return int(args.func(args) or 0)
+        return int(args.handler.run(args) or 0)
     except DFMPCError as exc:
         print(f"dfmpc {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,7 +1,7 @@
 """Soak run: many episodes of a random policy behind the DFMPC shield (and/or the DFMPC itself).
 
 ``dfmpc soak --episodes 10000 --jobs 2 --out DIR`` spreads the episodes round-robin over the
-controllers (the shield in each of ``--shield-modes``, and/or the DFMPC) and the drivers
+controllers (the shield in each mode of ``--shield-mode``, and/or the DFMPC) and the drivers
 (``uniform, idm, adversarial, vertex`` by default), optionally from random initial states, and
 records, in ``DIR/soak.json``: violations (the goal is 0), fallbacks (and how many were logged),
 solver failures, the candidate-feasible rate, the largest worst row of a checked candidate and the
@@ -124,7 +124,7 @@ class SoakOptions:
             raise ValidationError("--controller", "one of ['shield', 'dfmpc', 'both']", self.controller)
         bad = [m for m in self.shield_modes if m not in ("certified", "exact")]
         if bad or not self.shield_modes:
-            raise ValidationError("--shield-modes", "modes among ['certified', 'exact']", list(self.shield_modes))
+            raise ValidationError("--shield-mode", "modes among ['certified', 'exact']", list(self.shield_modes))
         object.__setattr__(self, "drivers", tuple(self.drivers or DRIVERS))
         object.__setattr__(self, "shield_modes", tuple(self.shield_modes))
 

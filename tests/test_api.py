@@ -98,14 +98,14 @@ def test_cli_validates_before_writing_and_names_the_subcommand(tmp_path, capsys)
 
 
 def test_cli_help_describes_every_option(capsys):
-    import argparse
-
     from dfmpc.cli import build_parser, main
 
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for name, command in sub.choices.items():
-        bare = [a.dest for a in command._actions if a.dest != "help" and not (a.help or "").strip()]
+    _, parsers = build_parser()
+    for name, command in parsers.items():
+        shown = [
+            a for a in command._get_optional_actions() + command._get_positional_actions() if a.help != "==SUPPRESS=="
+        ]
+        bare = [a.dest for a in shown if a.dest != "help" and not (a.help or "").strip()]
         assert not bare, (name, bare)
     with pytest.raises(SystemExit):
         main(["evaluate", "--help"])
@@ -114,26 +114,87 @@ def test_cli_help_describes_every_option(capsys):
 
 
 def test_one_meaning_per_flag_name_and_old_spellings_warn(capsys):
-    """``--scenario`` is a scenario everywhere, ``--train-config`` a training YAML, ``EXPERIMENT`` /
-    ``--experiment`` an experiment; ``--config`` still works for one release, with a warning."""
-    from dfmpc.cli import build_parser
+    """``--scenario`` is a scenario on every command that takes one, ``--train-config`` a training YAML,
+    ``--episode-steps`` an episode's length, ``--shield-mode`` the shield's mode; ``--config`` is gone;
+    the old spellings (a positional scenario, ``--steps``, ``--shield-modes``, soak's ``--controller``)
+    still work for one release, with a warning that names the new one."""
+    from dfmpc.cli import COMMANDS, _scenario, build_parser
 
-    parser = build_parser()
+    parser, parsers = build_parser()
+    for command in COMMANDS:
+        flags = parsers[command.name].format_help()
+        assert "--config" not in flags and "--steps " not in flags and "--shield-modes" not in flags
     args = parser.parse_args(["evaluate", "--controllers", "dfmpc", "--scenario", "my.yaml", "--out", "x"])
     assert args.scenario == "my.yaml" and not hasattr(args, "config")
+    with pytest.raises(SystemExit):
+        parser.parse_args(["evaluate", "--controllers", "dfmpc", "--config", "old.yaml", "--out", "x"])
     args = parser.parse_args(["train", "--algo", "ppo", "--train-config", "t.yaml", "--scenario", "s", "--out", "x"])
     assert (args.train_config, args.scenario) == ("t.yaml", "s")
     args = parser.parse_args(["experiment", "--experiment", "tiny", "--out", "x"])
     assert (args.experiment, args.experiment_option) == (None, "tiny")
-    assert parser.parse_args(["check", "my.yaml"]).scenario == "my.yaml"
-    with pytest.warns(DeprecationWarning, match="--config is deprecated.*--scenario"):
-        args = parser.parse_args(["evaluate", "--controllers", "dfmpc", "--config", "old.yaml", "--out", "x"])
-    assert args.scenario == "old.yaml"
-    with pytest.warns(DeprecationWarning, match="--train-config"):
-        args = parser.parse_args(["train", "--algo", "ppo", "--config", "t.yaml", "--out", "x"])
-    assert args.train_config == "t.yaml"
-    assert "use --train-config" in capsys.readouterr().err
-    assert "--config" not in parser._subparsers._group_actions[0].choices["evaluate"].format_help()
+    for name in ("check", "solve", "bench"):
+        assert (
+            _scenario(parser.parse_args([name, "--scenario", "my.yaml"] + (["--out", "x"] if name == "bench" else [])))
+            == "my.yaml"
+        )
+    with pytest.warns(DeprecationWarning, match="positional scenario 'my.yaml'.*--scenario my.yaml"):
+        assert _scenario(parser.parse_args(["check", "my.yaml"])) == "my.yaml"
+    with pytest.warns(DeprecationWarning, match="--steps is deprecated.*--episode-steps"):
+        args = parser.parse_args(["evaluate", "--controllers", "brake", "--steps", "3", "--out", "x"])
+    assert args.episode_steps == 3
+    with pytest.warns(DeprecationWarning, match="--shield-modes is deprecated.*--shield-mode"):
+        args = parser.parse_args(["soak", "--shield-modes", "certified,exact", "--out", "x"])
+    assert args.shield_mode == "certified,exact"
+    with pytest.warns(DeprecationWarning, match="--controller is deprecated.*--closed-loop"):
+        args = parser.parse_args(["soak", "--controller", "dfmpc", "--out", "x"])
+    assert args.closed_loop == "dfmpc"
+    assert "use --closed-loop" in capsys.readouterr().err
+
+
+def test_every_commands_options_are_built_field_by_field_from_its_flags():
+    """Each command's options object takes every flag's value, not a default: a flag given with a
+    non-default value reaches its field (a renamed flag or field would fail here)."""
+    from dfmpc.cli import COMMANDS, build_parser
+
+    parser, _ = build_parser()
+    given = {
+        "bench": (["bench", "--scenario", "s.yaml", "--quick", "--seed", "3", "--include", "dfmpc", "--out", "x"],
+                  {"scenario": "s.yaml", "quick": True, "seed": 3, "include": "dfmpc"}),
+        "reproduce": (["reproduce", "--scenario", "s.yaml", "--grid", "7", "--out", "x"],
+                      {"scenario": "s.yaml", "grid": 7}),
+        "train": (["train", "--algo", "sac", "--timesteps", "9", "--seed", "4", "--no-shield", "--shield-mode", "exact",
+                   "--driver", "idm", "--scenario", "s", "--n-envs", "2", "--vec-env", "dummy", "--train-config", "t",
+                   "--resume", "--out", "x"],
+                  {"algo": "sac", "timesteps": 9, "seed": 4, "shield": False, "shield_mode": "exact", "driver": "idm",
+                   "scenario": "s", "n_envs": 2, "vec_env": "dummy", "train_config": "t", "resume": True}),
+        "evaluate": (["evaluate", "--controllers", "brake", "--episodes", "3", "--seed", "5", "--jobs", "2",
+                      "--episode-steps", "4", "--random-start", "--resume", "--quiet", "--scenario", "s",
+                      "--backend", "ray", "--ray-address", "auto", "--out", "x"],
+                     {"episodes": 3, "seed": 5, "jobs": 2, "steps": 4, "random_start": True, "resume": True,
+                      "quiet": True, "scenario": "s", "backend": "ray", "ray_address": "auto"}),
+        "calibrate": (["calibrate", "--driver", "idm", "--episodes", "3", "--eval-episodes", "2",
+                       "--eval-episode-steps", "4", "--controller", "brake", "--seed", "6", "--fit-target",
+                       "--random-start", "--scenario", "s", "--out", "x"],
+                      {"episodes": 3, "eval_episodes": 2, "eval_steps": 4, "controller": "brake", "seed": 6,
+                       "fit_target": True, "random_start": True, "scenario": "s"}),
+        "soak": (["soak", "--episodes", "7", "--drivers", "idm,vertex", "--closed-loop", "both", "--shield-mode",
+                  "exact", "--random-start", "--fault-rate", "0.5", "--seed", "2", "--jobs", "2", "--out", "x"],
+                 {"episodes": 7, "drivers": ("idm", "vertex"), "controller": "both", "shield_modes": ("exact",),
+                  "random_start": True, "fault_rate": 0.5, "seed": 2, "jobs": 2}),
+        "experiment": (["experiment", "tiny", "--jobs", "2", "--resume", "--no-evaluation", "--until", "5", "--report",
+                        "--backend", "ray", "--out", "x"],
+                       {"jobs": 2, "resume": True, "evaluate_agents": False, "until": 5, "report": True,
+                        "backend": "ray"}),
+        "video": (["video", "--seed", "3", "--episode-steps", "4", "--strip", "2", "--scenario", "s", "--out", "x"],
+                  {"seed": 3, "steps": 4, "strip": 2, "scenario": "s"}),
+    }  # fmt: skip
+    for command in COMMANDS:
+        if not hasattr(command, "options"):
+            continue
+        argv, want = given[command.name]
+        options = command.options(parser.parse_args(argv))
+        for field, value in want.items():
+            assert getattr(options, field) == value, (command.name, field)
 
 
 def test_experiment_names_one_experiment(tmp_path, capsys):

@@ -24,7 +24,7 @@ def test_solve_prints_the_robust_optimum(tmp_path, capsys):
     on the paper: the library's DFMPC at k = 0."""
     path = tmp_path / "toy.yaml"
     path.write_text(yaml.safe_dump(TOY))
-    assert main(["solve", str(path)]) == 0
+    assert main(["solve", "--scenario", str(path)]) == 0
     out = json.loads(capsys.readouterr().out)
     sc = load_scenario(TOY)
     value, u, _ = RobustLP(sc, sc.x0, sc.o0, 0).min_cost(np.vstack([sc.o0] * (sc.N + 1)))

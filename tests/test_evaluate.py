@@ -227,7 +227,7 @@ def test_cli_writes_results(tmp_path, capsys):
             "paper-A",
             "--episodes",
             "1",
-            "--steps",
+            "--episode-steps",
             "8",
             "--out",
             str(tmp_path),

@@ -483,7 +483,7 @@ def test_evaluate_names_a_relative_agent_from_its_records_folder(grid, tmp_path,
     model = tmp_path / "models" / "model.zip"
     shutil.copy(out / "runs" / "ppo-shield" / "uniform" / "seed0" / "model.zip", model)
     monkeypatch.chdir(tmp_path)
-    args = ["--drivers", "uniform", "--episodes", "1", "--steps", "3", "--out", str(tmp_path / "e")]
+    args = ["--drivers", "uniform", "--episodes", "1", "--episode-steps", "3", "--out", str(tmp_path / "e")]
     assert main(["evaluate", "--controllers", f"ppo:models/model.zip,ppo:{model}+shield:mode=exact", *args]) == 0
     log = tmp_path / "e" / "episodes.jsonl"
     names = [r["controller"] for r in read_records(log)]

@@ -39,7 +39,7 @@ def test_a_folder_with_results_is_refused_without_resume_or_overwrite(tmp_path):
 
 
 def test_evaluate_into_a_non_empty_folder_keeps_or_replaces_its_episodes(tmp_path):
-    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--steps", "3", "--out", str(tmp_path / "e")]
+    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episode-steps", "3", "--out", str(tmp_path / "e")]
     assert main([*args, "--episodes", "3"]) == 0
     lines = (tmp_path / "e" / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 3
@@ -60,7 +60,7 @@ def test_a_resume_with_another_scenario_content_is_refused(tmp_path):
     path = tmp_path / "mine.yaml"
     data = to_mapping(scenario_config("paper"))
     path.write_text(yaml.safe_dump(data))
-    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--steps", "3", "--scenario", str(path)]
+    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episode-steps", "3", "--scenario", str(path)]
     out = ["--out", str(tmp_path / "e")]
     assert main([*args, "--episodes", "1", *out]) == 0
     run = json.loads((tmp_path / "e" / "run.json").read_text())
@@ -148,7 +148,7 @@ def test_check_solves_from_the_initial_state_and_evaluate_refuses_before_writing
 
     path = tmp_path / "gap12.yaml"
     path.write_text(yaml.safe_dump(to_mapping(replace_path(scenario_config("paper"), "platoon.driving.gap", 12.0))))
-    assert main(["check", str(path)]) == 1
+    assert main(["check", "--scenario", str(path)]) == 1
     text = capsys.readouterr().out
     assert "All assumptions hold" in text and "no solution from this initial state" in text
     assert main(["check", "--json"]) == 0
@@ -178,11 +178,12 @@ def test_scenario_options_of_train_and_video_and_paths_relative_to_the_training_
     assert load_train_config("ppo", str(train_yaml), scenario="paper").env.scenario == "paper"
     with pytest.raises(Exception, match="scenario"):
         load_train_config("ppo", scenario="no-such-scenario")
-    out = tmp_path / "v.gif"
-    args = ["video", "--controller", "brake", "--driver", "uniform", "--steps", "2", "--out", str(out)]
-    assert main([*args, "--scenario", str(folder / "mine.yaml")]) == 0 and out.is_file()
+    out = tmp_path / "v"
+    args = ["video", "--controller", "brake", "--driver", "uniform", "--episode-steps", "2", "--out", str(out)]
+    assert main([*args, "--scenario", str(folder / "mine.yaml")]) == 0
+    assert (out / "brake-uniform-seed0.gif").is_file()
     assert main(args) == 2  # the file exists now
-    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
+    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x")]) == 2
 
 
 def test_evaluate_log_lines_name_their_episode_and_quiet_silences_them(tmp_path, capsys):
@@ -219,7 +220,7 @@ def test_small_front_door_errors_say_the_right_thing(tmp_path, capsys):
     fake.write_text("not a zip")
     with pytest.raises(ValidationError, match=r"--controllers: expected an SB3 model zip file.*not a zip"):
         parse_controller(f"ppo:{fake}")
-    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
+    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x")]) == 2
     assert "--controller:" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "--help"])

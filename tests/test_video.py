@@ -39,12 +39,13 @@ def test_shield_note_on_frames():
 
 def test_record_video_mp4(tmp_path):
     pytest.importorskip("moviepy", reason="RecordVideo needs the video extra (pip install -e '.[video]')")
-    out = tmp_path / "clip.mp4"
-    code = main(["video", "--controller", "random+shield", "--driver", "uniform", "--steps", "3", "--out", str(out)])
+    argv = ["video", "--controller", "random+shield", "--driver", "uniform", "--episode-steps", "3"]
+    code = main([*argv, "--format", "mp4", "--out", str(tmp_path)])
+    out = tmp_path / "random_shield-uniform-seed0.mp4"  # the file's name says what it shows
     assert code == 0 and out.is_file() and out.stat().st_size > 1000
 
 
 def test_bad_output_names_the_field(tmp_path):
     with pytest.raises(ValidationError, match="--out"):
         record_episode("brake", "uniform", tmp_path / "clip.avi", steps=2)
-    assert main(["video", "--controller", "lqr", "--out", str(tmp_path / "x.gif")]) == 2
+    assert main(["video", "--controller", "lqr", "--out", str(tmp_path)]) == 2
