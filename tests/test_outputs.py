@@ -39,7 +39,17 @@ def test_a_folder_with_results_is_refused_without_resume_or_overwrite(tmp_path):
 
 
 def test_evaluate_into_a_non_empty_folder_keeps_or_replaces_its_episodes(tmp_path):
-    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episode-steps", "3", "--out", str(tmp_path / "e")]
+    args = [
+        "evaluate",
+        "--controllers",
+        "brake",
+        "--drivers",
+        "uniform",
+        "--episode-steps",
+        "3",
+        "--out",
+        str(tmp_path / "e"),
+    ]
     assert main([*args, "--episodes", "3"]) == 0
     lines = (tmp_path / "e" / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 3
@@ -60,7 +70,17 @@ def test_a_resume_with_another_scenario_content_is_refused(tmp_path):
     path = tmp_path / "mine.yaml"
     data = to_mapping(scenario_config("paper"))
     path.write_text(yaml.safe_dump(data))
-    args = ["evaluate", "--controllers", "brake", "--drivers", "uniform", "--episode-steps", "3", "--scenario", str(path)]
+    args = [
+        "evaluate",
+        "--controllers",
+        "brake",
+        "--drivers",
+        "uniform",
+        "--episode-steps",
+        "3",
+        "--scenario",
+        str(path),
+    ]
     out = ["--out", str(tmp_path / "e")]
     assert main([*args, "--episodes", "1", *out]) == 0
     run = json.loads((tmp_path / "e" / "run.json").read_text())
