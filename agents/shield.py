@@ -162,7 +162,15 @@ class Shield(gym.Wrapper):
     def __init__(self, env: gym.Env, beta: float = 0.0) -> None:
         super().__init__(env)
         base: Any = env.unwrapped
-        for attr in ("scenario", "state", "initial_range", "action_to_physical", "physical_to_action", "last_input"):
+        for attr in (
+            "scenario",
+            "state",
+            "initial_range",
+            "action_to_physical",
+            "physical_to_action",
+            "last_input",
+            "tally",
+        ):
             if not hasattr(base, attr):
                 raise ValidationError(
                     "env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__
@@ -174,14 +182,18 @@ class Shield(gym.Wrapper):
         self.beta = float(beta)
         self.mode = "-"
         self.action = "project"
-        self.tally = SafetyTally()
+
+    @property
+    def tally(self) -> SafetyTally:
+        """The episode's safety tally: the environment's own (:attr:`~dfmpc.envs.platoon.PlatoonEnv.tally`),
+        which counts its steps; the shield adds what answered each of them."""
+        return self.env.unwrapped.tally  # type: ignore[attr-defined, no-any-return]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset()
         if hasattr(self.env.unwrapped, "render_note"):
             self.env.unwrapped.render_note = None
-        self.tally = SafetyTally()
         return obs, info
 
     def filter(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
@@ -246,8 +258,7 @@ class Shield(gym.Wrapper):
             penalty = self.beta * sinfo["correction"]
             reward -= penalty
             info.setdefault("reward_terms", {})["shield_penalty"] = -penalty
-        self.tally.add_step(info, reward)
-        self.tally.add_answer(sinfo)
+        self.tally.add_answer(sinfo)  # the environment counted the step
         assumption = float(info.get("assumption_violation", 0.0))
         if assumption > ASSUMPTION_TOL:
             log.warning(

@@ -146,19 +146,33 @@ class SafetyTally:
         return out
 
 
+def env_tally(env: gym.Env) -> SafetyTally | None:
+    """The safety tally an environment keeps of its episode (``dfmpc/Platoon-v0``'s ``tally``: the one
+    owner of the episode's totals, which the shield, the evaluation and this module read and add
+    answers to), or ``None`` for an environment without one."""
+    tally = getattr(env.unwrapped, "tally", None)
+    return tally if isinstance(tally, SafetyTally) else None
+
+
 class SafetyStatistics(gym.Wrapper):
     """Adds ``info["safety"]`` (the :meth:`SafetyTally.summary` of the episode) to the last step of
-    every episode; ``tally`` holds the running counts.  Put it outermost, around the shield if there
-    is one: it reads ``info["shield"]``.  A controller that drives the environment itself hands its
-    ``StepResult`` to :meth:`attach` before the step."""
+    every episode; ``tally`` holds the running counts: the environment's own (:func:`env_tally`),
+    where a shield inside adds its answers, or, for another environment with the safety signals, one
+    of this wrapper's.  A controller that drives the environment itself hands its ``StepResult`` to
+    :meth:`attach` before the step."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.tally = SafetyTally()
+        self._own = SafetyTally()
         self._pending: dict[str, Any] | None = None
 
+    @property
+    def tally(self) -> SafetyTally:
+        shared = env_tally(self.env)
+        return shared if shared is not None else self._own
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        self.tally = SafetyTally()
+        self._own = SafetyTally()
         self._pending = None
         return self.env.reset(seed=seed, options=options)
 
@@ -177,10 +191,14 @@ class SafetyStatistics(gym.Wrapper):
                 "(dfmpc/Platoon-v0 or a shield over it)",
                 f"{type(self.env.unwrapped).__name__} without {missing}",
             )
-        self.tally.add_step(info, reward)
-        answer = info.get("shield", self._pending)
-        if answer is not None:
-            self.tally.add_answer(answer)
+        shared = env_tally(self.env)
+        if shared is None:
+            self._own.add_step(info, reward)
+            answer = info.get("shield", self._pending)
+            if answer is not None:
+                self._own.add_answer(answer)
+        elif "shield" not in info and self._pending is not None:
+            shared.add_answer(self._pending)  # a controller's answer (a shield adds its own)
         self._pending = None
         if terminated or truncated:
             info["safety"] = self.tally.summary()

@@ -48,7 +48,7 @@ from ..core.errors import ValidationError
 from ..core.files import write_atomic
 from ..core.logs import MessageLog
 from ..envs.registry import DriverSpec
-from ..envs.statistics import SafetyTally, answer_of
+from ..envs.statistics import answer_of
 from .backends import Workers, run_tasks
 
 _log = logging.getLogger("dfmpc.evaluate")
@@ -221,18 +221,15 @@ class EpisodeRunner:
             record.update(applicable=False)
             return record
         _fresh(ctrl, env, warm, seed + POLICY_SEED_OFFSET)
-        tally = SafetyTally()
         done = False
         while not done:
             x, o, k = base.state
             res = ctrl.act(x, o, k)
             obs, reward, terminated, truncated, info = env.step(env_action(res, env))
-            tally.add_step(info, reward)
-            if "shield" in info:
-                tally.add_answer(info["shield"])  # the shield answered (whatever proposed)
-            elif res.status != NO_SOLVE:
-                tally.add_answer(answer_of(res))
+            if "shield" not in info and res.status != NO_SOLVE:  # a shield adds its own answer
+                base.tally.add_answer(answer_of(res))
             done = terminated or truncated
+        tally = base.tally  # the environment's: its steps, and what answered them
         if spec.shield:
             record["shield_mode"] = spec.shield_mode
             if spec.shield_filter != "dfmpc" or spec.shield_action != "project":

@@ -336,14 +336,13 @@ WARMUP_SEED = 0x5EED
 def _run(env: Any, ctrl: Any, seed: int, out: dict[str, Any]) -> None:
     """One episode of a random policy behind the shield (``ctrl is None``) or of the DFMPC; adds
     its counts (:class:`~dfmpc.envs.statistics.SafetyTally`) to ``out``."""
-    from ..envs.statistics import SafetyTally, answer_of
+    from ..envs.statistics import answer_of
 
     env.reset(seed=seed)
     rng = np.random.default_rng(seed + 1)
-    tally = SafetyTally()
+    base = env.unwrapped
     done = False
     while not done:
-        base = env.unwrapped
         res = None
         if ctrl is None:
             action = rng.uniform(-1.0, 1.0, size=1)
@@ -351,15 +350,14 @@ def _run(env: Any, ctrl: Any, seed: int, out: dict[str, Any]) -> None:
             x, o, k = base.state
             res = ctrl.act(x, o, k)
             action = base.physical_to_action(res.u, exact=True)
-        _, reward, term, trunc, info = env.step(action)
-        tally.add_step(info, reward)
-        if res is None:
-            sh = info["shield"]
-            tally.add_answer(sh)
-            out["paths"][sh["path"]] = out["paths"].get(sh["path"], 0) + 1
+        _, _, term, trunc, info = env.step(action)
+        if res is None:  # the shield added its answer to the environment's tally
+            path = info["shield"]["path"]
+            out["paths"][path] = out["paths"].get(path, 0) + 1
         else:
-            tally.add_answer(answer_of(res))
+            base.tally.add_answer(answer_of(res))
         done = term or trunc
+    tally = base.tally  # the environment's: its steps, and what answered them
     out["steps"] += tally.steps
     out["violations"] += tally.violations
     out["max_violation"] = max(out["max_violation"], tally.max_violation)

@@ -137,3 +137,26 @@ def test_safety_statistics_counts_what_the_info_dicts_say():
     assert total["max_violation"] == pytest.approx(max(violating))
     assert total["ret"] == pytest.approx(sum(rewards))
     assert total["answered"] == 0 and total["interventions"] == 0
+
+
+def test_the_episode_totals_have_one_owner_the_environment():
+    """The shield and SafetyStatistics read the environment's own tally: one object, each step and
+    each answer counted once (recounted from the step infos)."""
+    from dfmpc.agents.shield import DFMPCShield
+
+    env = SafetyStatistics(DFMPCShield(platoon("uniform")))
+    env.reset(seed=0)
+    shield = env.env
+    assert env.tally is shield.tally is env.unwrapped.tally
+    infos, done = [], False
+    while not done:
+        *_, term, trunc, info = env.step(np.ones(1, np.float32))
+        infos.append(info)
+        done = term or trunc
+    total = infos[-1]["safety"]
+    assert total == infos[-1]["shield_episode"]
+    assert total["steps"] == total["answered"] == len(infos)
+    assert total["interventions"] == sum(i["shield"]["intervened"] for i in infos) > 0
+    assert total["correction"] == pytest.approx(sum(i["shield"]["correction"] for i in infos))
+    env.reset(seed=1)
+    assert env.tally.steps == 0 and env.tally is env.unwrapped.tally
