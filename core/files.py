@@ -16,23 +16,29 @@ from typing import Any, Callable
 from .errors import ValidationError
 
 
-def out_dir(path: str | Path, field: str = "--out", resume: bool = False, overwrite: bool = False) -> Path:
+def out_dir(
+    path: str | Path, field: str = "--out", resume: bool = False, overwrite: bool = False, can_resume: bool = True
+) -> Path:
     """Create the output folder; an unwritable one is a :class:`ValidationError` naming ``field``.
 
     A folder that already holds files is refused (nothing is lost or mixed without a word) unless
     ``resume`` (the command continues what is there) or ``overwrite`` (the command replaces its own
-    results there; other files stay) is given.  :func:`clear` removes a command's own outputs.
+    results there; other files stay) is given; the error says what the folder holds and, for a
+    command that cannot continue (``can_resume=False``), offers ``--overwrite`` only.
+    :func:`clear` removes a command's own outputs.
     """
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise ValidationError(field, "a folder", str(out), "it is a file")
-    if out.is_dir() and not resume and not overwrite and any(not p.name.startswith(".") for p in out.iterdir()):
-        raise ValidationError(
-            field,
-            "an empty or new folder",
-            str(out),
-            "it holds results: give --resume to continue them or --overwrite to replace them",
+    held = sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) if out.is_dir() else []
+    if held and not resume and not overwrite:
+        shown = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+        how = (
+            "give --resume to continue or --overwrite to replace this command's files"
+            if can_resume
+            else ("give --overwrite to replace this command's files (other files stay)")
         )
+        raise ValidationError(field, "an empty or new folder", str(out), f"it holds {shown}: {how}")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"

@@ -83,7 +83,10 @@ def _out_dir(args: argparse.Namespace) -> Path:
     ``--overwrite``."""
     from .core.files import out_dir
 
-    return out_dir(args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite))
+    can_resume = hasattr(args, "resume")
+    return out_dir(
+        args.out, resume=bool(getattr(args, "resume", False)), overwrite=bool(args.overwrite), can_resume=can_resume
+    )
 
 
 def _backend_args(p: argparse.ArgumentParser) -> None:

@@ -111,3 +111,14 @@ def test_experiment_help_lists_every_built_in_experiment(capsys):
         main(["experiment", "--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert f"Built-in experiments: {', '.join(shipped)} (configs/experiments/)" in help_text
+
+
+def test_a_non_empty_out_is_refused_with_what_it_holds_and_only_the_ways_out_the_command_has(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["reproduce", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "it holds notes.txt" in err and "--overwrite" in err and "--resume" not in err
+    assert main(["soak", "--episodes", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "it holds notes.txt" in err and "--resume" in err and "results" not in err
+    assert (tmp_path / "notes.txt").read_text() == "mine"
