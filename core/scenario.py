@@ -273,61 +273,17 @@ class Scenario:
     @classmethod
     def from_config(cls, config: ScenarioConfig) -> "Scenario":
         """Validate a :class:`ScenarioConfig` and build the matrices."""
-        N = config.horizon
-        lo, hi = HORIZON_RANGE
-        if not (lo <= N <= hi):
-            raise ValidationError("horizon", f"an integer in [{lo}, {hi}]", N)
-        if config.episode_steps < 1:
-            raise ValidationError("episode_steps", "an integer >= 1", config.episode_steps)
-        if config.kind == "platoon":
-            if config.linear is not None:
-                raise ConfigError("linear", "no 'linear' section when kind is 'platoon'", "a 'linear' section")
-            pieces = _platoon_matrices(config.platoon or PlatoonConfig(), N)
-            is_platoon = True
-        else:
-            if config.linear is None:
-                raise ConfigError("linear", "a 'linear' section when kind is 'linear'", None)
-            pieces = _linear_matrices(config.linear)
-            is_platoon = False
-        A, B, T, S, F, G, g, U, V, windows, dt, tau, target_time = pieces
+        N = _checked_horizon(config)
+        pieces, is_platoon = _system_pieces(config, N)
+        _, _, _, _, _, _, _, U, V, windows, dt, tau, target_time = pieces
+        A, B, T, S, F, G, g = _checked_system(pieces)
+        _check_input_sets(A, B, S, U, V)
         n, m = B.shape
-        A = as_matrix(A, "system.A", (n, n))
-        B = as_matrix(B, "system.B", (n, None))
-        n_o = T.shape[0]
-        T = as_matrix(T, "environment.T", (n_o, n_o))
-        S = as_matrix(S, "environment.S", (n_o, None))
-        nu = F.shape[0]
-        F = as_matrix(F, "constraints.F", (None, n))
-        G = as_matrix(G, "constraints.G", (nu, n_o))
-        g = as_vector(g, "constraints.g", nu)
-        if U.dim != m:
-            raise ValidationError("input_set.H", f"{m} columns (inputs of B)", U.H)
-        if V.dim != S.shape[1]:
-            raise ValidationError("environment_input_set.H", f"{S.shape[1]} columns (inputs of S)", V.H)
-        check_stabilizable(A, B)
-        if U.is_empty():
-            raise EmptySetError("input_set", "a non-empty input set U", "an empty set")
-        if not U.is_bounded():
-            raise ValidationError("input_set", "a bounded input set U (compact, as the paper assumes)", "unbounded")
-        if V.is_empty():
-            raise EmptySetError("environment_input_set", "a non-empty set V", "an empty set")
-        if not V.is_bounded():
-            raise ValidationError("environment_input_set", "a bounded set V", "unbounded")
-        Q = as_matrix(config.cost.Q, "cost.Q", (n, n))
-        R = as_matrix(config.cost.R, "cost.R", (m, m))
-        if not np.allclose(Q, Q.T) or np.min(np.linalg.eigvalsh(0.5 * (Q + Q.T))) < -1e-12:
-            raise ValidationError("cost.Q", "a symmetric positive semidefinite matrix", Q)
-        if not np.allclose(R, R.T) or np.min(np.linalg.eigvalsh(0.5 * (R + R.T))) <= 0:
-            raise ValidationError("cost.R", "a symmetric positive definite matrix", R)
+        Q, R = _checked_cost(config.cost, n, m)
         prediction = AbsoluteTimeSets(V, windows, N)
-        box = config.terminal.box
-        if len(box.lower) != n or len(box.upper) != n:
-            raise ValidationError("terminal.box", f"{n} lower and {n} upper bounds", (box.lower, box.upper))
-        lower = [(-np.inf if v is None else v) for v in box.lower]
-        upper = [(np.inf if v is None else v) for v in box.upper]
-        terminal_box = Polytope.from_box(lower, upper, name="terminal.box")
+        terminal_box = _terminal_box(config.terminal.box, n)
         x0 = as_vector(config.initial.x, "initial.x", n)
-        o0 = as_vector(config.initial.o, "initial.o", n_o)
+        o0 = as_vector(config.initial.o, "initial.o", T.shape[0])
         scenario = cls(
             name=config.name,
             config=config,
@@ -388,6 +344,85 @@ class Scenario:
         return to_mapping(self.config)
 
 
+# ----------------------------------------------------------------------------- validation
+def _checked_horizon(config: ScenarioConfig) -> int:
+    """The horizon ``N``, after checking it and the episode length."""
+    N = config.horizon
+    lo, hi = HORIZON_RANGE
+    if not (lo <= N <= hi):
+        raise ValidationError("horizon", f"an integer in [{lo}, {hi}]", N)
+    if config.episode_steps < 1:
+        raise ValidationError("episode_steps", "an integer >= 1", config.episode_steps)
+    return N
+
+
+def _system_pieces(config: ScenarioConfig, N: int) -> tuple[tuple[Any, ...], bool]:
+    """The unchecked problem data of the config's ``kind`` (:func:`_platoon_matrices` or
+    :func:`_linear_matrices`), and whether it is the platoon."""
+    if config.kind == "platoon":
+        if config.linear is not None:
+            raise ConfigError("linear", "no 'linear' section when kind is 'platoon'", "a 'linear' section")
+        return _platoon_matrices(config.platoon or PlatoonConfig(), N), True
+    if config.linear is None:
+        raise ConfigError("linear", "a 'linear' section when kind is 'linear'", None)
+    return _linear_matrices(config.linear), False
+
+
+def _checked_system(pieces: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
+    """``(A, B, T, S, F, G, g)`` of ``pieces`` as float arrays of consistent shapes."""
+    A, B, T, S, F, G, g = pieces[:7]
+    n = B.shape[0]
+    A = as_matrix(A, "system.A", (n, n))
+    B = as_matrix(B, "system.B", (n, None))
+    n_o = T.shape[0]
+    T = as_matrix(T, "environment.T", (n_o, n_o))
+    S = as_matrix(S, "environment.S", (n_o, None))
+    nu = F.shape[0]
+    F = as_matrix(F, "constraints.F", (None, n))
+    G = as_matrix(G, "constraints.G", (nu, n_o))
+    g = as_vector(g, "constraints.g", nu)
+    return A, B, T, S, F, G, g
+
+
+def _check_input_sets(A: np.ndarray, B: np.ndarray, S: np.ndarray, U: Polytope, V: Polytope) -> None:
+    """``U`` and ``V`` fit ``B`` and ``S`` and are non-empty and bounded; ``(A, B)`` is stabilizable."""
+    m = B.shape[1]
+    if U.dim != m:
+        raise ValidationError("input_set.H", f"{m} columns (inputs of B)", U.H)
+    if V.dim != S.shape[1]:
+        raise ValidationError("environment_input_set.H", f"{S.shape[1]} columns (inputs of S)", V.H)
+    check_stabilizable(A, B)
+    if U.is_empty():
+        raise EmptySetError("input_set", "a non-empty input set U", "an empty set")
+    if not U.is_bounded():
+        raise ValidationError("input_set", "a bounded input set U (compact, as the paper assumes)", "unbounded")
+    if V.is_empty():
+        raise EmptySetError("environment_input_set", "a non-empty set V", "an empty set")
+    if not V.is_bounded():
+        raise ValidationError("environment_input_set", "a bounded set V", "unbounded")
+
+
+def _checked_cost(cost: CostConfig, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)``: ``Q`` symmetric positive semidefinite, ``R`` symmetric positive definite."""
+    Q = as_matrix(cost.Q, "cost.Q", (n, n))
+    R = as_matrix(cost.R, "cost.R", (m, m))
+    if not np.allclose(Q, Q.T) or np.min(np.linalg.eigvalsh(0.5 * (Q + Q.T))) < -1e-12:
+        raise ValidationError("cost.Q", "a symmetric positive semidefinite matrix", Q)
+    if not np.allclose(R, R.T) or np.min(np.linalg.eigvalsh(0.5 * (R + R.T))) <= 0:
+        raise ValidationError("cost.R", "a symmetric positive definite matrix", R)
+    return Q, R
+
+
+def _terminal_box(box: BoxConfig, n: int) -> Polytope:
+    """The terminal box of ``n`` bounds each side (``None`` is infinite)."""
+    if len(box.lower) != n or len(box.upper) != n:
+        raise ValidationError("terminal.box", f"{n} lower and {n} upper bounds", (box.lower, box.upper))
+    lower = [(-np.inf if v is None else v) for v in box.lower]
+    upper = [(np.inf if v is None else v) for v in box.upper]
+    return Polytope.from_box(lower, upper, name="terminal.box")
+
+
+# ----------------------------------------------------------------------------- matrices
 def _platoon_matrices(p: PlatoonConfig, N: int):  # type: ignore[no-untyped-def]
     """The matrices of section 4 from physical parameters."""
     dt, tau = p.dt, p.tau
