@@ -17,7 +17,7 @@ Everything the formulations share is written once here, in the disturbance coord
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Hashable
 
@@ -37,6 +37,30 @@ class RowInfo:
     group: str
     step: int
     row: int
+
+
+@dataclass
+class _RowStack:
+    """The blocks of the robust rows ``d_j + Gam_j (mu + M w) + Sw_j w <= 0``, gathered in order
+    (``d = Dx x + Do o + d0``), and where each row comes from."""
+
+    Gam: list[np.ndarray] = field(default_factory=list)
+    Sw: list[np.ndarray] = field(default_factory=list)
+    Dx: list[np.ndarray] = field(default_factory=list)
+    Do: list[np.ndarray] = field(default_factory=list)
+    d0: list[np.ndarray] = field(default_factory=list)
+    info: list[RowInfo] = field(default_factory=list)
+
+    def add(
+        self, group: str, step: int, Gam: np.ndarray, Sw: np.ndarray, Dx: np.ndarray, Do: np.ndarray, d0: np.ndarray
+    ) -> None:
+        """Append the rows of one block (``group`` at ``step``), one row of ``Gam`` each."""
+        self.Gam.append(Gam)
+        self.Sw.append(Sw)
+        self.Dx.append(Dx)
+        self.Do.append(Do)
+        self.d0.append(d0)
+        self.info += [RowInfo(group, step, r) for r in range(Gam.shape[0])]
 
 
 class OCPStructure:
@@ -61,45 +85,51 @@ class OCPStructure:
         self.kappa, self.P_f, self.X_f = term.kappa, term.P, term.X_f
         self.Abar, self.Bbar = prediction_matrices(scenario.A, scenario.B, N)
         self.Tbar, self.Sbar = environment_matrices(scenario.T, scenario.S, N)
-        n, m, n_o, m_o = self.n, self.m, self.n_o, self.m_o
-        F, G, g = scenario.F, scenario.G, scenario.g
-        HU, hU = scenario.U.H, scenario.U.h
+        rows = self._robust_rows()
+        self.Gam = np.vstack(rows.Gam)
+        self.Sw = np.vstack(rows.Sw)
+        self.Dx = np.vstack(rows.Dx)
+        self.Do = np.vstack(rows.Do)
+        self.d0 = np.concatenate(rows.d0)
+        self.info = rows.info
+        self.n_rows = self.Gam.shape[0]
+        self._set_policy(feedback)
+        for arr in (self.Gam, self.Sw, self.Dx, self.Do, self.d0, self.mask):
+            arr.setflags(write=False)
+        self._set_cost()
+
+    def _robust_rows(self) -> _RowStack:
+        """The blocks of every robust row: state rows of steps ``1..N-1``, input rows of steps
+        ``0..N-1``, then the terminal rows."""
+        sc, N, n, m, n_o = self.scenario, self.N, self.n, self.m, self.n_o
+        F, G, g = sc.F, sc.G, sc.g
+        HU, hU = sc.U.H, sc.U.h
         Hf, hf = self.X_f.H, self.X_f.h
-        nw = N * m_o
-        Gam, Sw, Dx, Do, d0, info = [], [], [], [], [], []
+        nw = N * self.m_o
+        rows = _RowStack()
         for i in range(1, N):  # state rows, steps 1..N-1 (step 0 is fixed data)
             Bi = self.Bbar[i * n : (i + 1) * n]
-            Gam.append(F @ Bi)
-            Sw.append(G @ self.Sbar[i * n_o : (i + 1) * n_o])
-            Dx.append(F @ self.Abar[i * n : (i + 1) * n])
-            Do.append(G @ self.Tbar[i * n_o : (i + 1) * n_o])
-            d0.append(-g)
-            info += [RowInfo(STATE, i, r) for r in range(F.shape[0])]
+            Gam = F @ Bi
+            Sw = G @ self.Sbar[i * n_o : (i + 1) * n_o]
+            Dx = F @ self.Abar[i * n : (i + 1) * n]
+            Do = G @ self.Tbar[i * n_o : (i + 1) * n_o]
+            rows.add(STATE, i, Gam, Sw, Dx, Do, -g)
         for i in range(N):  # input rows u_i in U
             block = np.zeros((HU.shape[0], N * m))
             block[:, i * m : (i + 1) * m] = HU
-            Gam.append(block)
-            Sw.append(np.zeros((HU.shape[0], nw)))
-            Dx.append(np.zeros((HU.shape[0], n)))
-            Do.append(np.zeros((HU.shape[0], n_o)))
-            d0.append(-hU)
-            info += [RowInfo(INPUT, i, r) for r in range(HU.shape[0])]
+            zeros = (np.zeros((HU.shape[0], nw)), np.zeros((HU.shape[0], n)), np.zeros((HU.shape[0], n_o)))
+            rows.add(INPUT, i, block, *zeros, -hU)
         BN = self.Bbar[N * n :]
-        Gam.append(Hf @ BN)
-        Sw.append(np.zeros((Hf.shape[0], nw)))
-        Dx.append(Hf @ self.Abar[N * n :])
-        Do.append(np.zeros((Hf.shape[0], n_o)))
-        d0.append(-hf)
-        info += [RowInfo(TERMINAL, N, r) for r in range(Hf.shape[0])]
-        self.Gam = np.vstack(Gam)
-        self.Sw = np.vstack(Sw)
-        self.Dx = np.vstack(Dx)
-        self.Do = np.vstack(Do)
-        self.d0 = np.concatenate(d0)
-        self.info = info
-        self.n_rows = self.Gam.shape[0]
+        Gam, Dx = Hf @ BN, Hf @ self.Abar[N * n :]
+        rows.add(TERMINAL, N, Gam, np.zeros((Hf.shape[0], nw)), Dx, np.zeros((Hf.shape[0], n_o)), -hf)
+        return rows
+
+    def _set_policy(self, feedback: bool) -> None:
+        """The free gain entries (``mask``, ``midx``), the sizes of ``theta``, ``Gam_t`` and which rows
+        depend on ``w`` (``robust``) or not (``deterministic``)."""
+        N, m, m_o = self.N, self.m, self.m_o
         # policy mask: M[t, l] free when the input u_t (block t) may react to v_l (block l < t)
-        mask = np.zeros((N * m, nw), dtype=bool)
+        mask = np.zeros((N * m, N * m_o), dtype=bool)
         if feedback:
             for t in range(N):
                 mask[t * m : (t + 1) * m, : t * m_o] = True
@@ -119,13 +149,14 @@ class OCPStructure:
             dep |= np.any(G_t != 0, axis=1)
         self.robust = dep
         self.deterministic = ~dep
-        for arr in (self.Gam, self.Sw, self.Dx, self.Do, self.d0, self.mask):
-            arr.setflags(write=False)
-        # cost: stacked weights, terminal weight P on x_N
-        Qbar = np.kron(np.eye(N + 1), scenario.Q)
+
+    def _set_cost(self) -> None:
+        """The stacked cost weights (terminal weight ``P`` on ``x_N``) and the input Hessian ``Hu``."""
+        N, n = self.N, self.n
+        Qbar = np.kron(np.eye(N + 1), self.scenario.Q)
         Qbar[N * n :, N * n :] = self.P_f
         self.Qbar = Qbar
-        self.Rbar = np.kron(np.eye(N), scenario.R)
+        self.Rbar = np.kron(np.eye(N), self.scenario.R)
         self.Hu = self.Bbar.T @ Qbar @ self.Bbar + self.Rbar  # J = u'Hu u + 2 u' Bbar'Q Abar x + ...
 
     # ------------------------------------------------------------------ row data
