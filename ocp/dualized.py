@@ -95,68 +95,90 @@ class DualizedOCP:
         self.policy = policy
         self.solver = solver
         st = self.structure = OCPStructure(scenario, feedback=feedback)
-        N, n, m, n_o = st.N, st.n, st.m, st.n_o
         nw, nW, robust, det = dual_sizes(st)
-        nR = robust.size
         t0 = time.perf_counter()
-        self.x = cp.Parameter(n, name="x")
-        self.o = cp.Parameter(n_o, name="o")
-        self.P = cp.Parameter((nW, nw), name="P")
-        self.q = cp.Parameter(nW, name="q")
-        self.w_hat = cp.Parameter(nw, name="w_hat")
-        if policy == "state":
-            self.c = cp.Variable(N * m, name="c")
-            K_mask = np.zeros((N * m, (N + 1) * n_o), dtype=bool)
-            if feedback:
-                for t in range(N):
-                    K_mask[t * m : (t + 1) * m, : (t + 1) * n_o] = True
-            self._K_mask = K_mask
-            nK = int(K_mask.sum())
-            self.k_entries = cp.Variable(nK, name="K_entries")
-            K = self._embed(K_mask, self.k_entries)
-            self.K = K
-            # mu = c + K bold T o(k),  M = K bold S
-            mu = self.c + K @ (st.Tbar @ self.o)
-            M = K @ st.Sbar
-        else:
-            self.mu = cp.Variable(N * m, name="mu")
-            self.m_entries = cp.Variable(st.n_M, name="M_entries") if st.n_M else None
-            M = self._embed(st.mask, self.m_entries) if st.n_M else np.zeros(st.mask.shape)
-            mu = self.mu
+        self._parameters(nw, nW)
+        mu, M = self._state_policy(feedback) if policy == "state" else self._disturbance_policy()
         self._mu_expr, self._M_expr = mu, M
         d = st.Dx @ self.x + st.Do @ self.o + st.d0
         # robust rows: a_j = Sw_j + Gam_j M  (a row vector over w),  b_j = -(d_j + Gam_j mu)
         A_lin = st.Sw[robust] + st.Gam[robust] @ M
-        self.lam = cp.Variable((nR, nW), nonneg=True, name="lambda")
-        constraints = [
-            self.lam @ self.P == A_lin,  # P' lambda_j = a_j for every robust row j
-            self.lam @ self.q + d[robust] + st.Gam[robust] @ mu <= 0,  # q' lambda_j <= b_j
-        ]
-        if det.size:
-            constraints.append(d[det] + st.Gam[det] @ mu <= 0)
-        u_hat = mu + M @ self.w_hat
-        x_hat = st.Abar @ self.x + st.Bbar @ u_hat
-        Lq = np.linalg.cholesky(st.Qbar + 1e-12 * np.eye(st.Qbar.shape[0])).T
-        Lr = np.linalg.cholesky(st.Rbar).T
-        cost = cp.sum_squares(Lq @ x_hat) + cp.sum_squares(Lr @ u_hat)
-        x0 = scenario.x0
-        ax = st.Abar @ x0
+        self.lam = cp.Variable((robust.size, nW), nonneg=True, name="lambda")
+        constraints = self._dual_rows(A_lin, d, mu, robust, det, tightened=False)
+        cost = self._nominal_cost(mu, M)
+        ax = st.Abar @ scenario.x0
         self.cost_scale = 1.0 / max(1.0, float(ax @ st.Qbar @ ax))
         self.problem = cp.Problem(cp.Minimize(self.cost_scale * cost), constraints)
         # the same rows tightened by a margin (the fast solver's back-off), for u0_interval
         self.margin = cp.Parameter(nonneg=True, name="margin", value=0.0)
-        self._constraints = [
-            self.lam @ self.P == A_lin,
-            self.lam @ self.q + d[robust] + st.Gam[robust] @ mu <= -self.margin,
-        ]
-        if det.size:
-            self._constraints.append(d[det] + st.Gam[det] @ mu <= -self.margin)
+        self._constraints = self._dual_rows(A_lin, d, mu, robust, det, tightened=True)
         self._tightened = cp.Problem(self.problem.objective, self._constraints)
         self._u0_problems: dict[float, cp.Problem] = {}
         self.is_dpp = self.problem.is_dpp()
         self.build_time = time.perf_counter() - t0
         self.compile_time = float("nan")
-        self.n_robust = nR
+        self.n_robust = robust.size
+
+    def _parameters(self, nw: int, nW: int) -> None:
+        """The named Parameters: the states ``x`` and ``o``, the padded ``W_k`` data ``(P, q)`` and ``w_hat``."""
+        st = self.structure
+        self.x = cp.Parameter(st.n, name="x")
+        self.o = cp.Parameter(st.n_o, name="o")
+        self.P = cp.Parameter((nW, nw), name="P")
+        self.q = cp.Parameter(nW, name="q")
+        self.w_hat = cp.Parameter(nw, name="w_hat")
+
+    def _state_policy(self, feedback: bool) -> tuple[Any, Any]:
+        """``u = c + K o`` with ``K`` block lower triangular (eq. inputParam), as ``(mu, M)`` of
+        ``u = mu + M w``: ``mu = c + K Tbar o(k)``, ``M = K Sbar``."""
+        st = self.structure
+        N, m, n_o = st.N, st.m, st.n_o
+        self.c = cp.Variable(N * m, name="c")
+        K_mask = np.zeros((N * m, (N + 1) * n_o), dtype=bool)
+        if feedback:
+            for t in range(N):
+                K_mask[t * m : (t + 1) * m, : (t + 1) * n_o] = True
+        self._K_mask = K_mask
+        nK = int(K_mask.sum())
+        self.k_entries = cp.Variable(nK, name="K_entries")
+        K = self._embed(K_mask, self.k_entries)
+        self.K = K
+        # mu = c + K bold T o(k),  M = K bold S
+        mu = self.c + K @ (st.Tbar @ self.o)
+        M = K @ st.Sbar
+        return mu, M
+
+    def _disturbance_policy(self) -> tuple[Any, Any]:
+        """``u = mu + M w`` with ``M`` strictly block lower triangular (eq. inputParam2); a constant
+        zero ``M`` when the structure has no free gain entries."""
+        st = self.structure
+        self.mu = cp.Variable(st.N * st.m, name="mu")
+        self.m_entries = cp.Variable(st.n_M, name="M_entries") if st.n_M else None
+        M = self._embed(st.mask, self.m_entries) if st.n_M else np.zeros(st.mask.shape)
+        return self.mu, M
+
+    def _dual_rows(
+        self, A_lin: Any, d: Any, mu: Any, robust: np.ndarray, det: np.ndarray, tightened: bool
+    ) -> list[Any]:
+        """Every robust row dualized against ``W_k`` (``P' lambda_j = a_j``, ``q' lambda_j <= b_j``) and
+        the deterministic rows; each bound ``0``, or ``-margin`` when ``tightened``."""
+        st = self.structure
+        rows = [self.lam @ self.P == A_lin]  # P' lambda_j = a_j for every robust row j
+        lhs = self.lam @ self.q + d[robust] + st.Gam[robust] @ mu  # q' lambda_j <= b_j
+        rows.append(lhs <= (-self.margin if tightened else 0))
+        if det.size:
+            lhs = d[det] + st.Gam[det] @ mu
+            rows.append(lhs <= (-self.margin if tightened else 0))
+        return rows
+
+    def _nominal_cost(self, mu: Any, M: Any) -> Any:
+        """Eq. (nomCost) along ``w_hat``: ``|Lq x_hat|^2 + |Lr u_hat|^2`` (``Lq' Lq = Qbar``, ``Lr' Lr = Rbar``)."""
+        st = self.structure
+        u_hat = mu + M @ self.w_hat
+        x_hat = st.Abar @ self.x + st.Bbar @ u_hat
+        Lq = np.linalg.cholesky(st.Qbar + 1e-12 * np.eye(st.Qbar.shape[0])).T
+        Lr = np.linalg.cholesky(st.Rbar).T
+        return cp.sum_squares(Lq @ x_hat) + cp.sum_squares(Lr @ u_hat)
 
     @staticmethod
     def _embed(mask: np.ndarray, entries: Any) -> Any:
@@ -195,30 +217,16 @@ class DualizedOCP:
         tolerance, which a row-by-row check of the policy can see as a violation of about 1e-8."""
         W = self.bind(x, o, k, w_hat)
         t0 = time.perf_counter()
-        sc = self.scenario
-        margin0 = sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)
+        margin0 = self._start_margins(x, o)
         if np.min(margin0) < 0:
             # the i = 0 rows of Pi_k (F x(k) + G o(k) <= g) do not depend on the policy, so they are not
             # in the compiled problem; when they fail, Pi_k is empty
-            return {
-                "status": "infeasible",
-                "solve_time": time.perf_counter() - t0,
-                "W": W,
-                "objective": float("nan"),
-                "w_hat": np.asarray(self.w_hat.value),
-                "iterations": 0,
-                "solver_time": 0.0,
-                "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}",
-            }
+            return self._infeasible_start(W, t0, margin0)
         problem = self.problem
         if margin > 0:
             self.margin.value = float(margin)
             problem = self._tightened
-        try:
-            problem.solve(solver=self.solver, **solver_opts)
-            status = _STATUS.get(problem.status, "solver_error")
-        except cp.SolverError:
-            status = "solver_error"
+        status = self._run(problem, solver_opts)
         elapsed = time.perf_counter() - t0
         if np.isnan(self.compile_time):
             self.compile_time = elapsed
@@ -227,19 +235,50 @@ class DualizedOCP:
         out["iterations"] = getattr(stats, "num_iters", None)
         out["solver_time"] = getattr(stats, "solve_time", None)
         if status in ("optimal", "optimal_inaccurate"):
-            st = self.structure
-            mu = np.asarray(self._mu_expr.value).ravel()
-            M = np.asarray(self._M_expr.value) if not isinstance(self._M_expr, np.ndarray) else self._M_expr
-            out["mu"], out["M"] = mu, M
-            H, f, c0 = st.cost(np.asarray(x, float), out["w_hat"])
-            theta = st.join(mu, M)
-            out["theta"] = theta
-            out["objective"] = st.cost_value(theta, H, f, c0)
-            if self.policy == "state":
-                out["c"] = np.asarray(self.c.value)
-                out["K"] = np.asarray(self.K.value)
+            out.update(self._solution(x, out["w_hat"]))
         else:
             out["objective"] = float("nan")
+        return out
+
+    def _start_margins(self, x: np.ndarray, o: np.ndarray) -> np.ndarray:
+        """``g - F x(k) - G o(k)``: the margins of the ``i = 0`` rows, which no policy changes."""
+        sc = self.scenario
+        return sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)
+
+    def _infeasible_start(self, W: AdmissibleSet, t0: float, margin0: np.ndarray) -> dict[str, Any]:
+        """The answer of :meth:`solve` when ``x(k)`` violates a row of ``X(k)`` (``Pi_k`` is empty)."""
+        return {
+            "status": "infeasible",
+            "solve_time": time.perf_counter() - t0,
+            "W": W,
+            "objective": float("nan"),
+            "w_hat": np.asarray(self.w_hat.value),
+            "iterations": 0,
+            "solver_time": 0.0,
+            "reason": f"x(k) violates constraint row {int(np.argmin(margin0))} by {-np.min(margin0):.3g}",
+        }
+
+    def _run(self, problem: cp.Problem, solver_opts: dict[str, Any]) -> str:
+        """Solve ``problem`` with the configured solver; its status (``"solver_error"`` when it fails)."""
+        try:
+            problem.solve(solver=self.solver, **solver_opts)
+            return _STATUS.get(problem.status, "solver_error")
+        except cp.SolverError:
+            return "solver_error"
+
+    def _solution(self, x: np.ndarray, w_hat: np.ndarray) -> dict[str, Any]:
+        """The solved policy ``(mu, M)``, its ``theta`` and nominal cost (and ``c``, ``K`` of the state policy)."""
+        st = self.structure
+        mu = np.asarray(self._mu_expr.value).ravel()
+        M = np.asarray(self._M_expr.value) if not isinstance(self._M_expr, np.ndarray) else self._M_expr
+        out: dict[str, Any] = {"mu": mu, "M": M}
+        H, f, c0 = st.cost(np.asarray(x, float), w_hat)
+        theta = st.join(mu, M)
+        out["theta"] = theta
+        out["objective"] = st.cost_value(theta, H, f, c0)
+        if self.policy == "state":
+            out["c"] = np.asarray(self.c.value)
+            out["K"] = np.asarray(self.K.value)
         return out
 
     def u0_interval(
@@ -252,8 +291,7 @@ class DualizedOCP:
             raise ValidationError("m", "a single input for u0_interval", self.structure.m)
         self.bind(x, o, k)
         self.margin.value = float(margin)
-        sc = self.scenario
-        if np.min(sc.g - sc.F @ np.asarray(x, float) - sc.G @ np.asarray(o, float)) < 0:
+        if np.min(self._start_margins(x, o)) < 0:
             return None
         ends = []
         for sign in (-1.0, 1.0):
