@@ -45,47 +45,73 @@ def _type_name(tp: Any) -> str:
     return f"{getattr(origin, '__name__', str(origin))}[{args}]"
 
 
+#: The scalar annotations that :func:`_convert_scalar` checks.
+_SCALARS = (bool, int, float, str)
+
+
 def _convert(value: Any, tp: Any, key: str) -> Any:
+    """``value`` checked against (and converted to) the annotation ``tp``; errors name ``key``."""
     origin = get_origin(tp)
     if tp is Any:
         return value
     if origin in (typing.Union, types.UnionType):
-        args = get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        concrete = [a for a in args if a is not type(None)]
-        if len(concrete) == 1:  # Optional[X]: the error of X is the useful one
-            return _convert(value, concrete[0], key)
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(value, arg, key)
-            except ConfigError as exc:
-                errors.append(exc)
-        raise ConfigError(key, _type_name(tp), value)
+        return _convert_union(value, tp, key)
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if not isinstance(value, Mapping):
             raise ConfigError(key, f"a mapping ({tp.__name__})", value)
         return from_mapping(tp, value, key)
     if origin in (list, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(key, _type_name(tp), value)
-        args = get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(args) != len(value):
-                raise ConfigError(key, f"{len(args)} items", value)
-            return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
-        inner = args[0] if args else Any
-        items = [_convert(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
-        return tuple(items)
+        return _convert_sequence(value, tp, key)
     if origin is dict or tp is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(key, "a mapping", value)
         args = get_args(tp)
         vt = args[1] if len(args) == 2 else Any
         return {str(k): _convert(v, vt, f"{key}.{k}") for k, v in value.items()}
+    if any(tp is scalar for scalar in _SCALARS):
+        return _convert_scalar(value, tp, key)
+    if typing.get_origin(tp) is typing.Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            raise ConfigError(key, f"one of {list(allowed)}", value)
+        return value
+    if isinstance(tp, type) and isinstance(value, tp):
+        return value
+    raise ConfigError(key, _type_name(tp), value)  # pragma: no cover - unsupported annotation
+
+
+def _convert_union(value: Any, tp: Any, key: str) -> Any:
+    """A ``Union`` (or ``Optional``): ``None`` when allowed, else the first member that accepts ``value``."""
+    args = get_args(tp)
+    if value is None and type(None) in args:
+        return None
+    concrete = [a for a in args if a is not type(None)]
+    if len(concrete) == 1:  # Optional[X]: the error of X is the useful one
+        return _convert(value, concrete[0], key)
+    for arg in concrete:
+        try:
+            return _convert(value, arg, key)
+        except ConfigError:
+            continue
+    raise ConfigError(key, _type_name(tp), value)
+
+
+def _convert_sequence(value: Any, tp: Any, key: str) -> tuple[Any, ...]:
+    """A ``list`` or ``tuple`` annotation: a tuple of converted items (a fixed-length tuple item by item)."""
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(key, _type_name(tp), value)
+    args = get_args(tp)
+    if get_origin(tp) is tuple and args and args[-1] is not Ellipsis:
+        if len(args) != len(value):
+            raise ConfigError(key, f"{len(args)} items", value)
+        return tuple(_convert(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    inner = args[0] if args else Any
+    items = [_convert(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
+    return tuple(items)
+
+
+def _convert_scalar(value: Any, tp: type, key: str) -> Any:
+    """``bool``, ``int``, ``float`` or ``str``; booleans are not numbers and integers become floats for ``float``."""
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(key, "a boolean (true/false)", value)
@@ -98,18 +124,9 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(key, "a number", value)
         return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(key, "a string", value)
-        return value
-    if typing.get_origin(tp) is typing.Literal:
-        allowed = get_args(tp)
-        if value not in allowed:
-            raise ConfigError(key, f"one of {list(allowed)}", value)
-        return value
-    if isinstance(tp, type) and isinstance(value, tp):
-        return value
-    raise ConfigError(key, _type_name(tp), value)  # pragma: no cover - unsupported annotation
+    if not isinstance(value, str):
+        raise ConfigError(key, "a string", value)
+    return value
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
