@@ -168,6 +168,15 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
     cfg = from_mapping(TrainConfig, data)
     if cfg.algo != algo:
         raise ConfigError("algo", f"'{algo}' (the --algo flag)", cfg.algo, f"in {path or default_config_path(algo)}")
+    cfg = _with_run_overrides(cfg, overrides)
+    cfg = _with_env_overrides(cfg, path, overrides)
+    _check_train_config(cfg)
+    return cfg
+
+
+def _with_run_overrides(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    """``cfg`` with the overrides of the run (timesteps, seed, environments, vectorisation) and of
+    the shield (on or off, mode) applied."""
     changes: dict[str, Any] = {}
     if overrides.get("timesteps") is not None:
         changes["total_timesteps"] = int(overrides["timesteps"])
@@ -188,6 +197,12 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
         cfg = dataclasses.replace(cfg, vec_env=overrides["vec_env"])
     elif overrides.get("n_envs") is not None and int(overrides["n_envs"]) > 1:
         cfg = dataclasses.replace(cfg, vec_env="subproc")  # --n-envs N: one process per environment
+    return cfg
+
+
+def _with_env_overrides(cfg: TrainConfig, path: str | None, overrides: dict[str, Any]) -> TrainConfig:
+    """``cfg`` with the driver and scenario overrides applied; without a scenario override, a relative
+    scenario path in the training YAML ``path`` made relative to that YAML's folder."""
     if overrides.get("driver") is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, driver=str(overrides["driver"])))
     if overrides.get("scenario") is not None:
@@ -197,6 +212,12 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
         scen = Path(cfg.env.scenario)
         if cfg.env.scenario.endswith((".yaml", ".yml")) and not scen.is_absolute():
             cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, scenario=str(Path(path).parent / scen)))
+    return cfg
+
+
+def _check_train_config(cfg: TrainConfig) -> None:
+    """Raise on a config that cannot train, before any file is written: an unknown scenario or driver,
+    no steps or environments, or a learner action or residual base that does not fit the shield."""
     from ..core.scenario import scenario_config
 
     scenario_config(cfg.env.scenario)  # a missing file or unknown name is an error now, before any file is written
@@ -220,7 +241,6 @@ def load_train_config(algo: str, path: str | None = None, **overrides: Any) -> T
             raise ValidationError(
                 "shield.learner_action", "'proposed' with residual (the action is a correction)", "applied"
             )
-    return cfg
 
 
 # ----------------------------------------------------------------------------- environment
@@ -247,7 +267,7 @@ def build_env(
     if shield.enabled:
         from .shield import DFMPCShield
 
-        env = DFMPCShield(env, mode=shield.mode, beta=shield.beta)
+        env = DFMPCShield(env, mode=shield.mode, beta=shield.beta, timing=True)
     if residual is not None:
         from .residual import ResidualDFMPC
 
