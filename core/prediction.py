@@ -375,6 +375,48 @@ def _pull_inside(P: np.ndarray, q: np.ndarray, w: np.ndarray, inside: np.ndarray
     return inside
 
 
+@dataclass
+class _StageRows:
+    """The rows of ``W_k`` gathered stage by stage: ``P w <= q0 - Qo o(k)`` row blocks, each row's
+    stage and kind, and the bounding boxes ``[lo, hi]`` of the input sets."""
+
+    rows: list[np.ndarray] = field(default_factory=list)
+    q0: list[np.ndarray] = field(default_factory=list)
+    qo: list[np.ndarray] = field(default_factory=list)
+    stage: list[int] = field(default_factory=list)
+    kind: list[int] = field(default_factory=list)
+    lo: list[np.ndarray] = field(default_factory=list)
+    hi: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, P: np.ndarray, q0: np.ndarray, Qo: np.ndarray, stage: int, kind: int) -> None:
+        """Append a block of rows, all of one ``stage`` and ``kind``."""
+        self.rows.append(P)
+        self.q0.append(q0)
+        self.qo.append(Qo)
+        self.stage += [stage] * P.shape[0]
+        self.kind += [kind] * P.shape[0]
+
+
+def _group_index(stage: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """The index of every row within its ``(stage, kind)`` group, counting padding rows too, so that
+    a row keeps its key whatever the padding."""
+    group = np.zeros(stage.size, dtype=int)
+    counters: dict[tuple[int, int], int] = {}
+    for r, (st_, kd) in enumerate(zip(stage, kind)):
+        c = counters.get((int(st_), int(kd)), 0)
+        group[r] = c
+        counters[(int(st_), int(kd))] = c + 1
+    return group
+
+
+def _row_table(N: int, stage: np.ndarray, kind: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """Read-only ``table[stage, kind, group]``: the row with that key, ``-1`` where there is none."""
+    table = np.full((N + 1, 2, int(group.max(initial=0)) + 1), -1, dtype=int)
+    table[stage, kind, group] = np.arange(stage.size)
+    table.setflags(write=False)
+    return table
+
+
 class AdmissibleSetBuilder:
     """Builds ``W_k`` for a prediction model; caches the k-dependent matrices when possible.
 
@@ -406,68 +448,67 @@ class AdmissibleSetBuilder:
         return pattern(k) if callable(pattern) else k
 
     def _matrices(self, k: int, o: np.ndarray) -> tuple[Any, ...]:
+        """``(P, q0, Qo, stage, kind, lo, hi, group, table)`` of ``W_k`` without its padding rows,
+        read-only (cached by the sets' pattern when they do not depend on ``o(k)``)."""
         cacheable = not getattr(self.sets, "depends_on_state", True)
         key = self._key(k)
         if cacheable and key in self._cache:
             return self._cache[key]
-        N, n_o, m_o = self.N, self.n_o, self.m_o
+        V, O = self._checked_sets(k, o)
+        rows = _StageRows()
+        self._add_input_rows(rows, k, V)
+        self._add_state_rows(rows, O)
+        P = np.vstack(rows.rows)
+        nonzero = np.linalg.norm(P, axis=1) > 0  # padding rows 0 <= 1 carry no information
+        stage_arr = np.asarray(rows.stage)
+        kind_arr = np.asarray(rows.kind)
+        group = _group_index(stage_arr, kind_arr)
+        out = (
+            P[nonzero],
+            np.concatenate(rows.q0)[nonzero],
+            np.vstack(rows.qo)[nonzero],
+            stage_arr[nonzero],
+            kind_arr[nonzero],
+            np.concatenate(rows.lo),
+            np.concatenate(rows.hi),
+            group[nonzero],
+        )
+        for a in out:
+            a.setflags(write=False)
+        out = out + (_row_table(self.N, out[3], out[4], out[7]),)  # type: ignore[assignment]
+        if cacheable:
+            self._cache[key] = out
+        return out
+
+    def _checked_sets(self, k: int, o: np.ndarray) -> tuple[list[HalfSpaces], list[HalfSpaces]]:
+        """The sets ``V_{i|k}`` (``N`` of them) and ``O_{i|k}`` (``N + 1``), their numbers checked."""
+        N = self.N
         V = list(self.sets.input_sets(k, o))
         O = list(self.sets.state_sets(k, o))
         if len(V) != N:
             raise ValidationError("prediction.input_sets", f"{N} sets (i = 0..N-1)", f"{len(V)} sets")
         if len(O) != N + 1:
             raise ValidationError("prediction.state_sets", f"{N + 1} sets (i = 0..N)", f"{len(O)} sets")
-        rows, q0, qo, stage, kind, lo, hi = [], [], [], [], [], [], []
+        return V, O
+
+    def _add_input_rows(self, rows: _StageRows, k: int, V: list[HalfSpaces]) -> None:
+        """The rows ``E_{i|k} v_i <= e_{i|k}`` of every ``i < N``, with the bounding box of each set."""
+        N, n_o, m_o = self.N, self.n_o, self.m_o
         for i, (E, e) in enumerate(V):
             E = np.asarray(E, float)
             block = np.zeros((E.shape[0], N * m_o))
             block[:, i * m_o : (i + 1) * m_o] = E
-            rows.append(block)
-            q0.append(np.asarray(e, float))
-            qo.append(np.zeros((E.shape[0], n_o)))
-            stage += [i] * E.shape[0]
-            kind += [INPUT_ROW] * E.shape[0]
+            rows.add(block, np.asarray(e, float), np.zeros((E.shape[0], n_o)), i, INPUT_ROW)
             l, u = self._box(E, np.asarray(e, float), f"V_{i}|{k}")
-            lo.append(l)
-            hi.append(u)
-        for i in range(1, N + 1):
+            rows.lo.append(l)
+            rows.hi.append(u)
+
+    def _add_state_rows(self, rows: _StageRows, O: list[HalfSpaces]) -> None:
+        """The rows ``H_{i|k} (Tbar_i o(k) + Sbar_i w) <= h_{i|k}`` of every ``1 <= i <= N``."""
+        n_o = self.n_o
+        for i in range(1, self.N + 1):
             H, h = (np.asarray(a, float) for a in O[i])
-            rows.append(H @ self.Sbar[i * n_o : (i + 1) * n_o])
-            q0.append(h)
-            qo.append(H @ self.Tbar[i * n_o : (i + 1) * n_o])
-            stage += [i] * H.shape[0]
-            kind += [STATE_ROW] * H.shape[0]
-        P = np.vstack(rows)
-        nonzero = np.linalg.norm(P, axis=1) > 0  # padding rows 0 <= 1 carry no information
-        stage_arr = np.asarray(stage)
-        kind_arr = np.asarray(kind)
-        # index of every row within its (stage, kind) group, counting padding rows too, so that
-        # a row keeps its key whatever the padding
-        group = np.zeros(stage_arr.size, dtype=int)
-        counters: dict[tuple[int, int], int] = {}
-        for r, (st_, kd) in enumerate(zip(stage_arr, kind_arr)):
-            c = counters.get((int(st_), int(kd)), 0)
-            group[r] = c
-            counters[(int(st_), int(kd))] = c + 1
-        out = (
-            P[nonzero],
-            np.concatenate(q0)[nonzero],
-            np.vstack(qo)[nonzero],
-            stage_arr[nonzero],
-            kind_arr[nonzero],
-            np.concatenate(lo),
-            np.concatenate(hi),
-            group[nonzero],
-        )
-        for a in out:
-            a.setflags(write=False)
-        table = np.full((N + 1, 2, int(out[7].max(initial=0)) + 1), -1, dtype=int)
-        table[out[3], out[4], out[7]] = np.arange(out[3].size)
-        table.setflags(write=False)
-        out = out + (table,)  # type: ignore[assignment]
-        if cacheable:
-            self._cache[key] = out
-        return out
+            rows.add(H @ self.Sbar[i * n_o : (i + 1) * n_o], h, H @ self.Tbar[i * n_o : (i + 1) * n_o], i, STATE_ROW)
 
     def affine(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(P, q0, Qo)`` with ``W_k(o) = {w : P w <= q0 - Qo o}`` for every ``o(k)`` (the rows of
