@@ -134,73 +134,112 @@ def _lanes(network: Any) -> list[tuple[int, set[int], Any]]:
     return lanes
 
 
+#: Per vehicle and recorded time step: (lane index, front-bumper arc length, speed).
+_Tracks = dict[int, dict[int, tuple[int, float, float]]]
+
+
 def _pairs_of(file: str, dt: float, steps: int) -> list[RecordedPair]:
+    """The pairs of one CommonRoad file: for every recorded vehicle, its first window of ``steps`` steps."""
     from commonroad.common.file_reader import CommonRoadFileReader
-    from shapely.geometry import Point
 
     scenario, _ = CommonRoadFileReader(file).open()
-    rec_dt = float(scenario.dt)
+    stride = _stride(file, dt, float(scenario.dt))
+    recording = _Recording.of(file, scenario)
+    pairs = []
+    window = [stride * j for j in range(steps + 1)]
+    for ego, ego_track in sorted(recording.tracks.items()):
+        for t0 in sorted(ego_track):
+            pair = recording.pair_at(ego, t0, window, dt)
+            if pair is not None:
+                pairs.append(pair)
+                break  # one window per recorded ego vehicle: its first
+    return pairs
+
+
+def _stride(file: str, dt: float, rec_dt: float) -> int:
+    """``dt`` in recorded time steps ``rec_dt`` (it must be a multiple)."""
     stride_f = dt / rec_dt
     stride = int(round(stride_f))
     if stride < 1 or abs(stride - stride_f) > 1e-6:
         raise ValidationError(
             "dt", f"a multiple of the recording's time step {rec_dt} s ({os.path.basename(file)})", dt
         )
-    network = scenario.lanelet_network
-    lanes = _lanes(network)
-    polygons = [(int(l.lanelet_id), l.polygon) for l in network.lanelets]
-    lane_of_lanelet = {i: n for n, (_, ids, _) in enumerate(lanes) for i in ids}
-
-    # per vehicle and recorded time step: (lane index, front-bumper arc length, speed)
-    tracks: dict[int, dict[int, tuple[int, float, float]]] = {}
-    for obstacle in scenario.dynamic_obstacles:
-        states = [obstacle.initial_state, *getattr(obstacle.prediction.trajectory, "state_list", [])]
-        half = 0.5 * float(getattr(obstacle.obstacle_shape, "length", 0.0))
-        track: dict[int, tuple[int, float, float]] = {}
-        for state in states:
-            position = np.asarray(state.position, float)
-            lane = next((lane_of_lanelet[i] for i, poly in polygons if poly.contains_point(position)), None)
-            if lane is None:
-                continue
-            s = float(lanes[lane][2].project(Point(position))) + half
-            track[int(state.time_step)] = (lane, s, float(state.velocity))
-        tracks[int(obstacle.obstacle_id)] = track
-
-    pairs = []
-    window = [stride * j for j in range(steps + 1)]
-    for ego, ego_track in sorted(tracks.items()):
-        for t0 in sorted(ego_track):
-            found = _pair_at(tracks, ego, t0, window)
-            if found is None:
-                continue
-            leader, follower = found
-            ids = (leader, ego, follower)
-            times = [t0 + w for w in window]
-            position = np.array([[tracks[i][t][1] for t in times] for i in ids])
-            speed = np.array([[tracks[i][t][2] for t in times] for i in ids])
-            position.setflags(write=False)
-            speed.setflags(write=False)
-            pairs.append(
-                RecordedPair(
-                    source=file,
-                    scenario_id=str(getattr(scenario, "scenario_id", getattr(scenario, "benchmark_id", ""))),
-                    lane=lanes[ego_track[t0][0]][0],
-                    ego_id=ego,
-                    leader_id=leader,
-                    follower_id=follower,
-                    start=t0 * rec_dt,
-                    dt=dt,
-                    position=position,
-                    speed=speed,
-                )
-            )
-            break  # one window per recorded ego vehicle: its first
-    return pairs
+    return stride
 
 
-def _neighbours(
-    tracks: dict[int, dict[int, tuple[int, float, float]]], ego: int, t: int
-) -> tuple[int | None, int | None]:
+@dataclass(frozen=True)
+class _Recording:
+    """A CommonRoad file read: its lanes (:func:`_lanes`) and the vehicles' tracks along them."""
+
+    file: str
+    scenario_id: str
+    dt: float  # the recording's time step [s]
+    lanes: list[tuple[int, set[int], Any]]
+    tracks: _Tracks
+
+    @classmethod
+    def of(cls, file: str, scenario: Any) -> "_Recording":
+        """The lanes of ``scenario`` (read from ``file``) and every dynamic obstacle's track."""
+        network = scenario.lanelet_network
+        lanes = _lanes(network)
+        polygons = [(int(l.lanelet_id), l.polygon) for l in network.lanelets]
+        lane_of_lanelet = {i: n for n, (_, ids, _) in enumerate(lanes) for i in ids}
+        tracks: _Tracks = {}
+        for obstacle in scenario.dynamic_obstacles:
+            tracks[int(obstacle.obstacle_id)] = _track(obstacle, lanes, polygons, lane_of_lanelet)
+        scenario_id = str(getattr(scenario, "scenario_id", getattr(scenario, "benchmark_id", "")))
+        return cls(file, scenario_id, float(scenario.dt), lanes, tracks)
+
+    def pair_at(self, ego: int, t0: int, window: list[int], dt: float) -> RecordedPair | None:
+        """The pair around ``ego`` over the recorded steps ``t0 + window`` (``None`` if there is none)."""
+        found = _pair_at(self.tracks, ego, t0, window)
+        if found is None:
+            return None
+        leader, follower = found
+        ids = (leader, ego, follower)
+        times = [t0 + w for w in window]
+        position = np.array([[self.tracks[i][t][1] for t in times] for i in ids])
+        speed = np.array([[self.tracks[i][t][2] for t in times] for i in ids])
+        position.setflags(write=False)
+        speed.setflags(write=False)
+        return RecordedPair(
+            source=self.file,
+            scenario_id=self.scenario_id,
+            lane=self.lanes[self.tracks[ego][t0][0]][0],
+            ego_id=ego,
+            leader_id=leader,
+            follower_id=follower,
+            start=t0 * self.dt,
+            dt=dt,
+            position=position,
+            speed=speed,
+        )
+
+
+def _track(
+    obstacle: Any,
+    lanes: list[tuple[int, set[int], Any]],
+    polygons: list[tuple[int, Any]],
+    lane_of_lanelet: dict[int, int],
+) -> dict[int, tuple[int, float, float]]:
+    """``(lane index, front-bumper arc length, speed)`` of ``obstacle`` at every recorded time step
+    where it is on a lanelet."""
+    from shapely.geometry import Point
+
+    states = [obstacle.initial_state, *getattr(obstacle.prediction.trajectory, "state_list", [])]
+    half = 0.5 * float(getattr(obstacle.obstacle_shape, "length", 0.0))
+    track: dict[int, tuple[int, float, float]] = {}
+    for state in states:
+        position = np.asarray(state.position, float)
+        lane = next((lane_of_lanelet[i] for i, poly in polygons if poly.contains_point(position)), None)
+        if lane is None:
+            continue
+        s = float(lanes[lane][2].project(Point(position))) + half
+        track[int(state.time_step)] = (lane, s, float(state.velocity))
+    return track
+
+
+def _neighbours(tracks: _Tracks, ego: int, t: int) -> tuple[int | None, int | None]:
     lane, s, _ = tracks[ego][t]
     ahead: tuple[float, int] | None = None
     behind: tuple[float, int] | None = None
@@ -215,9 +254,7 @@ def _neighbours(
     return (None if ahead is None else ahead[1]), (None if behind is None else behind[1])
 
 
-def _pair_at(
-    tracks: dict[int, dict[int, tuple[int, float, float]]], ego: int, t0: int, window: list[int]
-) -> tuple[int, int] | None:
+def _pair_at(tracks: _Tracks, ego: int, t0: int, window: list[int]) -> tuple[int, int] | None:
     if any(t0 + w not in tracks[ego] for w in window):
         return None
     leader, follower = _neighbours(tracks, ego, t0)
