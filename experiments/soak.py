@@ -187,8 +187,25 @@ def soak(
             "commit": source_commit(),
         }
     )
+    summary = _summary(opts, records, invocations, resumed, unrecorded)
+    if out is not None:
+        from ..core.files import write_atomic
+
+        write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+def _summary(
+    opts: SoakOptions,
+    records: list[dict[str, Any]],
+    invocations: list[dict[str, Any]],
+    resumed: int,
+    unrecorded: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """What ``soak.json`` holds: the totals of ``records`` (all of them, by controller and by driver),
+    the options, every invocation and its commit, the wall time and the resumed/unrecorded episodes."""
     commits = sorted({str(inv["commit"]) for inv in invocations if "commit" in inv})
-    summary = {
+    return {
         # the code of the last invocation; `commits` lists every invocation's (resumes may mix them)
         "commit": invocations[-1]["commit"],
         "commits": commits,
@@ -206,11 +223,6 @@ def soak(
         "unrecorded_episode_seconds": sum(float(r.get("seconds", 0.0)) for r in unrecorded),
         "by_driver": {d: _totals([r for r in records if r["driver"] == d], short=True) for d in opts.drivers},
     }
-    if out is not None:
-        from ..core.files import write_atomic
-
-        write_atomic(out / "soak.json", json.dumps(summary, indent=2, default=float))
-    return summary
 
 
 def _previous(out: Path | None, resume: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
