@@ -517,50 +517,76 @@ class AdversarialDriver(ReactiveDriver):
     ) -> np.ndarray | None:
         s = self.scenario
         assert s is not None
-        n, m = W.dim, W.m_o
         x_next = s.A @ x + s.B @ u
         constant = s.g - s.F @ x_next - s.G @ (s.T @ o)
         if not self._directions:
-            status, _, w = lp_over(W, np.zeros(n), shrink)
+            status, _, w = lp_over(W, np.zeros(W.dim), shrink)
             return w if status == "optimal" else None
+        first_stage = self._first_stage(W, shrink)
+        if first_stage is None:
+            return None
+        solutions, best = first_stage
+        first = self._record_margins(constant, best)
+        if len(self._directions) == 1:
+            return solutions[first]
+        return self._second_stage(W, shrink, constant, solutions, best, first)
 
-        def objective(unit: np.ndarray) -> np.ndarray:
-            c = np.zeros(n)
-            c[:m] = unit
-            return c
+    @staticmethod
+    def _objective(W: AdmissibleSet, unit: np.ndarray) -> np.ndarray:
+        """The LP objective over ``w`` of the direction ``unit``: ``unit . v_0``."""
+        c = np.zeros(W.dim)
+        c[: W.m_o] = unit
+        return c
 
+    def _first_stage(self, W: AdmissibleSet, shrink: float) -> tuple[list[np.ndarray], list[float]] | None:
+        """For every direction, the ``w`` that maximises it over ``W`` and the maximum (``None`` if an LP fails)."""
         solutions: list[np.ndarray] = []
         best: list[float] = []
         for unit in self._directions:
-            status, value, w = lp_over(W, objective(unit), shrink)
+            status, value, w = lp_over(W, self._objective(W, unit), shrink)
             if status != "optimal" or w is None:
                 return None
             solutions.append(w)
             best.append(value)
+        return solutions, best
+
+    def _record_margins(self, constant: np.ndarray, best: list[float]) -> int:
+        """Store the lowest next-step margin of every row in ``last_margins``; the direction of the row
+        with the smallest."""
         rows = np.flatnonzero(self._group >= 0)
         lowest = constant[rows] - self._norms[rows] * np.array([best[j] for j in self._group[rows]])
         margins = constant.copy()
         margins[rows] = lowest
         self.last_margins = margins
-        first = int(self._group[rows[np.argmin(lowest)]])
-        chosen = solutions[first]
-        others = [j for j in range(len(self._directions)) if j != first]
-        if not others:
-            return chosen
-        # lexicographic second stage: keep the first direction at its maximum
+        return int(self._group[rows[np.argmin(lowest)]])
+
+    def _second_stage(
+        self,
+        W: AdmissibleSet,
+        shrink: float,
+        constant: np.ndarray,
+        solutions: list[np.ndarray],
+        best: list[float],
+        first: int,
+    ) -> np.ndarray:
+        """Lexicographic second stage: with direction ``first`` kept at its maximum, the ``w`` that
+        minimises the smallest margin of the other directions (the first stage's maximiser of
+        ``first`` when no other LP solves)."""
         tol = 1e-9 * (1.0 + abs(best[first]))
-        keep = objective(self._directions[first])
+        chosen = solutions[first]
+        keep = self._objective(W, self._directions[first])
         worst_value = np.inf
         result = chosen
+        others = [j for j in range(len(self._directions)) if j != first]
         for j in others:
             if keep @ solutions[j] >= best[first] - tol:
                 value, candidate = best[j], solutions[j]  # already optimal for both stages
-            elif objective(self._directions[j]) @ chosen >= best[j] - tol:
+            elif self._objective(W, self._directions[j]) @ chosen >= best[j] - tol:
                 value, candidate = best[j], chosen
             else:
                 status, value, solution = lp_over(
                     W,
-                    objective(self._directions[j]),
+                    self._objective(W, self._directions[j]),
                     shrink,
                     extra_A=-keep[None, :],
                     extra_b=np.array([-(best[first] - tol)]),
