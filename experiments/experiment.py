@@ -48,213 +48,73 @@ Runs are independent tasks (:func:`~dfmpc.experiments.backends.run_tasks`): ``--
 processes or ``--backend ray`` (one Ray task per run; ``RAY_ADDRESS`` or ``--ray-address`` for an
 existing cluster), each in a fresh single-thread process, so a run's numbers depend only on its
 seed, not on where it ran.
+
+The parts: :mod:`~dfmpc.experiments.experiment_config` reads and checks the YAML,
+:mod:`~dfmpc.experiments.curves` makes the learning curves and the training table,
+:mod:`~dfmpc.experiments.summary` the summary of the evaluation, :mod:`~dfmpc.experiments.experiment_tables`
+writes the tables and :mod:`~dfmpc.experiments.plots` the figures; their public names are importable
+from here too.
 """
 
 from __future__ import annotations
 
-import copy
-import csv
-import io
 import json
-import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
-
-import numpy as np
+from typing import Any
 
 from ..core.config import from_mapping, load_yaml, options_with, to_mapping
 from ..core.errors import ConfigError, ValidationError
 from ..core.files import write_atomic, write_json
 from .backends import Workers, run_tasks
+from .curves import CURVE_LABELS, CURVE_METRICS, CURVE_RANGES, binned, learning_curves, read_episodes, training_table
+from .experiment_config import (
+    EVALUATION,
+    EvaluationSection,
+    ExperimentConfig,
+    Run,
+    experiment_path,
+    load_experiment,
+    read_experiment_yaml,
+    train_config,
+)
+from .experiment_tables import SUMMARY_COLUMNS, rows_csv, summary_markdown, training_markdown
+from .intervals import mean_ci
+from .plots import plot_curves
 from .provenance import source_commit
+from .summary import agent_controllers, summarize
 
-CURVE_METRICS = ("return", "stage_cost", "violations", "intervention_rate", "mean_correction")
-#: The range of each metric: a t-interval over a few seeds is clipped to it (a rate below 0, a
-#: return above 0 or a negative cost cannot be).  Returns are sums of non-positive rewards.
-CURVE_RANGES = {
-    "return": (-math.inf, 0.0),
-    "stage_cost": (0.0, math.inf),
-    "violations": (0.0, math.inf),
-    "intervention_rate": (0.0, 1.0),
-    "mean_correction": (0.0, math.inf),
-}
-#: Line styles and markers of the variants (identical curves stay visible over each other).
-_STYLES = ("-", "--", ":", "-.")
-_MARKERS = ("o", "s", "^", "v", "D", "x")
-CURVE_LABELS = {
-    "return": "episode return",
-    "stage_cost": "stage cost  sum l(x_k, u_k)",
-    "violations": "violating steps / episode",
-    "intervention_rate": "intervention rate",
-    "mean_correction": "mean correction [m/s$^2$]",
-}
-
-
-@dataclass(frozen=True)
-class EvaluationSection:
-    episodes: int = 100
-    drivers: tuple[str, ...] = ("uniform", "idm", "adversarial")
-    seed: int = 1000
-    shield: tuple[bool, ...] = (False, True)
-    #: also evaluate the agents trained without the shield behind it (else without it only)
-    shield_unshielded_agents: bool = True
-    #: the DFMPC shield's mode at evaluation (``+shield:mode=...``): ``exact`` measures the minimal
-    #: intervention, whatever mode the agent trained with; ``certified`` is the training default
-    shield_mode: str = "certified"
-    references: tuple[str, ...] = ("dfmpc", "clairvoyant")
-    steps: Optional[int] = None  # episode length (default: the scenario's)
-    #: every episode starts from the environment's random initial state of its seed; from the
-    #: fixed start a deterministic driver (``idm``, ``adversarial``) repeats one episode for a
-    #: deterministic agent, whatever the seeds
-    random_start: bool = True
-
-
-@dataclass(frozen=True)
-class ExperimentConfig:
-    name: str
-    timesteps: int
-    seeds: tuple[int, ...]
-    variants: dict[str, dict[str, Any]]
-    curve_every: int = 2000
-    #: steps between a run's resumable checkpoints (``--resume`` continues a run from its last one)
-    checkpoint_every: int = 5000
-    drivers: tuple[str, ...] = ("uniform",)
-    scenario: str = "paper"
-    evaluation: EvaluationSection = field(default_factory=EvaluationSection)
-
-
-@dataclass(frozen=True)
-class Run:
-    variant: str
-    driver: str
-    seed: int
-
-    def folder(self, out: Path) -> Path:
-        return out / "runs" / self.variant / self.driver / f"seed{self.seed}"
-
-    @property
-    def key(self) -> str:
-        """The run's name in ``experiment.json`` and its folder relative to ``out/runs``."""
-        return f"{self.variant}/{self.driver}/seed{self.seed}"
-
-
-#: The evaluation's folder in ``--out``: its records name the agents relative to it.
-EVALUATION = "evaluation"
-
-
-# ----------------------------------------------------------------------------- config
-def experiment_path(name_or_path: str | Path) -> Path:
-    """A YAML path, or the built-in ``configs/experiments/<name>.yaml``."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    from importlib import resources
-
-    root = Path(str(resources.files("dfmpc.configs").joinpath("experiments")))
-    builtin = root / f"{name_or_path}.yaml"
-    if builtin.is_file():
-        return builtin
-    names = sorted(f.stem for f in root.glob("*.yaml"))
-    raise ValidationError("CONFIG", f"an experiment YAML file or one of {names}", str(name_or_path))
-
-
-def read_experiment_yaml(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """An experiment YAML as a mapping, with its ``extends:`` chain resolved.
-
-    ``extends: NAME_OR_PATH`` names a parent experiment (a path relative to this file, or a
-    built-in name).  The file's keys override the parent's: mappings merge key by key (so a
-    ``variants`` entry or an ``evaluation`` key can be changed alone), anything else replaces."""
-    file = experiment_path(path).resolve()
-    if file in _chain:
-        cycle = " -> ".join(str(p) for p in (*_chain, file))
-        raise ConfigError(f"{file}: extends", "a chain of experiment files without a cycle", cycle)
-    data = load_yaml(file)
-    parent = data.pop("extends", None)
-    if parent is None:
-        return data
-    if not isinstance(parent, str) or not parent.strip():
-        raise ConfigError(f"{file}: extends", "the name or path of an experiment YAML", parent)
-    local = file.parent / parent
-    try:
-        base = read_experiment_yaml(local if local.is_file() else parent, (*_chain, file))
-    except ValidationError as exc:
-        if exc.field != "CONFIG":
-            raise
-        raise ConfigError(f"{file}: extends", exc.expected, parent) from None
-    return _merge(base, data)
-
-
-def load_experiment(path: str | Path) -> ExperimentConfig:
-    """Read and validate an experiment YAML (every variant's training config is built and checked)."""
-    cfg = from_mapping(ExperimentConfig, read_experiment_yaml(path))
-    from ..envs.registry import DRIVERS
-
-    if cfg.timesteps < 1:
-        raise ConfigError("timesteps", "an integer >= 1", cfg.timesteps)
-    if cfg.curve_every < 1:
-        raise ConfigError("curve_every", "an integer >= 1", cfg.curve_every)
-    if cfg.checkpoint_every < 1:
-        raise ConfigError("checkpoint_every", "an integer >= 1", cfg.checkpoint_every)
-    if not cfg.seeds:
-        raise ConfigError("seeds", "a non-empty list of integers", list(cfg.seeds))
-    if not cfg.variants:
-        raise ConfigError("variants", "at least one named variant", cfg.variants)
-    for d in (*cfg.drivers, *cfg.evaluation.drivers):
-        if d not in DRIVERS:
-            raise ConfigError("drivers", f"names among {sorted(DRIVERS)}", d)
-    if cfg.evaluation.shield_mode not in ("certified", "exact"):
-        raise ConfigError("evaluation.shield_mode", "one of ['certified', 'exact']", cfg.evaluation.shield_mode)
-    if cfg.evaluation.episodes < 0:
-        raise ConfigError("evaluation.episodes", "an integer >= 0", cfg.evaluation.episodes)
-    for name in cfg.variants:
-        if "/" in name or not name.strip():
-            raise ConfigError(f"variants.{name}", "a name without '/'", name)
-        train_config(cfg, Run(name, cfg.drivers[0], cfg.seeds[0]))
-    return cfg
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
-    return out
-
-
-def train_config(cfg: ExperimentConfig, run: Run, until: int | None = None) -> Any:
-    """The training config of one run: ``configs/train/<algo>.yaml`` + the variant's overrides
-    (trained to ``min(until, timesteps)`` steps when ``until`` is given)."""
-    from ..agents.train import TrainConfig, load_train_config
-
-    over = dict(cfg.variants[run.variant])
-    algo = over.get("algo")
-    prefix = f"variants.{run.variant}"
-    if algo not in ("ppo", "sac", "td3"):
-        raise ConfigError(f"{prefix}.algo", "one of ['ppo', 'sac', 'td3']", algo)
-    base = to_mapping(load_train_config(algo, None))
-    data = _merge(base, over)
-    data["total_timesteps"] = cfg.timesteps if until is None else min(int(until), cfg.timesteps)
-    data["seed"] = run.seed
-    data["env"] = {**data["env"], "driver": run.driver, "scenario": cfg.scenario}
-    data["checkpoint_every"] = cfg.checkpoint_every
-    try:
-        tc = from_mapping(TrainConfig, data)
-    except ConfigError as exc:
-        raise ConfigError(f"{prefix}.{exc.field}", exc.expected, exc.received, exc.hint) from None
-    except ValidationError as exc:  # checks of the sections themselves (e.g. lagrangian.lr < 0)
-        raise ValidationError(f"{prefix}.{exc.field}", exc.expected, exc.received, exc.hint) from None
-    if tc.shield.learner_action == "applied":
-        from ..agents.learners import learner_class
-
-        if not tc.shield.enabled:
-            raise ConfigError(f"{prefix}.shield.learner_action", "'proposed' without the shield", "applied")
-        try:
-            learner_class(tc.algo, "applied")
-        except ValidationError as exc:
-            raise ConfigError(f"{prefix}.{exc.field}", exc.expected, exc.received) from None
-    return tc
+__all__ = [
+    "CURVE_LABELS",
+    "CURVE_METRICS",
+    "CURVE_RANGES",
+    "EVALUATION",
+    "EXPERIMENT_OUTPUTS",
+    "SUMMARY_COLUMNS",
+    "EvaluationSection",
+    "ExperimentConfig",
+    "ExperimentOptions",
+    "Run",
+    "agent_controllers",
+    "binned",
+    "experiment_command",
+    "experiment_path",
+    "learning_curves",
+    "load_experiment",
+    "mean_ci",
+    "plot_curves",
+    "read_episodes",
+    "read_experiment_yaml",
+    "run_experiment",
+    "rows_csv",
+    "summarize",
+    "summary_markdown",
+    "train_config",
+    "training_markdown",
+    "training_table",
+]
 
 
 # ----------------------------------------------------------------------------- runs
@@ -307,345 +167,6 @@ def _finished(folder: Path, timesteps: int) -> bool:
     return (
         (folder / "model.zip").is_file() and not info.get("interrupted") and int(info.get("timesteps", 0)) >= timesteps
     )
-
-
-# ----------------------------------------------------------------------------- curves
-def read_episodes(path: Path) -> list[dict[str, float]]:
-    """The training episodes of ``episodes.csv`` with the curve metrics."""
-    out: list[dict[str, float]] = []
-    if not path.exists():
-        return out
-    for r in csv.DictReader(open(path)):
-        length = max(1, int(float(r["length"])))
-        out.append(
-            {
-                "timesteps": float(r["timesteps"]),
-                "length": float(length),
-                "return": float(r["env_return"])
-                if r.get("env_return") not in (None, "", "nan")
-                else float(r["return"]),
-                "stage_cost": float(r.get("stage_cost") or "nan"),
-                "violations": float(r["violations"]),
-                "intervention_rate": float(r["interventions"]) / length,
-                "mean_correction": float(r["mean_correction"]),
-            }
-        )
-    return out
-
-
-def binned(episodes: list[dict[str, float]], every: int, total: int) -> dict[str, np.ndarray]:
-    """Per bin ``((b-1) every, b every]`` of training steps, the mean of each metric over the
-    episodes that ended in it (NaN for an empty bin); ``"step"`` holds the bin ends."""
-    n_bins = max(1, math.ceil(total / every))
-    ends = every * np.arange(1, n_bins + 1)
-    out: dict[str, np.ndarray] = {"step": ends.astype(float)}
-    idx = np.array([min(n_bins - 1, max(0, math.ceil(e["timesteps"] / every) - 1)) for e in episodes], int)
-    for m in CURVE_METRICS:
-        vals = np.array([e[m] for e in episodes], float)
-        col = np.full(n_bins, np.nan)
-        for b in range(n_bins):
-            sel = vals[idx == b] if vals.size else vals
-            sel = sel[np.isfinite(sel)]
-            if sel.size:
-                col[b] = float(np.mean(sel))
-        out[m] = col
-    return out
-
-
-def mean_ci(values: np.ndarray, bounds: tuple[float, float] = (-math.inf, math.inf)) -> tuple[float, float, float, int]:
-    """Mean and 95 % Student-t interval over the finite ``values`` (seeds), the interval clipped to
-    the quantity's range ``bounds``; (nan, nan, nan, n) for none."""
-    from scipy import stats
-
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
-    n = int(v.size)
-    if n == 0:
-        return float("nan"), float("nan"), float("nan"), 0
-    m = float(np.mean(v))
-    if n == 1:
-        return m, float("nan"), float("nan"), 1
-    h = float(stats.t.ppf(0.975, n - 1) * np.std(v, ddof=1) / math.sqrt(n))
-    return m, max(m - h, bounds[0]), min(m + h, bounds[1]), n
-
-
-def learning_curves(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
-    rows = []
-    for variant in cfg.variants:
-        for driver in cfg.drivers:
-            per_seed = [
-                binned(
-                    read_episodes(Run(variant, driver, s).folder(out) / "episodes.csv"), cfg.curve_every, cfg.timesteps
-                )
-                for s in cfg.seeds
-            ]
-            steps = per_seed[0]["step"]
-            for b, step in enumerate(steps):
-                for m in CURVE_METRICS:
-                    mean, lo, hi, n = mean_ci(np.array([p[m][b] for p in per_seed]), CURVE_RANGES[m])
-                    rows.append(
-                        {
-                            "variant": variant,
-                            "driver": driver,
-                            "step": int(step),
-                            "metric": m,
-                            "mean": mean,
-                            "ci_low": lo,
-                            "ci_high": hi,
-                            "seeds": n,
-                        }
-                    )
-    return rows
-
-
-def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..core.files import write_atomic as _w
-
-    drivers = list(cfg.drivers)
-    fig, axes = plt.subplots(
-        len(drivers), len(CURVE_METRICS), figsize=(3.2 * len(CURVE_METRICS), 2.6 * len(drivers)), squeeze=False
-    )
-    colors = plt.get_cmap("tab10")
-    for i, d in enumerate(drivers):
-        for j, m in enumerate(CURVE_METRICS):
-            ax = axes[i][j]
-            for c, variant in enumerate(cfg.variants):
-                sel = [r for r in rows if r["variant"] == variant and r["driver"] == d and r["metric"] == m]
-                x = np.array([r["step"] for r in sel], float)
-                y = np.array([r["mean"] for r in sel], float)
-                lo = np.array([r["ci_low"] for r in sel], float)
-                hi = np.array([r["ci_high"] for r in sel], float)
-                ax.plot(
-                    x,
-                    y,
-                    color=colors(c % 10),
-                    label=variant,
-                    lw=1.4,
-                    ls=_STYLES[c % len(_STYLES)],
-                    marker=_MARKERS[c % len(_MARKERS)],
-                    ms=3,
-                    markevery=(c % 3, 3),  # offset markers: two identical curves both show
-                )
-                ax.fill_between(x, lo, hi, color=colors(c % 10), alpha=0.2, lw=0)
-            ax.set_title(CURVE_LABELS[m], fontsize=9)
-            ax.set_xlabel("training steps", fontsize=8)
-            ax.tick_params(labelsize=7)
-            if m == "stage_cost":
-                ax.set_yscale("log")
-            elif m != "return":
-                ax.set_ylim(bottom=0.0)  # counts, rates and corrections are >= 0 (the t-interval is not)
-            if j == 0:
-                ax.set_ylabel(f"driver {d}", fontsize=8)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
-    fig.suptitle(f"{cfg.name}: mean and 95 % CI over {len(cfg.seeds)} seeds", fontsize=10)
-    fig.tight_layout(rect=(0.0, 0.06 + 0.04 * ((len(labels) - 1) // 5), 1.0, 1.0))
-    for ext in ("png", "pdf"):
-        _w(out / f"curves.{ext}", lambda tmp: fig.savefig(tmp, dpi=140, bbox_inches="tight"))
-    plt.close(fig)
-
-
-def _csv(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return buf.getvalue()
-
-
-# ----------------------------------------------------------------------------- evaluation
-def agent_controllers(cfg: ExperimentConfig, out: Path | None = None) -> dict[str, tuple[str, str, int, bool]]:
-    """``dfmpc evaluate`` controller names of the trained agents -> (variant, driver, seed, shielded).
-
-    A name holds the model's path relative to the evaluation's folder (``out/evaluation``), where the
-    records that name it are: ``ppo:../runs/ppo/uniform/seed0/model.zip+shield``, the same in every
-    copy of the folder (``out`` is not part of it)."""
-    names: dict[str, tuple[str, str, int, bool]] = {}
-    for variant, over in cfg.variants.items():
-        trained_shielded = bool((over.get("shield") or {}).get("enabled", True))
-        # a residual agent's base is the shield's candidate: without the shield it has no base input
-        residual = train_config(cfg, Run(variant, cfg.drivers[0], cfg.seeds[0])).residual
-        needs_shield = residual is not None and residual.base == "candidate"
-        for driver in cfg.drivers:
-            for s in cfg.seeds:
-                path = (Run(variant, driver, s).folder(Path("..")) / "model.zip").as_posix()
-                for shield in cfg.evaluation.shield:
-                    if shield and not trained_shielded and not cfg.evaluation.shield_unshielded_agents:
-                        continue
-                    if needs_shield and not shield:
-                        continue
-                    mode = cfg.evaluation.shield_mode
-                    suffix = ("+shield" if mode == "certified" else f"+shield:mode={mode}") if shield else ""
-                    names[f"{over['algo']}:{path}{suffix}"] = (variant, driver, s, shield)
-    return names
-
-
-def summarize(
-    cfg: ExperimentConfig, out: Path, eval_rows: list[dict[str, Any]], agents: dict[str, tuple[str, str, int, bool]]
-) -> list[dict[str, Any]]:
-    """One row per (variant, training driver, shield at evaluation, evaluation driver), over seeds."""
-    by = {(r["controller"], r["driver"]): r for r in eval_rows}
-    rows = []
-    for variant in cfg.variants:
-        for tdriver in cfg.drivers:
-            train_eps = {s: read_episodes(Run(variant, tdriver, s).folder(out) / "episodes.csv") for s in cfg.seeds}
-            steps = sum(e["length"] for eps in train_eps.values() for e in eps)
-            viol = sum(e["violations"] for eps in train_eps.values() for e in eps)
-            last = [e for s in cfg.seeds for e in train_eps[s] if e["timesteps"] > cfg.timesteps - cfg.curve_every]
-            for shield in cfg.evaluation.shield:
-                for edriver in cfg.evaluation.drivers:
-                    found = [
-                        by.get((name, edriver))
-                        for name, (v, d, _s, sh) in agents.items()
-                        if v == variant and d == tdriver and sh == shield
-                    ]
-                    cells: list[dict[str, Any]] = [c for c in found if c is not None and c.get("episodes")]
-                    if not cells:
-                        continue
-                    ref = by.get(("dfmpc", edriver))
-
-                    def avg(key: str, cells: list[dict[str, Any]] = cells) -> float:
-                        vals = [float(c[key]) for c in cells if c.get(key) is not None]
-                        vals = [v for v in vals if math.isfinite(v)]
-                        return float(np.mean(vals)) if vals else float("nan")
-
-                    cost = avg("mean_stage_cost")
-                    ref_cost = float(ref["mean_stage_cost"]) if ref and ref.get("episodes") else float("nan")
-                    rows.append(
-                        {
-                            "variant": variant,
-                            "algo": cfg.variants[variant]["algo"],
-                            "train_driver": tdriver,
-                            "train_shield": bool((cfg.variants[variant].get("shield") or {}).get("enabled", True)),
-                            "train_violation_rate": viol / steps if steps else float("nan"),
-                            "train_last_bin_intervention_rate": float(np.mean([e["intervention_rate"] for e in last]))
-                            if last
-                            else float("nan"),
-                            "eval_shield": shield,
-                            "eval_driver": edriver,
-                            "seeds": len(cells),
-                            "episodes": int(sum(c["episodes"] for c in cells)),
-                            "violation_rate": avg("violation_rate_steps"),
-                            "intervention_rate": avg("intervention_rate") if shield else float("nan"),
-                            "mean_stage_cost": cost,
-                            "stage_cost_to_dfmpc": cost / ref_cost
-                            if ref_cost and math.isfinite(ref_cost)
-                            else float("nan"),
-                            "mean_return": avg("mean_return"),
-                        }
-                    )
-    return rows
-
-
-SUMMARY_COLUMNS = [
-    ("variant", "variant"),
-    ("train_driver", "trained on"),
-    ("train_violation_rate", "violation rate in training"),
-    ("eval_shield", "evaluated with shield"),
-    ("eval_driver", "driver"),
-    ("seeds", "seeds"),
-    ("violation_rate", "violation rate"),
-    ("intervention_rate", "intervention rate"),
-    ("mean_stage_cost", "stage cost"),
-    ("stage_cost_to_dfmpc", "stage cost / DFMPC"),
-    ("mean_return", "return"),
-]
-
-
-def summary_markdown(rows: list[dict[str, Any]], refs: list[dict[str, Any]]) -> str:
-    def fmt(v: Any) -> str:
-        if isinstance(v, bool):
-            return "yes" if v else "no"
-        if isinstance(v, float):
-            return "n/a" if math.isnan(v) else f"{v:.4g}"
-        return str(v)
-
-    lines = ["| " + " | ".join(h for _, h in SUMMARY_COLUMNS) + " |", "|" + "---|" * len(SUMMARY_COLUMNS)]
-    for r in rows:
-        lines.append("| " + " | ".join(fmt(r[k]) for k, _ in SUMMARY_COLUMNS) + " |")
-    if refs:
-        lines += [
-            "",
-            "References (same evaluation seeds):",
-            "",
-            "| controller | driver | violation rate | stage cost | return |",
-        ]
-        lines.append("|---|---|---|---|---|")
-        for r in refs:
-            lines.append(
-                f"| {r['controller']} | {r['driver']} | {fmt(r['violation_rate_steps'])} | "
-                f"{fmt(r['mean_stage_cost'])} | {fmt(r['mean_return'])} |"
-            )
-    return "\n".join(lines) + "\n"
-
-
-# ----------------------------------------------------------------------------- training table
-def training_table(cfg: ExperimentConfig, out: Path) -> list[dict[str, Any]]:
-    """Where training stands, per (variant, training driver): the steps every seed has trained,
-    the violation rate over all training steps, and the curve metrics over the last
-    ``curve_every`` steps each seed trained (mean and 95 % CI over seeds).  Written at every call,
-    so a staged grid (``--until``) shows its end points before the evaluation."""
-    rows = []
-    for variant in cfg.variants:
-        for driver in cfg.drivers:
-            folders = [Run(variant, driver, s).folder(out) for s in cfg.seeds]
-            per_seed = [read_episodes(f / "episodes.csv") for f in folders]
-            ends = [max((e["timesteps"] for e in eps), default=0.0) for eps in per_seed]
-            trained = [_trained_steps(f, end) for f, end in zip(folders, ends)]
-            steps = sum(e["length"] for eps in per_seed for e in eps)
-            viol = sum(e["violations"] for eps in per_seed for e in eps)
-            row: dict[str, Any] = {
-                "variant": variant,
-                "train_driver": driver,
-                "steps": int(min(trained)),
-                "seeds": int(sum(bool(eps) for eps in per_seed)),
-                "train_violation_rate": viol / steps if steps else float("nan"),
-            }
-            for m in CURVE_METRICS:
-                means = []
-                for eps, end in zip(per_seed, ends):
-                    vals = [e[m] for e in eps if e["timesteps"] > end - cfg.curve_every and math.isfinite(e[m])]
-                    means.append(float(np.mean(vals)) if vals else float("nan"))
-                mean, lo, hi, _ = mean_ci(np.array(means), CURVE_RANGES[m])
-                row[m], row[f"{m}_ci_low"], row[f"{m}_ci_high"] = mean, lo, hi
-            rows.append(row)
-    return rows
-
-
-def _trained_steps(folder: Path, last_episode_end: float) -> int:
-    """The steps a run has trained: the most of its ``run.json``'s, its checkpoint's and the end of
-    its last logged episode (a run in progress is ahead of its last ``run.json``)."""
-    steps = int(last_episode_end)
-    for name in ("run.json", "checkpoints/state.json"):
-        try:
-            steps = max(steps, int(json.loads((folder / name).read_text())["timesteps"]))
-        except (OSError, KeyError, ValueError):
-            continue
-    return steps
-
-
-def training_markdown(rows: list[dict[str, Any]], curve_every: int) -> str:
-    def cell(r: dict[str, Any], m: str) -> str:
-        v, lo, hi = r[m], r[f"{m}_ci_low"], r[f"{m}_ci_high"]
-        if not math.isfinite(v):
-            return "n/a"
-        return f"{v:.3g}" + (f" [{lo:.3g}, {hi:.3g}]" if math.isfinite(lo) else "")
-
-    head = ["variant", "trained on", "steps (all seeds)", "seeds", "violation rate in training"]
-    head += [f"{CURVE_LABELS[m].replace('$^2$', '²')}, last {curve_every} steps" for m in CURVE_METRICS]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        rate = r["train_violation_rate"]
-        cells = [r["variant"], r["train_driver"], str(r["steps"]), str(r["seeds"])]
-        cells.append("n/a" if not math.isfinite(rate) else f"{rate:.2%}")
-        lines.append("| " + " | ".join(cells + [cell(r, m) for m in CURVE_METRICS]) + " |")
-    return "\n".join(lines).replace("%", " %") + "\n"
 
 
 # ----------------------------------------------------------------------------- driver
@@ -762,7 +283,7 @@ def _write_training(cfg: ExperimentConfig, out: Path) -> None:
     """The learning curves (``curves.{csv,png,pdf}``) and the training table (``training.{json,md}``)
     of the runs' episode logs in ``out``."""
     curves = learning_curves(cfg, out)
-    write_atomic(out / "curves.csv", _csv(curves))
+    write_atomic(out / "curves.csv", rows_csv(curves))
     plot_curves(cfg, curves, out)
     training = training_table(cfg, out)
     write_json(out / "training.json", {"curve_every": cfg.curve_every, "rows": training})

@@ -1,5 +1,5 @@
 """The confidence intervals of the result tables: Wilson's for a proportion, a bootstrap over
-episodes for a rate of steps."""
+episodes for a rate of steps, and Student's t over seeds for a mean."""
 
 from __future__ import annotations
 
@@ -40,3 +40,20 @@ def episode_bootstrap_interval(
     ratios = c[idx].sum(axis=1) / np.maximum(n[idx].sum(axis=1), 1.0)
     alpha = (1.0 - level) / 2.0
     return float(np.quantile(ratios, alpha)), float(np.quantile(ratios, 1.0 - alpha))
+
+
+def mean_ci(values: np.ndarray, bounds: tuple[float, float] = (-math.inf, math.inf)) -> tuple[float, float, float, int]:
+    """Mean and 95 % Student-t interval over the finite ``values`` (seeds), the interval clipped to
+    the quantity's range ``bounds``; (nan, nan, nan, n) for none."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    n = int(v.size)
+    if n == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    m = float(np.mean(v))
+    if n == 1:
+        return m, float("nan"), float("nan"), 1
+    h = float(stats.t.ppf(0.975, n - 1) * np.std(v, ddof=1) / math.sqrt(n))
+    return m, max(m - h, bounds[0]), min(m + h, bounds[1]), n

@@ -1,14 +1,19 @@
-"""The figures of an evaluation (``failure_rates.png``, ``costs.png``, ``solve_times.png``)."""
+"""The figures: an evaluation's (``failure_rates.png``, ``costs.png``, ``solve_times.png``) and an
+experiment's learning curves (``curves.png``/``.pdf``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..agents.specs import LEARNED
 from ..core.files import write_atomic
+from .curves import CURVE_LABELS, CURVE_METRICS
+
+if TYPE_CHECKING:
+    from .experiment_config import ExperimentConfig
 
 
 def plot_results(out: Path, rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> None:
@@ -108,3 +113,60 @@ def _label(controller: str) -> str:
 
 def _save(fig: Any, path: Path) -> None:
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight"))
+
+
+#: Line styles and markers of the variants (identical curves stay visible over each other).
+_STYLES = ("-", "--", ":", "-.")
+_MARKERS = ("o", "s", "^", "v", "D", "x")
+
+
+def plot_curves(cfg: ExperimentConfig, rows: list[dict[str, Any]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..core.files import write_atomic as _w
+
+    drivers = list(cfg.drivers)
+    fig, axes = plt.subplots(
+        len(drivers), len(CURVE_METRICS), figsize=(3.2 * len(CURVE_METRICS), 2.6 * len(drivers)), squeeze=False
+    )
+    colors = plt.get_cmap("tab10")
+    for i, d in enumerate(drivers):
+        for j, m in enumerate(CURVE_METRICS):
+            ax = axes[i][j]
+            for c, variant in enumerate(cfg.variants):
+                sel = [r for r in rows if r["variant"] == variant and r["driver"] == d and r["metric"] == m]
+                x = np.array([r["step"] for r in sel], float)
+                y = np.array([r["mean"] for r in sel], float)
+                lo = np.array([r["ci_low"] for r in sel], float)
+                hi = np.array([r["ci_high"] for r in sel], float)
+                ax.plot(
+                    x,
+                    y,
+                    color=colors(c % 10),
+                    label=variant,
+                    lw=1.4,
+                    ls=_STYLES[c % len(_STYLES)],
+                    marker=_MARKERS[c % len(_MARKERS)],
+                    ms=3,
+                    markevery=(c % 3, 3),  # offset markers: two identical curves both show
+                )
+                ax.fill_between(x, lo, hi, color=colors(c % 10), alpha=0.2, lw=0)
+            ax.set_title(CURVE_LABELS[m], fontsize=9)
+            ax.set_xlabel("training steps", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if m == "stage_cost":
+                ax.set_yscale("log")
+            elif m != "return":
+                ax.set_ylim(bottom=0.0)  # counts, rates and corrections are >= 0 (the t-interval is not)
+            if j == 0:
+                ax.set_ylabel(f"driver {d}", fontsize=8)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
+    fig.suptitle(f"{cfg.name}: mean and 95 % CI over {len(cfg.seeds)} seeds", fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.06 + 0.04 * ((len(labels) - 1) // 5), 1.0, 1.0))
+    for ext in ("png", "pdf"):
+        _w(out / f"curves.{ext}", lambda tmp: fig.savefig(tmp, dpi=140, bbox_inches="tight"))
+    plt.close(fig)
