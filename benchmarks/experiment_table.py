@@ -14,11 +14,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import re
 from pathlib import Path
 
 from dfmpc.core.files import print_or_replace_block
+from dfmpc.experiments.cells import cell
 
 
 def _pct_digits(values: list[float]) -> int:
@@ -27,12 +27,9 @@ def _pct_digits(values: list[float]) -> int:
 
 
 def _f(v: float | None, pct: bool = False, digits: int | None = None) -> str:
-    """``v`` with ``digits`` decimals (default: 2, or :func:`_pct_digits` of a percentage)."""
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "-"
-    if pct:
-        return f"{100 * v:.{_pct_digits([v]) if digits is None else digits}f} %"
-    return f"{v:.{2 if digits is None else digits}f}"
+    """``v`` with ``digits`` decimals (default: 2, or :func:`_pct_digits` of a percentage); ``-`` for none."""
+    d = (_pct_digits([v]) if pct and v is not None else 2) if digits is None else digits
+    return cell(v, f".{d}f", percent=pct, missing="-")
 
 
 def _spread(values: list[float], pct: bool = False, digits: int | None = None) -> str:
@@ -42,8 +39,8 @@ def _spread(values: list[float], pct: bool = False, digits: int | None = None) -
     mean = sum(values) / len(values)
     if len(values) == 1 or min(values) == max(values):
         return _f(mean, pct, digits)
-    scale, d = (100.0, _pct_digits(values)) if pct else (1.0, 2 if digits is None else digits)
-    return f"{_f(mean, pct, d)} [{scale * min(values):.{d}f}, {scale * max(values):.{d}f}]"
+    d = (_pct_digits(values) if pct else 2) if digits is None else digits
+    return cell(mean, f".{d}f", percent=pct, low=min(values), high=max(values), missing="-")
 
 
 #: An agent of the evaluation: ``ALGO:../runs/VARIANT/DRIVER/seedK/model.zip[+shield...]`` (relative to

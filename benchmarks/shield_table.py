@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from dfmpc.core.files import replace_block
+from dfmpc.experiments.cells import cell
 from dfmpc.experiments.evaluate import wilson_interval
 
 #: What each controller spec of the comparison is called in the tables.
@@ -58,8 +59,7 @@ def _driver(driver: str) -> str:
 
 
 def _pct(rate: float, lo: float | None = None, hi: float | None = None, digits: int = 2) -> str:
-    text = f"{100 * rate:.{digits}f} %"
-    return text if lo is None else f"{text} [{100 * lo:.2f}, {100 * (hi or 0.0):.2f}]"
+    return cell(rate, f".{digits}f", percent=True, low=lo, high=hi)
 
 
 def load(*folders: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
@@ -94,7 +94,7 @@ def _cost_ratio(rows: list[dict[str, Any]], row: dict[str, Any]) -> str:
     ref = next((r for r in rows if r["controller"] == name and r["driver"] == row["driver"]), None)
     if ref is None or not ref["mean_stage_cost"]:
         return "-"
-    return f"{row['mean_stage_cost'] / ref['mean_stage_cost']:.2f}"
+    return cell(row["mean_stage_cost"] / ref["mean_stage_cost"], ".2f")
 
 
 def _caption(run: dict[str, Any]) -> str:
@@ -120,7 +120,7 @@ def full_table(rows: list[dict[str, Any]], run: dict[str, Any]) -> str:
         lines.append(
             f"| {_driver(row['driver'])} | {_name(row['controller'])} | {row['episodes']} "
             f"| {_rate(row, 'violation_rate_steps')} | {_rate(row, 'failure_rate_episodes')} "
-            f"| {_interventions(row)} | {row['mean_correction']:.3f} | {_cost_ratio(rows, row)} |"
+            f"| {_interventions(row)} | {cell(row['mean_correction'], '.3f')} | {_cost_ratio(rows, row)} |"
         )
     return "\n".join(lines)
 

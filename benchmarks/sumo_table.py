@@ -10,8 +10,10 @@ compared on the same seeds (``dfmpc evaluate`` pairs episode ``i`` of a driver a
 from __future__ import annotations
 
 import argparse
+from fractions import Fraction
 from pathlib import Path
 
+from dfmpc.experiments.cells import cell
 from dfmpc.experiments.evaluate import read_records, wilson_interval
 
 
@@ -54,10 +56,9 @@ def main() -> None:
             fb = sum(r["fallbacks"] for r in eps) / steps
             iv = sum(r["interventions"] for r in eps) / steps
             af = sum(r.get("assumption_failures", 0) for r in eps) / steps
-            print(
-                f"| {name} | {c} | {len(eps)} | {100 * v / steps:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
-                f"| {100 * fb:.1f} % | {100 * iv:.1f} % | {100 * af:.1f} % |"
-            )
+            rate = cell(Fraction(v, steps), ".1f", percent=True, low=lo, high=hi)
+            rest = " | ".join(cell(x, ".1f", percent=True) for x in (fb, iv, af))
+            print(f"| {name} | {c} | {len(eps)} | {rate} | {rest} |")
 
 
 if __name__ == "__main__":

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from typing import Any
 
+from .cells import cell
 from .curves import CURVE_LABELS, CURVE_METRICS
 
 SUMMARY_COLUMNS = [
@@ -25,16 +25,10 @@ SUMMARY_COLUMNS = [
 
 
 def summary_markdown(rows: list[dict[str, Any]], refs: list[dict[str, Any]]) -> str:
-    def fmt(v: Any) -> str:
-        if isinstance(v, bool):
-            return "yes" if v else "no"
-        if isinstance(v, float):
-            return "n/a" if math.isnan(v) else f"{v:.4g}"
-        return str(v)
-
+    """``summary.md``: the summary rows (:data:`SUMMARY_COLUMNS`), then the references' result rows."""
     lines = ["| " + " | ".join(h for _, h in SUMMARY_COLUMNS) + " |", "|" + "---|" * len(SUMMARY_COLUMNS)]
     for r in rows:
-        lines.append("| " + " | ".join(fmt(r[k]) for k, _ in SUMMARY_COLUMNS) + " |")
+        lines.append("| " + " | ".join(cell(r[k]) for k, _ in SUMMARY_COLUMNS) + " |")
     if refs:
         lines += [
             "",
@@ -45,28 +39,24 @@ def summary_markdown(rows: list[dict[str, Any]], refs: list[dict[str, Any]]) -> 
         lines.append("|---|---|---|---|---|")
         for r in refs:
             lines.append(
-                f"| {r['controller']} | {r['driver']} | {fmt(r['violation_rate_steps'])} | "
-                f"{fmt(r['mean_stage_cost'])} | {fmt(r['mean_return'])} |"
+                f"| {r['controller']} | {r['driver']} | {cell(r['violation_rate_steps'])} | "
+                f"{cell(r['mean_stage_cost'])} | {cell(r['mean_return'])} |"
             )
     return "\n".join(lines) + "\n"
 
 
 def training_markdown(rows: list[dict[str, Any]], curve_every: int) -> str:
-    def cell(r: dict[str, Any], m: str) -> str:
-        v, lo, hi = r[m], r[f"{m}_ci_low"], r[f"{m}_ci_high"]
-        if not math.isfinite(v):
-            return "n/a"
-        return f"{v:.3g}" + (f" [{lo:.3g}, {hi:.3g}]" if math.isfinite(lo) else "")
-
+    """``training.md``: per (variant, training driver), the steps trained, the violation rate in training
+    and the curve metrics over the last ``curve_every`` steps (mean [95 % interval over seeds])."""
     head = ["variant", "trained on", "steps (all seeds)", "seeds", "violation rate in training"]
     head += [f"{CURVE_LABELS[m].replace('$^2$', '²')}, last {curve_every} steps" for m in CURVE_METRICS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        rate = r["train_violation_rate"]
         cells = [r["variant"], r["train_driver"], str(r["steps"]), str(r["seeds"])]
-        cells.append("n/a" if not math.isfinite(rate) else f"{rate:.2%}")
-        lines.append("| " + " | ".join(cells + [cell(r, m) for m in CURVE_METRICS]) + " |")
-    return "\n".join(lines).replace("%", " %") + "\n"
+        cells.append(cell(r["train_violation_rate"], ".2f", percent=True))
+        cells += [cell(r[m], ".3g", low=r[f"{m}_ci_low"], high=r[f"{m}_ci_high"]) for m in CURVE_METRICS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def rows_csv(rows: list[dict[str, Any]]) -> str:

@@ -7,12 +7,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 from ..core.files import write_atomic
 from .aggregate import RESULT_FIELDS
+from .cells import cell
 from .plots import plot_results
 
 
@@ -37,14 +37,6 @@ def read_records(path: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue
     return out
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "n/a"
-        return f"{v:.4g}"
-    return str(v)
 
 
 #: The columns of the table ``dfmpc evaluate`` prints (results.md has them all).
@@ -87,17 +79,12 @@ def results_markdown(rows: list[dict[str, Any]], short: bool = False) -> str:
         cols = [(key, head) for key, head in cols if key in SHORT_COLUMNS]
     lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
-        cells = []
-        for key, _ in cols:
-            if key in ("violation_rate_steps", "failure_rate_episodes"):
-                v = r[key]
-                cells.append(
-                    "n/a"
-                    if isinstance(v, float) and math.isnan(v)
-                    else f"{v:.4f} [{r[key + '_ci_low']:.4f}, {r[key + '_ci_high']:.4f}]"
-                )
-            else:
-                cells.append(_fmt(r[key]))
+        cells = [
+            cell(r[key], ".4f", low=r[key + "_ci_low"], high=r[key + "_ci_high"])
+            if key in ("violation_rate_steps", "failure_rate_episodes")
+            else cell(r[key])
+            for key, _ in cols
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     notes = [f"- {r['controller']} on {r['driver']}: {r['note']}" for r in rows if r.get("note")]
     if notes and not short:

@@ -281,3 +281,21 @@ def test_the_printed_table_is_short_and_results_md_has_every_column(tmp_path):
     assert short[0].count("|") == len(SHORT_COLUMNS) + 1 and "Notes:" not in "\n".join(short)
     full = (tmp_path / "e" / "results.md").read_text()
     assert "Notes:" in full and "candidate feasible" in full  # brake on idm: identical episodes
+
+
+def test_one_formatter_makes_every_table_cell():
+    """experiments/cells.py decides what a missing value, a flag, a number, a percentage and an interval
+    look like; the tables of evaluate, experiment and benchmarks/ only name their format."""
+    from fractions import Fraction
+
+    from dfmpc.experiments.cells import cell
+
+    assert cell(float("nan")) == "n/a" and cell(None, ".2f", missing="-") == "-"
+    assert (cell(True), cell(False)) == ("yes", "no")
+    assert (cell(30000), cell(30000.0), cell("ppo")) == ("30000", "3e+04", "ppo")  # an integer as it is
+    assert cell(0.0123, ".2f", percent=True, low=0.01, high=0.015) == "1.23 % [1.00, 1.50]"
+    assert cell(0.5, ".4f", low=0.25, high=0.75) == "0.5000 [0.2500, 0.7500]"
+    assert cell(1.5, ".3g", low=float("nan"), high=float("nan")) == "1.5"  # no interval from one seed
+    # a share of counts is rounded once, as 100 * count / total: 83.85 % is a tie below 83.85
+    assert cell(Fraction(5031, 6000), ".1f", percent=True) == f"{100 * 5031 / 6000:.1f} %" == "83.8 %"
+    assert cell(5031 / 6000, ".1f", percent=True) == "83.9 %"  # the float share, rounded twice
