@@ -1,4 +1,5 @@
-"""``dfmpc evaluate``: violation rates, pairing, parallel determinism, resume, Wilson intervals."""
+"""``dfmpc evaluate``: violation rates, pairing, parallel determinism, resume, Wilson and bootstrap
+intervals (against the committed results)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,92 @@ def test_wilson_interval_against_hand_computed_values():
     assert all(math.isnan(v) for v in wilson_interval(0, 0))
     with pytest.raises(ValidationError):
         wilson_interval(11, 10)
+
+
+def _score_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson's score interval by its textbook formula (the one the tables used before scipy's)."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (0.0 if k == 0 else centre - half), (1.0 if k == n else centre + half)
+
+
+def test_wilson_interval_is_scipys_and_agrees_with_the_score_formula():
+    from scipy import stats
+
+    for n in (1, 2, 7, 30, 100, 3000, 72000):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+            assert wilson_interval(k, n) == (ci.low, ci.high)
+            assert wilson_interval(k, n) == pytest.approx(_score_interval(k, n), abs=1e-15)
+    assert wilson_interval(3, 10, level=0.5) == pytest.approx(_score_interval(3, 10, z=0.6744897501960817))
+    with pytest.raises(ValidationError):
+        wilson_interval(2.5, 10)  # type: ignore[arg-type]
+
+
+def _committed_cells():
+    """(row of a committed results.json, its episodes' records) for every row whose records are committed
+    with it (the same episodes and steps)."""
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    for results in sorted(docs.rglob("results.json")):
+        folder = results.parent
+        src = next((f for f in (folder / "episodes.jsonl", folder / "episodes.jsonl.gz") if f.exists()), None)
+        if src is None or "runs" in folder.relative_to(docs).parts:
+            continue
+        records = read_records(src)
+        for row in json.loads(results.read_text()):
+            cell = {
+                r["episode"]: r for r in records if (r["controller"], r["driver"]) == (row["controller"], row["driver"])
+            }
+            eps = [cell[i] for i in sorted(cell) if cell[i].get("applicable", True)]
+            if eps and len(eps) == row["episodes"] and sum(r["steps"] for r in eps) == row["steps"]:
+                yield row, eps
+
+
+def test_the_intervals_of_the_committed_results_follow_from_their_records():
+    """scipy's Wilson interval gives the committed intervals (docs/**/results.json, computed by the
+    hand-written formula) to round-off; the episode bootstrap gives them to the bit, and is the
+    hand-written resampling's (re-done here); scipy's own percentile ends are within round-off."""
+    import numpy as np
+    from dfmpc.experiments.intervals import episode_bootstrap_interval
+    from scipy import stats
+
+    def rate(counts, steps, axis=-1):
+        return counts.sum(axis=axis) / np.maximum(steps.sum(axis=axis), 1.0)
+
+    wilson = bootstrap = 0
+    for row, eps in _committed_cells():
+        violations, steps = [r["violations"] for r in eps], [r["steps"] for r in eps]
+        for key, k, n in (
+            ("violation_rate_steps", sum(violations), row["steps"]),
+            ("failure_rate_episodes", sum(v > 0 for v in violations), len(eps)),
+        ):
+            committed = (row[f"{key}_ci_low"], row[f"{key}_ci_high"])
+            assert wilson_interval(k, n) == pytest.approx(committed, abs=5e-16), (row["controller"], key)
+            wilson += 1
+        if "violation_rate_steps_episode_ci_low" not in row or len(eps) < 2:
+            continue
+        committed = (row["violation_rate_steps_episode_ci_low"], row["violation_rate_steps_episode_ci_high"])
+        assert episode_bootstrap_interval(violations, steps) == committed, row["controller"]
+        c, s = np.asarray(violations, float), np.asarray(steps, float)
+        idx = np.random.default_rng(0).integers(0, c.size, size=(2000, c.size))  # the hand-written resamples
+        ratios = c[idx].sum(axis=1) / np.maximum(s[idx].sum(axis=1), 1.0)
+        alpha = (1.0 - 0.95) / 2.0
+        assert (float(np.quantile(ratios, alpha)), float(np.quantile(ratios, 1.0 - alpha))) == committed
+        ci = stats.bootstrap(
+            (c, s),
+            rate,
+            paired=True,
+            vectorized=True,
+            n_resamples=2000,
+            method="percentile",
+            rng=np.random.default_rng(0),
+        ).confidence_interval
+        assert (ci.low, ci.high) == pytest.approx(committed, abs=5e-16)
+        bootstrap += 1
+    assert wilson > 800 and bootstrap > 100  # the committed evaluations, not a few of them
 
 
 @pytest.fixture(scope="module")

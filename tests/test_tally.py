@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 
 import gymnasium as gym
@@ -127,6 +128,12 @@ def test_episode_bootstrap_interval_is_wider_than_wilson_for_correlated_steps():
     lo, hi = episode_bootstrap_interval(counts, steps)
     wlo, whi = wilson_interval(90, 300)
     assert lo <= 0.3 <= hi and (hi - lo) > 2 * (whi - wlo)
+    # one episode: every resample is that episode (scipy's bootstrap needs two); none: no interval
+    assert episode_bootstrap_interval([3], [30]) == (0.1, 0.1)
+    assert all(math.isnan(v) for v in episode_bootstrap_interval([], []))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a degenerate distribution (no violation) is no warning
+        assert episode_bootstrap_interval([0] * 5, [30] * 5) == (0.0, 0.0)
 
 
 def test_observations_outside_the_space_are_clipped_and_flagged():
