@@ -76,7 +76,8 @@ class SafetyLogCallback(BaseCallback):
             if shield is not None:
                 self.logger.record_mean("safety/intervention", float(shield["intervened"]))
                 self.logger.record_mean("safety/correction", float(shield["correction"]))
-                self.logger.record_mean("safety/solve_time_ms", 1e3 * float(shield["solve_time"]))
+                if "solve_time" in shield:  # the shield's timing option
+                    self.logger.record_mean("safety/solve_time_ms", 1e3 * float(shield["solve_time"]))
             self.logger.record_mean("safety/cost", float(info.get("cost", 0.0)))
             if not done:
                 continue

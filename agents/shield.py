@@ -51,8 +51,9 @@ Works inside SB3's ``DummyVecEnv`` and ``SubprocVecEnv`` (guard the script with
 ``"replaced"`` (the DFMPC's own input), ``"nominal-filter"``, ``"cbf"``, or ``"fallback:<kind>"``),
 ``intervened`` (``|u_0 - a| > 1e-6``), ``correction`` ``|u_0 - a|`` [m/s^2], ``proposed``,
 ``applied`` [m/s^2], ``status``, ``fallback``, ``fallback_kind``, ``candidate_feasible``,
-``candidate_violation`` (the shifted candidate's worst row over ``W_k``, NaN when not checked),
-``solve_time`` [s], ``recovery``, ``applied_action`` (the applied input as a normalised action in
+``candidate_violation`` (the shifted candidate's worst row over ``W_k``, ``None`` when not checked),
+``solve_time`` [s] (only with ``timing=True``: a time differs from run to run), ``recovery``,
+``applied_action`` (the applied input as a normalised action in
 float64: what an off-policy learner stores with ``learner_action: applied``, see
 :mod:`dfmpc.agents.learners`).  At the end of an episode ``info["shield_episode"]`` holds the
 episode totals (the per-episode recursive-feasibility log): ``steps``, ``interventions``,
@@ -137,7 +138,7 @@ class Proposal:
     offer: Offer | None = None
 
 
-class Shield(gym.Wrapper):
+class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """A safety filter between a policy and a ``dfmpc/Platoon-v0`` environment (the base of the shields).
 
     A subclass sets :attr:`controller`: a :class:`~dfmpc.controllers.base.Controller` whose
@@ -159,8 +160,10 @@ class Shield(gym.Wrapper):
     filter_name = "shield"
     controller: Controller
 
-    def __init__(self, env: gym.Env, beta: float = 0.0) -> None:
-        super().__init__(env)
+    def __init__(self, env: gym.Env, beta: float = 0.0, timing: bool = False, **recorded: Any) -> None:
+        # recorded with the env's spec, so that gym.make(env.spec) (and check_env) rebuild the shield
+        gym.utils.RecordConstructorArgs.__init__(self, beta=beta, timing=timing, **recorded)
+        gym.Wrapper.__init__(self, env)
         base: Any = env.unwrapped
         for attr in (
             "scenario",
@@ -180,6 +183,10 @@ class Shield(gym.Wrapper):
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
             raise ValidationError("beta", "a finite number >= 0", beta)
         self.beta = float(beta)
+        #: put the step's ``solve_time`` [s] in ``info["shield"]`` (off by default: the info of a step is
+        #: then the same in every run, as Gymnasium's determinism check expects; the tally keeps the times)
+        self.timing = bool(timing)
+        self._solve_time = 0.0
         self.mode = "-"
         self.action = "project"
 
@@ -226,12 +233,15 @@ class Shield(gym.Wrapper):
             "fallback_kind": res.fallback_kind,
             "candidate_checked": bool(res.candidate_checked),
             "candidate_feasible": bool(res.candidate_feasible),
-            "candidate_violation": float(res.candidate_violation),
-            "solve_time": float(res.solve_time),
+            # None when not checked (not NaN: a step's info compares equal to itself, as check_env expects)
+            "candidate_violation": float(res.candidate_violation) if res.candidate_checked else None,
             # the DFMPC's recovery when the humans left the prediction sets (settings.recovery):
             # {"invalid_state": by, "widened": total, "widened_rows": n}, {} when the assumption held
             "recovery": dict(res.solution.info.get("recovery", {})) if res.solution is not None else {},
         }
+        self._solve_time = float(res.solve_time)
+        if self.timing:
+            info["solve_time"] = self._solve_time
         return applied, info
 
     def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray, offer: Offer | None = None) -> StepResult:
@@ -258,7 +268,7 @@ class Shield(gym.Wrapper):
             penalty = self.beta * sinfo["correction"]
             reward -= penalty
             info.setdefault("reward_terms", {})["shield_penalty"] = -penalty
-        self.tally.add_answer(sinfo)  # the environment counted the step
+        self.tally.add_answer({**sinfo, "solve_time": self._solve_time})  # the environment counted the step
         assumption = float(info.get("assumption_violation", 0.0))
         if assumption > ASSUMPTION_TOL:
             log.warning(
@@ -334,9 +344,11 @@ class DFMPCShield(Shield):
         beta: float = 0.0,
         recovery: str = "resolve",
         action: str = "project",
+        timing: bool = False,
         **filter_options: Any,
     ) -> None:
-        super().__init__(env, beta)
+        recorded = {"mode": mode, "recovery": recovery, "action": action, **filter_options}
+        super().__init__(env, beta, timing, **recorded)
         if mode not in MODES:
             raise ValidationError("mode", f"one of {list(MODES)}", mode)
         if action not in ACTIONS:
@@ -382,8 +394,8 @@ class NominalShield(Shield):
 
     filter_name = "nominal"
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP") -> None:
-        super().__init__(env, beta)
+    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", timing: bool = False) -> None:
+        super().__init__(env, beta, timing, solver=solver)
         self.controller = BaselineController(NominalMPC(env.unwrapped.scenario, solver=solver))  # type: ignore[attr-defined]
 
 
@@ -393,8 +405,10 @@ class CBFShield(Shield):
 
     filter_name = "cbf"
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, gamma: float = 0.5, solver: str = "PIQP") -> None:
-        super().__init__(env, beta)
+    def __init__(
+        self, env: gym.Env, beta: float = 0.0, gamma: float = 0.5, solver: str = "PIQP", timing: bool = False
+    ) -> None:
+        super().__init__(env, beta, timing, gamma=gamma, solver=solver)
         self.controller = RobustCBFFilter(env.unwrapped.scenario, gamma=gamma, solver=solver)  # type: ignore[attr-defined]
 
 

@@ -132,7 +132,8 @@ class SafetyTally:
         if answer.get("candidate_checked"):
             self.candidate_checked += 1
             self.candidate_feasible += int(bool(answer.get("candidate_feasible")))
-            value = float(answer.get("candidate_violation", math.nan))
+            got = answer.get("candidate_violation")
+            value = math.nan if got is None else float(got)
             if math.isfinite(value):
                 prev = self.max_candidate_violation
                 self.max_candidate_violation = value if prev is None else max(prev, value)

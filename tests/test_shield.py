@@ -80,7 +80,7 @@ def check_candidates_and_plans(scenario, checks):
 
 @pytest.mark.parametrize("driver", ["uniform", "adversarial"])
 def test_random_policy_behind_the_shield_is_safe(driver):
-    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver))
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver=driver), timing=True)
     rng = np.random.default_rng(0)
     for seed in range(2):
         res = run(env, lambda obs, e: rng.uniform(-1, 1, size=1).astype(np.float32), seed=seed, check_every=6)

@@ -160,3 +160,23 @@ def test_the_episode_totals_have_one_owner_the_environment():
     assert total["correction"] == pytest.approx(sum(i["shield"]["correction"] for i in infos))
     env.reset(seed=1)
     assert env.tally.steps == 0 and env.tally is env.unwrapped.tally
+
+
+@pytest.mark.parametrize("mode", ["certified", "exact"])
+def test_gymnasiums_check_env_passes_on_the_shield(mode):
+    """Same seed and actions, the same step infos (the solve time is in info only with timing=True)."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # check_env's own notes (float32 bounds, a wrapped env)
+        check_env(DFMPCShield(platoon("uniform"), mode=mode), skip_render_check=True)
+    timed = DFMPCShield(platoon("uniform"), timing=True)
+    timed.reset(seed=0)
+    *_, info = timed.step(np.zeros(1, np.float32))
+    assert 0 < info["shield"]["solve_time"] and timed.tally.solve_times == [info["shield"]["solve_time"]]
+    plain = DFMPCShield(platoon("uniform"))
+    plain.reset(seed=0)
+    *_, info = plain.step(np.zeros(1, np.float32))
+    assert "solve_time" not in info["shield"] and plain.tally.solve_times[0] > 0
