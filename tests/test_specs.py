@@ -63,6 +63,8 @@ def test_driver_specs_keep_their_text_and_build_their_driver():
 def test_every_spec_builds_a_controller_whose_input_the_env_applies(text):
     """Every kind satisfies the Controller protocol; a policy's step names its action, whose physical
     input is the StepResult's ``u``; a solver's step has a solver status."""
+    if text == "multistage-dompc":
+        pytest.importorskip("do_mpc", reason="multistage-dompc needs the [dompc] extra (pip install -e '.[dompc]')")
     env = gym.make("dfmpc/Platoon-v0", driver="uniform")
     env.reset(seed=0)
     ctrl = build_controller(parse_controller(text), env)
