@@ -152,29 +152,59 @@ def changed_lines(diff: str) -> tuple[str, list[int]]:
     return path, lines
 
 
-def log_spans(path: Path) -> list[tuple[int, int]]:
-    """Line spans of the logging calls (``log.info(...)``, ``warnings.warn(...)``) of a source file."""
-    spans = []
+def log_spans(path: Path) -> dict[str, list[tuple[int, int]]]:
+    """Line spans of a source file's logging calls (``log.info(...)``, ``warnings.warn(...)``) and of
+    its ``raise`` statements (the error's field and text)."""
+    spans: dict[str, list[tuple[int, int]]] = {"log": [], "raise": []}
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
             owner = node.func.value
             if isinstance(owner, ast.Name) and owner.id in ("log", "logger", "warnings"):
-                spans.append((node.lineno, node.end_lineno or node.lineno))
+                spans["log"].append((node.lineno, node.end_lineno or node.lineno))
+        if isinstance(node, ast.Raise) and node.exc is not None:
+            spans["raise"].append((node.lineno, node.end_lineno or node.lineno))
     return spans
+
+
+#: Survivors equivalent by construction, recognised from their diff: (reason, removed line, added line).
+PATTERNS = (
+    (
+        "dtype: np.asarray(..., float) of an array that is float64 already keeps it with dtype None",
+        re.compile(r"np\.asarray\([^()]*, float\)"),
+        re.compile(r"np\.asarray\([^()]*, (None)?\)"),
+    ),
+)
+
+
+def verdict_of(diff: str, lines: list[int], spans: dict[str, list[tuple[int, int]]]) -> str | None:
+    """The reason a survivor is equivalent, when its diff shows one (:data:`PATTERNS`, a logging call's
+    arguments, a ``raise`` statement's field or text), else ``None``."""
+    removed = [r[1:] for r in diff.splitlines() if r.startswith("-") and not r.startswith("---")]
+    added = [r[1:] for r in diff.splitlines() if r.startswith("+") and not r.startswith("+++")]
+    for reason, before, after in PATTERNS:
+        if removed and added and all(before.search(r) for r in removed) and all(after.search(a) for a in added):
+            return reason
+    for kind, reason in (
+        ("log", "log: only a logging call's arguments change"),
+        ("raise", "error text: only the field or text of an error raised on bad input"),
+    ):
+        if lines and all(any(a <= n <= b for a, b in spans[kind]) for n in lines):
+            return reason
+    return None
 
 
 def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, Any]]:
     survivors = []
-    spans: dict[str, list[tuple[int, int]]] = {}
+    spans: dict[str, dict[str, list[tuple[int, int]]]] = {}
     for name, state in sorted(status.items()):
         if state not in ("survived", "no tests", "suspicious"):
             continue
         diff = diff_of(name)
         path, lines = changed_lines(diff)
         if path and path not in spans:
-            spans[path] = log_spans(STAGE / path) if (STAGE / path).exists() else []
-        in_log = bool(lines) and all(any(a <= n <= b for a, b in spans.get(path, [])) for n in lines)
-        verdict = reasons.get(name) or ("log: only a logging call's arguments change" if in_log else "missing test")
+            spans[path] = log_spans(STAGE / path) if (STAGE / path).exists() else {"log": [], "raise": []}
+        auto = verdict_of(diff, lines, spans.get(path, {"log": [], "raise": []}))
+        verdict = reasons.get(name) or auto or "missing test"
         survivors.append(
             {"name": name, "status": state, "file": path, "lines": lines, "verdict": verdict, "diff": diff}
         )

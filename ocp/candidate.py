@@ -198,9 +198,10 @@ def check_candidate(
     A, b = st.rows_at(theta, x, o)
     state_margin = sc.g - sc.F @ x - sc.G @ o
     tol = CANDIDATE_TOL
+    points: dict[int, np.ndarray] = {}
     if oracle is None or exact:
         values = exact_row_maxima(W, A, b)
-        lp_calls, points, is_exact = A.shape[0], {}, np.ones(A.shape[0], dtype=bool)
+        lp_calls, is_exact = A.shape[0], np.ones(A.shape[0], dtype=bool)
     else:
         values, is_exact, points, lp_calls = _certified_rows(
             st, A, b, W, oracle, labels, want_points, multipliers, exact_above

@@ -169,15 +169,32 @@ def test_a_proposal_between_two_anchors_slices_starts_their_convex_combination(p
     """At the paper's start the slices of the first-step ``mpc`` and ``min_u0`` policies are
     disjoint (about [2.03, 2.75] and [-4.25, -3.59] m/s²): a proposal between them passes unchanged
     on the segment between the two end policies, whose every row the separate LPs keep."""
+    import dfmpc.ocp.rowgen as rowgen
+
     x, o, (lo, hi) = start
     flt = SafetyFilter(paper, first_step_cache=False)
+    flt.reset()
+    flt.act(x, o, 0, proposal=[0.0])  # the rehearsal of the replayable prior and the first-step policies
+    qp_calls = []
+    real = rowgen.solve_qp
     hull = 0
     for a in (-3.0, -1.0, 0.0, 1.5):
         flt.reset()
-        res = flt.act(x, o, 0, proposal=[a])
+        rowgen.solve_qp = lambda *args, **kw: qp_calls.append(1) or real(*args, **kw)  # type: ignore[assignment]
+        try:
+            res = flt.act(x, o, 0, proposal=[a])
+        finally:
+            rowgen.solve_qp = real
         assert float(res.u[0]) == a and lo <= a <= hi and not res.fallback
-        hull += res.solution.info.get("pass_check") == "hull"
-        assert np.max(worst_rows(paper, res.solution.mu, res.solution.M, x, o, 0)) <= ROW_TOL
+        info = res.solution.info
+        hull += info.get("pass_check") == "hull"
+        worst = np.max(worst_rows(paper, res.solution.mu, res.solution.M, x, o, 0))
+        assert worst <= ROW_TOL
+        # what the answer reports of itself: a first step, no QP (counted here), and a certified lower
+        # bound on its smallest row margin, at most the margin the separate LPs find
+        assert info["method"] == "first_step" and info["rounds"] == info["qp_iterations"] == info["qp_time"] == 0
+        assert info["anchor"] == "first-step:min_u0|first-step:mpc" and info["lp_calls"] >= 0
+        assert info["min_margin"] <= -worst + 1e-9 and info["min_margin"] > 0
         # and the next step's candidate, shifted from that plan, stays in Pi_1 (Proposition 2) for
         # humans that keep the prediction sets (a random admissible trajectory, drawn independently)
         o_traj, _ = random_admissible_lifted(paper, 0, o, rng)
@@ -185,3 +202,4 @@ def test_a_proposal_between_two_anchors_slices_starts_their_convex_combination(p
         mu_c, M_c = flt._candidate(o1, 1)
         assert np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1)) <= CANDIDATE_TOL
     assert hull == 4  # every proposal here lies in the gap between the two slices
+    assert not qp_calls

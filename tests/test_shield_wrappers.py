@@ -180,3 +180,50 @@ def test_gymnasiums_check_env_passes_on_the_shield(mode):
     plain.reset(seed=0)
     *_, info = plain.step(np.zeros(1, np.float32))
     assert "solve_time" not in info["shield"] and plain.tally.solve_times[0] > 0
+
+
+class _SafetySignals(gym.Env):
+    """Not dfmpc's env, but it says its safety signals: a violation at every third step."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):  # type: ignore[no-untyped-def]
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.t += 1
+        bad = self.t % 3 == 0
+        info = {"cost": float(bad), "constraint_violation": 0.5 * bad, "assumption_violation": 0.0, "stage_cost": 2.0}
+        return np.zeros(1, np.float32), 1.0, False, self.t >= 7, info
+
+
+def test_safety_statistics_counts_an_env_of_its_own_from_its_infos():
+    """An environment without a tally of its own: the wrapper counts the steps from their infos, and a
+    controller's answer handed to attach (a fallback at the fifth step)."""
+    from types import SimpleNamespace
+
+    env = SafetyStatistics(_SafetySignals())
+    for episode in range(2):  # the second episode starts from zero
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            if env.tally.steps == 4:
+                env.attach(
+                    SimpleNamespace(
+                        status="infeasible",
+                        fallback=True,
+                        candidate_checked=False,
+                        candidate_feasible=True,
+                        candidate_violation=float("nan"),
+                        solve_time=0.25,
+                    )
+                )
+            *_, term, trunc, info = env.step(np.zeros(1, np.float32))
+            done = term or trunc
+        total = info["safety"]
+        assert (total["steps"], total["violations"], total["max_violation"]) == (7, 2, 0.5)
+        assert (total["answered"], total["fallbacks"], total["solver_failures"]) == (1, 1, 1)
+        assert total["stage_cost"] == 14.0 and total["ret"] == 7.0
