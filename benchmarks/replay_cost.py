@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 from dfmpc.agents.shield import DFMPCShield
 from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.core.files import write_atomic
 from dfmpc.experiments.bench import machine
 from dfmpc.experiments.provenance import source_commit
 
@@ -102,11 +103,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = ap.parse_args()
-    text = json.dumps(run(args.episodes, args.rounds, args.seed), indent=1)
-    print(text)
-    if args.out is not None:
+    record = run(args.episodes, args.rounds, args.seed)
+    if args.out is not None:  # the record, then where it went
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+        write_atomic(args.out, json.dumps(record, indent=1) + "\n")
+        print(f"-> {args.out}")
 
 
 if __name__ == "__main__":

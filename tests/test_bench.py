@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from dfmpc.experiments.bench import run_bench
+
+
+def benchmark_script(name: str):  # type: ignore[no-untyped-def]
+    """A script of benchmarks/ imported as a module."""
+    path = Path(__file__).parent.parent / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def _status_mb(key: str) -> float:
@@ -68,15 +80,9 @@ def test_quick_bench_writes_agreeing_figures(tmp_path):
 def test_lower_bound_benchmark_solves_relaxations_of_the_optimum(tmp_path):
     """benchmarks/bench_bound.py: the master with only the active rows is a relaxation of the OCP,
     so its optimum is never above the controller's (checked per state; timings are only recorded)."""
-    import importlib.util
     import time
-    from pathlib import Path
 
-    path = Path(__file__).parent.parent / "benchmarks" / "bench_bound.py"
-    spec = importlib.util.spec_from_file_location("bench_bound", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = benchmark_script("bench_bound")
     t0 = time.perf_counter()
     assert mod.main(["--episodes", "1", "--steps", "4", "--repeat", "1", "--out", str(tmp_path)]) == 0
     wall = time.perf_counter() - t0
@@ -96,17 +102,11 @@ def test_lower_bound_benchmark_solves_relaxations_of_the_optimum(tmp_path):
 def test_episode_benchmark_runs_evaluates_episodes_and_compares_them():
     """benchmarks/bench_episodes.py: its episodes are evaluate's (same seed, same record), and its
     comparison names the outcome fields that differ and sums the walls per controller."""
-    import importlib.util
     import time
-    from pathlib import Path
 
     from dfmpc.experiments.evaluate import EpisodeRunner, episode_seed, parse_controller
 
-    path = Path(__file__).parent.parent / "benchmarks" / "bench_episodes.py"
-    spec = importlib.util.spec_from_file_location("bench_episodes", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = benchmark_script("bench_episodes")
     t0 = time.perf_counter()
     recs = mod.run([("brake", "idm")], episodes=2, seed=3, random_start=True)
     wall = time.perf_counter() - t0
