@@ -329,7 +329,8 @@ def train(cfg: TrainConfig, out: Path, progress_bar: bool = True, resume: bool =
     )
     callbacks: list[Any] = [log, checkpoint] + ([lagrangian] if lagrangian is not None else [])
     interrupted = _learn(model, cfg, callbacks, done, fresh=state is None, progress_bar=progress_bar)
-    checkpoint.save()  # the end of a run is a checkpoint too: it can be trained on (--resume)
+    if cfg.total_timesteps > done:  # the end of a run is a checkpoint too: it can be trained on (--resume)
+        checkpoint.save()
     wall = wall_before + time.perf_counter() - t0
     save_agent(model, out / "model.zip", agent_meta(cfg, int(model.num_timesteps)))
     try:
@@ -427,9 +428,15 @@ def _learn(
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM checkpoints as Ctrl-C does
+    remaining = cfg.total_timesteps - done
+    if remaining <= 0:  # a finished run: nothing to learn (and no empty progress bar)
+        return False
+    if cfg.algo == "ppo":  # PPO learns whole rollouts: the progress bar counts the steps it will run
+        rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
+        remaining = -(-remaining // rollout) * rollout
     try:
         model.learn(
-            total_timesteps=max(0, cfg.total_timesteps - done),
+            total_timesteps=remaining,
             callback=callbacks,
             progress_bar=progress_bar,
             tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
@@ -563,6 +570,12 @@ def train_command(out: str | Path, overwrite: bool, options: TrainOptions) -> in
     from ..core.files import out_dir as _out_dir
 
     cfg = options.config()
+    saved = Path(out) / "config.yaml"
+    if options.resume and options.timesteps is None and saved.is_file():
+        # the run continues as it was started: its own total, not the YAML's default
+        total = (yaml.safe_load(saved.read_text()) or {}).get("total_timesteps")
+        if isinstance(total, int) and total >= 1:
+            cfg = dataclasses.replace(cfg, total_timesteps=total)
     folder = _out_dir(out, resume=options.resume, overwrite=overwrite)
     if overwrite and not options.resume:
         from ..core.files import clear

@@ -399,3 +399,24 @@ def test_a_misspelt_override_is_an_error():
     with pytest.raises(ValidationError, match="overrides"):
         load_train_config("ppo", total_timesteps=50_000)
     assert load_train_config("ppo", timesteps=123).total_timesteps == 123
+
+
+def test_resume_continues_the_run_as_it_was_started(tmp_path, capsys):
+    """``dfmpc train --resume`` without ``--timesteps`` keeps the run's own total (not the YAML's
+    default): a finished run trains nothing; a larger ``--timesteps`` trains on; PPO's progress counts
+    whole rollouts."""
+    from dfmpc.agents.saved import load_agent
+    from dfmpc.cli import main
+
+    yaml_path = tmp_path / "ppo.yaml"
+    yaml_path.write_text("algo: ppo\nn_envs: 1\nppo: {n_steps: 32, batch_size: 32, n_epochs: 1}\n")
+    argv = ["train", "--algo", "ppo", "--train-config", str(yaml_path), "--out", str(tmp_path / "run")]
+    assert main([*argv, "--timesteps", "40"]) == 0  # two rollouts of 32
+    first = load_agent(tmp_path / "run" / "model.zip")
+    assert int(first.model.num_timesteps) == 64
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 0
+    assert "nothing to do" in capsys.readouterr().out
+    assert int(load_agent(tmp_path / "run" / "model.zip").model.num_timesteps) == 64
+    assert main([*argv, "--resume", "--timesteps", "70"]) == 0
+    assert int(load_agent(tmp_path / "run" / "model.zip").model.num_timesteps) == 96  # one more rollout
