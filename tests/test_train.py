@@ -406,6 +406,7 @@ def test_resume_continues_the_run_as_it_was_started(tmp_path, capsys):
     default): a finished run trains nothing; a larger ``--timesteps`` trains on; PPO's progress counts
     whole rollouts."""
     from dfmpc.agents.saved import load_agent
+
     from dfmpc.cli import main
 
     yaml_path = tmp_path / "ppo.yaml"
