@@ -160,8 +160,9 @@ def load_agent(path: str | Path, algo: str | None = None, observation_scale: Any
     ``algo`` (``"ppo"``, ``"sac"``, ``"td3"``; default: the saved one) must match the model.
     ``observation_scale`` overrides the saved scaling.  A model that carries none (no ``dfmpc.json``
     inside, no ``config.yaml`` next to it: a model you saved with SB3 yourself) is taken to have been
-    trained on the environment's raw observations (scale 1, logged); pass ``observation_scale=``
-    if it saw scaled ones.
+    trained on the environment's raw observations (scale 1, with a warning that says so); pass
+    ``observation_scale=`` if it saw scaled ones (``dfmpc train`` divides them by ``[100, 10, 100, 10,
+    100, 10, 30]``).
 
     Loading unpickles parts of the zip, as SB3's ``load`` does: a ``model.zip`` from an untrusted
     source can run code on your machine.  Load only models you trust.
@@ -197,11 +198,15 @@ def load_agent(path: str | Path, algo: str | None = None, observation_scale: Any
     cls: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[chosen]
     model = cls.load(str(p), device="cpu")
     n_obs = model.observation_space.shape
-    if scale is None:  # a plain SB3 model: trained on the raw observations
-        import logging
+    if scale is None:  # a plain SB3 model: trained on the raw observations, said where it is used
+        import warnings
 
-        logging.getLogger("dfmpc.agents").info(
-            "%s carries no observation scaling: taken as trained on raw observations (observation_scale=1)", p
+        warnings.warn(
+            f"{p} carries no observation scaling (no dfmpc.json inside, no config.yaml next to it): its "
+            "observations are taken raw (observation_scale=1); dfmpc train's agents saw them divided by "
+            "[100, 10, 100, 10, 100, 10, 30]: pass observation_scale= if yours did too",
+            UserWarning,
+            stacklevel=2,
         )
         scale = [1.0] * int(np.prod(n_obs))
         meta = {"algo": chosen, "observation_scale": scale, "source": "default (raw observations)"}

@@ -272,3 +272,20 @@ def test_shield_reports_humans_outside_the_sets(caplog):
     assert totals["fallbacks"] == sum(status != "optimal" for status, _ in statuses)
     messages = " ".join(r.message for r in caplog.records)
     assert "left the prediction sets" in messages and "W_k is empty" in messages
+
+
+def test_a_plain_sb3_zip_is_loaded_raw_with_a_warning_that_names_the_scale(tmp_path):
+    """A model saved with SB3 alone carries no scaling: load_agent says which one it uses, and an
+    explicit observation_scale is taken as given."""
+    import gymnasium as gym
+    from dfmpc.agents.saved import load_agent
+    from stable_baselines3 import PPO
+
+    import dfmpc  # noqa: F401  (registers the environment)
+
+    PPO("MlpPolicy", gym.make("dfmpc/Platoon-v0"), n_steps=32, batch_size=32, seed=0).save(tmp_path / "mine.zip")
+    with pytest.warns(UserWarning, match=r"observation_scale=1.*\[100, 10, 100, 10, 100, 10, 30\]"):
+        raw = load_agent(tmp_path / "mine.zip")
+    assert raw.observation_scale.tolist() == [1.0] * 7
+    scaled = load_agent(tmp_path / "mine.zip", observation_scale=[100, 10, 100, 10, 100, 10, 30])
+    assert scaled.observation_scale.tolist() == [100, 10, 100, 10, 100, 10, 30]
