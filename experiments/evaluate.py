@@ -52,7 +52,7 @@ from .intervals import episode_bootstrap_interval, wilson_interval
 from .plots import plot_results
 from .record_names import record_name, renamed, resolve_controller
 from .results import SHORT_COLUMNS, read_records, results_markdown, write_results
-from .runner import POLICY_SEED_OFFSET, TALLY_VERSION, WARMUP_SEED, EpisodeRunner, EpisodeTask, _worker, episode_seed
+from .runner import POLICY_SEED_OFFSET, TALLY_VERSION, WARMUP_SEED, EpisodeRunner, EpisodeTask, episode_seed, run_task
 
 __all__ = [
     "INFEASIBLE_DEFINITIONS",
@@ -182,7 +182,7 @@ def _collect(tasks: list[EpisodeTask], opts: EvaluateOptions, log_path: Path) ->
     records = []
     with open(log_path, "a") as log:
         workers = Workers(opts.jobs, opts.backend, opts.ray_address)
-        for rec in run_tasks(tasks, _worker, workers, desc="episodes", unit="ep", progress=opts.progress):
+        for rec in run_tasks(tasks, run_task, workers, desc="episodes", unit="ep", progress=opts.progress):
             for line in rec.pop("_log", []):
                 if not opts.quiet:
                     tqdm.write(f"{rec['controller']} | {rec['driver']} | episode {rec['episode']}: {line}")

@@ -190,7 +190,9 @@ class EpisodeTask:
 _RUNNER: EpisodeRunner | None = None
 
 
-def _worker(task: EpisodeTask) -> dict[str, Any]:
+def run_task(task: EpisodeTask) -> dict[str, Any]:
+    """A worker process's run of one task: its record, from the process's :class:`EpisodeRunner` (made
+    again when the task's scenario, episode length or starts are not the runner's)."""
     global _RUNNER
     import torch
 
