@@ -327,6 +327,9 @@ class DFMPCShield(Shield):
         the exact mode ``slice_filter``
         and ``cache_size`` choose how often the exact answer is found without a QP; they never change
         it).
+    allow_infeasible_start:
+        Shield a scenario whose OCP has no solution from its initial state at ``k = 0`` (refused by
+        default, as ``dfmpc check`` refuses it: every step would then apply the emergency input).
     recovery:
         What happens when the humans leave the prediction sets (``ControllerSettings.recovery``):
         ``"resolve"`` (default) solves from the measured state on the least widening of an empty
@@ -345,9 +348,12 @@ class DFMPCShield(Shield):
         recovery: str = "resolve",
         action: str = "project",
         timing: bool = False,
+        allow_infeasible_start: bool = False,
         **filter_options: Any,
     ) -> None:
         recorded = {"mode": mode, "recovery": recovery, "action": action, **filter_options}
+        if allow_infeasible_start:
+            recorded["allow_infeasible_start"] = True
         super().__init__(env, beta, timing, **recorded)
         if mode not in MODES:
             raise ValidationError("mode", f"one of {list(MODES)}", mode)
@@ -357,6 +363,8 @@ class DFMPCShield(Shield):
         self.action = action
         base: Any = env.unwrapped
         sc = base.scenario
+        if not allow_infeasible_start:
+            _require_feasible_start(sc)
         low, high = base.initial_range
         self.controller = SafetyFilter(
             sc,
@@ -386,6 +394,27 @@ class DFMPCShield(Shield):
         if float(np.linalg.norm(np.asarray(res.u, float) - proposed)) <= INTERVENTION_THRESHOLD:
             return res
         return self.controller.replace(res, x, o, k)
+
+
+_FEASIBLE_STARTS: dict[Any, dict[str, Any]] = {}
+
+
+def _require_feasible_start(scenario: Any) -> None:
+    """Refuse a scenario whose OCP has no solution from its initial state at ``k = 0`` (as ``dfmpc check``
+    does): the shield would apply its emergency input at every step.  Solved once per scenario."""
+    from ..controllers.dfmpc import first_step_solve
+
+    first = _FEASIBLE_STARTS.get(scenario.config)
+    if first is None:
+        first = _FEASIBLE_STARTS[scenario.config] = first_step_solve(scenario)
+    if not first["feasible"]:
+        raise ValidationError(
+            "scenario",
+            "a scenario whose OCP has a solution from its initial state at k = 0 (dfmpc check)",
+            f"{scenario.name} ({first['status']})",
+            "the shield would apply its emergency input at every step; dfmpc check --scenario FILE says why, "
+            "and allow_infeasible_start=True shields it anyway",
+        )
 
 
 class NominalShield(Shield):

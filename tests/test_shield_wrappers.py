@@ -227,3 +227,18 @@ def test_safety_statistics_counts_an_env_of_its_own_from_its_infos():
         assert (total["steps"], total["violations"], total["max_violation"]) == (7, 2, 0.5)
         assert (total["answered"], total["fallbacks"], total["solver_failures"]) == (1, 1, 1)
         assert total["stage_cost"] == 14.0 and total["ret"] == 7.0
+
+
+def test_a_scenario_infeasible_at_its_start_is_refused_by_the_shield_as_dfmpc_check_does():
+    """A 12 m gap between the humans (the paper's own; no robust input exists at k = 0, dfmpc check
+    exits 1): the shield refuses it, naming the scenario and the way to shield it anyway."""
+    from dfmpc.cli import main
+
+    env = gym.make("dfmpc/Platoon-v0", **{"scenario.platoon.driving.gap": 12.0})
+    with pytest.raises(ValidationError, match=r"scenario: .*solution from its initial state.*allow_infeasible_start"):
+        DFMPCShield(env)
+    shielded = DFMPCShield(env, allow_infeasible_start=True)
+    shielded.reset(seed=0)
+    *_, info = shielded.step(np.zeros(1, np.float32))
+    assert info["shield"]["fallback"]  # what the refusal spares a user: no certified input at all
+    assert main(["check", "--scenario", "paper"]) == 0
