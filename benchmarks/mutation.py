@@ -18,7 +18,10 @@ The report (``--out``: ``result.json`` and ``README.md``) counts mutants generat
 survived and timed out, per file, and lists every survivor with its diff and a verdict: a reason
 from ``docs/mutation/equivalent.yaml`` (a mutant that cannot change any applied input or reported
 verdict), ``log`` (only the arguments of a logging call change), or ``missing test``.  The score is
-killed / (generated - equivalent).
+killed / (tested - equivalent), over the mutants tested so far.  A full run takes
+about 16 s per mutant on 2 cores (the tests that reach a function of the safety path solve QPs and
+LPs); ``--sample N`` tests a seeded uniform sample of N mutants instead, and the report gives its
+killed share with a 95 % Wilson interval.
 """
 
 from __future__ import annotations
@@ -55,7 +58,9 @@ SCOPE = (
     "accelerations (IDM's, the adversary's objective: the projection onto the prediction sets keeps "
     "whatever they propose, and that projection is counted), the row generation and the QP solvers (an "
     "answer is accepted only once every row is certified, which is counted), the exact filter's interval "
-    "cache (forgotten at every reset of a replayable episode, the default), and log and error texts "
+    "cache (forgotten at every reset of a replayable episode, the default), the paper's candidate formulas "
+    "written out literally (`ocp.candidate.paper_candidate`: the tests' cross-check of the shift that the "
+    "controllers use; no controller calls it), and log and error texts "
     "(string mutations are off)."
 )
 #: Files of docs/ that the selected tests read (``also_copy`` in ``[tool.mutmut]`` takes them along)
@@ -120,6 +125,29 @@ def mutmut(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     )
 
 
+def generate() -> None:
+    """mutmut's first stage alone: the mutants' files in ``STAGE/mutants`` (their names, none tested),
+    so that a sample can be drawn from them before any is run."""
+    code = (
+        "import os, mutmut.__main__ as m; m.config(); os.makedirs(m.get_mutants_dir(), exist_ok=True); "
+        "m.set_mutant_under_test('mutant_generation'); m.copy_src_dir(); m.copy_also_copy_files(); "
+        "m.setup_source_paths(); m.store_lines_covered_by_tests(); m.create_mutants(os.cpu_count() or 1)"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=STAGE, check=True, capture_output=True, text=True)
+
+
+def draw_sample(names: list[str], size: int, seed: int) -> list[str]:
+    """A uniform sample of ``size`` of the counted mutants, without replacement, the same for the same
+    names and seed (the names sorted first): its killed share estimates the whole path's score."""
+    import numpy as np
+
+    ordered = sorted(names)
+    if size >= len(ordered):
+        return ordered
+    picked = np.random.default_rng(seed).choice(len(ordered), size=size, replace=False)
+    return [ordered[i] for i in sorted(picked)]
+
+
 # ----------------------------------------------------------------------------- the report
 def results() -> dict[str, str]:
     """Every mutant's status (``killed``, ``survived``, ``timeout``, ``no tests``, ...), by name."""
@@ -150,6 +178,21 @@ def changed_lines(diff: str) -> tuple[str, list[int]]:
         elif row.startswith(" "):
             line += 1
     return path, lines
+
+
+def function_start(path: Path, name: str) -> int:
+    """The line of the ``def`` of the function that mutant ``name`` changes, in the source ``path``
+    (``mutmut show`` numbers a mutant's diff from the function's first line)."""
+    target = name.rsplit("__mutmut_", 1)[0].rsplit(".", 1)[-1]
+    owner, func = target[1:].split("\u01c1")[1:3] if "\u01c1" in target else ("", target.removeprefix("x_"))
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ClassDef) and owner and node.name == owner:
+            for item in node.body:
+                if isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)) and item.name == func:
+                    return item.lineno
+        if not owner and isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name == func:
+            return node.lineno
+    return 1
 
 
 def log_spans(path: Path) -> dict[str, list[tuple[int, int]]]:
@@ -200,7 +243,9 @@ def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, 
         if state not in ("survived", "no tests", "suspicious"):
             continue
         diff = diff_of(name)
-        path, lines = changed_lines(diff)
+        path, relative = changed_lines(diff)
+        start = function_start(STAGE / path, name) if path and (STAGE / path).exists() else 1
+        lines = [start + n - 1 for n in relative]  # the source file's lines
         if path and path not in spans:
             spans[path] = log_spans(STAGE / path) if (STAGE / path).exists() else {"log": [], "raise": []}
         auto = verdict_of(diff, lines, spans.get(path, {"log": [], "raise": []}))
@@ -211,7 +256,13 @@ def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, 
     return survivors
 
 
-def summarize(status: dict[str, str], survivors: list[dict[str, Any]]) -> dict[str, Any]:
+#: The states of a mutant that mutmut has tested (any other: not tested yet).
+TESTED = ("killed", "timeout", "survived", "no tests", "suspicious", "segfault")
+
+
+def summarize(
+    status: dict[str, str], survivors: list[dict[str, Any]], sample: list[str] | None = None
+) -> dict[str, Any]:
     counts: dict[str, int] = {}
     per_file: dict[str, dict[str, int]] = {}
     for name, state in status.items():
@@ -219,17 +270,36 @@ def summarize(status: dict[str, str], survivors: list[dict[str, Any]]) -> dict[s
         module = name.split(".x_")[0].split(".x")[0]
         per_file.setdefault(module, {}).setdefault(state, 0)
         per_file[module][state] += 1
-    equivalent = sum(1 for s in survivors if s["verdict"] != "missing test")
+    equivalent = {s["name"] for s in survivors if s["verdict"] != "missing test"}
     generated = len(status)
-    killed = counts.get("killed", 0) + counts.get("timeout", 0)
-    return {
+    tested = [n for n, state in status.items() if state in TESTED]
+    killed = [n for n in tested if status[n] in ("killed", "timeout")]
+    summary: dict[str, Any] = {
         "generated": generated,
+        "tested": len(tested),
         "by_status": counts,
-        "equivalent": equivalent,
+        "equivalent": len(equivalent),
         "missing_tests": sum(1 for s in survivors if s["verdict"] == "missing test"),
-        "score": killed / max(1, generated - equivalent),
+        # killed among the tested mutants that are not equivalent
+        "score": len(killed) / max(1, len(tested) - len(equivalent)),
         "per_module": per_file,
     }
+    if sample is not None:
+        from dfmpc.experiments.intervals import wilson_interval
+
+        done = [n for n in sample if status.get(n) in TESTED]
+        relevant = [n for n in done if n not in equivalent]
+        hits = sum(1 for n in relevant if status[n] in ("killed", "timeout"))
+        summary["sample"] = {
+            "size": len(sample),
+            "tested": len(done),
+            "equivalent": len(done) - len(relevant),
+            "killed": hits,
+            "score": hits / max(1, len(relevant)),
+            "score_95": list(wilson_interval(hits, len(relevant))) if relevant else None,
+            "names": sample,
+        }
+    return summary
 
 
 def load_reasons(path: Path) -> dict[str, str]:
@@ -252,11 +322,31 @@ def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, A
         f"{meta['machine']}; mutmut {meta['mutmut']}, {meta['seconds'] / 3600:.1f} h.",
         "Settings: `[tool.mutmut]` in pyproject.toml. The data: [result.json](result.json).",
         "",
-        f"**Score {100 * summary['score']:.1f} %**: {summary['by_status'].get('killed', 0)} killed "
-        f"and {summary['by_status'].get('timeout', 0)} timed out of {summary['generated']} mutants, "
-        f"{summary['equivalent']} of them equivalent (below), {summary['missing_tests']} survivors without an "
-        "explanation.",
+        f"**Score {100 * summary['score']:.1f} %** of the {summary['tested']} mutants tested so far (of "
+        f"{summary['generated']} generated): {summary['by_status'].get('killed', 0)} killed and "
+        f"{summary['by_status'].get('timeout', 0)} timed out, {summary['equivalent']} equivalent (below), "
+        f"{summary['missing_tests']} survivors without an explanation."
+        + (
+            ""
+            if summary["tested"] == summary["generated"]
+            else f" {summary['generated'] - summary['tested']} are not tested yet: rerun the command to go on "
+            "(mutmut keeps every result)."
+        ),
         "",
+    ]
+    sample = summary.get("sample")
+    if sample is not None:
+        low, high = sample["score_95"] or (float("nan"), float("nan"))
+        lines += [
+            f"**A uniform sample** of {sample['size']} of the counted mutants (`--sample {sample['size']} "
+            f"--seed {meta['seed']}`; the names are in result.json), {sample['tested']} of them tested: "
+            f"{sample['killed']} killed of {sample['tested'] - sample['equivalent']} not equivalent, "
+            f"**{100 * sample['score']:.1f} %** (95 % Wilson interval {100 * low:.1f} to {100 * high:.1f} %). "
+            "Unlike the counts above, which follow mutmut's order of files, the sample estimates the whole "
+            "path's score.",
+            "",
+        ]
+    lines += [
         "| module | " + " | ".join(sorted(summary["by_status"])) + " |",
         "|---|" + "---|" * len(summary["by_status"]),
     ]
@@ -280,18 +370,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1, help="mutants tested at once")
     ap.add_argument("--mutants", nargs="*", default=[], help="only these mutant names (globs)")
+    ap.add_argument("--sample", type=int, default=0, help="test only a uniform sample of this many mutants")
+    ap.add_argument("--seed", type=int, default=0, help="the sample's seed")
     ap.add_argument("--report-only", action="store_true", help="report the cached results, run nothing")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "mutation", help="the report's folder")
     args = ap.parse_args()
     t0 = time.perf_counter()
     globs = safety_path()
+    sample: list[str] | None = None
     if args.report_only:
         staged = (STAGE / "COMMIT").read_text().strip() if (STAGE / "COMMIT").exists() else "unknown"
+        if args.sample:
+            sample = draw_sample([n for n in results() if counted(n, globs)], args.sample, args.seed)
     else:
         stage()
         staged = (STAGE / "COMMIT").read_text().strip()
+        targets = args.mutants or globs
+        if args.sample:
+            generate()
+            sample = draw_sample([n for n in results() if counted(n, globs)], args.sample, args.seed)
+            targets = sample
         run = subprocess.run(
-            [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *(args.mutants or globs)],
+            [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *targets],
             cwd=STAGE,
             env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
         )
@@ -303,10 +403,13 @@ def main() -> None:
 
     status = {name: state for name, state in results().items() if counted(name, globs)}
     survivors = verdicts(status, load_reasons(args.out / "equivalent.yaml"))
-    summary = summarize(status, survivors)
+    summary = summarize(status, survivors, sample)
     mach = machine()
     meta = {
-        "command": "python benchmarks/mutation.py" + (" --report-only" if args.report_only else ""),
+        "command": "python benchmarks/mutation.py"
+        + (f" --sample {args.sample} --seed {args.seed}" if args.sample else "")
+        + (" --report-only" if args.report_only else ""),
+        "seed": args.seed,
         "commit": staged,
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{mach.get('cpu', '?')}, {mach.get('cpus')} cores",

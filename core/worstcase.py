@@ -114,24 +114,14 @@ class WorstCaseOracle:
     def set_state(self, state: tuple[dict[Hashable, Any], dict[Hashable, Any]]) -> None:
         self._cache, self._duals = dict(state[0]), dict(state[1])
 
-    def _dual_bound(
-        self, W: AdmissibleSet, a: np.ndarray, stored: tuple[Any, np.ndarray]
-    ) -> tuple[float, np.ndarray, bool]:
-        """Weak-duality bound on ``max_W a @ w`` from stored multipliers, the rows they sit on, and
-        whether they still represent ``a`` (``P_S' lambda = a``: then the bound is that of the
-        multipliers' own basis, and a least-squares fit on the same rows cannot do better)."""
-        keys, lam = stored
-        rows, present = W.rows_present(keys)
-        lam = lam[present]
-        residual = a - W.P[rows].T @ lam
-        represented = bool(np.max(np.abs(residual), initial=0.0) <= 1e-9 * (1.0 + float(np.max(np.abs(a)))))
-        return float(W.q[rows] @ lam + W.box_bound(residual)), rows, represented
-
     def _dual_bounds(
         self, W: AdmissibleSet, A: np.ndarray, rows: np.ndarray, labels: list[Hashable]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`_dual_bound` for the rows ``rows`` of ``A`` at once (``inf`` where nothing is
-        stored): one lookup of every stored key and two sparse products."""
+        """Weak-duality bounds on ``max_W A[j] @ w`` for the rows ``rows`` of ``A`` from their stored
+        multipliers (``inf`` where nothing is stored), and whether the multipliers still represent the
+        row (``P_S' lambda = A[j]``: then the bound is that of the multipliers' own basis, and a
+        least-squares fit on the same rows cannot do better): one lookup of every stored key and two
+        sparse products."""
         n = rows.size
         bounds = np.full(n, np.inf)
         represented = np.zeros(n, dtype=bool)

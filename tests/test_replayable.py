@@ -43,8 +43,15 @@ def check_replays(mode: str, driver: str, before: int) -> None:
     )
 
 
-@pytest.mark.parametrize("mode", ["certified", "exact"])
-@pytest.mark.parametrize("driver", ["uniform", "adversarial"])
+@pytest.mark.parametrize(
+    "mode, driver",
+    [
+        ("certified", "uniform"),
+        ("certified", "adversarial"),
+        ("exact", "uniform"),
+        pytest.param("exact", "adversarial", marks=pytest.mark.slow),
+    ],
+)
 def test_an_episode_after_others_equals_it_alone_in_a_fresh_process(mode, driver):
     check_replays(mode, driver, before=2)
 
@@ -56,6 +63,7 @@ def test_episode_7_after_six_others_equals_it_cold(mode, driver):
     check_replays(mode, driver, before=6)
 
 
+@pytest.mark.slow
 def test_without_replayable_the_warm_starts_of_earlier_episodes_change_the_inputs():
     """The comparison above can fail: keeping the warm starts moves some inputs by round-off."""
     import gymnasium as gym
@@ -75,6 +83,7 @@ def test_without_replayable_the_warm_starts_of_earlier_episodes_change_the_input
     assert episode(forgot, 6)["applied"] == episode(shielded(True), 6)["applied"]
 
 
+@pytest.mark.slow
 def test_sb3_subproc_vec_env_episodes_equal_separate_runs():
     """Two shielded envs in SB3's SubprocVecEnv, three episodes each (auto-reset): every applied
     input equals that of the same env run alone, and each third episode equals the same episode

@@ -45,15 +45,24 @@ def start(paper, paper_start_interval):
 
 
 # ----------------------------------------------------------------------------- the first-step cache
+@pytest.fixture(scope="module")
+def first_step_file(paper, tmp_path_factory):
+    """A first-step cache file of the paper's scenario, computed here (not read from the user's cache)."""
+    folder = tmp_path_factory.mktemp("first-step")
+    SafetyFilter(paper, first_step_cache=folder).first_step_policies  # noqa: B018  (writes it)
+    [path] = folder.glob("first-step-*.npz")
+    return path
+
+
 @pytest.mark.parametrize("mode", ["certified", "exact"])
 def test_a_well_formed_but_wrong_first_step_cache_is_refused_and_the_input_stays_safe(
-    paper, start, tmp_path, caplog, mode
+    paper, start, first_step_file, tmp_path, caplog, mode
 ):
     """Every cached first-step policy's first input moved by +3 m/s² (key, shapes, causality and
     finiteness kept, so the file loads): at the paper's start the policies break rows, the filter
     refuses them (logged) and answers every proposal inside the exact safe interval."""
-    SafetyFilter(paper, mode=mode, first_step_cache=tmp_path).first_step_policies  # noqa: B018  (writes it)
-    [path] = tmp_path.glob("first-step-*.npz")
+    path = tmp_path / first_step_file.name
+    path.write_bytes(first_step_file.read_bytes())
     with np.load(path) as stored:
         data = {name: np.array(stored[name]) for name in stored.files}
     names = [str(n) for n in data["names"]]
@@ -203,3 +212,107 @@ def test_a_proposal_between_two_anchors_slices_starts_their_convex_combination(p
         assert np.max(worst_rows(paper, mu_c, M_c, x1, o1, 1)) <= CANDIDATE_TOL
     assert hull == 4  # every proposal here lies in the gap between the two slices
     assert not qp_calls
+
+
+# ----------------------------------------------------------------------------- the shield's own inputs
+def test_the_shields_candidate_input_is_the_papers_shifted_first_input(paper, start):
+    """``DFMPCShield.candidate_input`` (a residual agent's base): at the paper's start an input inside
+    the exact safe interval, and at every later step the first input of eqs. (candidate_c) and
+    (candidate_K) written out literally (``paper_candidate``, in the state-feedback form) for the last
+    applied plan, whose every row the separate LPs keep (Proposition 2)."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+    from dfmpc.ocp.candidate import paper_candidate
+
+    x0, o0, (lo, hi) = start
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="adversarial", episode_steps=4), mode="certified")
+    base, st, m, n_o = env.unwrapped, env.controller.structure, paper.m, paper.n_o
+    env.reset(seed=3)
+    assert np.array_equal(base.state[0], x0) and np.array_equal(base.state[1], o0)
+    u = env.candidate_input()
+    assert u.shape == (m,) and lo - 1e-9 <= u[0] <= hi + 1e-9
+    # the documented base at an episode's first step: the first-step "mpc" policy (the DFMPC's plan
+    # made robust for every start in the box), not a solve at this start
+    mpc = next(p for p in env.controller.first_step_policies.policies if p.name == "mpc")
+    assert u[0] == mpc.mu[0]
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        x, o, _ = base.state
+        env.step(rng.uniform(-1, 1, size=1))
+        c, K = disturbance_to_state(paper, *env.controller.plan)
+        c_new, K_new = paper_candidate(st, c, K, x, o)
+        x1, o1, k1 = base.state
+        expected = c_new[:m] + K_new[:m, :n_o] @ o1
+        np.testing.assert_allclose(env.candidate_input(), expected, rtol=0, atol=1e-8)
+        rows = worst_case_rows(paper, paper.terminal.X_f, c_new, K_new, np.array(x1, float), np.array(o1, float), k1)
+        assert np.max(rows) <= CANDIDATE_TOL
+
+
+def _replaced_episode(paper, steps: int, solve=None):
+    """An episode of random proposals behind the ``action="replace"`` shield on the adversarial
+    driver; yields each step's state, info and the plan the shield holds after it."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+
+    env = DFMPCShield(
+        gym.make("dfmpc/Platoon-v0", driver="adversarial", randomize_initial_state=True, episode_steps=steps),
+        action="replace",
+    )
+    if solve is not None:
+        env.controller.dfmpc.solve = solve(env.controller.dfmpc.solve)
+    rng = np.random.default_rng(3)
+    env.reset(seed=11)
+    done = False
+    while not done:
+        x, o, k = env.unwrapped.state
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
+        yield (x, o, k), info, env.controller.plan
+        done = term or trunc
+
+
+@pytest.mark.parametrize("steps", [6, pytest.param(15, marks=pytest.mark.slow)])
+def test_replace_applies_the_dfmpc_input_with_a_robust_policy(paper, steps):
+    """Random proposals on the adversarial driver: every replaced step applies the DFMPC's own optimal
+    input at that state (solved here by a fresh DFMPC), its policy keeps every robust row (separate
+    LPs) and becomes the plan, passed steps apply the proposal, and nothing is violated."""
+    fresh = DFMPC(paper)
+    replaced = passed = 0
+    for (x, o, k), info, (mu, M) in _replaced_episode(paper, steps):
+        sh = info["shield"]
+        assert sh["action"] == "replace" and not sh["fallback"] and info["cost"] == 0.0
+        assert mu[0] == sh["applied"][0]
+        if sh["path"] == "replaced":
+            replaced += 1
+            own = fresh.solve(x, o, k)
+            # two solves of one QP from different working sets agree to ~1e-4 in u_0 (a flat optimum)
+            assert own.feasible and sh["applied"][0] == pytest.approx(own.u0[0], abs=1e-3)
+            assert np.max(worst_rows(paper, mu, M, x, o, k, state=False)) <= ROW_TOL
+        elif not sh["intervened"]:
+            passed += 1
+            assert sh["applied"][0] == pytest.approx(sh["proposed"][0], abs=1e-6)
+    totals = info["shield_episode"]
+    assert totals["violations"] == 0 and totals["candidate_feasible_all"]
+    assert replaced >= steps // 5 and replaced == totals["interventions"], (replaced, totals["interventions"])
+
+
+def test_a_failed_replacement_keeps_the_filtered_input_and_its_plan(paper):
+    """When the DFMPC's solve for a replacement fails (its status here forced to a solver failure),
+    the filtered input stands with its plan, whose every row the separate LPs keep (so the input lies
+    in the exact safe interval), and the step says so."""
+    from dfmpc.ocp.solution import Solution
+
+    def failing(solve):
+        def wrapped(x, o, k, **kw):
+            sol = solve(x, o, k, **kw)
+            return Solution(**{**sol.__dict__, "status": "solver_error", "feasible": False})
+
+        return wrapped
+
+    failed = 0
+    for (x, o, k), info, (mu, M) in _replaced_episode(paper, 4, solve=failing):
+        sh = info["shield"]
+        if sh["path"] == "replace-failed":
+            failed += 1
+            assert mu[0] == sh["applied"][0]
+            assert np.max(worst_rows(paper, mu, M, x, o, k, state=False)) <= ROW_TOL
+    assert failed >= 1 and info["shield_episode"]["violations"] == 0

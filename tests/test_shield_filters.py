@@ -18,13 +18,12 @@ import itertools
 import gymnasium as gym
 import numpy as np
 import pytest
-from dfmpc.agents.shield import CBFShield, DFMPCShield, NominalShield, make_shield
+from dfmpc.agents.shield import CBFShield, DFMPCShield, NominalShield
 from dfmpc.agents.specs import parse_controller, shield_env
 from dfmpc.controllers.cbf import RobustCBFFilter
-from dfmpc.controllers.dfmpc import DFMPC
 from dfmpc.controllers.filter import SafetyFilter
 from dfmpc.core.errors import ValidationError
-from independent import disturbance_to_state, policy_rows_state_form, worst_case_rows
+from independent import policy_rows_state_form
 from scipy.optimize import linprog
 
 import dfmpc  # noqa: F401  (registers the environment)
@@ -195,43 +194,7 @@ def test_nominal_filter_is_not_robust_where_the_dfmpc_filter_is(paper):
     assert stricter >= 2
 
 
-# -------------------------------------------------------------------- the DFMPC filter, replacement
-@pytest.mark.slow
-def test_replace_applies_the_dfmpc_input_with_a_robust_policy(paper):
-    """15 steps of random proposals on the adversarial driver: every replaced step applies the
-    DFMPC's own optimal input at that state (solved here by a fresh DFMPC), its policy keeps every
-    robust row (separate LPs), passed steps apply the proposal, and nothing is violated."""
-    env = make_shield(
-        gym.make("dfmpc/Platoon-v0", driver="adversarial", randomize_initial_state=True, episode_steps=15),
-        action="replace",
-    )
-    fresh = DFMPC(paper)
-    base = env.unwrapped
-    rng = np.random.default_rng(3)
-    env.reset(seed=11)
-    replaced = passed = 0
-    done = False
-    while not done:
-        x, o, k = base.state
-        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, size=1))
-        sh = info["shield"]
-        assert sh["action"] == "replace" and not sh["fallback"] and info["cost"] == 0.0
-        mu, M = env.controller.plan
-        assert mu[0] == sh["applied"][0]
-        if sh["path"] == "replaced":
-            replaced += 1
-            own = fresh.solve(x, o, k)
-            # two solves of one QP from different working sets agree to ~1e-4 in u_0 (a flat optimum)
-            assert own.feasible and sh["applied"][0] == pytest.approx(own.u0[0], abs=1e-3)
-            c, K = disturbance_to_state(paper, mu, M)
-            assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= ROW_TOL
-        elif not sh["intervened"]:
-            passed += 1
-            assert sh["applied"][0] == pytest.approx(sh["proposed"][0], abs=1e-6)
-        done = term or trunc
-    totals = info["shield_episode"]
-    assert totals["violations"] == 0 and totals["candidate_feasible_all"]
-    assert replaced >= 3 and replaced == totals["interventions"], (replaced, totals["interventions"])
+# the DFMPC filter's replacement (action="replace") is tested in test_safety_path.py
 
 
 # ------------------------------------------------------------------------------------ the interface
