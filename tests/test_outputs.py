@@ -38,18 +38,12 @@ def test_a_folder_with_results_is_refused_without_resume_or_overwrite(tmp_path):
     assert (out / "episodes.jsonl").read_text() == "{}\n"
 
 
+#: A cheap evaluation: the braking policy on the uniform driver, episodes of 3 steps.
+BRAKE_ON_UNIFORM = ("evaluate", "--controllers", "brake", "--drivers", "uniform", "--episode-steps", "3")
+
+
 def test_evaluate_into_a_non_empty_folder_keeps_or_replaces_its_episodes(tmp_path):
-    args = [
-        "evaluate",
-        "--controllers",
-        "brake",
-        "--drivers",
-        "uniform",
-        "--episode-steps",
-        "3",
-        "--out",
-        str(tmp_path / "e"),
-    ]
+    args = [*BRAKE_ON_UNIFORM, "--out", str(tmp_path / "e")]
     assert main([*args, "--episodes", "3"]) == 0
     lines = (tmp_path / "e" / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 3
@@ -70,17 +64,7 @@ def test_a_resume_with_another_scenario_content_is_refused(tmp_path):
     path = tmp_path / "mine.yaml"
     data = to_mapping(scenario_config("paper"))
     path.write_text(yaml.safe_dump(data))
-    args = [
-        "evaluate",
-        "--controllers",
-        "brake",
-        "--drivers",
-        "uniform",
-        "--episode-steps",
-        "3",
-        "--scenario",
-        str(path),
-    ]
+    args = [*BRAKE_ON_UNIFORM, "--scenario", str(path)]
     out = ["--out", str(tmp_path / "e")]
     assert main([*args, "--episodes", "1", *out]) == 0
     run = json.loads((tmp_path / "e" / "run.json").read_text())
@@ -278,9 +262,32 @@ def test_the_printed_table_is_short_and_results_md_has_every_column(tmp_path):
 
     rows = evaluate(["brake"], ["idm"], 2, 0, tmp_path / "e", steps=3, progress=False)
     short = results_markdown(rows, short=True).splitlines()
-    assert short[0].count("|") == len(SHORT_COLUMNS) + 1 and "Notes:" not in "\n".join(short)
+    assert short[0].startswith("Rates are shares") and short[1] == ""
+    assert short[2].count("|") == len(SHORT_COLUMNS) + 1 and "Notes:" not in "\n".join(short)
     full = (tmp_path / "e" / "results.md").read_text()
     assert "Notes:" in full and "candidate feasible" in full  # brake on idm: identical episodes
+
+
+def test_results_md_starts_with_its_legend_labels_rates_and_says_why_a_reference_is_missing(tmp_path):
+    """The first line defines the columns, every rate's head says what it is a share of, and a missing
+    clairvoyant ratio says why: not evaluated (uniform), or not applicable (idm, a reactive driver)."""
+    from dfmpc.experiments.evaluate import evaluate
+    from dfmpc.experiments.results import COLUMNS
+
+    evaluate(["brake"], ["uniform"], 1, 0, tmp_path / "a", steps=3, progress=False)
+    evaluate(["brake", "clairvoyant"], ["uniform", "idm"], 1, 0, tmp_path / "b", steps=3, progress=False)
+    alone, both = ((tmp_path / d / "results.md").read_text().splitlines() for d in "ab")
+    for lines in (alone, both):
+        assert lines[0].startswith("Rates are shares of all steps (steps) or of all episodes (episodes)")
+        for word in ("violation", "assumption failure", "fallback", "intervention", "stage cost"):
+            assert word in lines[0]
+        head = [h.strip() for h in lines[2].strip("|").split("|")]
+        assert head == [h for _, h in COLUMNS]
+        assert all(h.endswith(("(steps)", "(steps) [95% CI]", "(episodes) [95% CI]")) for h in head if "rate" in h)
+    assert "- stage cost / clairvoyant's on uniform: n/a, clairvoyant was not evaluated on it" in "\n".join(alone)
+    text = "\n".join(both)
+    assert "- stage cost / clairvoyant's on idm: n/a, the clairvoyant MPC is not applicable" in text
+    assert "on uniform: n/a" not in text  # there the ratio is given
 
 
 def test_one_formatter_makes_every_table_cell():

@@ -274,4 +274,4 @@ def test_evaluate_reports_assumption_failures(tmp_path):
     assert rows[0]["driver"] == spec and rows[0]["steps"] == steps
     assert rows[0]["assumption_failure_rate"] == pytest.approx(failures / steps)
     assert failures > 0
-    assert "assumption failures" in (tmp_path / "results.md").read_text()
+    assert "assumption failure rate (steps)" in (tmp_path / "results.md").read_text()
