@@ -74,7 +74,7 @@ import numpy as np
 from ..controllers.base import Controller, StepResult
 from ..controllers.baselines import BaselineController, NominalMPC
 from ..controllers.cbf import RobustCBFFilter
-from ..controllers.filter import MODES, Mode, SafetyFilter
+from ..controllers.filter import INTERVENTION_THRESHOLD, MODES, Mode, SafetyFilter
 from ..controllers.plan import Offer
 from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
@@ -83,7 +83,6 @@ from ..ocp.first_step import StartBox
 
 log = logging.getLogger("dfmpc.shield")
 
-INTERVENTION_THRESHOLD = 1e-6
 #: The shields by name (:func:`make_shield`, ``+shield:filter=...``).
 FILTERS = ("dfmpc", "nominal", "cbf")
 #: What the DFMPC shield applies to an unsafe proposal: its projection, or the DFMPC's own input.
@@ -388,12 +387,12 @@ class DFMPCShield(Shield):
         return np.zeros(self.env.unwrapped.scenario.m) if u is None else np.asarray(u, float)  # type: ignore[attr-defined]
 
     def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray, offer: Offer | None = None) -> StepResult:
-        res = self.controller.act(x, o, k, proposal=proposed, offer=offer)
-        if self.action != "replace" or res.fallback:
-            return res
-        if float(np.linalg.norm(np.asarray(res.u, float) - proposed)) <= INTERVENTION_THRESHOLD:
-            return res
-        return self.controller.replace(res, x, o, k)
+        """The filter's state-level answer (:meth:`SafetyFilter.certify_action`); with
+        ``action="replace"`` a changed input becomes the DFMPC's own."""
+        cert = self.controller.certify_action(x, o, k, proposed, offer=offer)
+        if self.action != "replace" or cert.step.fallback or not cert.changed:
+            return cert.step
+        return self.controller.replace(cert.step, x, o, k)
 
 
 _FEASIBLE_STARTS: dict[Any, dict[str, Any]] = {}

@@ -26,6 +26,9 @@ projection of the convex set ``Pi_k``).  Two modes, each a strategy object of
 
 Either way a failed solve falls back to the shifted candidate (or the certified first-step policy),
 logged, as in :class:`~dfmpc.controllers.receding.RecedingHorizon`.
+
+:meth:`SafetyFilter.certify_action` is the state-level call (physical units, no Gymnasium; its
+:class:`Certificate` carries the plan and the candidate's verdict); ``DFMPCShield`` is built on it.
 """
 
 from __future__ import annotations
@@ -55,12 +58,62 @@ from .receding import CandidateStep, RecedingHorizon
 
 log = logging.getLogger("dfmpc.controllers")
 
-__all__ = ["FIRST_STEP", "MODES", "PASS_BAND", "Mode", "Offer", "SafetyFilter"]
+__all__ = ["FIRST_STEP", "INTERVENTION_THRESHOLD", "MODES", "PASS_BAND", "Certificate", "Mode", "Offer", "SafetyFilter"]
+
+#: A correction ``|u - proposed|`` above this counts as a change of the proposed input [m/s^2].
+INTERVENTION_THRESHOLD = 1e-6
 
 Mode = Literal["certified", "exact"]
 MODES = ("certified", "exact")
 #: The first-step policies each mode computes (names of :data:`dfmpc.ocp.first_step.OBJECTIVES`).
 FIRST_STEP = ("mpc", "min_u0")
+
+
+@dataclasses.dataclass(frozen=True)
+class Certificate:
+    """The answer of :meth:`SafetyFilter.certify_action`: the input to apply and why it is safe.
+
+    Attributes
+    ----------
+    u:
+        The input to apply [m/s^2]: the proposal itself where it is safe, else its correction.
+    proposed:
+        The proposed input [m/s^2].
+    changed:
+        ``correction > INTERVENTION_THRESHOLD``.
+    correction:
+        ``|u - proposed|`` (Euclidean norm) [m/s^2].
+    certified:
+        ``True`` when ``u`` is the first input of a plan certified row by row over the admissible set
+        ``W_k``: the filter's answer, a certified first-step policy (``fallback_kind == "anchor"``) or
+        a shifted candidate that passed its check; ``False`` for the emergency input, the stop after
+        an assumption failure and a candidate applied without a passed check.
+    plan:
+        ``(mu, M)``: the disturbance-feedback policy ``u_(i|k) = mu_i + sum_l M_(i,l) w_l`` over the
+        horizon whose first input is ``u`` (eq. paramSet), the plan that the next step's candidate
+        shifts; ``None`` after an emergency input or a stop.
+    status:
+        The step's solver status (``"optimal"``; ``"no_solve"`` where no QP ran; a failure's status).
+    candidate_feasible:
+        The shifted candidate's verdict at this step (Proposition 2), ``None`` where it was not checked
+        (the first step of an episode).
+    fallback_kind:
+        ``""`` or the fallback's kind (:class:`~dfmpc.controllers.base.StepResult`).
+    step:
+        The filter's whole :class:`~dfmpc.controllers.base.StepResult` (its ``solution.info`` says which
+        path answered: the slice, the first-step policies, the QP).
+    """
+
+    u: np.ndarray
+    proposed: np.ndarray
+    changed: bool
+    correction: float
+    certified: bool
+    plan: tuple[np.ndarray, np.ndarray] | None
+    status: str
+    candidate_feasible: bool | None
+    fallback_kind: str
+    step: StepResult
 
 
 class SafetyFilter(RecedingHorizon):
@@ -134,6 +187,42 @@ class SafetyFilter(RecedingHorizon):
         self.want_points = self.projection.want_points
         self.reset()
 
+    # ------------------------------------------------------------------ the state-level call
+    def certify_action(self, x: Any, o: Any, k: int, u: Any, offer: Offer | None = None) -> Certificate:
+        """Certify the proposed input ``u`` [m/s^2] at the measured state ``x`` and environment state
+        ``o`` at time ``k``: the input to apply, whether it differs from ``u``, and its certificate.
+
+        The filter keeps the plan of the step before (the shifted candidate of Proposition 2 is
+        checked against the new measurement), so an episode is explicit: call :meth:`reset` before its
+        first step, then certify ``k = 0, 1, 2, ...`` in order, applying each answer's ``u``.  A ``k``
+        that does not follow the last step (or a first call without ``reset``) finds no plan to shift
+        and certifies from the OCP alone.  ``offer``: a policy ``(mu, M)`` to try as an anchor (see
+        :meth:`act`).  No Gymnasium is needed::
+
+            flt = SafetyFilter(scenario)
+            flt.reset()
+            cert = flt.certify_action(x, o, 0, u=[1.0])
+        """
+        proposed = self._proposal(u, field="u")
+        step = self.act(x, o, k, proposal=proposed, offer=offer)
+        applied = np.asarray(step.u, float)
+        correction = float(np.linalg.norm(applied - proposed))
+        kind = step.fallback_kind
+        passed = step.candidate_checked and step.candidate_feasible
+        solved = not step.fallback and step.solution.feasible
+        return Certificate(
+            u=applied,
+            proposed=proposed,
+            changed=correction > INTERVENTION_THRESHOLD,
+            correction=correction,
+            certified=solved or kind == "anchor" or (kind == "candidate" and passed),
+            plan=self.plan,
+            status=step.status,
+            candidate_feasible=step.candidate_feasible if step.candidate_checked else None,
+            fallback_kind=step.fallback_kind,
+            step=step,
+        )
+
     # ------------------------------------------------------------------ the first-step policies
     @property
     def first_step_policies(self) -> FirstStepPolicies | None:
@@ -164,12 +253,15 @@ class SafetyFilter(RecedingHorizon):
         return dataclasses.replace(step, W=W, anchors=(*step.anchors, anchor))
 
     # ------------------------------------------------------------------ the answer
-    def _proposal(self, proposal: Any) -> np.ndarray:
+    def _proposal(self, proposal: Any, field: str = "proposal") -> np.ndarray:
         if proposal is None:
-            raise ValidationError("proposal", "the proposed input for the safety filter", None)
-        a = np.atleast_1d(np.asarray(proposal, float))
+            raise ValidationError(field, "the proposed input for the safety filter [m/s^2]", None)
+        try:
+            a = np.atleast_1d(np.asarray(proposal, float))
+        except (TypeError, ValueError):
+            raise ValidationError(field, f"a finite input of shape ({self.structure.m},) [m/s^2]", proposal) from None
         if a.shape != (self.structure.m,) or not np.all(np.isfinite(a)):
-            raise ValidationError("proposal", f"a finite input of shape ({self.structure.m},)", a)
+            raise ValidationError(field, f"a finite input of shape ({self.structure.m},) [m/s^2]", a)
         return a
 
     def _fast(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution | None:

@@ -24,6 +24,8 @@ _EXPORTS = {
     "Polytope": "dfmpc.core.polytope",
     "DFMPC": "dfmpc.controllers.dfmpc",
     "DFMPCController": "dfmpc.controllers.dfmpc",
+    "SafetyFilter": "dfmpc.controllers.filter",
+    "Certificate": "dfmpc.controllers.filter",
     "Solution": "dfmpc.ocp.solution",
     "StepResult": "dfmpc.controllers.dfmpc",
     "OpenLoopRobustMPC": "dfmpc.controllers.baselines",

@@ -119,7 +119,8 @@ def results_markdown(rows: list[dict[str, Any]], short: bool = False) -> str:
     ``short``: the columns of :data:`SHORT_COLUMNS`, without the notes (the command prints those as
     warnings)."""
     cols = [(key, head) for key, head in COLUMNS if not short or key in SHORT_COLUMNS]
-    lines = [SHORT_LEGEND if short else LEGEND, "", "| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
+    head = "| " + " | ".join(h for _, h in cols) + " |"
+    lines = [SHORT_LEGEND if short else LEGEND, "", head, "|" + "---|" * len(cols)]
     for r in rows:
         cells = [
             cell(r[key], ".4f", low=r[key + "_ci_low"], high=r[key + "_ci_high"])
