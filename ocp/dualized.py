@@ -16,7 +16,7 @@ parameter values.  Both policy parameterisations are built literally:
 * ``policy="disturbance"``: ``u = mu + M v`` with ``M`` strictly block lower triangular
   (eq. inputParam2).
 
-It is slow (about 15,000 variables at N = 12) and kept as the reference that the fast
+It is slow (13,350 variables at N = 12, `problem_sizes` in docs/figures/claims.json) and kept as the reference that the fast
 :class:`~dfmpc.ocp.rowgen.RowGenerationOCP` is tested against.
 """
 

@@ -5,7 +5,7 @@ Remark on implementation, as in Goulart et al. 2006), equivalent to::
 
     exists lambda_j >= 0 :  P' lambda_j = a_j(theta),   q' lambda_j <= b_j(theta).
 
-Dualizing all ~100 rows against all ~140 rows of ``W_k`` gives ~15,000 variables.  Only a
+Dualizing all ~100 rows against all ~140 rows of ``W_k`` gives 13,350 variables at N = 12.  Only a
 quarter of the rows are active at the optimum, so this solver keeps a *working set* ``R``:
 
 1. solve the master QP with the rows in ``R`` dualized exactly (a relaxation of the OCP);

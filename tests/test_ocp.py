@@ -201,7 +201,7 @@ def test_state_outside_constraints_is_a_status_not_an_exception(paper):
 
 @pytest.mark.slow
 def test_fast_and_reference_agree_on_thirty_states_including_infeasible(paper):
-    """Issue 7: the optimized solver and the straightforward exact formulation (every robust row
+    """The optimized solver and the straightforward exact formulation (every robust row
     dualized against the whole admissible set, cvxpy + PIQP with tight tolerances) agree on the
     verdict and on the objective (1e-6 relative) on 30 states, some of them infeasible; every
     optimized solution passes the independent LP check of every robust row."""

@@ -1,4 +1,4 @@
-"""Reliability: solver faults, degenerate admissible sets, numerical honesty (issue 8)."""
+"""Reliability: solver faults, degenerate admissible sets, numerical honesty."""
 
 from __future__ import annotations
 
@@ -198,7 +198,7 @@ def test_shield_with_injected_faults_stays_safe(driver):
 
 @pytest.mark.sweep
 def test_two_hundred_episodes_with_twenty_percent_faults():
-    """Issue 8: 20 % injected failures, DFMPC and the shield, 200 episodes across drivers: 0 violations."""
+    """20 % injected failures, DFMPC and the shield, 200 episodes across drivers: 0 violations."""
     from dfmpc.experiments.soak import soak
 
     summary = soak(
