@@ -138,13 +138,12 @@ def generate() -> None:
 
 def draw_sample(names: list[str], size: int, seed: int) -> list[str]:
     """A uniform sample of ``size`` of the counted mutants, without replacement, the same for the same
-    names and seed (the names sorted first): its killed share estimates the whole path's score."""
+    names and seed (the names sorted first): its killed share estimates the whole path's score.  The
+    first ``size`` of one seeded permutation, so that a larger sample contains a smaller one."""
     import numpy as np
 
     ordered = sorted(names)
-    if size >= len(ordered):
-        return ordered
-    picked = np.random.default_rng(seed).choice(len(ordered), size=size, replace=False)
+    picked = np.random.default_rng(seed).permutation(len(ordered))[:size]
     return [ordered[i] for i in sorted(picked)]
 
 
@@ -388,15 +387,19 @@ def main() -> None:
         targets = args.mutants or globs
         if args.sample:
             generate()
-            sample = draw_sample([n for n in results() if counted(n, globs)], args.sample, args.seed)
-            targets = sample
-        run = subprocess.run(
-            [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *targets],
-            cwd=STAGE,
-            env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
-        )
-        if run.returncode not in (0, 1):
-            sys.exit(run.returncode)
+            status = results()
+            sample = draw_sample([n for n in status if counted(n, globs)], args.sample, args.seed)
+            # mutmut reruns every mutant it is given by name: give it only those without a result for
+            # today's code (it forgets the results of a changed function), so that a run resumes
+            targets = [n for n in sample if status[n] not in TESTED]
+        if targets:
+            run = subprocess.run(
+                [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *targets],
+                cwd=STAGE,
+                env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
+            )
+            if run.returncode not in (0, 1):
+                sys.exit(run.returncode)
     seconds = time.perf_counter() - t0
     import mutmut as mm
     from dfmpc.experiments.bench import machine
