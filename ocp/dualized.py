@@ -16,8 +16,8 @@ parameter values.  Both policy parameterisations are built literally:
 * ``policy="disturbance"``: ``u = mu + M v`` with ``M`` strictly block lower triangular
   (eq. inputParam2).
 
-It is slow (13,350 variables at N = 12, `problem_sizes` in docs/figures/claims.json) and kept as the reference that the fast
-:class:`~dfmpc.ocp.rowgen.RowGenerationOCP` is tested against.
+It is slow (13,350 variables at N = 12, ``problem_sizes`` in docs/figures/claims.json) and kept as
+the reference that the fast :class:`~dfmpc.ocp.rowgen.RowGenerationOCP` is tested against.
 """
 
 from __future__ import annotations

@@ -186,6 +186,9 @@ def test_margin_input_maximizes_the_smallest_next_margin():
         (np.array([0.0, 0.0]), np.array([6.5, -2.0, -20.0, 0.0])),  # leader close and slower: brake
         (np.array([0.0, 0.0]), np.array([30.0, 0.0, -6.2, 2.0])),  # follower close and faster: accelerate
         (np.array([0.5, 1.0]), np.array([9.0, 0.0, -9.0, 0.0])),
+        # follower close and faster, the ego one step of 1 m/s² below its top speed (6 m/s): accelerate
+        # only up to it
+        (np.array([0.0, 6.0 - s.dt]), np.array([40.0, 6.0, -6.2, 8.0])),
     ]
     signs = []
     for x, o in cases:
@@ -194,13 +197,20 @@ def test_margin_input_maximizes_the_smallest_next_margin():
         best = max(smallest(g, x, o) for g in keeps)
         assert -6.0 - 1e-9 <= float(u[0]) <= 4.0 + 1e-9
         assert smallest(u, x, o) >= best - 1e-6
+        # and it keeps the ego's own speed rows, since some input in U does
+        assert np.all((s.g - s.F @ (s.A @ x + s.B @ u))[ego] >= -1e-9)
         assert np.allclose(stop_input(s, x, o), u)  # the moving frame's stop is this input
         signs.append(np.sign(u[0]))
     assert signs[0] < 0 < signs[1]
-    # the road frame still brakes to standstill
+    assert float(margin_input(s, *cases[3])[0]) == pytest.approx(1.0, abs=1e-6)  # up to 6 m/s, not 4 m/s² more
+    # the road frame still brakes to standstill, in one step at any sampling time where U allows it
     paper = load_scenario("paper")
     x = np.array([-20.0, 5.0])
     assert np.allclose(stop_input(paper, x, np.array(paper.o0)), [-5.0])
+    for dt, v in ((0.5, 2.0), (0.25, 1.0), (2.0, 5.0)):
+        sampled = load_scenario("paper", platoon__dt=dt)
+        u = stop_input(sampled, np.array([-20.0, v]), np.array(sampled.o0))
+        assert float(u[0]) == pytest.approx(-v / dt) and (sampled.A @ np.array([-20.0, v]) + sampled.B @ u)[1] == 0.0
 
 
 # ----------------------------------------------------------------------------- every fallback kind, from its cause

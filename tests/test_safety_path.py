@@ -316,3 +316,22 @@ def test_a_failed_replacement_keeps_the_filtered_input_and_its_plan(paper):
             assert mu[0] == sh["applied"][0]
             assert np.max(worst_rows(paper, mu, M, x, o, k, state=False)) <= ROW_TOL
     assert failed >= 1 and info["shield_episode"]["violations"] == 0
+
+
+def test_the_shields_candidate_input_without_a_plan_is_the_dfmpcs_solve_or_zero(paper, monkeypatch):
+    """Where neither a candidate nor a first-step policy exists (a start outside the box), the base is
+    the DFMPC's own optimal input at the state (2.75 m/s² at the paper's start, the paper's u_0), and
+    where that solve fails too, zero."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+    from dfmpc.ocp.solution import Solution
+
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=3), mode="certified")
+    env.reset(seed=0)
+    monkeypatch.setattr(env.controller, "first_step_input", lambda x, o: None)
+    u = env.candidate_input()
+    assert u.shape == (1,) and u[0] == pytest.approx(2.75, abs=1e-3)
+    nan = float("nan")
+    failed = Solution(status="solver_error", feasible=False, u0=np.full(1, nan), objective=nan, solve_time=0.0)
+    monkeypatch.setattr(env.controller.dfmpc, "solve", lambda *args, **kw: failed)
+    assert np.array_equal(env.candidate_input(), np.zeros(1))
