@@ -325,3 +325,51 @@ def test_empty_admissible_set_is_reported(scenario, horizon):
         with pytest.raises(ValidationError) as excinfo:
             make_driver(name).reset(np.random.default_rng(0), scenario, o, horizon)
         assert excinfo.value.field == "o0"
+
+
+@pytest.mark.parametrize("failure", ["no answer", "an answer just outside W"])
+def test_a_reactive_driver_whose_lps_fail_follows_its_last_plan_inside_the_sets(scenario, horizon, failure):
+    """When the driver's LPs give no point of ``W_rem`` (none, or one that breaks a row by 1e-3), it
+    applies the continuation of its last solution for as many steps as they keep failing: the inputs
+    are that plan's, step by step, and the humans stay in ``V`` and ``O(t)`` (checked here)."""
+    driver = make_driver("adversarial")
+    rng = np.random.default_rng(0)
+    o, x = np.array(scenario.o0), np.array(scenario.x0)
+    driver.reset(rng, scenario, o, horizon)
+    real = driver._choose
+    plans, inputs, states = [], [], [o]
+    for t in range(8):
+        if t < 3:
+
+            def choose(W, *args):  # noqa: ANN001, ANN202  (the real LP, its point kept)
+                w = real(W, *args)
+                plans.append(w)
+                return w
+        elif failure == "no answer":
+
+            def choose(W, *args):  # noqa: ANN001, ANN202
+                return None
+        else:
+
+            def choose(W, *args):  # noqa: ANN001, ANN202  (the LP's point, moved 1e-3 beyond its tightest row)
+                w = real(W, *args)
+                row = int(np.argmax(W.P @ w - W.q))
+                return w + W.P[row] * (W.q[row] - W.P[row] @ w + 1e-3) / float(W.P[row] @ W.P[row])
+
+        driver._choose = choose  # type: ignore[method-assign]
+        u = rng.uniform(-6.0, 4.0, size=1)
+        v = driver.act(t, o, x, u)
+        x = scenario.A @ x + scenario.B @ u
+        o = scenario.T @ o + scenario.S @ v
+        inputs.append(v)
+        states.append(o)
+    m_o = scenario.m_o
+    last = plans[-1]  # the plan of step 2: steps 3..7 follow it
+    for i, t in enumerate(range(3, 8)):
+        np.testing.assert_array_equal(inputs[t], np.clip(last[(i + 1) * m_o : (i + 2) * m_o], *_v_box(scenario)))
+    assert_admissible(scenario, inputs, states)
+
+
+def _v_box(scenario):
+    box = scenario.V.bounding_box()
+    return np.asarray(box[0], float), np.asarray(box[1], float)
