@@ -264,11 +264,13 @@ def summarize(
 ) -> dict[str, Any]:
     counts: dict[str, int] = {}
     per_file: dict[str, dict[str, int]] = {}
-    for name, state in status.items():
+    for state in status.values():
         counts[state] = counts.get(state, 0) + 1
+    # per module: the sample's mutants where there is one (the table of the report), else all
+    for name in status if sample is None else sample:
         module = name.split(".x_")[0].split(".x")[0]
-        per_file.setdefault(module, {}).setdefault(state, 0)
-        per_file[module][state] += 1
+        per_file.setdefault(module, {}).setdefault(status[name], 0)
+        per_file[module][status[name]] += 1
     equivalent = {s["name"] for s in survivors if s["verdict"] != "missing test"}
     generated = len(status)
     tested = [n for n, state in status.items() if state in TESTED]
@@ -345,14 +347,16 @@ def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, A
             "path's score.",
             "",
         ]
+    lines += []
+    states = sorted({state for counts in summary["per_module"].values() for state in counts})
     lines += [
-        "| module | " + " | ".join(sorted(summary["by_status"])) + " |",
-        "|---|" + "---|" * len(summary["by_status"]),
+        "Per module" + (", the sample's mutants:" if sample is not None else ":"),
+        "",
+        "| module | " + " | ".join(states) + " |",
+        "|---|" + "---|" * len(states),
     ]
     for module, counts in sorted(summary["per_module"].items()):
-        lines.append(
-            f"| `{module}` | " + " | ".join(str(counts.get(s, 0)) for s in sorted(summary["by_status"])) + " |"
-        )
+        lines.append(f"| `{module}` | " + " | ".join(str(counts.get(s, 0)) for s in states) + " |")
     lines += ["", "## Scope", "", SCOPE, "", "The counted mutants (`[tool.dfmpc.mutation] mutants`):", ""]
     lines += [f"- `{g}`" for g in meta["globs"]]
     lines += ["", "## Survivors", ""]
