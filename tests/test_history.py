@@ -42,6 +42,7 @@ def _same_after(others: int) -> None:
     assert any(cold[c, 0]["interventions"] > 0 for c in CONTROLLERS[1:])
 
 
+@pytest.mark.slow
 def test_an_episode_is_the_same_cold_after_three_others_and_in_another_order():
     _same_after(3)
 

@@ -100,7 +100,7 @@ def one_step_then(paper, leader_accel: float, **kwargs):
     return ctrl, x1, o1, ctrl._candidate(o1, 1)
 
 
-@pytest.mark.parametrize("leader_accel", [-2.2, -2.00005])
+@pytest.mark.parametrize("leader_accel", [-2.2, pytest.param(-2.00005, marks=pytest.mark.slow)])
 def test_a_candidate_that_breaks_a_row_over_a_nonempty_set_is_reported_with_its_worst_row(paper, leader_accel):
     """The leader brakes just beyond V = [-2, 1]: ``W_1`` is not empty, the shifted candidate (built
     on an input outside V) breaks a row, and the check reports it with the worst row that separate

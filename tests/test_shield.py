@@ -162,7 +162,7 @@ def test_safe_action_passes_unchanged_and_unsafe_is_corrected():
     assert run(raw, lambda o, e: np.ones(1, np.float32), seed=0)["violations"] > 0
 
 
-@pytest.mark.parametrize("regularization", [None, 1e-4])
+@pytest.mark.parametrize("regularization", [None, pytest.param(1e-4, marks=pytest.mark.slow)])
 def test_passed_proposals_are_exact_and_their_plans_are_robustly_feasible(regularization):
     """A proposal that passes is applied bit for bit, and the plan behind it (u_0 = the proposal,
     certified without a second QP when the filter lands within the row back-off, else from the QP
