@@ -425,15 +425,15 @@ def _learn(
     import signal
     import threading
 
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM checkpoints as Ctrl-C does
     remaining = cfg.total_timesteps - done
     if remaining <= 0:  # a finished run: nothing to learn (and no empty progress bar)
         return False
     if cfg.algo == "ppo":  # PPO learns whole rollouts: the progress bar counts the steps it will run
         rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
         remaining = -(-remaining // rollout) * rollout
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM checkpoints as Ctrl-C does
     try:
         model.learn(
             total_timesteps=remaining,
