@@ -17,7 +17,9 @@ mutants whose code or tests changed (mutmut's own cache), so an interrupted run 
 The report (``--out``: ``result.json`` and ``README.md``) counts mutants generated, killed,
 survived and timed out, per file, and lists every survivor with its diff and a verdict: a reason
 from ``docs/mutation/equivalent.yaml`` (a mutant that cannot change any applied input or reported
-verdict), ``log`` (only the arguments of a logging call change), or ``missing test``.  The score is
+verdict), ``log`` (only the arguments of a logging call change), ``killed since`` (a test added after the
+run catches it: ``docs/mutation/killed-since.yaml``, each checked by applying the mutant by hand), or
+``missing test``.  The score is
 killed / (tested - equivalent), over the mutants tested so far.  A full run takes
 about 16 s per mutant on 2 cores (the tests that reach a function of the safety path solve QPs and
 LPs); ``--sample N`` tests a seeded uniform sample of N mutants instead, and the report gives its
@@ -235,7 +237,13 @@ def verdict_of(diff: str, lines: list[int], spans: dict[str, list[tuple[int, int
     return None
 
 
-def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, Any]]:
+def verdicts(
+    status: dict[str, str], reasons: dict[str, str], since: dict[str, str] | None = None
+) -> list[dict[str, Any]]:
+    """Every survivor with its diff and verdict: killed by a test added after the run (``since``:
+    ``killed-since.yaml``, each mutant applied by hand to the later commit), an equivalent mutant's
+    reason (``reasons``, or recognised from its diff), or ``missing test``."""
+    since = since or {}
     survivors = []
     spans: dict[str, dict[str, list[tuple[int, int]]]] = {}
     for name, state in sorted(status.items()):
@@ -248,9 +256,17 @@ def verdicts(status: dict[str, str], reasons: dict[str, str]) -> list[dict[str, 
         if path and path not in spans:
             spans[path] = log_spans(STAGE / path) if (STAGE / path).exists() else {"log": [], "raise": []}
         auto = verdict_of(diff, lines, spans.get(path, {"log": [], "raise": []}))
-        verdict = reasons.get(name) or auto or "missing test"
+        verdict = (f"killed since: {since[name]}" if name in since else None) or reasons.get(name) or auto
         survivors.append(
-            {"name": name, "status": state, "file": path, "lines": lines, "verdict": verdict, "diff": diff}
+            {
+                "name": name,
+                "status": state,
+                "file": path,
+                "lines": lines,
+                "verdict": verdict or "missing test",
+                "killed_since": name in since,
+                "diff": diff,
+            }
         )
     return survivors
 
@@ -271,7 +287,8 @@ def summarize(
         module = name.split(".x_")[0].split(".x")[0]
         per_file.setdefault(module, {}).setdefault(status[name], 0)
         per_file[module][status[name]] += 1
-    equivalent = {s["name"] for s in survivors if s["verdict"] != "missing test"}
+    since = {s["name"] for s in survivors if s["killed_since"]}
+    equivalent = {s["name"] for s in survivors if s["verdict"] != "missing test" and not s["killed_since"]}
     generated = len(status)
     tested = [n for n, state in status.items() if state in TESTED]
     killed = [n for n in tested if status[n] in ("killed", "timeout")]
@@ -280,9 +297,11 @@ def summarize(
         "tested": len(tested),
         "by_status": counts,
         "equivalent": len(equivalent),
+        "killed_since": len(since),
         "missing_tests": sum(1 for s in survivors if s["verdict"] == "missing test"),
-        # killed among the tested mutants that are not equivalent
+        # killed among the tested mutants that are not equivalent, by the run's tests and with the later ones
         "score": len(killed) / max(1, len(tested) - len(equivalent)),
+        "score_with_later_tests": (len(killed) + len(since)) / max(1, len(tested) - len(equivalent)),
         "per_module": per_file,
     }
     if sample is not None:
@@ -291,6 +310,7 @@ def summarize(
         done = [n for n in sample if status.get(n) in TESTED]
         relevant = [n for n in done if n not in equivalent]
         hits = sum(1 for n in relevant if status[n] in ("killed", "timeout"))
+        later = hits + sum(1 for n in relevant if n in since)
         summary["sample"] = {
             "size": len(sample),
             "tested": len(done),
@@ -298,6 +318,9 @@ def summarize(
             "killed": hits,
             "score": hits / max(1, len(relevant)),
             "score_95": list(wilson_interval(hits, len(relevant))) if relevant else None,
+            "killed_with_later_tests": later,
+            "score_with_later_tests": later / max(1, len(relevant)),
+            "score_with_later_tests_95": list(wilson_interval(later, len(relevant))) if relevant else None,
             "names": sample,
         }
     return summary
@@ -326,6 +349,7 @@ def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, A
         f"**Score {100 * summary['score']:.1f} %** of the {summary['tested']} mutants tested so far (of "
         f"{summary['generated']} generated): {summary['by_status'].get('killed', 0)} killed and "
         f"{summary['by_status'].get('timeout', 0)} timed out, {summary['equivalent']} equivalent (below), "
+        f"{summary['killed_since']} killed by tests added after the run (below), "
         f"{summary['missing_tests']} survivors without an explanation."
         + (
             ""
@@ -347,6 +371,16 @@ def write_report(out: Path, summary: dict[str, Any], survivors: list[dict[str, A
             "path's score.",
             "",
         ]
+        if sample["killed_with_later_tests"] > sample["killed"]:
+            low2, high2 = sample["score_with_later_tests_95"]
+            lines += [
+                f"With the tests added after the run (`killed-since.yaml`: each survivor applied by hand to the "
+                f"later commit and caught), {sample['killed_with_later_tests']} of the sample's "
+                f"{sample['tested'] - sample['equivalent']} are killed: "
+                f"**{100 * sample['score_with_later_tests']:.1f} %** "
+                f"(95 % Wilson interval {100 * low2:.1f} to {100 * high2:.1f} %).",
+                "",
+            ]
     lines += []
     states = sorted({state for counts in summary["per_module"].values() for state in counts})
     lines += [
@@ -409,7 +443,9 @@ def main() -> None:
     from dfmpc.experiments.bench import machine
 
     status = {name: state for name, state in results().items() if counted(name, globs)}
-    survivors = verdicts(status, load_reasons(args.out / "equivalent.yaml"))
+    survivors = verdicts(
+        status, load_reasons(args.out / "equivalent.yaml"), load_reasons(args.out / "killed-since.yaml")
+    )
     summary = summarize(status, survivors, sample)
     mach = machine()
     meta = {
