@@ -52,14 +52,17 @@ def initial_environment_state(scenario, horizon, seed, randomize):
     return _STARTS[seed].copy()
 
 
-def roll_driver(scenario, horizon, driver, seed, randomize):
-    """One episode of the driver alone, with a random ego; returns inputs and states (integrated here)."""
+def roll_driver(scenario, horizon, driver, seed, randomize, before_step=None):
+    """One episode of the driver alone, with a random ego; returns inputs and states (integrated here).
+    ``before_step(t)`` runs before the driver's step ``t``."""
     rng = np.random.default_rng(seed)
     o = initial_environment_state(scenario, horizon, seed, randomize)
     x = np.array(scenario.x0)
     driver.reset(rng, scenario, o, horizon)
     inputs, states = [], [o]
     for t in range(EPISODE):
+        if before_step is not None:
+            before_step(t)
         u = rng.uniform(-6.0, 4.0, size=1)
         v = driver.act(t, o, x, u)
         x = scenario.A @ x + scenario.B @ u
@@ -333,39 +336,29 @@ def test_a_reactive_driver_whose_lps_fail_follows_its_last_plan_inside_the_sets(
     applies the continuation of its last solution for as many steps as they keep failing: the inputs
     are that plan's, step by step, and the humans stay in ``V`` and ``O(t)`` (checked here)."""
     driver = make_driver("adversarial")
-    rng = np.random.default_rng(0)
-    o, x = np.array(scenario.o0), np.array(scenario.x0)
-    driver.reset(rng, scenario, o, horizon)
     real = driver._choose
-    plans, inputs, states = [], [], [o]
-    for t in range(8):
-        if t < 3:
+    plans = []
 
-            def choose(W, *args):  # noqa: ANN001, ANN202  (the real LP, its point kept)
-                w = real(W, *args)
-                plans.append(w)
-                return w
-        elif failure == "no answer":
+    def kept(W, *args):  # noqa: ANN001, ANN202  (the real LP, its point kept)
+        w = real(W, *args)
+        plans.append(w)
+        return w
 
-            def choose(W, *args):  # noqa: ANN001, ANN202
-                return None
-        else:
+    def none(W, *args):  # noqa: ANN001, ANN202
+        return None
 
-            def choose(W, *args):  # noqa: ANN001, ANN202  (the LP's point, moved 1e-3 beyond its tightest row)
-                w = real(W, *args)
-                row = int(np.argmax(W.P @ w - W.q))
-                return w + W.P[row] * (W.q[row] - W.P[row] @ w + 1e-3) / float(W.P[row] @ W.P[row])
+    def outside(W, *args):  # noqa: ANN001, ANN202  (the LP's point, moved 1e-3 beyond its tightest row)
+        w = real(W, *args)
+        row = int(np.argmax(W.P @ w - W.q))
+        return w + W.P[row] * (W.q[row] - W.P[row] @ w + 1e-3) / float(W.P[row] @ W.P[row])
 
-        driver._choose = choose  # type: ignore[method-assign]
-        u = rng.uniform(-6.0, 4.0, size=1)
-        v = driver.act(t, o, x, u)
-        x = scenario.A @ x + scenario.B @ u
-        o = scenario.T @ o + scenario.S @ v
-        inputs.append(v)
-        states.append(o)
+    def before_step(t: int) -> None:  # from step 3 on the LPs fail
+        driver._choose = kept if t < 3 else none if failure == "no answer" else outside  # type: ignore[method-assign]
+
+    inputs, states = roll_driver(scenario, horizon, driver, 0, False, before_step=before_step)
     m_o = scenario.m_o
-    last = plans[-1]  # the plan of step 2: steps 3..7 follow it
-    for i, t in enumerate(range(3, 8)):
+    last = plans[-1]  # the plan of step 2: the steps after it follow it
+    for i, t in enumerate(range(3, EPISODE)):
         np.testing.assert_array_equal(inputs[t], np.clip(last[(i + 1) * m_o : (i + 2) * m_o], *_v_box(scenario)))
     assert_admissible(scenario, inputs, states)
 
