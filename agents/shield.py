@@ -80,6 +80,7 @@ from ..controllers.settings import ControllerSettings
 from ..core.errors import ValidationError
 from ..envs.statistics import ASSUMPTION_TOL, SafetyTally
 from ..ocp.first_step import StartBox
+from .adapters import AdapterFactory, StateAdapter, adapter_for
 
 log = logging.getLogger("dfmpc.shield")
 
@@ -159,24 +160,22 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     filter_name = "shield"
     controller: Controller
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, timing: bool = False, **recorded: Any) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        beta: float = 0.0,
+        timing: bool = False,
+        adapter: AdapterFactory | None = None,
+        **recorded: Any,
+    ) -> None:
         # recorded with the env's spec, so that gym.make(env.spec) (and check_env) rebuild the shield
+        if adapter is not None:
+            recorded["adapter"] = adapter
         gym.utils.RecordConstructorArgs.__init__(self, beta=beta, timing=timing, **recorded)
         gym.Wrapper.__init__(self, env)
-        base: Any = env.unwrapped
-        for attr in (
-            "scenario",
-            "state",
-            "initial_range",
-            "action_to_physical",
-            "physical_to_action",
-            "last_input",
-            "tally",
-        ):
-            if not hasattr(base, attr):
-                raise ValidationError(
-                    "env", "a dfmpc/Platoon-v0 environment (with scenario and state)", type(base).__name__
-                )
+        #: the environment as the shield sees it (:mod:`dfmpc.agents.adapters`): ``adapter(env)``, or
+        #: chosen by the environment's kind (dfmpc/Platoon-v0, highway-env's highway-v0)
+        self.adapter: StateAdapter = adapter_for(env, adapter)
         #: the wrappers between the shield and the environment, outermost first (:func:`check_wrappers`)
         self.wrappers = check_wrappers(env)
         if not (isinstance(beta, (int, float)) and beta >= 0 and np.isfinite(beta)):
@@ -193,13 +192,12 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def tally(self) -> SafetyTally:
         """The episode's safety tally: the environment's own (:attr:`~dfmpc.envs.platoon.PlatoonEnv.tally`),
         which counts its steps; the shield adds what answered each of them."""
-        return self.env.unwrapped.tally  # type: ignore[attr-defined, no-any-return]
+        return self.adapter.tally
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset()
-        if hasattr(self.env.unwrapped, "render_note"):
-            self.env.unwrapped.render_note = None
+        self.adapter.on_reset(info)
         return obs, info
 
     def filter(self, action: Any) -> tuple[np.ndarray, dict[str, Any]]:
@@ -211,7 +209,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         a = np.asarray(action, dtype=float).reshape(-1)
         if not np.all(np.isfinite(a)):
             raise ValidationError("action", "finite values", a)
-        base: Any = self.env.unwrapped
+        base = self.adapter
         proposed = np.asarray(base.action_to_physical(np.clip(a, -1.0, 1.0)), dtype=float).reshape(-1)
         x, o, k = base.state
         res = self._answer(x, o, k, proposed, offer)
@@ -249,7 +247,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         applied, sinfo = self.filter(action)
-        base: Any = self.env.unwrapped
+        base = self.adapter
         # float64 on purpose: a float32 round trip would move the applied input by ~1e-7 m/s^2,
         # enough to erase the solver's safety margin on active constraints
         inner_action = np.clip(base.physical_to_action(applied, exact=True), -1.0, 1.0)
@@ -258,11 +256,12 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
             + ("  (corrected)" if sinfo["intervened"] else "  (passed)"),
             bool(sinfo["intervened"]),
         )
-        if hasattr(base, "render_note"):
-            base.render_note = note  # drawn on the frames of render() / RecordVideo
+        if hasattr(self.env.unwrapped, "render_note"):
+            self.env.unwrapped.render_note = note  # drawn on the frames of render() / RecordVideo
         obs, reward, terminated, truncated, info = self.env.step(inner_action)
         self._check_applied(applied, np.asarray(base.last_input, float).reshape(-1))
         reward = float(reward)
+        base.on_step(info, reward, bool(terminated))
         if self.beta > 0:
             penalty = self.beta * sinfo["correction"]
             reward -= penalty
@@ -348,19 +347,20 @@ class DFMPCShield(Shield):
         action: str = "project",
         timing: bool = False,
         allow_infeasible_start: bool = False,
+        adapter: AdapterFactory | None = None,
         **filter_options: Any,
     ) -> None:
         recorded = {"mode": mode, "recovery": recovery, "action": action, **filter_options}
         if allow_infeasible_start:
             recorded["allow_infeasible_start"] = True
-        super().__init__(env, beta, timing, **recorded)
+        super().__init__(env, beta, timing, adapter, **recorded)
         if mode not in MODES:
             raise ValidationError("mode", f"one of {list(MODES)}", mode)
         if action not in ACTIONS:
             raise ValidationError("action", f"one of {list(ACTIONS)}", action)
         self.mode: Mode = mode  # type: ignore[assignment]
         self.action = action
-        base: Any = env.unwrapped
+        base = self.adapter
         sc = base.scenario
         if not allow_infeasible_start:
             _require_feasible_start(sc)
@@ -378,13 +378,13 @@ class DFMPCShield(Shield):
         candidate (Proposition 2), at the first step of an episode the first-step ``"mpc"`` policy,
         and where neither exists (a fallback dropped the plan, a start outside the box) the DFMPC's
         own solve; zeros when that fails too.  A residual agent's ``base="candidate"``."""
-        x, o, k = self.env.unwrapped.state  # type: ignore[attr-defined]
+        x, o, k = self.adapter.state
         filt = self.controller
         u = filt.candidate_input(o, k) if k > 0 else filt.first_step_input(x, o)
         if u is None:
             sol = filt.dfmpc.solve(x, o, k)
             u = np.asarray(sol.u0, float) if sol.feasible else None
-        return np.zeros(self.env.unwrapped.scenario.m) if u is None else np.asarray(u, float)  # type: ignore[attr-defined]
+        return np.zeros(self.adapter.scenario.m) if u is None else np.asarray(u, float)
 
     def _answer(self, x: Any, o: Any, k: int, proposed: np.ndarray, offer: Offer | None = None) -> StepResult:
         """The filter's state-level answer (:meth:`SafetyFilter.certify_action`); with
@@ -422,9 +422,16 @@ class NominalShield(Shield):
 
     filter_name = "nominal"
 
-    def __init__(self, env: gym.Env, beta: float = 0.0, solver: str = "PIQP", timing: bool = False) -> None:
-        super().__init__(env, beta, timing, solver=solver)
-        self.controller = BaselineController(NominalMPC(env.unwrapped.scenario, solver=solver))  # type: ignore[attr-defined]
+    def __init__(
+        self,
+        env: gym.Env,
+        beta: float = 0.0,
+        solver: str = "PIQP",
+        timing: bool = False,
+        adapter: AdapterFactory | None = None,
+    ) -> None:
+        super().__init__(env, beta, timing, adapter, solver=solver)
+        self.controller = BaselineController(NominalMPC(self.adapter.scenario, solver=solver))
 
 
 class CBFShield(Shield):
@@ -434,10 +441,16 @@ class CBFShield(Shield):
     filter_name = "cbf"
 
     def __init__(
-        self, env: gym.Env, beta: float = 0.0, gamma: float = 0.5, solver: str = "PIQP", timing: bool = False
+        self,
+        env: gym.Env,
+        beta: float = 0.0,
+        gamma: float = 0.5,
+        solver: str = "PIQP",
+        timing: bool = False,
+        adapter: AdapterFactory | None = None,
     ) -> None:
-        super().__init__(env, beta, timing, gamma=gamma, solver=solver)
-        self.controller = RobustCBFFilter(env.unwrapped.scenario, gamma=gamma, solver=solver)  # type: ignore[attr-defined]
+        super().__init__(env, beta, timing, adapter, gamma=gamma, solver=solver)
+        self.controller = RobustCBFFilter(self.adapter.scenario, gamma=gamma, solver=solver)
 
 
 def make_shield(

@@ -96,6 +96,10 @@ class PlatoonConfig:
     # positions and speeds relative to a frame moving with the traffic (no light; the ego's target
     # x = 0 is a point moving at the frame's speed)
     red_light: bool = True
+    # how the double integrators are sampled: "exact" (zero-order hold, p+ = p + dt v + dt^2/2 a: the
+    # paper) or "euler" (p+ = p + dt v, v+ = v + dt a: the update of highway-env's vehicles, so that
+    # its states follow the model exactly)
+    discretization: Literal["exact", "euler"] = "exact"
 
 
 @dataclass(frozen=True)
@@ -431,7 +435,7 @@ def _platoon_matrices(p: PlatoonConfig, N: int):  # type: ignore[no-untyped-def]
     if tau <= 0:
         raise ValidationError("platoon.tau", "a positive time-to-collision constant [s]", tau)
     A = np.array([[1.0, dt], [0.0, 1.0]])
-    B = np.array([[dt**2 / 2], [dt]])
+    B = np.array([[dt**2 / 2 if p.discretization == "exact" else 0.0], [dt]])
     T = np.kron(np.eye(2), A)
     S = np.kron(np.eye(2), B)
     F = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, tau], [-1, -tau]], float)

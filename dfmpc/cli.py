@@ -13,6 +13,7 @@ Subcommands (each imports its layer lazily)::
     dfmpc experiment NAME --out DIR            a training grid: learning curves, baselines, evaluation
     dfmpc video --controller ... --out DIR     one rendered episode as a GIF, MP4 or frame strip
     dfmpc calibrate --driver D --out DIR       prediction sets fitted to a driver; the trade-off of set widths
+    dfmpc highway --out DIR                    the shield on highway-env's highway-v0 against its IDM ego
 
 One name per meaning: ``--scenario`` (a built-in name or a YAML path) on every command that takes a
 scenario, ``--out`` always a folder, ``--timesteps`` the training steps and ``--episode-steps`` an
@@ -455,6 +456,54 @@ class Calibrate(Command):
         return calibrate_command(args.driver, args.out, args.overwrite, args.quantiles, self.options(args))
 
 
+class Highway(Command):
+    name = "highway"
+    help = "the shield on highway-env's highway-v0: IDM, random and SAC egos with and without it"
+    description = (
+        "Evaluate highway-env's IDM ego, uniform random actions and SAC trained behind the certified\n"
+        "DFMPC shield on highway-v0 (longitudinal control, the highway scenario's adapter) over the same\n"
+        "held-out episodes: collisions, violations, assumption failures (cut-ins), interventions.\n"
+        "Writes DIR/agents/*.json (resumable), DIR/highway.{json,md} and DIR/highway.gif."
+    )
+
+    def arguments(self, p: argparse.ArgumentParser) -> None:
+        from .experiments.highway import AGENTS
+
+        p.add_argument("--episodes", type=int, default=200, help="evaluation episodes per agent")
+        p.add_argument("--timesteps", type=int, default=10_000, help="SAC's training steps behind the shield")
+        p.add_argument("--seed", type=int, default=0, help="training seeds seed+i, evaluation seeds seed+10000+i")
+        p.add_argument("--agents", default=",".join(AGENTS), help=f"comma-separated, from {','.join(AGENTS)}")
+        p.add_argument("--workers", type=int, default=2, help="agents evaluated in parallel processes")
+        _flag(p, "--no-gif", "skip the GIF of one shielded episode")
+        _flag(p, "--resume", "continue in DIR: agents already evaluated are kept")
+        _out_args(p, "agents/*.json, highway.{json,md}, highway.gif, sac-shield.zip")
+        _scenario_option(p, default="highway")
+
+    def options(self, args: argparse.Namespace) -> Any:
+        from .experiments.highway import HighwayOptions
+
+        return HighwayOptions(
+            episodes=args.episodes,
+            seed=args.seed,
+            scenario=args.scenario,
+            train_steps=args.timesteps,
+            workers=args.workers,
+            gif=not args.no_gif,
+        )
+
+    def run(self, args: argparse.Namespace) -> int:
+        from .experiments.highway import highway_command
+
+        options = self.options(args)
+        out = _out_dir(args)
+        if args.overwrite and not args.resume:
+            import shutil
+
+            shutil.rmtree(out / "agents", ignore_errors=True)
+            (out / "sac-shield.zip").unlink(missing_ok=True)
+        return highway_command(out, options, tuple(a for a in args.agents.split(",") if a))
+
+
 class Soak(Command):
     name = "soak"
     help = "many shielded random-policy episodes; violations, fallbacks, failures"
@@ -632,7 +681,7 @@ class Video(Command):
 
 #: The subcommands, in the order of ``dfmpc --help``.
 COMMANDS: tuple[Command, ...] = (
-    Check(), Solve(), Bench(), Reproduce(), Train(), Evaluate(), Calibrate(), Soak(), Experiment(), Video(),
+    Check(), Solve(), Bench(), Reproduce(), Train(), Evaluate(), Calibrate(), Soak(), Experiment(), Video(), Highway(),
 )  # fmt: skip
 
 

@@ -48,6 +48,8 @@ from ..core.errors import ValidationError
 from ..core.files import write_atomic
 from .provenance import source_commit
 
+#: the ``--driver`` that observes highway-env's highway-v0 instead of a dfmpc/Platoon-v0 driver
+HIGHWAY = "highway-env"
 #: the target region's rows that ``--fit-target`` widens
 TARGET_ROWS = (
     "leader_position_min",
@@ -148,8 +150,15 @@ def observe(
     driver: str, controller: str, episodes: int, seed: int, scenario: str, progress: bool, random_start: bool = False
 ) -> dict[str, Any]:
     """Run the driver with the ego controller; every step's ``(t, o_t, v_t)``; ``random_start``
-    draws each episode's initial state (a deterministic driver otherwise repeats one episode)."""
+    draws each episode's initial state (a deterministic driver otherwise repeats one episode).
+    ``driver="highway-env"`` observes highway-env's ``highway-v0`` through the shield's adapter
+    (:func:`dfmpc.experiments.highway.observe`; the controller may also be ``idm``)."""
     import gymnasium as gym
+
+    if driver == HIGHWAY:
+        from .highway import observe as observe_highway
+
+        return observe_highway(controller, episodes, seed, scenario, progress)
 
     from ..controllers.factory import make_controller
     from ..envs.registry import parse_driver_spec
@@ -377,6 +386,9 @@ def _assess(
         row.update(check_passes=False, dfmpc_feasible_k0=False, note=f"{type(exc).__name__}: {exc}")
         return row
     if not (opts.eval_episodes and row["dfmpc_feasible_k0"]):
+        return row
+    if driver == HIGHWAY:
+        row["note"] = "evaluated on highway-v0 by dfmpc highway --scenario FILE"
         return row
     try:
         res = evaluate(
