@@ -127,7 +127,8 @@ class HighwayAdapter:
                 raise ValidationError(name, "a finite number" + (" > 0 [m]" if low == 0 else " [m/s]"), value)
         self.far = float(far)
         self.frame_lag = float(frame_lag)
-        self._check_config(self.env.config)
+        base: Any = self.env
+        self._check_config(base.config)
         lo, hi = (float(v[0]) for v in self._scenario.U.bounding_box())
         self._lo, self._hi = lo, hi
         self._tally = SafetyTally()

@@ -201,7 +201,7 @@ def write_table(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> 
 
 def record_gif(out: Path, scenario: str, model: Any, seed: int) -> Path:
     """One episode of the shielded agent (``sac+shield`` when trained, else ``random+shield``) as a GIF."""
-    from .video import _write_gif
+    from .video import write_gif
 
     env = make_env(scenario, shield=True, render=True)
     obs, _ = env.reset(seed=seed + HELD_OUT)
@@ -215,7 +215,7 @@ def record_gif(out: Path, scenario: str, model: Any, seed: int) -> Path:
         frames.append(env.render())
         done = term or trunc
     env.close()
-    return _write_gif(out / "highway.gif", frames, fps=10.0)
+    return write_gif(out / "highway.gif", frames, fps=10.0)
 
 
 def _run_agent(args: tuple[str, int, int, str, str | None]) -> dict[str, Any]:

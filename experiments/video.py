@@ -82,7 +82,7 @@ def record_episode(
         shutil.rmtree(produced.parent, ignore_errors=True)
         written.append(out)
     elif suffix == ".gif":
-        written.append(_write_gif(out, frames, opts.fps))
+        written.append(write_gif(out, frames, opts.fps))
     if opts.strip or suffix == ".png":
         target = out if suffix == ".png" else out.with_name(out.stem + ".strip.png")
         written.append(_write_strip(target, frames, opts.strip or 6))
@@ -135,7 +135,7 @@ def _play(env: Any, spec: Any, seed: int) -> tuple[list[Any], dict[str, Any]]:
     return frames, totals
 
 
-def _write_gif(out: Path, frames: list[Any], fps: float) -> Path:
+def write_gif(out: Path, frames: list[Any], fps: float) -> Path:
     """The frames as an endlessly looping GIF at ``fps`` frames per second."""
     from PIL import Image
 
