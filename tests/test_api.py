@@ -187,6 +187,9 @@ def test_every_commands_options_are_built_field_by_field_from_its_flags():
                         "backend": "ray"}),
         "video": (["video", "--seed", "3", "--episode-steps", "4", "--strip", "2", "--scenario", "s", "--out", "x"],
                   {"seed": 3, "steps": 4, "strip": 2, "scenario": "s"}),
+        "highway": (["highway", "--episodes", "3", "--timesteps", "9", "--seed", "4", "--workers", "1", "--no-gif",
+                     "--scenario", "s", "--out", "x"],
+                    {"episodes": 3, "train_steps": 9, "seed": 4, "workers": 1, "gif": False, "scenario": "s"}),
     }  # fmt: skip
     for command in COMMANDS:
         if not hasattr(command, "options"):
