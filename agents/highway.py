@@ -7,13 +7,12 @@ acceleration only (``ContinuousAction`` with ``longitudinal=True, lateral=False`
 the ego's lane (``road.neighbour_vehicles``), highway-env's ``IDMVehicle`` objects, which follow IDM
 and change lanes with MOBIL.  Positions are the cars' centres along the road (all highway-env cars are
 5 m long, so a centre gap is a bumper-to-bumper gap plus 5 m), relative to a frame that starts at the
-ego's position and moves at ``v_f``, the leader's initial speed less ``frame_lag`` or the ego's own
-if that is lower (and when it has no leader); speeds are relative to ``v_f``.  So the ego's
-``x = (p - p_0 - v_f k dt, v - v_f)`` and its target ``x = 0`` is to drive a little slower than the
-leader did at the start, where it started.  The lag keeps the leader ahead of that target: highway-env's
-IDM cars slow down behind the traffic ahead of them (the leader's speed fell by a median 2 m/s over
-an episode in the observations of docs/highway.md), and a leader drifting back onto the ego's target
-would leave the target region of ``O(t)``.
+ego's position and moves at ``v_f``, the ego's initial speed less ``frame_lag``; speeds are relative
+to ``v_f``.  So the ego's ``x = (p - p_0 - v_f k dt, v - v_f)`` and its target ``x = 0`` is to drive
+a little slower than it started, where a car that left at that speed would be.  The lag keeps the
+traffic ahead of that target: highway-env's IDM cars slow down behind the cars ahead of them, and a
+leader that drifts back onto the ego's target leaves the target region of ``O(t)`` (docs/highway.md
+measures how often).
 
 **Matching the model.**  highway-env's ``Vehicle.step`` is the Euler update ``p+ = p + dt v``,
 ``v+ = v + dt a``: the scenario says ``discretization: euler``, and :func:`highway_config` runs one
@@ -112,11 +111,11 @@ class HighwayAdapter:
     far:
         Where a missing leader (follower) stands, ahead of (behind) the frame's origin [m].
     frame_lag:
-        How much slower than the leader's initial speed the frame moves [m/s].
+        How much slower than the ego's initial speed the frame moves [m/s].
     """
 
     def __init__(
-        self, env: gym.Env, scenario: str | Scenario = SCENARIO, far: float = 100.0, frame_lag: float = 4.0
+        self, env: gym.Env, scenario: str | Scenario = SCENARIO, far: float = 100.0, frame_lag: float = 5.0
     ) -> None:
         self.env: Any = env.unwrapped
         self._scenario = _scenario(scenario)
@@ -205,11 +204,8 @@ class HighwayAdapter:
 
     def on_reset(self, info: dict[str, Any]) -> None:
         ego = self.env.vehicle
-        front, _ = self.env.road.neighbour_vehicles(ego, ego.lane_index)
         self._p0 = float(ego.position[0])
-        self._vf = (
-            float(_speed(ego)) if front is None else min(float(_speed(ego)), float(_speed(front)) - self.frame_lag)
-        )
+        self._vf = float(_speed(ego)) - self.frame_lag
         self.start_speed = float(_speed(ego))
         self._k = 0
         self._tally = SafetyTally()

@@ -18,7 +18,7 @@ from independent import disturbance_to_state, worst_case_rows
 
 from dfmpc import SafetyFilter
 
-DT = 0.1  # the highway scenario's step [s], written here
+DT = 0.2  # the highway scenario's step [s], written here
 ROW_TOL = 1e-7
 
 
@@ -63,8 +63,7 @@ def test_the_state_is_highway_envs_cars_in_the_moving_frame(highway):
 
 def test_the_first_shielded_input_is_certified_by_separate_lps(highway):
     """At k = 0 the shield's input is the state-level filter's at the adapter's state, and its plan keeps
-    every robust row, maximised by separate LPs over the admissible set (at a start inside the sets:
-    seed 1's leader is too close for O(t)'s target region, W_0 is empty and the recovery answers)."""
+    every robust row, maximised by separate LPs over the admissible set."""
     shield = DFMPCShield(make())
     shield.reset(seed=0)
     x, o, k = shield.adapter.state
