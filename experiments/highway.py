@@ -30,6 +30,7 @@ import numpy as np
 
 from ..core.errors import ValidationError
 from ..core.files import write_atomic
+from ..envs.statistics import ASSUMPTION_TOL
 from .intervals import wilson_interval
 from .provenance import source_commit
 
@@ -100,10 +101,15 @@ def run_episodes(
         obs, _ = env.reset(seed=seed + HELD_OUT + i)
         env.last_obs = obs
         done, crashed, speeds, changes = False, False, [], 0
+        held, in_set_violations, in_set_crash = True, 0, False
         while not done:
             obs, _, term, trunc, info = env.step(_policy(agent, env, rng, model))
             env.last_obs = obs
+            # the guarantee covers the steps before the humans first leave the sets
+            held &= float(info["assumption_violation"]) <= ASSUMPTION_TOL
             crashed |= bool(info["crashed"])
+            in_set_crash |= held and bool(info["crashed"])
+            in_set_violations += int(held and float(info["cost"]) > 0)
             changes += int(info["neighbour_change"])
             speeds.append(float(env.unwrapped.vehicle.speed))
             done = term or trunc
@@ -111,6 +117,9 @@ def run_episodes(
             {
                 **env.adapter.tally.summary(),
                 "crashed": crashed,
+                "crashed_in_set": in_set_crash,
+                "violations_in_set": in_set_violations,
+                "assumption_held": held,
                 "neighbour_changes": changes,
                 "mean_speed": float(np.mean(speeds)),
             }
@@ -145,8 +154,11 @@ def summarize(result: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"agent": result["agent"], "episodes": n, "steps": steps}
     counts = {
         "collision_episodes": (crashes, n),
+        "collision_in_set_episodes": (sum(bool(e["crashed_in_set"]) for e in eps), n),
         "violation_episodes": (sum(e["violations"] > 0 for e in eps), n),
         "violation_steps": (sum(e["violations"] for e in eps), steps),
+        "violation_steps_in_set": (sum(e["violations_in_set"] for e in eps), steps),
+        "assumption_held_episodes": (sum(bool(e["assumption_held"]) for e in eps), n),
         "assumption_failure_steps": (sum(e["assumption_failures"] for e in eps), steps),
         "intervention_steps": (sum(e["interventions"] for e in eps), steps),
         "fallback_steps": (sum(e["fallbacks"] for e in eps), steps),
@@ -163,8 +175,11 @@ def summarize(result: dict[str, Any]) -> dict[str, Any]:
 
 COLUMNS = (
     ("collision_episodes", "collisions (episodes)"),
+    ("collision_in_set_episodes", "collisions before any assumption failure (episodes)"),
     ("violation_episodes", "episodes with a violation"),
     ("violation_steps", "violations (steps)"),
+    ("violation_steps_in_set", "violations before any assumption failure (steps)"),
+    ("assumption_held_episodes", "episodes inside the sets throughout"),
     ("assumption_failure_steps", "assumption failures (steps)"),
     ("intervention_steps", "interventions (steps)"),
     ("fallback_steps", "fallbacks (steps)"),
@@ -180,7 +195,8 @@ def write_table(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> 
         "Rates are shares of episodes or steps, with 95 % Wilson intervals in brackets; a violation is a step "
         "whose state breaks a row of F x + G o <= g (gaps of 10 m centre to centre, time to collision, the "
         "ego's relative speed); an assumption failure is a step where the humans left V or O(t) or the "
-        "vehicle ahead or behind changed (cut-ins).",
+        "vehicle ahead or behind changed (cut-ins). The shield's guarantee covers the steps before the "
+        "first assumption failure of an episode.",
         "",
         head,
         "|" + "---|" * (len(COLUMNS) + 4),
