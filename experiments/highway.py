@@ -12,9 +12,13 @@ Each agent's episodes are counted by the adapter (:class:`~dfmpc.agents.highway.
 also for the unshielded agents): collisions (highway-env's ``crashed``), steps that violate a row of
 ``F x + G o <= g`` (the gaps and time-to-collision rows, and the ego's speed rows), assumption
 failures (the humans left ``V`` or ``O(t)``, or a cut-in or a car leaving the lane changed the
-neighbour), interventions and fallbacks.  Results go to ``--out``: ``agents/<agent>.json`` per agent
-(a second run skips the agents done: resumable), ``highway.{json,md}`` and a GIF of one shielded
-episode.  :func:`observe` gives ``dfmpc calibrate --driver highway-env`` its observations.
+neighbour), interventions and fallbacks.  The shield's guarantee covers the *episodes inside the
+sets*, where the humans kept ``V`` and ``O(t)`` at every step; a step inside the sets may still
+start a future that leaves them (``W_k`` is then empty before the failure shows), so violations
+before an episode's first failure are not covered.  Results go to ``--out``: ``agents/<agent>.json``
+per agent with its commit (a second run skips the agents done: resumable), ``highway.{json,md}``
+and a GIF of one shielded episode.
+:func:`observe` gives ``dfmpc calibrate --driver highway-env`` its observations.
 """
 
 from __future__ import annotations
@@ -101,15 +105,12 @@ def run_episodes(
         obs, _ = env.reset(seed=seed + HELD_OUT + i)
         env.last_obs = obs
         done, crashed, speeds, changes = False, False, [], 0
-        held, in_set_violations, in_set_crash = True, 0, False
+        held = True
         while not done:
             obs, _, term, trunc, info = env.step(_policy(agent, env, rng, model))
             env.last_obs = obs
-            # the guarantee covers the steps before the humans first leave the sets
             held &= float(info["assumption_violation"]) <= ASSUMPTION_TOL
             crashed |= bool(info["crashed"])
-            in_set_crash |= held and bool(info["crashed"])
-            in_set_violations += int(held and float(info["cost"]) > 0)
             changes += int(info["neighbour_change"])
             speeds.append(float(env.unwrapped.vehicle.speed))
             done = term or trunc
@@ -117,8 +118,6 @@ def run_episodes(
             {
                 **env.adapter.tally.summary(),
                 "crashed": crashed,
-                "crashed_in_set": in_set_crash,
-                "violations_in_set": in_set_violations,
                 "assumption_held": held,
                 "neighbour_changes": changes,
                 "mean_speed": float(np.mean(speeds)),
@@ -127,7 +126,7 @@ def run_episodes(
         bar.update(1)
     bar.close()
     env.close()
-    return {"agent": agent, "wall_seconds": time.perf_counter() - t0, "episodes": rows}
+    return {"agent": agent, "commit": source_commit(), "wall_seconds": time.perf_counter() - t0, "episodes": rows}
 
 
 def train_sac(steps: int, seed: int, scenario: str, path: Path) -> Any:
@@ -150,15 +149,18 @@ def summarize(result: dict[str, Any]) -> dict[str, Any]:
     """One row of the table: rates with 95 % Wilson intervals."""
     eps = result["episodes"]
     n, steps = len(eps), sum(e["steps"] for e in eps)
-    crashes = sum(bool(e["crashed"]) for e in eps)
+    # the guarantee covers an episode whose humans stay in the sets throughout: a step inside V and
+    # O(t) can still start a future that leaves them (then W_k is empty before the failure shows)
+    inside = [e for e in eps if e["assumption_held"]]
+    inside_steps = sum(e["steps"] for e in inside)
     row: dict[str, Any] = {"agent": result["agent"], "episodes": n, "steps": steps}
     counts = {
-        "collision_episodes": (crashes, n),
-        "collision_in_set_episodes": (sum(bool(e["crashed_in_set"]) for e in eps), n),
+        "collision_episodes": (sum(bool(e["crashed"]) for e in eps), n),
         "violation_episodes": (sum(e["violations"] > 0 for e in eps), n),
         "violation_steps": (sum(e["violations"] for e in eps), steps),
-        "violation_steps_in_set": (sum(e["violations_in_set"] for e in eps), steps),
-        "assumption_held_episodes": (sum(bool(e["assumption_held"]) for e in eps), n),
+        "assumption_held_episodes": (len(inside), n),
+        "collision_episodes_inside": (sum(bool(e["crashed"]) for e in inside), len(inside)),
+        "violation_steps_inside": (sum(e["violations"] for e in inside), inside_steps),
         "assumption_failure_steps": (sum(e["assumption_failures"] for e in eps), steps),
         "intervention_steps": (sum(e["interventions"] for e in eps), steps),
         "fallback_steps": (sum(e["fallbacks"] for e in eps), steps),
@@ -175,11 +177,11 @@ def summarize(result: dict[str, Any]) -> dict[str, Any]:
 
 COLUMNS = (
     ("collision_episodes", "collisions (episodes)"),
-    ("collision_in_set_episodes", "collisions before any assumption failure (episodes)"),
     ("violation_episodes", "episodes with a violation"),
     ("violation_steps", "violations (steps)"),
-    ("violation_steps_in_set", "violations before any assumption failure (steps)"),
-    ("assumption_held_episodes", "episodes inside the sets throughout"),
+    ("assumption_held_episodes", "episodes inside the sets"),
+    ("collision_episodes_inside", "collisions, episodes inside"),
+    ("violation_steps_inside", "violations, episodes inside (steps)"),
     ("assumption_failure_steps", "assumption failures (steps)"),
     ("intervention_steps", "interventions (steps)"),
     ("fallback_steps", "fallbacks (steps)"),
@@ -195,8 +197,8 @@ def write_table(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> 
         "Rates are shares of episodes or steps, with 95 % Wilson intervals in brackets; a violation is a step "
         "whose state breaks a row of F x + G o <= g (gaps of 10 m centre to centre, time to collision, the "
         "ego's relative speed); an assumption failure is a step where the humans left V or O(t) or the "
-        "vehicle ahead or behind changed (cut-ins). The shield's guarantee covers the steps before the "
-        "first assumption failure of an episode.",
+        "vehicle ahead or behind changed (cut-ins). The shield's guarantee covers the episodes inside the "
+        "sets: the humans stayed in V and O(t) at every step.",
         "",
         head,
         "|" + "---|" * (len(COLUMNS) + 4),
@@ -208,7 +210,11 @@ def write_table(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> 
             + " | ".join(cells)
             + f" | {r['max_violation']:.3g} | {r['mean_speed']:.2f} | {r['steps_per_second']:.1f} |"
         )
-    lines += ["", f"`{meta['command']}` at {meta['commit']}, {meta['date']}, on {meta['machine']}."]
+    lines += [
+        "",
+        f"`{meta['command']}`: episodes run at {meta['episodes_commit']}, table at {meta['commit']}, "
+        f"{meta['date']}, on {meta['machine']}.",
+    ]
     text = "\n".join(lines) + "\n"
     write_atomic(out / "highway.md", text)
     write_atomic(out / "highway.json", json.dumps({"meta": meta, "rows": rows}, indent=2))
@@ -275,13 +281,15 @@ def highway_command(out: str | Path, options: HighwayOptions, agents: tuple[str,
             print(
                 f"{result['agent']}: {len(result['episodes'])} episodes in {result['wall_seconds']:.0f} s", flush=True
             )
-    rows = [summarize(json.loads((out / "agents" / f"{a.replace('+', '-')}.json").read_text())) for a in agents]
+    results = [json.loads((out / "agents" / f"{a.replace('+', '-')}.json").read_text()) for a in agents]
+    rows = [summarize(r) for r in results]
     m = machine()
     meta = {
         "command": (
             f"dfmpc highway --episodes {options.episodes} --seed {options.seed} --timesteps {options.train_steps}"
         ),
         "commit": source_commit(),
+        "episodes_commit": ", ".join(sorted({str(r.get("commit", "unknown")) for r in results})),
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{m.get('cpus', '?')} cores, {m.get('cpu', platform.processor() or '?')}",
         "scenario": options.scenario,

@@ -202,13 +202,14 @@ def test_a_failed_first_solve_falls_back_to_the_certified_first_step_policy(pape
 
 
 # ----------------------------------------------------------------------------- offered policies
-def _dfmpc_inputs_behind_the_shield(paper, offer: str | None):
-    """``uniform``'s seed 3 from its random start (10 steps): the DFMPC's own input proposed to the
+def _dfmpc_inputs_behind_the_shield(paper, offer: str | None, steps: int = 10):
+    """``uniform``'s seed 3 from its random start (``steps`` steps): the DFMPC's own input proposed to the
     certified shield at every step, its policy offered (``offer="own"``), offered with every first
     input raised by 3 m/s² (``"raised"``), or not at all (``None``).  Yields ``(x, o, k, info, sol,
     plan)``: the step's state, the shield's info, the DFMPC's solve and the plan the shield applied."""
     env = DFMPCShield(
-        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True, episode_steps=10), mode="certified"
+        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=True, episode_steps=steps),
+        mode="certified",
     )
     solver, base = DFMPC(paper), env.unwrapped
     env.reset(seed=3)
@@ -241,7 +242,8 @@ def test_an_offered_policy_is_certified_and_its_own_input_then_passes(paper):
         assert _worst(paper, *plan, x, o, k) <= ROW_TOL
 
 
-def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog):
+@pytest.mark.parametrize("steps", [5, pytest.param(10, marks=pytest.mark.slow)])
+def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog, steps):
     """Every first input raised by 3 m/s², and that raised input proposed: rows break (the separate
     LPs say so at every step), so the shield must not apply that policy.  The applied input is the
     first input of the shield's plan, and that plan keeps every row by the separate LPs; at the first
@@ -249,10 +251,10 @@ def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog):
     Each refusal is also logged.  (The refusal's LPs leave certificates in the row oracle, so later
     certified intervals can differ from a run without the offer; they stay certified.)"""
     with caplog.at_level(logging.INFO, logger="dfmpc.controllers"):
-        steps = list(_dfmpc_inputs_behind_the_shield(paper, "raised"))
+        answers = list(_dfmpc_inputs_behind_the_shield(paper, "raised", steps))
     refusals = {int(m.split(":")[0][2:]) for m in caplog.messages if "policy 'offered' is not certified" in m}
-    assert len(steps) == 10
-    for x, o, k, info, sol, (mu, M) in steps:
+    assert len(answers) == steps
+    for x, o, k, info, sol, (mu, M) in answers:
         assert _worst(paper, np.array(sol.mu) + 3.0, np.array(sol.M), x, o, k) > 1.0
         assert info["shield"]["applied"][0] == mu[0]  # the applied input starts the plan checked here
         assert _worst(paper, mu, M, x, o, k) <= ROW_TOL

@@ -88,6 +88,7 @@ for a in np.random.default_rng(3).uniform(-1, 1, size=(4, 1)).astype(np.float32)
 """
 
 
+@pytest.mark.slow  # about 12 s; the default tier's fresh-process replays (test_replayable) are its siblings
 def test_a_new_shield_answers_the_same_after_other_envs_in_its_process():
     """Environments of one process share per-scenario caches.  Values cached by shielded episodes
     that ran under the process's threaded BLAS moved a later training env's applied input by 8.5e-12

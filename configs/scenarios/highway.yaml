@@ -8,7 +8,8 @@
 # step per 0.2 s policy step.
 # V and the driving rows of O(t) are the q = 0.99 fit of
 #   dfmpc calibrate --driver highway-env --controller nominal-mpc --episodes 40 --eval-episodes 0 \
-#     --quantiles 0.99 --scenario <this file with V = [-5, 3], speeds [-10, 10], gap 25, speed difference 10>
+#     --quantiles 0.99 --scenario docs/highway/calibrate/highway-base.yaml (this file with V = [-5, 3],
+#     speeds [-10, 10], gap 25, speed difference 10)
 # (observations of highway-env 1.12.2's IDM cars around an ego that tracks the frame, docs/highway.md);
 # the target region and X_f are the design's (dfmpc check: all assumptions hold).
 name: highway
