@@ -167,6 +167,7 @@ def test_calibrate_evaluates_the_fitted_scenario(tmp_path):
     assert q1["dfmpc_violation_rate"] == pytest.approx(recs[0]["violations"] / recs[0]["steps"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(sumo_available() is not None, reason=str(sumo_available()))
 def test_fit_target_widens_the_target_region_to_the_observations(tmp_path):
     """With ``fit_target`` the hull's O(t) contains every observed state from t = 1 on, the target

@@ -242,7 +242,7 @@ def test_an_offered_policy_is_certified_and_its_own_input_then_passes(paper):
         assert _worst(paper, *plan, x, o, k) <= ROW_TOL
 
 
-@pytest.mark.parametrize("steps", [5, pytest.param(10, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("steps", [3, pytest.param(10, marks=pytest.mark.slow)])
 def test_an_offered_policy_that_breaks_a_row_is_refused(paper, caplog, steps):
     """Every first input raised by 3 m/s², and that raised input proposed: rows break (the separate
     LPs say so at every step), so the shield must not apply that policy.  The applied input is the

@@ -397,6 +397,7 @@ def _hidden(out: Path):
     return block()
 
 
+@pytest.mark.slow
 def test_a_moved_experiment_resumes_summarizes_and_evaluates(grid, tmp_path):
     """The grid copied elsewhere and its first folder out of the way: ``--resume`` trains and evaluates
     nothing again and writes the same summary; the README's table of the copy is the original's; a

@@ -104,6 +104,7 @@ def test_ctrl_c_in_train_checkpoints_exits_130_and_says_how_to_resume(tmp_path):
     assert res.returncode == 0 and "holds no checkpoint" in res.stdout
 
 
+@pytest.mark.slow
 def test_pool_workers_end_when_their_parent_is_killed(tmp_path):
     """SIGKILL of an evaluation with --jobs 2: its worker processes end within seconds."""
     script = tmp_path / "run.py"

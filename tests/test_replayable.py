@@ -47,7 +47,7 @@ def check_replays(mode: str, driver: str, before: int) -> None:
     "mode, driver",
     [
         ("certified", "uniform"),
-        ("certified", "adversarial"),
+        pytest.param("certified", "adversarial", marks=pytest.mark.slow),
         ("exact", "uniform"),
         pytest.param("exact", "adversarial", marks=pytest.mark.slow),
     ],

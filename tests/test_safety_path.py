@@ -54,7 +54,7 @@ def first_step_file(paper, tmp_path_factory):
     return path
 
 
-@pytest.mark.parametrize("mode", ["certified", "exact"])
+@pytest.mark.parametrize("mode", ["certified", pytest.param("exact", marks=pytest.mark.slow)])
 def test_a_well_formed_but_wrong_first_step_cache_is_refused_and_the_input_stays_safe(
     paper, start, first_step_file, tmp_path, caplog, mode
 ):

@@ -134,7 +134,7 @@ def test_a_wrong_gain_certificate_is_refused(paper, reference):
     assert seen_wrong > 0
 
 
-@pytest.mark.parametrize("replayable", [False, True])
+@pytest.mark.parametrize("replayable", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_first_step_cache_is_exact_and_used_on_repeats(paper, reference, replayable):
     """Without replayable episodes the exact filter remembers a start's interval from its second
     visit on; a replayable filter forgets it at every reset (its ends come from solves warm-started
