@@ -101,17 +101,11 @@ def highway_config(scenario: str | Scenario = SCENARIO, **overrides: Any) -> dic
 class HighwayAdapter:
     """highway-env's ``highway-v0`` as a :class:`~dfmpc.agents.adapters.StateAdapter` (module docstring).
 
-    Parameters
-    ----------
-    env:
-        A highway-env environment configured by :func:`highway_config` (checked).
-    scenario:
-        A platoon scenario with ``discretization: euler`` and no red light (default: the built-in
-        ``highway``, whose sets were fitted to highway-env's IDM, docs/highway.md).
-    far:
-        Where a missing leader (follower) stands, ahead of (behind) the frame's origin [m].
-    frame_lag:
-        How much slower than the ego's initial speed the frame moves [m/s].
+    ``env`` is a highway-env environment configured by :func:`highway_config` (checked); ``scenario``
+    a platoon scenario with ``discretization: euler`` and no red light (default: the built-in
+    ``highway``, whose sets were fitted to highway-env's IDM, docs/highway.md); ``far`` where a missing
+    leader (follower) stands, ahead of (behind) the frame's origin [m]; ``frame_lag`` how much slower
+    than the ego's initial speed the frame moves [m/s].
     """
 
     def __init__(

@@ -153,16 +153,21 @@ def observe(
     draws each episode's initial state (a deterministic driver otherwise repeats one episode).
     ``driver="highway-env"`` observes highway-env's ``highway-v0`` through the shield's adapter
     (:func:`dfmpc.experiments.highway.observe`; the controller may also be ``idm``)."""
-    import gymnasium as gym
-
     if driver == HIGHWAY:
         from .highway import observe as observe_highway
 
         return observe_highway(controller, episodes, seed, scenario, progress)
+    return _observe_platoon(driver, controller, episodes, seed, scenario, progress, random_start)
+
+
+def _observe_platoon(
+    driver: str, controller: str, episodes: int, seed: int, scenario: str, progress: bool, random_start: bool
+) -> dict[str, Any]:
+    """:func:`observe` on ``dfmpc/Platoon-v0`` with the named driver."""
+    import gymnasium as gym
 
     from ..controllers.factory import make_controller
     from ..envs.registry import parse_driver_spec
-    from .backends import progress_bar
 
     name, options = parse_driver_spec(driver, "--driver")
     env = gym.make(
@@ -175,41 +180,15 @@ def observe(
     base: Any = env.unwrapped
     sc = base.scenario
     ctrl = make_controller(controller, sc) if controller not in ("random", "brake") else None
-    rng = np.random.default_rng(seed)
-    rows: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-    bar = progress_bar(episodes, "observe", "ep", progress)
-    for ep in range(episodes):
-        env.reset(seed=seed * 1_000_003 + ep)
-        if ctrl is not None:
-            ctrl.reset()
-        done = False
-        while not done:
-            x, o, k = base.state
-            if ctrl is not None:
-                action = base.physical_to_action(ctrl.act(x, o, k).u, exact=True)
-            elif controller == "random":
-                action = rng.uniform(-1, 1, 1).astype(np.float32)
-            else:  # brake: decelerate to standstill and hold
-                action = base.physical_to_action(brake_input(sc, x), exact=True)
-            _, _, term, trunc, info = env.step(action)
-            rows.append((ep, int(k), o.copy(), np.asarray(info["v"], float).copy()))
-            done = term or trunc
-        bar.update(1)
-    bar.close()
-    env.close()
-    t = np.array([r[1] for r in rows])
-    target = sc.N if getattr(sc, "target_time", None) is None else int(sc.target_time)
-    return {
-        "episode": np.array([r[0] for r in rows]),
-        "t": t,
-        "o": np.array([r[2] for r in rows]),
-        "v": np.array([r[3] for r in rows]),
-        # O(t) of the driving phase applies to o_t for 1 <= t <= N - 1 (o_0 is the given start),
-        # the target region from the target time on
-        "driving": (t >= 1) & (t < target),
-        "target": t >= target,
-        "o0": np.asarray(sc.o0, float),
-    }
+
+    def other(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if controller == "random":
+            return rng.uniform(-1, 1, 1).astype(np.float32)
+        return base.physical_to_action(brake_input(sc, x), exact=True)  # brake to standstill and hold
+
+    from .observe import observe_loop
+
+    return observe_loop(env, base, ctrl, other, episodes, seed, progress)
 
 
 def _write_observations(path: Path, data: dict[str, Any]) -> None:

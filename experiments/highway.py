@@ -312,39 +312,16 @@ def observe(controller: str, episodes: int, seed: int, scenario: str, progress: 
     """``dfmpc calibrate --driver highway-env``: every step's ``(t, o_t, v_t)`` of highway-v0's IDM cars
     around an ego driven by ``controller`` (``idm``, ``random`` or a controller name), unshielded."""
     from ..controllers.factory import make_controller
-    from .backends import progress_bar
+    from .observe import observe_loop
 
     env = make_env(scenario, shield=False)
     sc = env.adapter.scenario
     ctrl = None if controller in ("idm", "random") else make_controller(controller, sc)
-    rng = np.random.default_rng(seed)
-    rows: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-    bar = progress_bar(episodes, "observe", "ep", progress)
-    for ep in range(episodes):
-        env.reset(seed=seed * 1_000_003 + ep)
-        if ctrl is not None:
-            ctrl.reset()
-        done = False
-        while not done:
-            x, o, k = env.adapter.state
-            if ctrl is not None:
-                action = env.adapter.physical_to_action(ctrl.act(x, o, k).u, exact=True)
-            else:
-                action = _policy(controller, env, rng, None)
-            _, _, term, trunc, info = env.step(action)
-            if not info["neighbour_change"]:  # a change of car is not a step of one car's dynamics
-                rows.append((ep, int(k), o.copy(), np.asarray(info["v"], float).copy()))
-            done = term or trunc
-        bar.update(1)
-    bar.close()
-    env.close()
-    t = np.array([r[1] for r in rows])
-    return {
-        "episode": np.array([r[0] for r in rows]),
-        "t": t,
-        "o": np.array([r[2] for r in rows]),
-        "v": np.array([r[3] for r in rows]),
-        "driving": (t >= 1) & (t < sc.N),
-        "target": t >= sc.N,
-        "o0": np.asarray(sc.o0, float),
-    }
+
+    def other(x: np.ndarray, rng: np.random.Generator) -> Any:
+        return _policy(controller, env, rng, None)
+
+    # a change of car is not a step of one car's dynamics
+    return observe_loop(
+        env, env.adapter, ctrl, other, episodes, seed, progress, keep=lambda info: not info["neighbour_change"]
+    )
