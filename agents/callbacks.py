@@ -203,3 +203,27 @@ def read_checkpoint(folder: str | Path) -> dict[str, Any] | None:
 def save_atomic(model: Any, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, model.save)
+
+
+class StopOnSignal(BaseCallback):
+    """Ends ``model.learn`` cleanly at the next step after Ctrl-C (SIGINT) or SIGTERM.
+
+    :meth:`request` is the signal handler: it only sets a flag, which this callback's ``_on_step``
+    reads (returning ``False`` stops SB3's loop).  An exception raised from the handler, Python's
+    default for SIGINT, can be lost: a C extension that checks for signals inside a long call (an LP,
+    a BLAS kernel) may take the pending exception and go on.  A second Ctrl-C raises
+    ``KeyboardInterrupt`` at once, for a loop that no longer reaches a step."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.requested = False
+
+    def request(self, signum: int, frame: Any) -> None:
+        import signal
+
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def _on_step(self) -> bool:
+        return not self.requested

@@ -249,13 +249,20 @@ def build_env(
     shield: ShieldSection,
     render_mode: str | None = None,
     residual: ResidualSection | None = None,
+    worker: bool = False,
 ) -> gym.Env:
     """``dfmpc/Platoon-v0`` [+ ``DFMPCShield``] [+ ``ResidualDFMPC``] + observation scaling (picklable
     via partial; the residual's base input, already in ``[-1, 1]``, is not scaled).
 
     It also limits BLAS to one thread in the process that builds it (a ``SubprocVecEnv`` worker):
-    the shield's linear algebra is small, and threads of parallel environments compete for the cores."""
+    the shield's linear algebra is small, and threads of parallel environments compete for the cores.
+    ``worker=True`` (a ``SubprocVecEnv`` worker) ignores SIGINT there: a terminal's Ctrl-C reaches
+    the whole process group, and the parent stops the run, checkpoints and closes its workers."""
     single_threaded_blas()
+    if worker:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the parent's to handle
     # (importing any dfmpc module imports the package, which registers the environment)
     env = gym.make(
         "dfmpc/Platoon-v0",
@@ -281,7 +288,7 @@ def observation_scale(env_cfg: EnvSection, residual: ResidualSection | None) -> 
 
 
 def make_env_fn(cfg: TrainConfig) -> Any:
-    return functools.partial(build_env, cfg.env, cfg.shield, residual=cfg.residual)
+    return functools.partial(build_env, cfg.env, cfg.shield, residual=cfg.residual, worker=cfg.vec_env == "subproc")
 
 
 # ----------------------------------------------------------------------------- training
@@ -431,13 +438,17 @@ def _learn(
     if cfg.algo == "ppo":  # PPO learns whole rollouts: the progress bar counts the steps it will run
         rollout = int(cfg.hyperparameters().n_steps) * cfg.n_envs
         remaining = -(-remaining // rollout) * rollout
-    previous = None
+    from .callbacks import StopOnSignal
+
+    stop = StopOnSignal()  # last: the step it ends has been logged and checkpointed by the others
+    previous: dict[Any, Any] = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM checkpoints as Ctrl-C does
+        for sig in (signal.SIGINT, signal.SIGTERM):  # SIGTERM (kill, a scheduler) checkpoints as Ctrl-C does
+            previous[sig] = signal.signal(sig, stop.request)
     try:
         model.learn(
             total_timesteps=remaining,
-            callback=callbacks,
+            callback=[*callbacks, stop],
             progress_bar=progress_bar,
             tb_log_name=f"{cfg.algo}{'_shield' if cfg.shield.enabled else ''}",
             reset_num_timesteps=fresh,
@@ -445,9 +456,9 @@ def _learn(
     except KeyboardInterrupt:
         return True
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    return False
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return stop.requested
 
 
 def _run_summary(

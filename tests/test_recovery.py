@@ -104,6 +104,7 @@ def test_recovery_solves_on_the_widened_set_and_certifies_every_row():
     # fewer fallbacks with recovery: compared seed by seed in test_recovery_halves_collisions_...
 
 
+@pytest.mark.slow  # the default tier keeps test_the_stop_input_is_inside_U_to_the_last_bit
 def test_fallback_input_stays_in_U_and_the_stop_never_reverses():
     """The candidate's gains react to inputs outside V: its input is projected onto U; with recovery,
     a step without a certified plan after an assumption failure brakes to standstill, never into

@@ -279,6 +279,7 @@ def test_shield_fallback_applies_the_old_policy_on_the_realized_humans():
     assert len(set(np.round(applied[1:], 6))) > 3  # and it reacts to the humans
 
 
+@pytest.mark.slow  # the default tier keeps test_env's SB3 vector envs without the shield
 def test_shield_works_in_sb3_vec_envs():
     """In SB3's vector envs (in-process and one process per env) every env steps exactly as the
     same shielded env stepped alone from the seed SB3 gives it (seed + index): same observations,

@@ -214,6 +214,36 @@ def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
     assert signal.getsignal(signal.SIGTERM) is before
 
 
+def test_a_sigint_stops_at_the_next_step_even_where_its_exception_would_be_lost(tmp_path, monkeypatch):
+    """Ctrl-C (a real SIGINT to this process) at step 45: the run stops at that step with a
+    checkpoint, whatever code is running when the signal arrives (the handler only sets a flag, so a
+    C extension that swallows the pending exception cannot lose it), and the SIGINT handler is put
+    back afterwards."""
+    import os
+    import signal
+
+    from dfmpc.agents import callbacks
+
+    real = callbacks.SafetyLogCallback._on_step
+
+    def interrupt(self):
+        if self.num_timesteps == 45:
+            try:  # what such an extension does: take the pending exception, if any, and go on
+                os.kill(os.getpid(), signal.SIGINT)
+                [None for _ in range(1000)]
+            except KeyboardInterrupt:
+                pass
+        return real(self)
+
+    monkeypatch.setattr(callbacks.SafetyLogCallback, "_on_step", interrupt)
+    before = signal.getsignal(signal.SIGINT)
+    cfg = small(load_train_config("ppo", timesteps=300, seed=0, shield=False))
+    summary = train(cfg, tmp_path, progress_bar=False)
+    assert summary["interrupted"] and summary["timesteps"] == 45
+    assert (tmp_path / "checkpoints" / "state.json").is_file()
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 def _interrupt_at(monkeypatch, steps):
     from dfmpc.agents import callbacks
 
