@@ -180,9 +180,12 @@ class HighwayAdapter:
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray, int]:
+        return self._ego(), self._observe()[0], self._k
+
+    def _ego(self) -> np.ndarray:
+        """The ego's ``x`` in the frame (without the neighbour search of :meth:`_observe`)."""
         ego = self.env.vehicle
-        x = np.array([ego.position[0] - self._p0 - self._vf * self._k * self._scenario.dt, _speed(ego) - self._vf])
-        return x, self._observe()[0], self._k
+        return np.array([ego.position[0] - self._p0 - self._vf * self._k * self._scenario.dt, _speed(ego) - self._vf])
 
     def _observe(self) -> tuple[np.ndarray, tuple[int | None, int | None]]:
         ego = self.env.vehicle
@@ -204,7 +207,7 @@ class HighwayAdapter:
         self._k = 0
         self._tally = SafetyTally()
         self._o, self._ids = self._observe()
-        self._x = self.state[0]
+        self._x = self._ego()
 
     def on_step(self, info: dict[str, Any], reward: float, terminated: bool) -> None:
         """The safety signals of the step just taken, in ``info`` and in the tally (module docstring)."""
@@ -213,7 +216,7 @@ class HighwayAdapter:
         u = self.last_input
         self._k += 1
         o_next, ids = self._observe()
-        x_next = self.state[0]
+        x_next = self._ego()
         v = (o_next[[1, 3]] - o[[1, 3]]) / dt
         residual = float(np.max(np.abs(o_next[[0, 2]] - o[[0, 2]] - dt * o[[1, 3]])))
         v_out, o_out = assumption_distance(sc, k, o, v, o_next)
