@@ -165,11 +165,11 @@ def project_onto_input_set(scenario: Scenario, u: np.ndarray, x: np.ndarray | No
 def brake_input(scenario: Scenario, x: np.ndarray) -> np.ndarray:
     """The ``brake`` policy of the evaluation: decelerate to standstill and hold (``u = -v / dt`` within
     ``U`` and the ego's speed rows, never into reverse); the input closest to zero for scenarios that
-    are not a platoon."""
-    if not scenario.is_platoon:
+    are neither a platoon nor a lane (each automated vehicle of a lane brakes the same way)."""
+    if scenario.lane is None:
         return emergency_input(scenario)
     x = np.asarray(x, float)
-    return project_onto_input_set(scenario, np.array([-x[1] / scenario.dt]), x)
+    return project_onto_input_set(scenario, -x[1::2] / scenario.dt, x)
 
 
 def stop_input(scenario: Scenario, x: np.ndarray, o: np.ndarray | None = None) -> np.ndarray:
@@ -180,15 +180,15 @@ def stop_input(scenario: Scenario, x: np.ndarray, o: np.ndarray | None = None) -
       (:func:`project_onto_input_set`).
     * The platoon in a frame moving with the traffic (``red_light: false``), where the frame's
       standstill is not the road's: :func:`margin_input` (needs ``o``).
+    * A lane: the same for each automated vehicle (``lane.red_light``).
     * Other scenarios: :func:`emergency_input`.
     """
-    if not scenario.is_platoon:
+    if scenario.lane is None:
         return emergency_input(scenario)
     x = np.asarray(x, float)
-    platoon = scenario.config.platoon
-    if platoon is not None and not platoon.red_light and o is not None:
+    if not scenario.lane.red_light and o is not None:
         return margin_input(scenario, x, o)
-    return project_onto_input_set(scenario, np.array([-x[1] / scenario.dt]), x)
+    return project_onto_input_set(scenario, -x[1::2] / scenario.dt, x)
 
 
 def margin_input(scenario: Scenario, x: np.ndarray, o: np.ndarray) -> np.ndarray:

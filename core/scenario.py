@@ -3,6 +3,8 @@
 Two YAML forms are accepted:
 
 * ``kind: platoon`` - the paper's platoon of section 4 in physical parameters (what users edit);
+* ``kind: lane`` - a lane of human and automated vehicles listed front to back (:mod:`.lane`),
+  of which the paper's platoon is ``[human, automated, human]``;
 * ``kind: linear`` - any system of the paper's form, with the matrices written out.
 
 Both are turned into a validated, immutable :class:`Scenario` holding the matrices of the paper:
@@ -21,6 +23,7 @@ import numpy as np
 
 from .config import from_mapping, load_yaml, replace_path, to_mapping
 from .errors import ConfigError, EmptySetError, ValidationError, as_matrix, as_vector
+from .lane import Lane, LaneConfig, lane_pieces, platoon_lane
 from .linear import check_stabilizable, dlqr, maximal_invariant_set
 from .polytope import Polytope
 from .prediction import NOMINALS, AbsoluteTimeSets, AdmissibleSetBuilder, TimeWindow
@@ -144,11 +147,12 @@ class ScenarioConfig:
     """Top level of a scenario YAML file."""
 
     name: str = "custom"
-    kind: Literal["platoon", "linear"] = "platoon"
+    kind: Literal["platoon", "lane", "linear"] = "platoon"
     horizon: int = 12  # N [steps]
     episode_steps: int = 30  # default episode length of the environment [steps]
     nominal: Literal["min-norm", "chebyshev"] = "min-norm"
     platoon: Optional[PlatoonConfig] = None
+    lane: Optional[LaneConfig] = None
     linear: Optional[LinearConfig] = None
     cost: CostConfig = CostConfig()
     terminal: TerminalConfig = TerminalConfig()
@@ -195,6 +199,8 @@ class Scenario:
     dt: float = 1.0
     tau: float = 1.5
     is_platoon: bool = False
+    #: the vehicles and the rows' names of a platoon or lane scenario; None for ``kind: linear``
+    lane: Optional[Lane] = None
 
     # ------------------------------------------------------------------ dimensions
     @property
@@ -216,6 +222,14 @@ class Scenario:
     @property
     def n_rows(self) -> int:
         return int(self.F.shape[0])
+
+    @property
+    def constraint_names(self) -> tuple[str, ...]:
+        """A name for each row of ``F x + G o <= g``: the lane's (the paper's six for the platoon), or
+        ``row_0, row_1, ...`` for ``kind: linear``."""
+        if self.lane is not None:
+            return self.lane.row_names
+        return tuple(f"row_{i}" for i in range(self.n_rows))
 
     @property
     def V(self) -> Polytope:
@@ -278,16 +292,19 @@ class Scenario:
     def from_config(cls, config: ScenarioConfig) -> "Scenario":
         """Validate a :class:`ScenarioConfig` and build the matrices."""
         N = _checked_horizon(config)
-        pieces, is_platoon = _system_pieces(config, N)
+        pieces, is_platoon, lane, initial = _system_pieces(config, N)
         _, _, _, _, _, _, _, U, V, windows, dt, tau, target_time = pieces
         A, B, T, S, F, G, g = _checked_system(pieces)
         _check_input_sets(A, B, S, U, V)
         n, m = B.shape
-        Q, R = _checked_cost(config.cost, n, m)
+        Q, R = _checked_cost(_per_vehicle_cost(config, n, m), n, m)
         prediction = AbsoluteTimeSets(V, windows, N)
-        terminal_box = _terminal_box(config.terminal.box, n)
-        x0 = as_vector(config.initial.x, "initial.x", n)
-        o0 = as_vector(config.initial.o, "initial.o", T.shape[0])
+        terminal_box = _terminal_box(_per_vehicle_box(config, n), n)
+        if initial is None:
+            x0 = as_vector(config.initial.x, "initial.x", n)
+            o0 = as_vector(config.initial.o, "initial.o", T.shape[0])
+        else:
+            x0, o0 = initial
         scenario = cls(
             name=config.name,
             config=config,
@@ -310,6 +327,7 @@ class Scenario:
             dt=dt,
             tau=tau,
             is_platoon=is_platoon,
+            lane=lane,
         )
         for a in (A, B, T, S, F, G, g, Q, R, x0, o0):
             a.setflags(write=False)
@@ -360,16 +378,53 @@ def _checked_horizon(config: ScenarioConfig) -> int:
     return N
 
 
-def _system_pieces(config: ScenarioConfig, N: int) -> tuple[tuple[Any, ...], bool]:
-    """The unchecked problem data of the config's ``kind`` (:func:`_platoon_matrices` or
-    :func:`_linear_matrices`), and whether it is the platoon."""
+def _system_pieces(
+    config: ScenarioConfig, N: int
+) -> tuple[tuple[Any, ...], bool, Optional[Lane], Optional[tuple[np.ndarray, np.ndarray]]]:
+    """The unchecked problem data of the config's ``kind`` (:func:`_platoon_matrices`,
+    :func:`~dfmpc.core.lane.lane_pieces` or :func:`_linear_matrices`), whether it is the platoon, its
+    lane layout and, for a lane, its initial ``(x0, o0)`` (the vehicles' own)."""
+    sections = {"platoon": config.platoon, "lane": config.lane, "linear": config.linear}
+    for name, section in sections.items():
+        if name != config.kind and section is not None:
+            raise ConfigError(name, f"no '{name}' section when kind is '{config.kind}'", f"a '{name}' section")
     if config.kind == "platoon":
-        if config.linear is not None:
-            raise ConfigError("linear", "no 'linear' section when kind is 'platoon'", "a 'linear' section")
-        return _platoon_matrices(config.platoon or PlatoonConfig(), N), True
+        p = config.platoon or PlatoonConfig()
+        return _platoon_matrices(p, N), True, platoon_lane(p.red_light), None
+    if config.kind == "lane":
+        if config.lane is None:
+            raise ConfigError("lane", "a 'lane' section with its vehicles when kind is 'lane'", None)
+        if config.initial != InitialConfig():
+            raise ConfigError(
+                "initial", "no 'initial' section when kind is 'lane' (each vehicle has its own)", "a value"
+            )
+        pieces, lane, x0, o0 = lane_pieces(config.lane, N)
+        return pieces, False, lane, (x0, o0)
     if config.linear is None:
         raise ConfigError("linear", "a 'linear' section when kind is 'linear'", None)
-    return _linear_matrices(config.linear), False
+    return _linear_matrices(config.linear), False, None, None
+
+
+def _per_vehicle_cost(config: ScenarioConfig, n: int, m: int) -> CostConfig:
+    """A lane's cost: a ``Q`` of one vehicle (2 x 2) and an ``R`` of one input (1 x 1) are repeated on
+    the block diagonal for every automated vehicle."""
+    cost = config.cost
+    if config.kind != "lane" or m == 1:
+        return cost
+    Q, R = np.asarray(cost.Q, float), np.asarray(cost.R, float)
+    if Q.shape == (2, 2):
+        Q = np.kron(np.eye(m), Q)
+    if R.shape == (1, 1):
+        R = np.kron(np.eye(m), R)
+    return CostConfig(Q=tuple(map(tuple, Q.tolist())), R=tuple(map(tuple, R.tolist())))
+
+
+def _per_vehicle_box(config: ScenarioConfig, n: int) -> BoxConfig:
+    """A lane's terminal box: a box of one vehicle (2 bounds a side) is repeated for every automated one."""
+    box = config.terminal.box
+    if config.kind == "lane" and len(box.lower) == 2 and len(box.upper) == 2 and n > 2:
+        return BoxConfig(lower=tuple(box.lower) * (n // 2), upper=tuple(box.upper) * (n // 2))
+    return box
 
 
 def _checked_system(pieces: tuple[Any, ...]) -> tuple[np.ndarray, ...]:

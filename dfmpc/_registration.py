@@ -1,4 +1,4 @@
-"""Registration of ``dfmpc/Platoon-v0`` with Gymnasium.
+"""Registration of ``dfmpc/Platoon-v0`` and the scenario family's ids with Gymnasium.
 
 Gymnasium 1.x no longer loads entry-point plugins, so ``import dfmpc`` registers the environment.
 To keep ``import dfmpc.core`` free of gymnasium (the set-math layer must not import it), the
@@ -19,6 +19,9 @@ from typing import Any, Sequence
 
 ENV_ID = "dfmpc/Platoon-v0"
 ENTRY_POINT = "dfmpc.envs.platoon:PlatoonEnv"
+#: The shipped members of the scenario family other than the paper's platoon, one id each: the id and
+#: its built-in scenario (``gym.make("dfmpc/Platoon-v0", scenario=...)`` takes any YAML).
+FAMILY = {"dfmpc/Lane5-v0": "lane-5", "dfmpc/Lane5TwoAutomated-v0": "lane-5-two"}
 #: Default episode length [steps] of the built-in paper scenario (configs/scenarios/paper.yaml).
 DEFAULT_EPISODE_STEPS = 30
 
@@ -35,6 +38,15 @@ def register() -> None:
             max_episode_steps=DEFAULT_EPISODE_STEPS,
             disable_env_checker=False,
         )
+    for env_id, scenario in FAMILY.items():
+        if env_id not in registry:
+            gym_register(
+                id=env_id,
+                entry_point=ENTRY_POINT,
+                max_episode_steps=DEFAULT_EPISODE_STEPS,
+                disable_env_checker=False,
+                kwargs={"scenario": scenario},
+            )
 
 
 class _Loader(importlib.abc.Loader):

@@ -244,7 +244,9 @@ class Bench(Command):
         _out_args(p, "writes DIR/bench.json")
         p.add_argument("--seed", type=int, default=0, help="seed of the closed loops")
         p.add_argument(
-            "--include", default="all", help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,memory"
+            "--include",
+            default="all",
+            help="comma-separated parts: dfmpc,reference,casadi,scaling,shield,conservatism,memory (all), family, ppo",
         )
 
     def options(self, args: argparse.Namespace) -> Any:

@@ -151,16 +151,14 @@ def warn_short_time_limit(env: Any) -> bool:
 
 
 def require_platoon(scenario: Scenario, config: PlatoonEnvConfig, render_mode: str | None) -> None:
-    """What only a platoon scenario supports (IDM and the paper's drivers, rendering, random starts)."""
+    """What only a platoon scenario supports (IDM and the paper's drivers), and what needs a platoon or
+    a lane of vehicles (rendering, random starts)."""
     c = config
-    needs_platoon = c.driver in ("idm", "paper-A", "paper-B") or render_mode is not None or c.randomize_initial_state
-    if needs_platoon and not scenario.is_platoon:
-        what = (
-            "rendering"
-            if render_mode is not None
-            else ("randomize_initial_state" if c.randomize_initial_state else f"driver {c.driver!r}")
-        )
-        raise ValidationError("scenario", f"a platoon scenario ({what} needs one)", scenario.name)
+    if c.driver in ("idm", "paper-A", "paper-B") and not scenario.is_platoon:
+        raise ValidationError("scenario", f"a platoon scenario (driver {c.driver!r} needs one)", scenario.name)
+    if (render_mode is not None or c.randomize_initial_state) and scenario.lane is None:
+        what = "rendering" if render_mode is not None else "randomize_initial_state"
+        raise ValidationError("scenario", f"a platoon or lane scenario ({what} needs one)", scenario.name)
 
 
 def input_box(env: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -177,7 +175,7 @@ def initial_range(env: Any) -> tuple[np.ndarray, np.ndarray]:
     """Box of the initial states this env may start from (x then o)."""
     s, c = env.scenario, env.config
     nominal = np.concatenate([s.x0, s.o0])
-    if not s.is_platoon:
+    if s.lane is None:
         return nominal.copy(), nominal.copy()
     # double integrators: (position, speed) pairs
     noise = np.tile([c.initial_position_noise, c.initial_speed_noise], nominal.size // 2)

@@ -1,12 +1,14 @@
-"""Rendering of the platoon (paper, section 4) with highway-env's road and vehicle graphics.
+"""Rendering of the platoon (paper, section 4) and of any lane, with highway-env's road and vehicle graphics.
 
 The road is a highway-env :class:`~highway_env.road.road.Road` with one
 :class:`~highway_env.road.lane.StraightLane`, drawn on a
 :class:`~highway_env.road.graphics.WorldSurface` by ``RoadGraphics``; the three cars are
 highway-env :class:`~highway_env.vehicle.kinematics.Vehicle` objects drawn by
-``VehicleGraphics``.  On top: the red light at ``p = 0``, and bars for the gaps to the leader and
-to the follower, green when their constraint rows hold and red when violated, with the gap and
-the smallest margin of the rows in metres.  Wrappers may add a second text line through
+``VehicleGraphics``, one per vehicle of the scenario's lane (automated ones green, humans ahead of
+the first automated car blue, the others orange).  On top: the red light at ``p = 0``, and a bar
+for every gap that a constraint row guards (between an automated car and its neighbours), green
+when its gap and time-to-collision rows hold and red when violated, with the gap and the smallest
+margin of the two rows in metres.  Wrappers may add a second text line through
 ``env.unwrapped.render_note``: the shield writes its proposed and applied inputs there (yellow
 when it intervened).
 
@@ -21,6 +23,7 @@ import os
 from typing import Any
 
 import numpy as np
+from dfmpc.core.errors import ValidationError
 from dfmpc.core.scenario import Scenario
 
 #: Colours (RGB): ego, leader, follower.
@@ -34,13 +37,12 @@ NOTE_COLOR = (255, 210, 0)
 
 
 def red_light(scenario: Scenario) -> bool:
-    """True for the paper's road frame with the red light at ``p = 0`` (``platoon.red_light``)."""
-    platoon = scenario.config.platoon
-    return bool(platoon.red_light) if platoon is not None else False
+    """True for the paper's road frame with the red light at ``p = 0`` (``platoon.red_light``, ``lane.red_light``)."""
+    return bool(scenario.lane.red_light) if scenario.lane is not None else False
 
 
 class PlatoonRenderer:
-    """Draws ``(x, o, k)`` of a platoon scenario; returns ``H x W x 3`` uint8 frames (``rgb_array``)."""
+    """Draws ``(x, o, k)`` of a platoon or lane scenario; returns ``H x W x 3`` uint8 frames (``rgb_array``)."""
 
     def __init__(
         self, scenario: Scenario, render_mode: str, width: int = 800, height: int = 200, fps: float = 4.0
@@ -79,14 +81,18 @@ class PlatoonRenderer:
         network.add_lane("a", "b", lane)
         self._lane_width = lane.width
         self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
-        self._ego = Vehicle(self._road, [0.0, 0.0])
-        self._leader = Vehicle(self._road, [0.0, 0.0])
-        self._follower = Vehicle(self._road, [0.0, 0.0])
-        for vehicle, color in ((self._ego, EGO_COLOR), (self._leader, LEADER_COLOR), (self._follower, FOLLOWER_COLOR)):
-            vehicle.color = color
-        self._road.vehicles = [self._follower, self._ego, self._leader]
-        p = scenario.config.platoon
-        self._min_gap = p.min_gap if p is not None else 6.0
+        if scenario.lane is None:
+            raise ValidationError("scenario", "a platoon or lane scenario (rendering draws its cars)", scenario.name)
+        self._lane = scenario.lane
+        vehicles = self._lane.vehicles
+        first = next(i for i, v in enumerate(vehicles) if v.role == "automated")
+        self._cars = []
+        for i, v in enumerate(vehicles):
+            car = Vehicle(self._road, [0.0, 0.0])
+            car.color = EGO_COLOR if v.role == "automated" else (LEADER_COLOR if i < first else FOLLOWER_COLOR)
+            self._cars.append(car)
+        self._road.vehicles = list(reversed(self._cars))
+        self._pairs = self._lane.pair_rows()
 
     def render(
         self,
@@ -103,16 +109,16 @@ class PlatoonRenderer:
 
         pygame = self._pygame
         surface = self._surface
-        p_x, v_x = float(x[0]), float(x[1])
-        p_1, p_2 = float(o[0]), float(o[2])
-        # zoom so that the three cars and the red light (or the frame's target x = 0) fit, with 12 m around
-        left = min(p_2, p_x, p_1, 0.0) - 12.0
-        right = max(p_2, p_x, p_1, 0.0) + 12.0
+        p_x, v_x = float(x[0]) + self._lane.automated[0].stop, float(x[1])
+        positions, speeds = self._lane.positions(x, o), self._lane.speeds(x, o)
+        # zoom so that the cars and the red light (or the frame's target x = 0) fit, with 12 m around
+        left = min(float(positions.min()), 0.0) - 12.0
+        right = max(float(positions.max()), 0.0) + 12.0
         surface.scaling = float(np.clip(self.width / (right - left), 1.0, 12.0))
         surface.centering_position = [0.5, 0.5]
         surface.move_display_window_to(np.array([0.5 * (left + right), 0.0]))
-        for vehicle, position, speed in ((self._ego, p_x, v_x), (self._leader, p_1, o[1]), (self._follower, p_2, o[3])):
-            vehicle.position[0] = position
+        for vehicle, position, speed in zip(self._cars, positions, speeds):
+            vehicle.position[0] = float(position)
             vehicle.speed = float(speed)
         RoadGraphics.display(self._road, surface)
         if red_light(self.scenario):
@@ -120,10 +126,12 @@ class PlatoonRenderer:
         for vehicle in self._road.vehicles:
             VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
         lane_y = self._lane_width
-        leader_margin = float(min(margins[0], margins[4])) if margins.size >= 5 else float(margins[0])
-        follower_margin = float(min(margins[1], margins[5])) if margins.size >= 6 else float(margins[1])
-        self._gap_bar(surface, p_x, p_1, -0.75 * lane_y, leader_margin)
-        self._gap_bar(surface, p_2, p_x, 0.75 * lane_y, follower_margin)
+        for front, back, gap_row, ttc_row in self._pairs:
+            margin = float(min(margins[gap_row], margins[ttc_row]))
+            above = self._lane.vehicles[front].role == "human"  # the gap to a car ahead above the lane
+            self._gap_bar(
+                surface, float(positions[back]), float(positions[front]), (-0.75 if above else 0.75) * lane_y, margin
+            )
         worst = float(np.min(margins))
         header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
         self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
@@ -155,8 +163,9 @@ class PlatoonRenderer:
         pygame.draw.line(surface, color, start, end, 3)
         for point in (start, end):
             pygame.draw.line(surface, color, (point[0], point[1] - 4), (point[0], point[1] + 4), 2)
-        label = f"{front - rear:.1f} m (margin {margin:+.1f})"
-        mid = ((start[0] + end[0]) // 2 - 40, start[1] + (-16 if y < 0 else 6))
+        gap = front - rear
+        label = f"{gap:.1f} m (margin {margin:+.1f})" if len(self._pairs) <= 2 else f"{gap:.1f} m ({margin:+.1f})"
+        mid = ((start[0] + end[0]) // 2 - (40 if len(self._pairs) <= 2 else 28), start[1] + (-16 if y < 0 else 6))
         self._text(surface, label, mid, color)
 
     def _text(self, surface: Any, text: str, position: tuple[int, int], color: tuple[int, int, int]) -> None:

@@ -8,6 +8,7 @@ Measured in one run, on the same random admissible closed-loop states of the pap
 * ``casadi`` - the same OCP written the way the paper did it, CasADi + IPOPT (optional extra);
 * ``scaling`` - solve time against the horizon N, with the fitted exponent;
 * ``shield`` - shielded environment steps per second;
+* ``family`` - how the cost grows with the lane's cars and automated cars (:mod:`.bench_family`);
 * ``memory`` - peak resident memory of the process.
 
 Benchmarks print and record figures; they never assert them (tests check correctness).
@@ -37,7 +38,7 @@ from ..core.trajectories import episode_set, random_trajectory
 from ..ocp.dualized import DualizedOCP
 from .provenance import source_commit
 
-PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "conservatism", "ppo", "memory")
+PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "conservatism", "family", "ppo", "memory")
 #: Parts run by ``--include all`` (the PPO run is asked for by name: it trains for minutes).
 DEFAULT_PARTS = ("dfmpc", "reference", "casadi", "scaling", "shield", "conservatism", "memory")
 
@@ -213,8 +214,9 @@ def bench_shield(
     randomize: bool = False,
     fast: bool = True,
     mode: str = "certified",
+    scenario: Scenario | str = "paper",
 ) -> dict[str, Any]:
-    """Shielded ``dfmpc/Platoon-v0`` steps per second over whole episodes (k = 0 included).
+    """Shielded ``dfmpc/Platoon-v0`` steps per second over whole episodes (k = 0 included), on ``scenario``.
 
     ``proposals="random"`` draws uniform actions; ``"safe"`` proposes the DFMPC's own input (computed
     by a separate controller, whose time is not counted).  ``randomize`` sets the env's
@@ -228,7 +230,7 @@ def bench_shield(
     from ..agents.shield import DFMPCShield
 
     env = DFMPCShield(
-        gym.make("dfmpc/Platoon-v0", driver="uniform", randomize_initial_state=randomize),
+        gym.make("dfmpc/Platoon-v0", scenario=scenario, driver="uniform", randomize_initial_state=randomize),
         mode=mode,  # type: ignore[arg-type]
         slice_filter=fast,
         cache_size=64 if fast else 0,
@@ -246,7 +248,7 @@ def bench_shield(
         while not done:
             x, o, k = base.state
             if mpc is None:
-                action = rng.uniform(-1, 1, size=1)
+                action = rng.uniform(-1, 1, size=base.scenario.m)
             else:
                 action = base.physical_to_action(mpc.solve(x, o, k).u0, exact=True)
             t0 = time.perf_counter()
@@ -521,6 +523,11 @@ def run_bench(out: Path, options: BenchOptions | None = None, **fields: Any) -> 
     if "conservatism" in parts:
         result["conservatism"] = bench_conservatism(1 if quick else 4, seed, starts=6 if quick else 40)
         _print_conservatism(result["conservatism"])
+    if "family" in parts:
+        from .bench_family import bench_family
+
+        print("  the scenario family (lanes of cars):")
+        result["family"] = bench_family(quick, seed, closed_loop_states, bench_shield)
     if "ppo" in parts:
         result["ppo"] = [bench_ppo(2_000 if quick else 50_000, seed, n) for n in (1, 2)]
         _print_ppo(result["ppo"])

@@ -73,6 +73,17 @@ class RowGenSettings:
         convex.  The regularizer pulls the filtered ``u_0`` of a safe proposal away from it by about
         ``eps``; it must stay well inside ``backoff`` so that the proposal itself can be certified
         without a second QP (see :meth:`~dfmpc.controllers.dfmpc.DFMPCController.act`).
+    support:
+        ``"rows"`` (default): the policy's gains react only to the environment inputs that reach a
+        constraint row, and each dualized row gets multipliers only on the rows of ``W_k`` among
+        those inputs (:class:`~dfmpc.ocp.structure.OCPStructure`, ``support``).  Both keep the
+        certificate: the policies are the paper's, and the dual describes a set that contains
+        ``W_k``'s projection, so a master's answer is conservative, and every accepted policy is
+        still certified row by row over the whole ``W_k``.  Optimality is then that of the
+        restricted formulation (docs/speed.md measures its cost against ``"full"``); a master that
+        is infeasible only in it is solved again with every multiplier.  Where every environment
+        input reaches a row (the paper's platoon) both give the same problem.  ``"full"``: the
+        paper's formulation.
     anchor:
         Weight of a proximal term ``||M - M_candidate||^2`` (scaled cost units): it keeps the gains,
         which the cost leaves free in most directions, near a feasible policy, so that rows outside
@@ -88,6 +99,7 @@ class RowGenSettings:
     inflation: float = 1e-7
     filter_regularization: float = 1e-9
     anchor: float = 1e-8
+    support: Literal["rows", "full"] = "rows"
     qp: QPSettings = field(default_factory=QPSettings)
 
 
@@ -139,16 +151,19 @@ def master_qp(
     q: np.ndarray,
     d: np.ndarray,
     cuts: list[tuple[int, np.ndarray]] | None,
+    columns: np.ndarray | None = None,
 ) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, int]:
     """The master's constraints in ``z = (theta, lambda_1, ..., lambda_|R|)``: ``(Aeq, beq, Gin, hin,
     number of multipliers)``.  Each row ``j`` of ``R`` is dualized against ``{w : P w <= q}``
     (``P' lambda_j = a_j(theta)``, ``q' lambda_j <= b_j(theta)``, module docstring), the deterministic
     rows ``det`` act on ``mu`` only, and ``cuts`` are cutting planes of rows outside ``R`` at known
-    points of ``W``; every inequality is tightened by ``backoff``."""
+    points of ``W``; every inequality is tightened by ``backoff``.  ``columns`` (the structure's
+    ``columns`` under ``support="rows"``) keeps the dual equalities of those columns of ``w`` only:
+    ``P`` must then be zero outside them, as ``a_j(theta)`` is."""
     nR, nW = R.size, P.shape[0]
     n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
     n_z = n_th + nR * nW
-    Aeq, beq = _dual_equalities(st, R, P, n_z)
+    Aeq, beq = _dual_equalities(st, R, P, n_z, columns)
     # inequalities  q' lambda_j + Gam_j mu <= -d_j - backoff ; deterministic rows on mu only
     Gmu = np.vstack([st.Gam[R, :n_mu], st.Gam[det, :n_mu]])
     Gtop = sp.hstack([sp.csr_matrix(Gmu), sp.csr_matrix((nR + det.size, n_M))], format="csr")
@@ -174,13 +189,21 @@ def master_qp(
     return Aeq, beq, Gin, hin, nR * nW
 
 
-def _dual_equalities(st: OCPStructure, R: np.ndarray, P: np.ndarray, n_z: int) -> tuple[sp.csc_matrix, np.ndarray]:
-    """``P' lambda_j - Dm_j m = Sw_j`` for every row ``j`` of ``R`` (``m``: the gains' entries)."""
+def _dual_equalities(
+    st: OCPStructure, R: np.ndarray, P: np.ndarray, n_z: int, columns: np.ndarray | None = None
+) -> tuple[sp.csc_matrix, np.ndarray]:
+    """``P' lambda_j - Dm_j m = Sw_j`` for every row ``j`` of ``R`` (``m``: the gains' entries), over
+    the columns of ``w`` in ``columns`` (all when ``None``)."""
+    Sw = st.Sw[R]
+    place = st.midx[:, 1]
+    if columns is not None:
+        P, Sw = P[:, columns], Sw[:, columns]
+        place = np.cumsum(columns)[place] - 1  # a gain's column among the kept ones
     nR, nw = R.size, P.shape[1]
     n_mu, n_M, n_th = st.n_mu, st.n_M, st.n_theta
     if n_M:
         Gt = st.Gam_t[R]  # (nR, n_M)
-        rows = (np.arange(nR)[:, None] * nw + st.midx[None, :, 1]).ravel()
+        rows = (np.arange(nR)[:, None] * nw + place[None, :]).ravel()
         cols = np.tile(n_mu + np.arange(n_M), nR)
         vals = -Gt.ravel()
         keep = vals != 0
@@ -189,7 +212,7 @@ def _dual_equalities(st: OCPStructure, R: np.ndarray, P: np.ndarray, n_z: int) -
         Dm = sp.csc_matrix((nR * nw, n_z))
     lam_block = sp.kron(sp.eye(nR, format="csr"), sp.csr_matrix(P.T), format="csr")
     Aeq = Dm + sp.hstack([sp.csr_matrix((nR * nw, n_th)), lam_block], format="csc")
-    return Aeq, st.Sw[R].ravel()
+    return Aeq, Sw.ravel()
 
 
 @dataclass
@@ -203,6 +226,8 @@ class _Rounds:
     theta: np.ndarray | None = None
     check: RowCheck | None = None
     retried_full: bool = False
+    #: every row of W_k gets multipliers (``support="full"``, or after an infeasible restricted master)
+    all_multipliers: bool = False
 
 
 @dataclass
@@ -232,7 +257,10 @@ class RowGenerationOCP:
     def __init__(self, scenario: Scenario, feedback: bool = True, settings: RowGenSettings | None = None) -> None:
         self.scenario = scenario
         self.settings = settings or RowGenSettings()
-        self.structure = OCPStructure(scenario, feedback=feedback)
+        self.structure = OCPStructure(scenario, feedback=feedback, support=self.settings.support)
+        #: the columns of w that the multipliers cover (None: all of them)
+        cols = self.structure.columns
+        self._columns: np.ndarray | None = None if cols.all() else cols
         self.oracle = WorstCaseOracle(tol=self.settings.tol)
         #: rows near active at the previous step; ``None`` after a reset (no information yet)
         self._warm: set[Hashable] | None = None
@@ -281,6 +309,14 @@ class RowGenerationOCP:
         Wrows = np.flatnonzero(box > W.q - 1e-12)
         return Wrows if Wrows.size else np.arange(W.P.shape[0])
 
+    def supported_rows(self, W: AdmissibleSet, Wrows: np.ndarray) -> np.ndarray:
+        """The rows of ``Wrows`` that involve only the environment inputs the policy reacts to (all of
+        them under ``support="full"``): a dual over them describes a set containing ``W``'s projection."""
+        if self._columns is None:
+            return Wrows
+        inside = ~np.any(W.P[Wrows][:, ~self._columns] != 0, axis=1)
+        return Wrows[inside]
+
     def _master(
         self,
         R: np.ndarray,
@@ -293,9 +329,14 @@ class RowGenerationOCP:
         cuts: list[tuple[int, np.ndarray]] | None = None,
         fixed_u0: np.ndarray | None = None,
         settings: QPSettings | None = None,
+        restricted: bool = False,
     ) -> QPResult:
-        """The master QP with the rows ``R`` dualized against the rows ``Wrows`` of ``W`` (:func:`master_qp`)."""
-        data = master_qp(self.structure, self._det_idx, self.settings.backoff, R, W.P[Wrows], W.q[Wrows], d, cuts)
+        """The master QP with the rows ``R`` dualized against the rows ``Wrows`` of ``W`` (:func:`master_qp`);
+        ``restricted``: ``Wrows`` are :meth:`supported_rows`, and the duals cover their columns only."""
+        columns = self._columns if restricted else None
+        data = master_qp(
+            self.structure, self._det_idx, self.settings.backoff, R, W.P[Wrows], W.q[Wrows], d, cuts, columns
+        )
         Aeq, beq, Gin, hin, n_lam = data
         n_th = self.structure.n_theta
         Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((n_lam, n_lam))], format="csc")
@@ -404,12 +445,26 @@ class RowGenerationOCP:
             # give up early rather than iterate for long)
             qp_settings = dataclasses.replace(qp_settings, confirm_infeasible=False, fallbacks=(), max_iter=60)
             fixed_u0 = np.atleast_1d(np.asarray(fixed_u0, float))
-        run = _Rounds(R, known)
+        run = _Rounds(R, known, all_multipliers=self._columns is None)
+        supported = self.supported_rows(W, Wrows)
         for rnd in range(self.settings.max_rounds):
             info["rounds"] = rnd + 1
             in_R = set(run.R.tolist())
             cuts = [(j, w) for j, w in run.known.items() if j not in in_R]
-            res = self._master(run.R, W, Wrows, d, H_obj, f_obj, scale, cuts, fixed_u0=fixed_u0, settings=qp_settings)
+            rows, restricted = (Wrows, False) if run.all_multipliers else (supported, True)
+            res = self._master(
+                run.R,
+                W,
+                rows,
+                d,
+                H_obj,
+                f_obj,
+                scale,
+                cuts,
+                fixed_u0=fixed_u0,
+                settings=qp_settings,
+                restricted=restricted,
+            )
             info["qp_iterations"] += res.iterations
             info["qp_time"] += res.solver_time
             info["solver"] = res.solver
@@ -430,6 +485,12 @@ class RowGenerationOCP:
         """A master that did not solve: retry once with every row dualized (a numerical failure on part
         of the rows), else stop with its status.  ``True`` when the rounds end."""
         robust = self._robust_idx
+        if res.status == "infeasible" and not run.all_multipliers:
+            # the restricted dual is conservative: only the full one can say that the OCP is infeasible
+            run.all_multipliers = True
+            info["all_multipliers"] = True
+            log.info("k=%d: master infeasible with the multipliers on the rows' inputs; retrying with all", query.k)
+            return False
         if res.status != "infeasible" and query.fixed_u0 is None and not run.retried_full and run.R.size < robust.size:
             # the master with every row dualized is better conditioned on thin admissible sets (one retry)
             run.retried_full = True

@@ -63,6 +63,19 @@ class _RowStack:
         self.info += [RowInfo(group, step, r) for r in range(Gam.shape[0])]
 
 
+def row_inputs(scenario: Scenario) -> np.ndarray:
+    """The environment inputs that reach a constraint row: ``r`` with ``G T^i S e_r != 0`` for some
+    ``i < N`` (a boolean per column of ``S``).  The others move only environment states that no row
+    of ``F x + G o <= g`` involves (in a lane, the humans beyond the automated cars' neighbours)."""
+    T, S, G = (np.asarray(a, float) for a in (scenario.T, scenario.S, scenario.G))
+    reach = np.zeros(S.shape[1], dtype=bool)
+    power = np.eye(T.shape[0])
+    for _ in range(scenario.N):
+        reach |= np.any(G @ power @ S != 0, axis=0)
+        power = T @ power
+    return reach
+
+
 class OCPStructure:
     """Constant matrices of the DFMPC OCP for one scenario and one policy class.
 
@@ -73,14 +86,25 @@ class OCPStructure:
     feedback:
         ``True`` for the DFMPC policy (``M`` strictly lower triangular); ``False`` for one open-loop
         input sequence (``M = 0``, the robust MPC of the paper's references).
+    support:
+        ``"full"``: the gains may react to every environment input (the paper's class).  ``"rows"``:
+        only to the environment inputs that reach a constraint row (``G T^i S e_r != 0`` for some
+        ``i``; :func:`row_inputs`), e.g. the automated car's leader and follower in a lane, not the
+        humans beyond them.  A subset of the paper's policies, so every policy of it is one of the
+        paper's; where every input reaches a row (the paper's platoon) the two are the same.
     """
 
-    def __init__(self, scenario: Scenario, feedback: bool = True) -> None:
+    def __init__(self, scenario: Scenario, feedback: bool = True, support: str = "full") -> None:
         self.scenario = scenario
         self.N = N = scenario.N
         self.n, self.m = scenario.n_x, scenario.m
         self.n_o, self.m_o = scenario.n_o, scenario.m_o
         self.feedback = feedback
+        #: which environment inputs the gains react to (all for ``support="full"``)
+        self.inputs = row_inputs(scenario) if support == "rows" else np.ones(self.m_o, dtype=bool)
+        self.inputs.setflags(write=False)
+        #: the same over the columns of ``w = (v_0, ..., v_{N-1})``
+        self.columns = np.tile(self.inputs, N)
         term = scenario.terminal
         self.kappa, self.P_f, self.X_f = term.kappa, term.P, term.X_f
         self.Abar, self.Bbar = prediction_matrices(scenario.A, scenario.B, N)
@@ -132,7 +156,7 @@ class OCPStructure:
         mask = np.zeros((N * m, N * m_o), dtype=bool)
         if feedback:
             for t in range(N):
-                mask[t * m : (t + 1) * m, : t * m_o] = True
+                mask[t * m : (t + 1) * m, : t * m_o] = self.columns[: t * m_o]
         self.mask = mask
         self.midx = np.argwhere(mask)
         self.n_mu = N * m

@@ -1,0 +1,194 @@
+"""Tests of the lane scenarios (core/lane.py, ``kind: lane``) and the family's ids.
+
+The rows, prediction sets and target region are checked against the rules written out by hand from
+the vehicles' road positions, the assumptions by the separate LPs of ``independent.py``, and the
+DFMPC's policies row by row over the admissible set by separate LPs.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from dfmpc.controllers.dfmpc import DFMPCController
+from dfmpc.core.errors import ConfigError, ValidationError
+from dfmpc.core.scenario import load_scenario
+from gymnasium.utils.env_checker import check_env
+from independent import assumption_numbers, assumptions_hold
+from shifted import worst_row
+
+PAPER_LIST = {
+    "name": "paper-as-a-lane",
+    "kind": "lane",
+    "lane": {
+        "vehicles": [
+            {"role": "human", "initial": [-45.5, 8.0]},
+            {"role": "automated", "initial": [-60.0, 8.0]},
+            {"role": "human", "initial": [-75.5, 8.0]},
+        ]
+    },
+}
+FAMILY = {"dfmpc/Platoon-v0": "paper", "dfmpc/Lane5-v0": "lane-5", "dfmpc/Lane5TwoAutomated-v0": "lane-5-two"}
+
+
+@pytest.fixture(scope="module")
+def two():
+    return load_scenario("lane-5-two")
+
+
+def test_the_papers_platoon_written_as_a_list_is_the_papers_scenario(paper):
+    lane = load_scenario(PAPER_LIST)
+    for name in ("A", "B", "T", "S", "F", "G", "g", "Q", "R", "x0", "o0"):
+        assert np.array_equal(getattr(lane, name), getattr(paper, name)), name
+    for t in (0, paper.N - 1, paper.N, 3 * paper.N):
+        assert np.array_equal(lane.O(t).H, paper.O(t).H) and np.array_equal(lane.O(t).h, paper.O(t).h), t
+    assert np.array_equal(lane.U.H, paper.U.H) and np.array_equal(lane.V.h, paper.V.h)
+    assert np.array_equal(lane.terminal.X_f.H, paper.terminal.X_f.H)
+    assert lane.constraint_names == paper.constraint_names
+    step = DFMPCController(lane).act(lane.x0, lane.o0, 0)
+    # the stored figures of the paper's scenario (docs/records.md)
+    assert step.solution.objective == pytest.approx(10968.914, rel=1e-5)
+    assert float(step.u[0]) == pytest.approx(2.75, abs=1e-5)
+
+
+def road(lane, x, o):
+    """Each vehicle's road position and speed by its name, written out for lane-5-two by hand:
+    h1, h2 (o[0:2], o[2:4]), a1 (x[0:2], its stop at the light, p = 0), a2 (x[2:4], its stop 25 m
+    behind: leader_position_min 12 minus follower_position_max -13) and h3 (o[4:6])."""
+    return {
+        "h1": (o[0], o[1]),
+        "h2": (o[2], o[3]),
+        "a1": (x[0], x[1]),
+        "a2": (x[2] - 25.0, x[3]),
+        "h3": (o[4], o[5]),
+    }
+
+
+def test_the_rows_of_a_lane_are_the_gaps_and_speeds_of_its_vehicles(two, rng):
+    assert [v.name for v in two.lane.vehicles] == ["h1", "h2", "a1", "a2", "h3"]
+    pairs = [("h2", "a1"), ("a1", "a2"), ("a2", "h3")]
+    for _ in range(20):
+        x, o = rng.uniform(-80, 20, 4), rng.uniform(-80, 20, 6)
+        x[1::2], o[1::2] = rng.uniform(-1, 13, 2), rng.uniform(-1, 13, 3)
+        r = road(two.lane, x, o)
+        gaps = [r[f][0] - r[b][0] - 6.0 for f, b in pairs]
+        speeds = [m for a in ("a1", "a2") for m in (12.0 - r[a][1], r[a][1] + 0.05)]
+        ttcs = [(r[f][0] + 1.5 * r[f][1]) - (r[b][0] + 1.5 * r[b][1]) - 5.0 for f, b in pairs]
+        margins = np.asarray(two.g) - two.F @ x - two.G @ o
+        assert np.allclose(margins, gaps + speeds + ttcs, atol=1e-9)
+    assert two.constraint_names[0] == "h2-a1_gap" and two.constraint_names[-1] == "a2-h3_ttc"
+
+
+def test_the_prediction_sets_of_a_lane_follow_its_humans(two, rng):
+    """O(driving): speeds in [0, 12]; h1, h2 adjacent (min_gap 6); h2, h3 with two automated cars
+    between them (6 + 2 (20 - 6) = 34), the time-to-collision rows with c = 2.5 tau; the target
+    region: h1, h2 past a1's stop by 12, h3 13 m behind a2's stop (-25) and waiting (speed <= 0.5)."""
+    c = 2.5 * 1.5
+    for _ in range(20):
+        o = rng.uniform(-80, 40, 6)
+        o[1::2] = rng.uniform(-1, 13, 3)
+        p, v = o[0::2], o[1::2]
+        driving = [12 - s for s in v] + list(v)
+        for f, b, gap in ((0, 1, 6.0), (1, 2, 34.0)):
+            driving += [p[f] - p[b] - gap, p[f] - p[b] + c * (v[f] - v[b]) - gap]
+            driving += [4 - (v[f] - v[b]), 4 + (v[f] - v[b])]
+        O = two.O(0)
+        assert np.allclose(np.sort(O.h - O.H @ o), np.sort(driving), atol=1e-9)
+        target = [p[0] - 12, p[1] - 12, -38 - p[2], 12 - v[0], v[0], 12 - v[1], v[1], 0.5 - v[2], v[2]]
+        target += [p[0] - p[1] - 6.0]
+        Of = two.O(two.N)
+        assert np.allclose(np.sort(Of.h - Of.H @ o), np.sort(target), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["lane-5", "lane-5-two"])
+def test_every_shipped_lane_keeps_the_assumptions_and_is_feasible_at_its_start(name):
+    scenario = load_scenario(name)
+    verdicts = assumptions_hold(assumption_numbers(scenario))
+    assert all(verdicts.values()), verdicts
+    step = DFMPCController(scenario).act(scenario.x0, scenario.o0, 0)
+    assert step.status == "optimal" and not step.fallback
+    # the first policy, every row maximised over the admissible set by its own LP
+    policy = (step.solution.mu, step.solution.M)
+    assert worst_row(scenario, policy, scenario.x0, scenario.o0, 0) <= 1e-6
+    assert scenario.U.contains(step.u, tol=1e-9) and step.u.shape == (scenario.m,)
+
+
+def test_the_outer_humans_change_nothing_for_the_papers_automated_car(paper):
+    """Five cars with one automated car: the humans ahead of the leader and behind the follower keep
+    their own rows, and the automated car's optimum is the paper's."""
+    lane = load_scenario("lane-5")
+    step = DFMPCController(lane).act(lane.x0, lane.o0, 0)
+    assert step.solution.objective == pytest.approx(10968.914, rel=1e-5)
+    assert float(step.u[0]) == pytest.approx(2.75, abs=1e-5)
+
+
+@pytest.mark.parametrize("env_id", list(FAMILY))
+def test_every_family_id_passes_gymnasiums_checker_and_draws_its_cars(env_id, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "offscreen")
+    env = gym.make(env_id, render_mode="rgb_array", driver="uniform", randomize_initial_state=True)
+    check_env(env.unwrapped, skip_render_check=True)
+    scenario = env.unwrapped.scenario
+    assert scenario.name == FAMILY[env_id]
+    env.reset(seed=3)
+    assert env.observation_space.shape == (scenario.n_x + scenario.n_o + 1,)
+    assert env.action_space.shape == (scenario.m,)
+    frame = env.render()
+    from dfmpc.envs.render import EGO_COLOR
+
+    green = np.all(frame == np.array(EGO_COLOR, np.uint8), axis=-1)
+    columns = np.flatnonzero(green.any(axis=0))
+    blobs = 1 + int(np.sum(np.diff(columns) > 1)) if columns.size else 0
+    assert blobs == len(scenario.lane.automated)  # one green car per automated vehicle
+
+
+def test_a_lane_episode_keeps_its_humans_in_the_sets(two):
+    env = gym.make("dfmpc/Lane5TwoAutomated-v0", driver="adversarial", episode_steps=8)
+    env.reset(seed=0)
+    for _ in range(8):
+        _, _, _, _, info = env.step(np.zeros(2, np.float32))
+        o = info["o"]
+        # the driver's step is inside V and O(k), checked from the state alone
+        assert two.O(info["k"]).contains(o, tol=1e-7)
+
+
+def test_a_bad_lane_names_the_field():
+    def lane(vehicles, **extra):
+        return {"kind": "lane", "lane": {"vehicles": vehicles, **extra}}
+
+    human = {"role": "human", "initial": [0.0, 8.0]}
+    car = {"role": "automated", "initial": [-20.0, 8.0]}
+    with pytest.raises(ValidationError, match="lane.vehicles") as err:
+        load_scenario(lane([human, human]))
+    assert "automated" in str(err.value)
+    with pytest.raises(ConfigError, match=r"lane.vehicles\[0\].stop"):
+        load_scenario(lane([{**human, "stop": 3.0}, car]))
+    with pytest.raises(ValidationError, match=r"lane.vehicles\[1\].name"):
+        load_scenario(lane([{**human, "name": "x"}, {**car, "name": "x"}]))
+    with pytest.raises(ConfigError, match=r"lane.vehicles\[0\].role"):
+        load_scenario(lane([{**human, "role": "bus"}, car]))
+    with pytest.raises(ConfigError, match="initial"):
+        load_scenario({**lane([human, car]), "initial": {"x": [0.0, 0.0]}})
+    with pytest.raises(ConfigError, match="platoon"):
+        load_scenario({**lane([human, car]), "platoon": {}})
+
+
+def test_the_policys_gains_skip_the_humans_no_row_involves_and_lose_nothing_here(paper):
+    """Five cars, one automated: no row involves the outer humans, so the default formulation
+    (``support="rows"``) gives them no gain and no multiplier.  Its policy is certified by separate
+    LPs (above); here its cost equals the full class's (every gain, every multiplier) at the start."""
+    from dfmpc.controllers.dfmpc import DFMPC, DFMPCConfig
+    from dfmpc.ocp.rowgen import RowGenSettings
+    from dfmpc.ocp.structure import OCPStructure
+
+    lane = load_scenario("lane-5")
+    G_columns = np.flatnonzero(np.any(lane.G != 0, axis=0))  # o-coordinates the rows read
+    assert list(G_columns) == [2, 3, 4, 5]  # the leader's and the follower's (p, v)
+    st = OCPStructure(lane, support="rows")
+    assert list(st.inputs) == [False, True, True, False]
+    assert not st.mask[:, ~st.columns].any() and st.n_M < OCPStructure(lane, support="full").n_M
+    assert OCPStructure(paper, support="rows").inputs.all()  # the paper's platoon: nothing changes
+    rows = DFMPC(lane).solve(lane.x0, lane.o0, 0)
+    full = DFMPC(lane, DFMPCConfig(rowgen=RowGenSettings(support="full"))).solve(lane.x0, lane.o0, 0)
+    assert rows.feasible and full.feasible
+    assert rows.objective == pytest.approx(full.objective, rel=1e-7)
+    assert not np.any(rows.M[:, ~st.columns])
