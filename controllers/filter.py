@@ -45,6 +45,7 @@ import numpy as np
 from ..core.errors import ValidationError
 from ..core.scenario import Scenario
 from ..ocp.first_step import FirstStepPolicies, StartBox
+from ..ocp.ray import RaySlice
 from ..ocp.slice import CandidateSlice
 from ..ocp.solution import Solution
 from ..ocp.warmstart import COLD
@@ -173,9 +174,13 @@ class SafetyFilter(RecedingHorizon):
         self.cache_size = cache_size
         sc = self.scenario
         self.start_box = start_box or StartBox(sc.x0, sc.o0, np.zeros(sc.n_x + sc.n_o), np.zeros(sc.n_x + sc.n_o))
-        self._slice: CandidateSlice | None = None
-        if slice_filter and self.structure.m == 1 and check_candidate and self.dfmpc.method == "rowgen":
-            self._slice = CandidateSlice(self.structure, self.dfmpc.settings.backoff)
+        self._slice: CandidateSlice | RaySlice | None = None
+        if slice_filter and check_candidate and self.dfmpc.method == "rowgen":
+            # one input: the interval's ends; several: the largest step towards the proposal (ocp/ray.py)
+            kind = CandidateSlice if self.structure.m == 1 else RaySlice
+            self._slice = kind(self.structure, self.dfmpc.settings.backoff)
+        if self.structure.m > 1:
+            first_step = tuple(o for o in first_step if o == "mpc")  # the others name a scalar input
         answers = None if self._slice is None else SliceAnswers(self.dfmpc, self._slice)
         self.qp = QPProjection(self.dfmpc, answers)
         intervals = IntervalCache(self.dfmpc, cache_size, self.qp.ends)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..ocp.ray import RaySlice
 from ..ocp.slice import CandidateSlice, SliceResult
 from ..ocp.solution import Solution
 from .plan import CachedStep, ExactInputCache, StepContext
@@ -27,7 +28,7 @@ from .receding import Anchor, CandidateStep
 class SliceAnswers:
     """The slice's answers through one anchor, as the filter's :class:`~dfmpc.ocp.solution.Solution`."""
 
-    def __init__(self, dfmpc: Any, slice_: CandidateSlice) -> None:
+    def __init__(self, dfmpc: Any, slice_: CandidateSlice | RaySlice) -> None:
         self.dfmpc = dfmpc
         self.slice = slice_
         self.structure = dfmpc.structure
@@ -46,7 +47,8 @@ class SliceAnswers:
 
         chk = anchor.check
         assert chk.exact is not None  # an anchor's check marks its exact rows
-        return self.slice.answer(float(a[0]), anchor.mu, chk.margins, chk.exact, chk.points, exact_row, how)
+        proposal = float(a[0]) if st.m == 1 else np.asarray(a, float)
+        return self.slice.answer(proposal, anchor.mu, chk.margins, chk.exact, chk.points, exact_row, how)  # type: ignore[arg-type]
 
     def wrap(
         self,
@@ -107,10 +109,11 @@ class CertifiedProjection:
         """The proposal clipped to the union hull of the anchors' slices.
 
         Each anchor's slice answers ``a`` (it passes, or it is projected onto the slice's end on its
-        side).  A pass wins.  Otherwise, with ends on both sides of ``a``, the policy on the segment
-        between the two closest end policies starts with ``a``: every row's worst case is convex in
-        the policy, so its margin there is at least the same convex combination of certified
-        margins.  Else ``a`` is projected onto the end closest to it."""
+        side; with several inputs, the largest step towards ``a``, :mod:`dfmpc.ocp.ray`, and the step
+        that ends closest to ``a`` is the answer).  A pass wins.  Otherwise, with ends on both sides
+        of ``a``, the policy on the segment between the two closest end policies starts with ``a``:
+        every row's worst case is convex in the policy, so its margin there is at least the same
+        convex combination of certified margins.  Else ``a`` is projected onto the end closest to it."""
         W, wrap = step.W, self.answers.wrap
         method = "slice" if step.candidate is not None else "first_step"
         results: list[tuple[Anchor, SliceResult]] = []
@@ -123,6 +126,9 @@ class CertifiedProjection:
             results.append((anchor, res))
         if not results:
             return None
+        if self.answers.structure.m > 1:  # several inputs: the step that ends closest to the proposal
+            _, anchor, res = min(((float(np.linalg.norm(r.u0 - a)), an, r) for an, r in results), key=lambda t: t[0])
+            return wrap(res.mu, anchor.M, res, method, W, ctx, t0, anchor=anchor.source, certified=True)
         target = float(a[0])
         below = [(float(r.u0[0]), an, r) for an, r in results if float(r.u0[0]) < target]
         above = [(float(r.u0[0]), an, r) for an, r in results if float(r.u0[0]) > target]

@@ -37,7 +37,8 @@ class QPProjection:
         """The exact projection of ``a``: first the filtered policy with ``u_0 := a`` (certified by the
         LP oracle: no QP), else a QP with ``u_0`` pinned to ``a``."""
         warm = step.warm
-        if self.answers is not None and warm.margins is not None and warm.anchor is not None:
+        scalar = self.structure.m == 1  # the end of an interval and its polish need a single input
+        if scalar and self.answers is not None and warm.margins is not None and warm.anchor is not None:
             return self._towards_end(a, step, ctx)
         x, o, k = ctx.x, ctx.o, ctx.k
         sol = self.dfmpc.solve(x, o, k, objective="filter", proposal=a, warm=warm)
@@ -104,7 +105,7 @@ class QPProjection:
         those gains are optimal; either way the result is a certified policy at least as close to
         ``a`` as the QP's.
         """
-        if self.answers is None or sol.mu is None or sol.M is None:
+        if self.answers is None or sol.mu is None or sol.M is None or self.structure.m != 1:
             return sol
         t0 = time.perf_counter()
         W = self.dfmpc.admissible_set(ctx.k, ctx.o)

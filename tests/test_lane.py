@@ -192,3 +192,43 @@ def test_the_policys_gains_skip_the_humans_no_row_involves_and_lose_nothing_here
     assert rows.feasible and full.feasible
     assert rows.objective == pytest.approx(full.objective, rel=1e-7)
     assert not np.any(rows.M[:, ~st.columns])
+
+
+def _worst(scenario, mu, M, x, o, k) -> float:
+    from independent import disturbance_to_state, worst_case_rows
+
+    c, K = disturbance_to_state(scenario, np.asarray(mu, float), np.asarray(M, float))
+    return float(np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)))
+
+
+@pytest.mark.parametrize("mode", ["certified", pytest.param("exact", marks=pytest.mark.slow)])
+def test_the_shield_filters_a_vector_action_with_every_applied_policy_certified(
+    two, mode, tmp_path_factory, monkeypatch
+):
+    """Two automated cars (u in R^2), random proposals, the adversarial driver: the applied plan keeps
+    every row over W_k by separate LPs, starts with the applied input (in U), and a proposal that the
+    shield lets through is applied unchanged; the certified mode answers most steps on the slice of
+    its anchors (ocp/ray.py), without the QP."""
+    from dfmpc.agents.shield import DFMPCShield
+
+    monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
+    env = DFMPCShield(gym.make("dfmpc/Lane5TwoAutomated-v0", driver="adversarial", episode_steps=12), mode=mode)
+    base = env.unwrapped
+    rng = np.random.default_rng(5)
+    env.reset(seed=5)
+    paths, steps = {}, 0
+    for _ in range(12):
+        x, o, k = base.state
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, size=2).astype(np.float32))
+        sh = info["shield"]
+        mu, M = env.controller.plan
+        applied = np.asarray(sh["applied"], float)
+        assert np.allclose(mu[:2], applied) and np.allclose(info["u"], applied)
+        assert two.U.contains(applied, tol=1e-9) and info["cost"] == 0.0 and not sh["fallback"]
+        assert _worst(two, mu, M, x, o, k) <= 1e-7
+        if not sh["intervened"]:
+            assert np.allclose(applied, sh["proposed"], atol=1e-9)
+        paths[sh["path"]] = paths.get(sh["path"], 0) + 1
+        steps += 1
+    if mode == "certified":
+        assert paths.get("slice", 0) >= steps // 2, paths
