@@ -252,7 +252,7 @@ class Shield(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # enough to erase the solver's safety margin on active constraints
         inner_action = np.clip(base.physical_to_action(applied, exact=True), -1.0, 1.0)
         note = (
-            f"shield: proposed {float(sinfo['proposed'][0]):+.2f} -> applied {float(applied[0]):+.2f} m/s^2"
+            f"shield: proposed {_inputs(sinfo['proposed'])} -> applied {_inputs(applied)} m/s^2"
             + ("  (corrected)" if sinfo["intervened"] else "  (passed)"),
             bool(sinfo["intervened"]),
         )
@@ -467,3 +467,9 @@ def make_shield(
             "filter", "dfmpc for mode or action options (the baselines have one mode and project)", filter
         )
     return NominalShield(env, **kwargs) if filter == "nominal" else CBFShield(env, **kwargs)
+
+
+def _inputs(u: np.ndarray) -> str:
+    """``+1.25`` for one input, ``(+1.25, -0.50)`` for several (the rendered shield note)."""
+    values = [f"{float(v):+.2f}" for v in np.ravel(u)]
+    return values[0] if len(values) == 1 else "(" + ", ".join(values) + ")"

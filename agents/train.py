@@ -99,7 +99,7 @@ class EnvSection:
     driver: str = "uniform"
     options: dict[str, Any] = field(default_factory=dict)  # more gym.make keywords of dfmpc/Platoon-v0
     #: divide observations (p_x, v_x, p_o1, v_o1, p_o2, v_o2, k) by these [m, m/s, m, m/s, m, m/s, steps]
-    observation_scale: tuple[float, ...] = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)
+    observation_scale: tuple[float, ...] = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)  # extended to a lane
 
 
 @dataclass(frozen=True)
@@ -282,9 +282,23 @@ def build_env(
     return ScaledObservation(env, observation_scale(env_cfg, residual))
 
 
+#: The default scaling: the platoon's (p_x, v_x, p_o1, v_o1, p_o2, v_o2, k).
+PLATOON_SCALE = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)
+
+
 def observation_scale(env_cfg: EnvSection, residual: ResidualSection | None) -> tuple[float, ...]:
-    """The scaling of the policy's observation (one more entry, 1, for a residual's base input)."""
-    return (*env_cfg.observation_scale, *((1.0,) if residual is not None else ()))
+    """The scaling of the policy's observation (one more entry, 1, for a residual's base input).  The
+    default (the platoon's) is extended to a lane of any size: 100 m for every position, 10 m/s for
+    every speed, 30 steps for ``k``."""
+    scale = tuple(float(s) for s in env_cfg.observation_scale)
+    if scale == PLATOON_SCALE:
+        from ..core.scenario import load_scenario
+
+        sc = load_scenario(env_cfg.scenario)
+        pairs = (sc.n_x + sc.n_o) // 2
+        if sc.lane is not None and 2 * pairs + 1 != len(scale):
+            scale = (100.0, 10.0) * pairs + (30.0,)
+    return (*scale, *((1.0,) if residual is not None else ()))
 
 
 def make_env_fn(cfg: TrainConfig) -> Any:

@@ -529,6 +529,7 @@ class Soak(Command):
         p.add_argument("--fault-rate", type=float, default=0.0, help="fraction of solves made to fail (seeded)")
         p.add_argument("--seed", type=int, default=0, help="episode i uses seed 1000003*SEED + i")
         p.add_argument("--jobs", type=int, default=1, help="worker processes")
+        _scenario_option(p)
         _flag(p, "--resume", "skip the episodes already in DIR/episodes.jsonl")
         _out_args(p, "writes DIR/episodes.jsonl and DIR/soak.json")
 
@@ -544,6 +545,7 @@ class Soak(Command):
             controller=args.closed_loop,
             shield_modes=_listed(args.shield_mode),
             random_start=args.random_start,
+            scenario=_scenario(args),
         )
 
     def run(self, args: argparse.Namespace) -> int:

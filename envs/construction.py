@@ -151,10 +151,10 @@ def warn_short_time_limit(env: Any) -> bool:
 
 
 def require_platoon(scenario: Scenario, config: PlatoonEnvConfig, render_mode: str | None) -> None:
-    """What only a platoon scenario supports (IDM and the paper's drivers), and what needs a platoon or
-    a lane of vehicles (rendering, random starts)."""
+    """What only a platoon scenario supports (the paper's drivers), and what needs a platoon or a lane
+    of vehicles (rendering, random starts; the ``idm`` driver checks it at its reset)."""
     c = config
-    if c.driver in ("idm", "paper-A", "paper-B") and not scenario.is_platoon:
+    if c.driver in ("paper-A", "paper-B") and not scenario.is_platoon:
         raise ValidationError("scenario", f"a platoon scenario (driver {c.driver!r} needs one)", scenario.name)
     if (render_mode is not None or c.randomize_initial_state) and scenario.lane is None:
         what = "rendering" if render_mode is not None else "randomize_initial_state"

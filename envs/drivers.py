@@ -377,11 +377,14 @@ class IDMDriver(ReactiveDriver):
     """The human-driven cars follow highway-env's IDM, projected onto the viable accelerations.
 
     At each step, real highway-env vehicles are placed on a straight one-lane road at the current
-    positions and speeds: two :class:`highway_env.vehicle.behavior.IDMVehicle` for the leader and
-    the follower and a plain :class:`highway_env.vehicle.kinematics.Vehicle` for the ego.
-    ``IDMVehicle.acceleration`` gives the desired accelerations (leader: free road; follower:
-    behind the ego).  The applied input is the viable input closest to them in the L1 norm (one LP
-    over ``W_rem``), so the trajectory stays admissible to the end of the planning horizon.
+    positions and speeds: an :class:`highway_env.vehicle.behavior.IDMVehicle` for every human of the
+    scenario's lane (the platoon's leader and follower) and a plain
+    :class:`highway_env.vehicle.kinematics.Vehicle` for every automated car.
+    ``IDMVehicle.acceleration`` gives each human's desired acceleration behind the car ahead of it
+    (free road for the first).  Humans with no automated car ahead of them (the platoon's leader)
+    aim at ``leader_target_speed``, the others at ``follower_target_speed``.  The applied input is
+    the viable input closest to them in the L1 norm (one LP over ``W_rem``), so the trajectory
+    stays admissible to the end of the planning horizon.
     """
 
     name = "idm"
@@ -393,8 +396,10 @@ class IDMDriver(ReactiveDriver):
         self.last_idm_acceleration: np.ndarray | None = None
 
     def reset(self, rng: np.random.Generator, scenario: Scenario, o0: np.ndarray, steps: int) -> None:
-        if not scenario.is_platoon:
-            raise ValidationError("driver", "a platoon scenario for the idm driver (it places cars on a road)", "idm")
+        if scenario.lane is None:
+            raise ValidationError(
+                "scenario", "a platoon or lane scenario for the idm driver (it places cars on a road)", scenario.name
+            )
         super().reset(rng, scenario, o0, steps)
         self._build_road(rng)
         self.last_idm_acceleration = None
@@ -404,35 +409,43 @@ class IDMDriver(ReactiveDriver):
         from highway_env.vehicle.behavior import IDMVehicle
         from highway_env.vehicle.kinematics import Vehicle
 
+        assert self.scenario is not None and self.scenario.lane is not None
         speed_limit = 2.0 * max(self.options.leader_target_speed, self.options.follower_target_speed)
         network = RoadNetwork.straight_road_network(lanes=1, start=-1e5, length=2e5, speed_limit=speed_limit)
         # highway-env's own generator is never drawn from here; it is seeded from the episode's anyway
         seed = 0 if rng is None else int(rng.integers(2**31))
         road = Road(network=network, np_random=np.random.RandomState(seed), record_history=False)
-        leader = IDMVehicle(
-            road, [0.0, 0.0], speed=0.0, target_speed=self.options.leader_target_speed, enable_lane_change=False
-        )
-        follower = IDMVehicle(
-            road, [0.0, 0.0], speed=0.0, target_speed=self.options.follower_target_speed, enable_lane_change=False
-        )
-        ego = Vehicle(road, [0.0, 0.0], speed=0.0)
-        road.vehicles = [follower, ego, leader]
-        self._road = (road, leader, follower, ego)
+        cars = []
+        for i, v in enumerate(self.scenario.lane.vehicles):
+            if v.role == "automated":
+                cars.append(Vehicle(road, [0.0, 0.0], speed=0.0))
+                continue
+            leads = all(w.role == "human" for w in self.scenario.lane.vehicles[:i])
+            target = self.options.leader_target_speed if leads else self.options.follower_target_speed
+            cars.append(IDMVehicle(road, [0.0, 0.0], speed=0.0, target_speed=target, enable_lane_change=False))
+        road.vehicles = list(reversed(cars))
+        self._road = (road, cars)
 
     def idm_accelerations(self, o: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """IDM accelerations ``(a_o1, a_o2)`` [m/s^2] of the leader and the follower (not projected)."""
+        """IDM accelerations [m/s^2] of the humans, front to back (the platoon's ``(a_o1, a_o2)``), not
+        projected."""
         if self._road is None:
             if self.scenario is None:
                 raise RuntimeError("driver 'idm': call reset() before act()")
             self._build_road()  # after unpickling
-        _, leader, follower, ego = self._road
-        for vehicle, position, speed in ((leader, o[0], o[1]), (follower, o[2], o[3]), (ego, x[0], x[1])):
-            vehicle.position[0] = float(position)
-            vehicle.speed = float(speed)
-        a_leader = leader.acceleration(ego_vehicle=leader, front_vehicle=None, rear_vehicle=ego)
-        a_follower = follower.acceleration(ego_vehicle=follower, front_vehicle=ego, rear_vehicle=None)
-        a = np.nan_to_num(np.array([a_leader, a_follower], float), nan=0.0, posinf=1e3, neginf=-1e3)
-        return a
+        assert self.scenario is not None and self.scenario.lane is not None
+        lane = self.scenario.lane
+        _, cars = self._road
+        for car, position, speed in zip(cars, lane.positions(x, o), lane.speeds(x, o)):
+            car.position[0] = float(position)
+            car.speed = float(speed)
+        out = []
+        for i, v in enumerate(lane.vehicles):
+            if v.role == "human":
+                front = cars[i - 1] if i > 0 else None
+                rear = cars[i + 1] if i + 1 < len(cars) else None
+                out.append(cars[i].acceleration(ego_vehicle=cars[i], front_vehicle=front, rear_vehicle=rear))
+        return np.nan_to_num(np.array(out, float), nan=0.0, posinf=1e3, neginf=-1e3)
 
     def _choose(
         self, W: AdmissibleSet, shrink: float, t: int, o: np.ndarray, x: np.ndarray, u: np.ndarray

@@ -93,6 +93,7 @@ class PlatoonRenderer:
             self._cars.append(car)
         self._road.vehicles = list(reversed(self._cars))
         self._pairs = self._lane.pair_rows()
+        self._stagger = 0
 
     def render(
         self,
@@ -126,9 +127,10 @@ class PlatoonRenderer:
         for vehicle in self._road.vehicles:
             VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
         lane_y = self._lane_width
-        for front, back, gap_row, ttc_row in self._pairs:
+        for i, (front, back, gap_row, ttc_row) in enumerate(self._pairs):
             margin = float(min(margins[gap_row], margins[ttc_row]))
             above = self._lane.vehicles[front].role == "human"  # the gap to a car ahead above the lane
+            self._stagger = 12 * (i % 2) if len(self._pairs) > 2 else 0  # neighbouring labels apart
             self._gap_bar(
                 surface, float(positions[back]), float(positions[front]), (-0.75 if above else 0.75) * lane_y, margin
             )
@@ -165,7 +167,8 @@ class PlatoonRenderer:
             pygame.draw.line(surface, color, (point[0], point[1] - 4), (point[0], point[1] + 4), 2)
         gap = front - rear
         label = f"{gap:.1f} m (margin {margin:+.1f})" if len(self._pairs) <= 2 else f"{gap:.1f} m ({margin:+.1f})"
-        mid = ((start[0] + end[0]) // 2 - (40 if len(self._pairs) <= 2 else 28), start[1] + (-16 if y < 0 else 6))
+        offset = (-16 - self._stagger) if y < 0 else (6 + self._stagger)
+        mid = ((start[0] + end[0]) // 2 - (40 if len(self._pairs) <= 2 else 28), start[1] + offset)
         self._text(surface, label, mid, color)
 
     def _text(self, surface: Any, text: str, position: tuple[int, int], color: tuple[int, int, int]) -> None:

@@ -313,7 +313,9 @@ class ReplayDriver(Driver):
         """Choose the pair and return the recorded initial ``(x0, o0)`` in the scenario's frame."""
         if not scenario.is_platoon:
             raise ValidationError(
-                "driver", "a platoon scenario for the replay driver (it places cars on a lane)", "replay"
+                "scenario",
+                "a platoon scenario for the replay driver (it replays a leader and a follower)",
+                scenario.name,
             )
         self._dt = float(scenario.dt)
         reason = replay_available()

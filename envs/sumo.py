@@ -224,7 +224,11 @@ class SumoDriver(ReactiveDriver):
     # ------------------------------------------------------------------ lifecycle
     def reset(self, rng: np.random.Generator, scenario: Scenario, o0: np.ndarray, steps: int) -> None:
         if not scenario.is_platoon:
-            raise ValidationError("driver", "a platoon scenario for the sumo driver (it places cars on a road)", "sumo")
+            raise ValidationError(
+                "scenario",
+                "a platoon scenario for the sumo driver (it places two humans around one ego)",
+                scenario.name,
+            )
         if scenario.config.platoon is not None and not scenario.config.platoon.red_light:
             raise ValidationError(
                 "platoon.red_light",

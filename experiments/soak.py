@@ -43,7 +43,7 @@ def _is_fallback(message: str) -> bool:
 _CACHE: dict[tuple, Any] = {}
 
 
-def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, Any]:
+def _episode(task: tuple[str, str, int, float, int | None, bool, str]) -> dict[str, Any]:
     """One episode; returns its totals.  Workers keep their environments between tasks.
 
     ``mode`` is ``"dfmpc"`` or ``"shield:<certified|exact>"``."""
@@ -54,11 +54,11 @@ def _episode(task: tuple[str, str, int, float, int | None, bool]) -> dict[str, A
     from .backends import single_threaded_blas
 
     single_threaded_blas()  # the records must not depend on the BLAS thread count of the process
-    mode, driver, seed, fault_rate, steps, random_start = task
+    mode, driver, seed, fault_rate, steps, random_start, scenario_name = task
     t_start = time.perf_counter()
-    key = (mode, driver, fault_rate, steps, random_start)
+    key = (mode, driver, fault_rate, steps, random_start, scenario_name)
     if key not in _CACHE:
-        kwargs: dict[str, Any] = {"driver": driver}
+        kwargs: dict[str, Any] = {"driver": driver, "scenario": scenario_name}
         if steps is not None:
             kwargs["episode_steps"] = steps
         if random_start:
@@ -103,7 +103,8 @@ class SoakOptions:
 
     ``controller`` is ``"shield"`` (a random policy behind the shield, once per mode of
     ``shield_modes``), ``"dfmpc"`` or ``"both"``; ``random_start`` draws every episode's initial
-    state; episode ``i`` uses the seed ``1000003 * seed + i``.
+    state; episode ``i`` uses the seed ``1000003 * seed + i``; ``scenario`` is a built-in name or a
+    YAML path (any platoon or lane).
     """
 
     episodes: int = 10_000
@@ -116,6 +117,7 @@ class SoakOptions:
     random_start: bool = False
     #: episode length (default: the scenario's)
     steps: int | None = None
+    scenario: str = "paper"
 
     def __post_init__(self) -> None:
         from ..core.errors import ValidationError
@@ -134,7 +136,7 @@ class SoakOptions:
         shields = [f"shield:{m}" for m in self.shield_modes]
         return {"shield": shields, "dfmpc": ["dfmpc"], "both": [*shields, "dfmpc"]}[self.controller]
 
-    def tasks(self) -> list[tuple[str, str, int, float, int | None, bool]]:
+    def tasks(self) -> list[tuple[str, str, int, float, int | None, bool, str]]:
         """Episode ``i``: the ``i``-th controller and driver round-robin, and its seed."""
         modes, drivers = self.modes, self.drivers
         return [
@@ -145,6 +147,7 @@ class SoakOptions:
                 self.fault_rate,
                 self.steps,
                 self.random_start,
+                self.scenario,
             )
             for i in range(self.episodes)
         ]
@@ -209,6 +212,7 @@ def _summary(
         # the code of the last invocation; `commits` lists every invocation's (resumes may mix them)
         "commit": invocations[-1]["commit"],
         "commits": commits,
+        "scenario": opts.scenario,
         **_totals(records),
         "fault_rate": opts.fault_rate,
         "drivers": list(opts.drivers),
@@ -357,7 +361,7 @@ def _run(env: Any, ctrl: Any, seed: int, out: dict[str, Any]) -> None:
     while not done:
         res = None
         if ctrl is None:
-            action = rng.uniform(-1.0, 1.0, size=1)
+            action = rng.uniform(-1.0, 1.0, size=base.scenario.m)
         else:
             x, o, k = base.state
             res = ctrl.act(x, o, k)

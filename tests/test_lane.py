@@ -232,3 +232,49 @@ def test_the_shield_filters_a_vector_action_with_every_applied_policy_certified(
         steps += 1
     if mode == "certified":
         assert paths.get("slice", 0) >= steps // 2, paths
+
+
+@pytest.mark.parametrize("driver", ["paper-A", "sumo"])
+def test_drivers_made_for_the_three_car_platoon_refuse_a_lane_naming_it(driver):
+    with pytest.raises(ValidationError) as err:
+        env = gym.make("dfmpc/Lane5-v0", driver=driver)
+        env.reset(seed=0)
+    assert err.value.field == "scenario" and "lane-5" in str(err.value)
+
+
+def test_the_idm_driver_drives_every_human_of_a_lane_inside_the_sets(two):
+    """highway-env's IDM for the three humans of lane-5-two, each behind the car ahead of it: the
+    humans' accelerations stay in V and their states in O(k), checked from the states alone."""
+    env = gym.make("dfmpc/Lane5TwoAutomated-v0", driver="idm", episode_steps=10)
+    env.reset(seed=1)
+    o_prev = env.unwrapped.state[1]
+    for _ in range(10):
+        _, _, _, _, info = env.step(np.zeros(2, np.float32))
+        o = info["o"]
+        v = np.linalg.lstsq(two.S, o - two.T @ o_prev, rcond=None)[0]
+        assert two.V.contains(v, tol=1e-7) and two.O(info["k"]).contains(o, tol=1e-7)
+        o_prev = o
+    assert env.unwrapped.driver.last_idm_acceleration.shape == (3,)
+
+
+@pytest.mark.slow
+def test_an_agent_trains_behind_the_shield_on_a_lane_with_two_automated_cars(two, tmp_path, monkeypatch):
+    """PPO behind the certified shield on lane-5-two: every state it reaches keeps every row (recomputed
+    from the state), and the saved agent scales its 11 observations (the default scale extended)."""
+    import dataclasses
+
+    from dfmpc.agents import load_agent
+    from dfmpc.agents.train import load_train_config, train
+    from test_train import record_shielded_steps, small
+
+    monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path / "cache"))
+    steps = record_shielded_steps(monkeypatch)
+    cfg = small(load_train_config("ppo", timesteps=60, seed=0, shield=True, driver="adversarial"))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, scenario="lane-5-two"))
+    train(cfg, tmp_path / "run", progress_bar=False)
+    assert len(steps) >= 60
+    for s in steps:
+        x, o = s["info"]["x"], s["info"]["o"]
+        assert np.min(np.asarray(two.g) - two.F @ x - two.G @ o) >= -1e-9
+    agent = load_agent(tmp_path / "run" / "model.zip")
+    assert agent.observation_scale.tolist() == [100.0, 10.0] * 5 + [30.0]

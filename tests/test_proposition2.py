@@ -158,7 +158,7 @@ def test_the_soaks_infeasible_candidate_is_gone(driver, seed):
     candidate keeps at least half the back-off."""
     from dfmpc.experiments import soak as soak_module
 
-    rec = soak_module._episode(("shield:exact", driver, seed, 0.0, None, True))
+    rec = soak_module._episode(("shield:exact", driver, seed, 0.0, None, True, "paper"))
     assert rec["violations"] == 0 and rec["candidate_feasible"] == rec["candidate_checked"] == 29
     assert rec["max_candidate_violation"] <= -5e-7
 
@@ -171,7 +171,7 @@ def test_the_exact_shields_plans_keep_the_back_off_in_the_soaks_closest_episode(
     it.  With maxima certified from above every applied plan keeps at least half the back-off."""
     from dfmpc.experiments import soak as soak_module
 
-    rec = soak_module._episode(("shield:exact", "paper-B", 2723, 0.0, None, True))
+    rec = soak_module._episode(("shield:exact", "paper-B", 2723, 0.0, None, True, "paper"))
     assert rec["violations"] == 0 and rec["candidate_feasible"] == rec["candidate_checked"] == 29
     assert rec["max_candidate_violation"] <= -5e-7
     env, _, _, warm = soak_module._CACHE[("shield:exact", "paper-B", 0.0, None, True)]
