@@ -43,6 +43,8 @@ class SliceAnswers:
             if not rows:
                 rows.append(st.rows_at(st.join(anchor.mu, anchor.M), ctx.x, ctx.o))
             A, b = rows[0]
+            if how == "certified":  # no proof is made: a certified lower bound of the margin will do
+                return oracle.row_margin(W, A[j], float(b[j]), labels[j])  # type: ignore[no-any-return]
             return oracle.exact_row(W, A[j], float(b[j]), labels[j])
 
         chk = anchor.check

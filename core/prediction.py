@@ -189,6 +189,7 @@ class AdmissibleSet:
     #: ``_table[stage, kind, index in group]``: the row with that key, -1 where there is none
     _table: np.ndarray | None = None
     _lp: list = field(default_factory=list, init=False, repr=False)
+    _restricted: dict = field(default_factory=dict, init=False, repr=False)
 
     def row_keys(self, rows: np.ndarray) -> np.ndarray:
         """Stable identity of rows across time steps: an integer array of shape ``(len(rows), 3)``
@@ -256,6 +257,18 @@ class AdmissibleSet:
         if not self._lp:
             self._lp.append(SupportLP(self.P, self.q))
         return self._lp[0]  # type: ignore[no-any-return]
+
+    def restricted_lp(self, columns: np.ndarray) -> tuple[SupportLP, np.ndarray, np.ndarray]:
+        """The rows of the set that involve only ``columns`` (a boolean per column of ``w``), as a
+        persistent HiGHS model in those columns, with the indices of those rows and columns.  The
+        polytope they describe contains the set's projection onto the columns, so its support along
+        a direction that is zero outside them bounds the set's support from above."""
+        key = columns.tobytes()
+        if key not in self._restricted:
+            rows = np.flatnonzero(~np.any(self.P[:, ~columns] != 0, axis=1))
+            cols = np.flatnonzero(columns)
+            self._restricted[key] = (SupportLP(self.P[np.ix_(rows, cols)], self.q[rows]), rows, cols)
+        return self._restricted[key]  # type: ignore[no-any-return]
 
     def box_bound(self, a: np.ndarray) -> float:
         """``max a @ w`` over the box ``[lower, upper]`` that contains the set (an upper bound of the

@@ -60,7 +60,8 @@ class RowCheck:
         Points of ``W`` by row index: the LP maximiser, or the admissible face point of the cached
         active rows (a likely maximiser).  Used as cutting planes by the OCP.
     method:
-        How each row was decided: ``"box"``, ``"dual"``, ``"cert"``, ``"point"`` or ``"lp"``; every row is
+        How each row was decided: ``"box"``, ``"dual"``, ``"cert"``, ``"point"``, ``"lp-rows"`` (the
+        restricted LP's upper bound, :attr:`WorstCaseOracle.columns`) or ``"lp"``; every row is
         ``"empty"`` when an LP found ``W`` empty (each value is then ``-inf``, exact).
     lp_calls:
         Number of HiGHS calls made.
@@ -97,6 +98,11 @@ class WorstCaseOracle:
     tol: float = 1e-6
     use_cache: bool = True
     active_tol: float = 1e-7
+    #: the columns of ``w`` that the rows' policies react to (``OCPStructure.columns`` under
+    #: ``support="rows"``); a row that is zero outside them is first bounded by the LP over the rows of
+    #: ``W`` among them (:meth:`AdmissibleSet.restricted_lp`), a smaller LP whose value bounds the
+    #: exact one from above.  ``None``: every LP over the whole set.
+    columns: np.ndarray | None = None
     #: row label -> keys (:meth:`AdmissibleSet.row_keys`) of the rows of W active at its last LP
     _cache: dict[Hashable, np.ndarray] = field(default_factory=dict)
     #: row label -> (keys of the rows of W with a positive multiplier, those multipliers)
@@ -186,6 +192,17 @@ class WorstCaseOracle:
         does not end optimal.  Keeps the row's certificate under ``key``."""
         status, value, w = self._lp(W, np.asarray(a, float), key)
         return None if status != "optimal" or w is None else (float(b - value), w)
+
+    def row_margin(
+        self, W: AdmissibleSet, a: np.ndarray, b: float, key: Hashable | None = None
+    ) -> tuple[float, np.ndarray | None] | None:
+        """A certified lower bound on the margin ``b - max_W a @ w`` of one row: the restricted LP's
+        (:attr:`columns`) where it applies, with no maximiser, else :meth:`exact_row`'s exact margin and
+        maximiser.  ``None`` when an LP does not end optimal."""
+        bound = self._restricted_bound(W, np.asarray(a, float), key)
+        if bound is not None:
+            return float(b - bound), None
+        return self.exact_row(W, a, b, key)
 
     def _certificate(
         self, W: AdmissibleSet, a: np.ndarray, b: float, S: np.ndarray, want_point: bool
@@ -307,8 +324,37 @@ class WorstCaseOracle:
         out.exact[j] = pt is not None and a @ pt - bj >= val - EXACT_TOL * (1.0 + abs(bj))
         return True
 
+    def _restricted_bound(self, W: AdmissibleSet, a: np.ndarray, key: Hashable | None) -> float | None:
+        """An upper bound on ``max_W a @ w`` from the LP over the rows of ``W`` among :attr:`columns`
+        (weak duality with HiGHS's multipliers, as in :meth:`_lp`), or ``None`` where it does not apply
+        (``a`` not zero outside the columns, or no optimum).  Its multipliers, on rows of ``W``, are
+        kept as the row's certificate."""
+        cols_mask = self.columns
+        if cols_mask is None or cols_mask.size != a.size or np.any(a[~cols_mask] != 0):
+            return None
+        lp, rows, cols = W.restricted_lp(cols_mask)
+        ar = a[cols]
+        status, vmax, _, lam = lp.maximize_with_dual(ar)
+        if status != "optimal" or lam is None:
+            return None
+        residual = ar - lp.H.T @ lam
+        upper = float(lp.h @ lam + np.sum(np.maximum(residual * W.lower[cols], residual * W.upper[cols])))
+        if not np.isfinite(upper):
+            return None
+        if key is not None and self.use_cache:
+            pos = np.flatnonzero(lam > 0)
+            self._duals[key] = (_frozen(W.row_keys(rows[pos])), _frozen(lam[pos].copy()))
+        return max(float(vmax), upper)
+
     def _by_lp(self, W: AdmissibleSet, a: np.ndarray, bj: float, j: int, key: Hashable | None, out: RowCheck) -> bool:
-        """3. row ``j`` by its LP; ``True`` when the LP found ``W`` empty (then every row is settled)."""
+        """3. row ``j`` by its LP (first the restricted one, which settles a row it proves); ``True``
+        when the LP found ``W`` empty (then every row is settled)."""
+        bound = self._restricted_bound(W, a, key)
+        if bound is not None:
+            out.lp_calls += 1
+            if bound - bj <= self.tol:
+                out.ok[j], out.value[j], out.method[j] = True, bound - bj, "lp-rows"
+                return False
         status, vmax, w = self._lp(W, a, key)
         out.lp_calls += 1
         out.method[j] = "lp"

@@ -261,7 +261,8 @@ class RowGenerationOCP:
         #: the columns of w that the multipliers cover (None: all of them)
         cols = self.structure.columns
         self._columns: np.ndarray | None = None if cols.all() else cols
-        self.oracle = WorstCaseOracle(tol=self.settings.tol)
+        self.oracle = WorstCaseOracle(tol=self.settings.tol, columns=self._columns)
+
         #: rows near active at the previous step; ``None`` after a reset (no information yet)
         self._warm: set[Hashable] | None = None
         self._by_time: dict[int, set[Hashable]] = {}

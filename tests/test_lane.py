@@ -278,3 +278,31 @@ def test_an_agent_trains_behind_the_shield_on_a_lane_with_two_automated_cars(two
         assert np.min(np.asarray(two.g) - two.F @ x - two.G @ o) >= -1e-9
     agent = load_agent(tmp_path / "run" / "model.zip")
     assert agent.observation_scale.tolist() == [100.0, 10.0] * 5 + [30.0]
+
+
+def test_the_restricted_lp_bounds_every_row_from_above_and_is_tight_on_this_lane(rng):
+    """The oracle's first LP for a row that only involves the leader's and the follower's inputs
+    (OCPStructure.columns) runs over the rows of W among those inputs.  Its bound is never below the
+    row's maximum over the whole W (scipy's LP), so a row it proves holds; on lane-5 it is the exact
+    maximum, since the outer humans do not limit how the leader brakes or the follower closes in."""
+    from dfmpc.core.worstcase import WorstCaseOracle
+    from dfmpc.ocp.structure import OCPStructure
+    from scipy.optimize import linprog
+
+    lane = load_scenario("lane-5")
+    cols = OCPStructure(lane, support="rows").columns
+    W = lane.admissible.build(0, lane.o0)
+    oracle = WorstCaseOracle(tol=1e-9, columns=cols)
+    gaps = []
+    for _ in range(10):
+        a = np.where(cols, rng.standard_normal(cols.size), 0.0)
+        exact = -linprog(-a, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+        margin, point = oracle.row_margin(W, a, 0.0)
+        assert point is None and -margin >= exact - 1e-7
+        gaps.append(-margin - exact)
+    assert max(gaps) <= 1e-6 * (1 + abs(exact))
+    # a row that involves an outer human's input is maximised over the whole set
+    a = rng.standard_normal(cols.size)
+    margin, point = oracle.row_margin(W, a, 0.0)
+    exact = -linprog(-a, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+    assert point is not None and -margin == pytest.approx(exact, abs=1e-6)
