@@ -19,26 +19,27 @@ from dfmpc.experiments.cells import cell
 SHIPPED = {(3, 1): "dfmpc/Platoon-v0", (5, 1): "dfmpc/Lane5-v0", (5, 2): "dfmpc/Lane5TwoAutomated-v0"}
 
 
-def _head(bench: dict) -> str:
+def _head(bench: dict, short: bool = False) -> str:
     m = bench["machine"]
+    head = f"Commit `{m.get('commit', '?')}`, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores"
+    if short:
+        return head + "; `uniform` driver, random proposals."
     return (
-        f"Commit `{m.get('commit', '?')}`, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores, "
-        f"{'quick' if bench.get('quick') else 'full'} run, seed {bench.get('seed')}: the DFMPC's closed-loop "
-        "step and the certified shield (random proposals) on the `uniform` driver's environments."
+        f"{head}, {'quick' if bench.get('quick') else 'full'} run, seed {bench.get('seed')}: the DFMPC's "
+        "closed-loop step and the certified shield (random proposals) on the `uniform` driver's environments."
     )
 
 
-def _times(row: dict) -> str:
+def _times(row: dict, digits: int = 1) -> str:
     st = row["dfmpc"]["step"]
-    return " / ".join(cell(st[k], ".1f") for k in ("p50_ms", "p95_ms", "mean_ms"))
+    return " / ".join(cell(st[k], f".{digits}f") for k in ("p50_ms", "p95_ms", "mean_ms"))
 
 
 def short_table(bench: dict) -> str:
     lines = [
-        _head(bench),
+        _head(bench, short=True),
         "",
-        "| id | cars (automated) | rows; policy variables | DFMPC step p50 / p95 / mean [ms] "
-        "| certified shield [steps/s] |",
+        "| id | cars (automated) | policy variables | DFMPC step p50 / p95 / mean [ms] | shield steps/s |",
         "|---|---|---|---|---|",
     ]
     for row in bench["family"]:
@@ -46,8 +47,8 @@ def short_table(bench: dict) -> str:
         if env_id is None:
             continue
         lines.append(
-            f"| `{env_id}` | {row['cars']} ({row['automated']}) | {row['rows']}; {row['policy_variables']} | "
-            f"{_times(row)} | {cell(row['shield']['steps_per_s'], '.0f')} |"
+            f"| `{env_id}` | {row['cars']} ({row['automated']}) | {row['policy_variables']} | "
+            f"{_times(row, 0)} | {cell(row['shield']['steps_per_s'], '.0f')} |"
         )
     return "\n".join(lines)
 
@@ -58,7 +59,7 @@ def full_table(bench: dict) -> str:
         "",
         "| lane | cars (automated) | states; environment states; rows | policy variables (full class) "
         "| DFMPC step p50 / p95 / mean [ms] | certified shield [steps/s]; first step p50 [ms] "
-        "| first use [s] | cost over the full class, max | violations; fallbacks |",
+        "| first use [s] | cost over the full class (relative), max | violations; fallbacks |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in bench["family"]:

@@ -129,3 +129,20 @@ def test_the_rl_table_refuses_folders_evaluated_differently(tmp_path):
     (other / "experiment.json").write_text(json.dumps(info))
     with pytest.raises(ValueError, match="evaluation.*50.*expected.*100"):
         module.table([first, other], "uniform")
+
+
+def test_the_family_tables_are_generated_from_the_committed_bench():
+    """README's family block and docs/scenarios.md's full table are what benchmarks/family_table.py
+    makes of docs/bench/family/bench.json (whose commit they name)."""
+    import json
+
+    module = _benchmark("family_table")
+    bench = json.loads((ROOT / "docs" / "bench" / "family" / "bench.json").read_text())
+    for path, name, text in (
+        (ROOT / "README.md", "family", module.short_table(bench)),
+        (ROOT / "docs" / "scenarios.md", "family-full", module.full_table(bench)),
+    ):
+        block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
+        assert block is not None and block.group(1) == text, path
+        assert f"`{bench['machine']['commit']}`" in text
+    assert {row["scenario"] for row in bench["family"]} >= {"lane-3", "lane-5", "lane-5-2"}
