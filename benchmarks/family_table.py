@@ -3,7 +3,8 @@
 
 ``--short``: the README's table (the shipped members only); without it, every lane measured
 (docs/scenarios.md).  With ``--readme FILE`` / ``--doc FILE`` the table goes between the
-``<!-- family:begin -->`` / ``<!-- family:end -->`` (``family-full``) markers of that file.
+``<!-- family:begin -->`` / ``<!-- family:end -->`` (``family-full``) markers of that file;
+``--plot PNG`` draws the step time and the shield's speed against the number of cars.
 """
 
 from __future__ import annotations
@@ -76,16 +77,47 @@ def full_table(bench: dict) -> str:
     return "\n".join(lines)
 
 
+def plot(bench: dict, path: Path) -> None:
+    """The DFMPC's step time (mean and p95) and the certified shield's steps per second against the
+    number of cars, one line per number of automated cars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.4))
+    for automated in sorted({r["automated"] for r in bench["family"]}):
+        rows = sorted((r for r in bench["family"] if r["automated"] == automated), key=lambda r: r["cars"])
+        cars = [r["cars"] for r in rows]
+        label = f"{automated} automated"
+        (line,) = left.plot(cars, [r["dfmpc"]["step"]["mean_ms"] for r in rows], "o-", label=f"{label}, mean")
+        p95 = [r["dfmpc"]["step"]["p95_ms"] for r in rows]
+        left.plot(cars, p95, "s--", color=line.get_color(), label=f"{label}, p95")
+        right.plot(cars, [r["shield"]["steps_per_s"] for r in rows], "o-", color=line.get_color(), label=label)
+    left.set(xlabel="cars in the lane", ylabel="DFMPC step [ms]", yscale="log", title="DFMPC closed-loop step")
+    right.set(xlabel="cars in the lane", ylabel="steps/s", title="certified shield, random proposals")
+    left.legend(fontsize=7)
+    right.legend(fontsize=7)
+    m = bench["machine"]
+    fig.suptitle(f"commit {m.get('commit', '?')}, {m.get('cpu', '?')}, {m.get('cpus', '?')} cores", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("bench", type=Path)
     ap.add_argument("--readme", type=Path)
     ap.add_argument("--doc", type=Path)
+    ap.add_argument("--plot", type=Path, help="write the plot of the cost's growth here (PNG)")
     args = ap.parse_args()
     bench = json.loads(args.bench.read_text())
     print_or_replace_block(short_table(bench), args.readme, "family")
     if args.doc is not None:
         print_or_replace_block(full_table(bench), args.doc, "family-full")
+    if args.plot is not None:
+        plot(bench, args.plot)
 
 
 if __name__ == "__main__":

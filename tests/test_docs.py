@@ -146,3 +146,17 @@ def test_the_family_tables_are_generated_from_the_committed_bench():
         assert block is not None and block.group(1) == text, path
         assert f"`{bench['machine']['commit']}`" in text
     assert {row["scenario"] for row in bench["family"]} >= {"lane-3", "lane-5", "lane-5-2"}
+
+
+def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
+    """docs/soak-lanes/README.md's table is what benchmarks/soak_table.py makes of its folders, and
+    it names their commit."""
+    module = _benchmark("soak_table")
+    base = ROOT / "docs" / "soak-lanes"
+    folders = [base / "lane-5", base / "lane-5-two", base / "lane-5-two-exact"]
+    text = module.table(folders)
+    block = re.search(
+        r"<!-- soak-lanes:begin -->\n(.*?)\n<!-- soak-lanes:end -->", (base / "README.md").read_text(), re.S
+    )
+    assert block is not None and block.group(1) == text
+    assert "| `lane-5` | random + shield (exact) | adversarial | 200 |" in text
