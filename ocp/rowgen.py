@@ -215,6 +215,22 @@ def _dual_equalities(
     return Aeq, Sw.ravel()
 
 
+def multiplier_rows(W: AdmissibleSet) -> np.ndarray:
+    """Rows of ``W`` that get a multiplier: a row whose bound over ``W``'s box is below its
+    right-hand side can never be active (it is implied by the box rows), so it is left out."""
+    box = np.maximum(W.P * W.lower, W.P * W.upper).sum(axis=1)
+    Wrows = np.flatnonzero(box > W.q - 1e-12)
+    return Wrows if Wrows.size else np.arange(W.P.shape[0])
+
+
+def supported_rows(W: AdmissibleSet, Wrows: np.ndarray, columns: np.ndarray | None) -> np.ndarray:
+    """The rows of ``Wrows`` that involve only ``columns`` of ``w`` (all rows when ``None``): a dual over
+    them describes a set containing ``W``'s projection onto those columns."""
+    if columns is None:
+        return Wrows
+    return Wrows[~np.any(W.P[Wrows][:, ~columns] != 0, axis=1)]
+
+
 @dataclass
 class _Rounds:
     """The state of one row generation: the working set, the known worst cases of rows outside it,
@@ -295,28 +311,12 @@ class RowGenerationOCP:
         self.oracle.set_state(oracle_state)
 
     def labels(self, k: int) -> list[Hashable]:
-        lab = self._labels_cache.get(k)
-        if lab is None:
-            lab = self.structure.labels(k)
-            self._labels_cache[k] = lab
-        return lab
+        if k not in self._labels_cache:
+            self._labels_cache[k] = self.structure.labels(k)
+        return self._labels_cache[k]
 
     # ------------------------------------------------------------------ master QP
-    @staticmethod
-    def multiplier_rows(W: AdmissibleSet) -> np.ndarray:
-        """Rows of ``W`` that get a multiplier: a row whose bound over ``W``'s box is below its
-        right-hand side can never be active (it is implied by the box rows), so it is left out."""
-        box = np.maximum(W.P * W.lower, W.P * W.upper).sum(axis=1)
-        Wrows = np.flatnonzero(box > W.q - 1e-12)
-        return Wrows if Wrows.size else np.arange(W.P.shape[0])
-
-    def supported_rows(self, W: AdmissibleSet, Wrows: np.ndarray) -> np.ndarray:
-        """The rows of ``Wrows`` that involve only the environment inputs the policy reacts to (all of
-        them under ``support="full"``): a dual over them describes a set containing ``W``'s projection."""
-        if self._columns is None:
-            return Wrows
-        inside = ~np.any(W.P[Wrows][:, ~self._columns] != 0, axis=1)
-        return Wrows[inside]
+    multiplier_rows = staticmethod(multiplier_rows)
 
     def _master(
         self,
@@ -333,12 +333,10 @@ class RowGenerationOCP:
         restricted: bool = False,
     ) -> QPResult:
         """The master QP with the rows ``R`` dualized against the rows ``Wrows`` of ``W`` (:func:`master_qp`);
-        ``restricted``: ``Wrows`` are :meth:`supported_rows`, and the duals cover their columns only."""
+        ``restricted``: ``Wrows`` are :func:`supported_rows`, and the duals cover their columns only."""
         columns = self._columns if restricted else None
-        data = master_qp(
-            self.structure, self._det_idx, self.settings.backoff, R, W.P[Wrows], W.q[Wrows], d, cuts, columns
-        )
-        Aeq, beq, Gin, hin, n_lam = data
+        st, Pw, qw = self.structure, W.P[Wrows], W.q[Wrows]
+        Aeq, beq, Gin, hin, n_lam = master_qp(st, self._det_idx, self.settings.backoff, R, Pw, qw, d, cuts, columns)
         n_th = self.structure.n_theta
         Pq = sp.block_diag([sp.csr_matrix(2 * scale * H), sp.csr_matrix((n_lam, n_lam))], format="csc")
         cq = np.concatenate([2 * scale * f, np.zeros(n_lam)])
@@ -447,7 +445,7 @@ class RowGenerationOCP:
             qp_settings = dataclasses.replace(qp_settings, confirm_infeasible=False, fallbacks=(), max_iter=60)
             fixed_u0 = np.atleast_1d(np.asarray(fixed_u0, float))
         run = _Rounds(R, known, all_multipliers=self._columns is None)
-        supported = self.supported_rows(W, Wrows)
+        supported = supported_rows(W, Wrows, self._columns)
         for rnd in range(self.settings.max_rounds):
             info["rounds"] = rnd + 1
             in_R = set(run.R.tolist())
@@ -483,13 +481,12 @@ class RowGenerationOCP:
         return MasterOutcome("optimal", run.theta, st.cost_value(run.theta, H, f, c0), run.check, W, w_hat, info)
 
     def _failed(self, run: _Rounds, res: QPResult, query: _Query, info: dict[str, Any]) -> bool:
-        """A master that did not solve: retry once with every row dualized (a numerical failure on part
-        of the rows), else stop with its status.  ``True`` when the rounds end."""
+        """A master that did not solve: retry with every multiplier (the restricted dual is conservative:
+        only the full one proves the OCP infeasible), or once with every row dualized (a numerical
+        failure on part of the rows), else stop with its status.  ``True`` when the rounds end."""
         robust = self._robust_idx
         if res.status == "infeasible" and not run.all_multipliers:
-            # the restricted dual is conservative: only the full one can say that the OCP is infeasible
-            run.all_multipliers = True
-            info["all_multipliers"] = True
+            run.all_multipliers = info["all_multipliers"] = True
             log.info("k=%d: master infeasible with the multipliers on the rows' inputs; retrying with all", query.k)
             return False
         if res.status != "infeasible" and query.fixed_u0 is None and not run.retried_full and run.R.size < robust.size:
@@ -499,8 +496,7 @@ class RowGenerationOCP:
             log.info("k=%d: master %s on %d of %d rows; retrying on all", query.k, res.status, run.R.size, robust.size)
             run.R = robust.copy()
             return False
-        # an infeasible relaxation means an infeasible OCP (no need to add rows)
-        run.status, run.theta = res.status, None
+        run.status, run.theta = res.status, None  # an infeasible relaxation: an infeasible OCP
         return True
 
     def _certify_round(

@@ -306,3 +306,27 @@ def test_the_restricted_lp_bounds_every_row_from_above_and_is_tight_on_this_lane
     margin, point = oracle.row_margin(W, a, 0.0)
     exact = -linprog(-a, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
     assert point is not None and -margin == pytest.approx(exact, abs=1e-6)
+
+
+def test_a_master_infeasible_only_with_restricted_multipliers_is_solved_with_all(monkeypatch):
+    """The restricted dual is conservative, so its infeasibility proves nothing: the row generation then
+    solves the master again with every multiplier, and the answer is still certified by separate LPs."""
+    from dfmpc.ocp import rowgen
+    from dfmpc.ocp.qp import QPResult
+
+    lane = load_scenario("lane-5")
+    real = rowgen.RowGenerationOCP._master
+    seen = []
+
+    def master(self, *args, restricted=False, **kwargs):
+        seen.append(restricted)
+        if restricted:  # as if the restricted formulation had no solution
+            return QPResult(status="infeasible", x=None)
+        return real(self, *args, restricted=restricted, **kwargs)
+
+    monkeypatch.setattr(rowgen.RowGenerationOCP, "_master", master)
+    step = DFMPCController(lane).act(lane.x0, lane.o0, 0)
+    assert seen[0] is True and False in seen
+    assert step.status == "optimal" and step.solution.info.get("all_multipliers") is True
+    assert step.solution.objective == pytest.approx(10968.914, rel=1e-5)
+    assert worst_row(lane, (step.solution.mu, step.solution.M), lane.x0, lane.o0, 0) <= 1e-6

@@ -174,7 +174,7 @@ def test_the_exact_shields_plans_keep_the_back_off_in_the_soaks_closest_episode(
     rec = soak_module._episode(("shield:exact", "paper-B", 2723, 0.0, None, True, "paper"))
     assert rec["violations"] == 0 and rec["candidate_feasible"] == rec["candidate_checked"] == 29
     assert rec["max_candidate_violation"] <= -5e-7
-    env, _, _, warm = soak_module._CACHE[("shield:exact", "paper-B", 0.0, None, True)]
+    env, _, _, warm = soak_module._CACHE[("shield:exact", "paper-B", 0.0, None, True, "paper")]
     loop = env.controller
     loop.reset()
     loop.set_warm_state(warm)
