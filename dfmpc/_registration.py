@@ -31,21 +31,14 @@ def register() -> None:
     from gymnasium.envs.registration import register as gym_register
     from gymnasium.envs.registration import registry
 
-    if ENV_ID not in registry:
-        gym_register(
-            id=ENV_ID,
-            entry_point=ENTRY_POINT,
-            max_episode_steps=DEFAULT_EPISODE_STEPS,
-            disable_env_checker=False,
-        )
-    for env_id, scenario in FAMILY.items():
+    for env_id, scenario in {ENV_ID: None, **FAMILY}.items():
         if env_id not in registry:
             gym_register(
                 id=env_id,
                 entry_point=ENTRY_POINT,
                 max_episode_steps=DEFAULT_EPISODE_STEPS,
                 disable_env_checker=False,
-                kwargs={"scenario": scenario},
+                kwargs={} if scenario is None else {"scenario": scenario},
             )
 
 
