@@ -6,7 +6,8 @@
 * Assumption 3 - ``O_{N|k} ⊆ O_f ⊆ {o : F x + G o <= g  for all x in X_f}``.
 * Assumption 6 - ``V_f(A_K x) - V_f(x) <= -l(x, kappa x)`` (quadratic: a matrix inequality).
 * Assumption 7 (ball) - ``bold O_k`` contains a ball; measured in the environment-input
-  coordinates, where the set can be full-dimensional (see :mod:`dfmpc.core.prediction`).
+  coordinates, where the set can be full-dimensional (see :mod:`dfmpc.core.prediction`), and within
+  the affine hull of ``W_k`` when components are fixed (an event's indicator outside its window).
 
 Containment tests are LPs (support functions).  ``check_assumptions(scenario)`` bundles them;
 ``dfmpc check`` prints the bundle and exits non-zero when one fails.
@@ -219,21 +220,46 @@ def check_assumption_6(scenario: Scenario) -> AssumptionReport:
 
 
 def check_ball(scenario: Scenario, trajectory: np.ndarray | None = None, min_radius: float = 1e-6) -> AssumptionReport:
-    """Assumption 7: Chebyshev radius of ``W_k`` along a trajectory of ``o(k)`` (default: k = 0)."""
+    """Assumption 7: Chebyshev radius of ``W_k`` along a trajectory of ``o(k)`` (default: k = 0),
+    measured in the affine hull of ``W_k``.
+
+    A set with implicit equalities (an event's indicator fixed outside its window, its inputs
+    summing to one) has no interior, yet those directions are data, not uncertainty: the policy's
+    feedback on them multiplies known values.  The ball that Proposition 3 needs to bound ``K`` is
+    then a ball of the hull's dimension in the relative interior (:meth:`Polytope.in_affine_hull`).
+    Without implicit equalities the two radii agree.
+    """
     states = [scenario.o0] if trajectory is None else list(np.asarray(trajectory, float))
-    radii = []
+    radii, full, dims = [], [], []
     for k, o in enumerate(states):
-        W = scenario.admissible.build(k, o)
-        _, r = W.chebyshev()
-        radii.append(r)
+        W = scenario.admissible.build(k, o).polytope()
+        full.append(W.chebyshev()[1])
+        try:
+            hull, _, Z = W.in_affine_hull()
+        except DFMPCError:  # empty W_k
+            radii.append(-np.inf)
+            dims.append(0)
+            continue
+        radii.append(hull.chebyshev()[1] if Z.shape[1] else 0.0)
+        dims.append(int(Z.shape[1]))
     radii_arr = np.asarray(radii, float)
     r_min = float(np.min(radii_arr))
     holds = bool(r_min > min_radius)
+    dim = int(scenario.N * scenario.m_o)
+    fixed = dim - min(dims)
+    where = f" in its affine hull (dimension {min(dims)} of {dim})" if fixed else ""
     return AssumptionReport(
         "Assumption 7 (ball in the admissible set)",
         holds,
-        f"smallest Chebyshev radius of W_k over {len(states)} step(s): {r_min:.4g} m/s^2 (input coordinates)",
-        {"radii": radii_arr, "min_radius": r_min, "threshold": min_radius},
+        f"smallest Chebyshev radius of W_k{where} over {len(states)} step(s): {r_min:.4g} m/s^2 (input coordinates)",
+        {
+            "radii": radii_arr,
+            "min_radius": r_min,
+            "threshold": min_radius,
+            "full_dimensional_radii": np.asarray(full, float),
+            "hull_dimensions": np.asarray(dims),
+            "dimension": dim,
+        },
     )
 
 

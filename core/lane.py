@@ -37,6 +37,7 @@ from typing import Literal, Optional
 import numpy as np
 
 from .errors import ConfigError, EmptySetError, ValidationError
+from .events import Event, EventConfig, check_window, combine_windows
 from .polytope import Polytope
 from .prediction import TimeWindow
 
@@ -96,6 +97,7 @@ class LaneConfig:
     target: LaneTargetConfig = LaneTargetConfig()
     red_light: bool = True  # as platoon.red_light: the road's frame with the light at p = 0
     discretization: Literal["exact", "euler"] = "exact"
+    events: tuple[EventConfig, ...] = ()  # events at uncertain steps (dfmpc.core.events): a light
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,7 @@ class Lane:
     vehicles: tuple[Vehicle, ...]  # front to back
     row_names: tuple[str, ...]
     red_light: bool = True
+    events: tuple[Event, ...] = ()  # their states follow the humans' in o, their inputs in v
 
     @property
     def automated(self) -> tuple[Vehicle, ...]:
@@ -309,23 +312,95 @@ def lane_pieces(c: LaneConfig, N: int):  # type: ignore[no-untyped-def]
     A, B = np.kron(np.eye(na), A1), np.kron(np.eye(na), B1)
     T, S = np.kron(np.eye(nh), A1), np.kron(np.eye(nh), B1)
     rows = _constraint_rows(c, lane, speeds)
-    F, G, g = np.array(rows.a), np.array(rows.b), np.array(rows.h)
-    U = _box([a for v, a in zip(lane.vehicles, accels) if v.role == "automated"], "U")
-    V = _box([a for v, a in zip(lane.vehicles, accels) if v.role == "human"], "V")
     target_time = N if c.target_time is None else c.target_time
     if target_time < 1:
         raise ValidationError("lane.target_time", "an integer >= 1", target_time)
-    windows = [
-        TimeWindow(0, target_time - 1, _driving_set(c, lane, speeds)),
-        TimeWindow(target_time, None, _target_set(c, lane)),
-    ]
-    x0, o0 = np.zeros(2 * na), np.zeros(2 * nh)
+    driving = _driving_set(c, lane, speeds)
+    windows = [TimeWindow(0, target_time - 1, driving), TimeWindow(target_time, None, _target_set(c, lane))]
+    human_accels = [a for v, a in zip(lane.vehicles, accels) if v.role == "human"]
+    if c.events:
+        lane, windows = _with_events(c, lane, rows, windows, target_time)
+        T = np.kron(np.eye(nh + len(lane.events)), np.eye(2))
+        T[: 2 * nh, : 2 * nh] = np.kron(np.eye(nh), A1)
+        S = np.zeros((T.shape[0], nh + len(lane.events)))
+        S[: 2 * nh, :nh] = np.kron(np.eye(nh), B1)
+        for ev in lane.events:
+            T[ev.index + 1, ev.index + 1], T[ev.index + 1, ev.index] = 0.0, 1.0  # d_(t+1) = e_t
+            S[ev.index, ev.input] = 1.0  # e_(t+1) = e_t + v_e
+        human_accels += [(0.0, 1.0)] * len(lane.events)
+    F, G, g = np.array(rows.a), np.array(rows.b), np.array(rows.h)
+    U = _box([a for v, a in zip(lane.vehicles, accels) if v.role == "automated"], "U")
+    V = _box(human_accels, "V")
+    x0, o0 = np.zeros(2 * na), np.zeros(T.shape[0])
     for v, vc in zip(lane.vehicles, c.vehicles):
         p, s = (float(z) for z in vc.initial)
         state = x0 if v.role == "automated" else o0
         state[v.index : v.index + 2] = (p - v.stop, s)
     pieces = (A, B, T, S, F, G, g, U, V, windows, dt, c.tau, target_time)
     return pieces, lane, x0, o0
+
+
+def _with_events(
+    c: LaneConfig, lane: Lane, rows: _Rows, windows: list[TimeWindow], target_time: int
+) -> tuple[Lane, list[TimeWindow]]:
+    """The lane with its events (:mod:`dfmpc.core.events`): their stop-line rows appended to ``rows``
+    (``G`` padded with the events' columns), the humans' hold-back rows, and ``O(t)`` over ``o``."""
+    nh = len(lane.humans)
+    n_h = 2 * nh
+    autos = {a.name: a for a in lane.automated}
+    events, names, hold = [], list(lane.row_names), []
+    rows.n_o = n_h + 2 * len(c.events)
+    rows.b = [np.concatenate([b, np.zeros(2 * len(c.events))]) for b in rows.b]
+    for j, e in enumerate(c.events):
+        field = f"lane.events[{j}]"
+        first, last = check_window(e, field, target_time)
+        concerned = tuple(e.vehicles) if e.vehicles is not None else tuple(autos)
+        for name in concerned:
+            if name not in autos:
+                raise ValidationError(f"{field}.vehicles", f"names of automated vehicles among {sorted(autos)}", name)
+        big_m = e.big_m if e.big_m is not None else max(autos[n].stop for n in concerned) - e.position + 100.0
+        if not (np.isfinite(big_m) and big_m > 0):
+            raise ValidationError(f"{field}.big_m", "a positive length [m]", big_m)
+        index = n_h + 2 * j
+        start = len(rows.h)
+        for name in concerned:  # p_a - M d_t <= position
+            a = autos[name]
+            rows.add([(a, 1.0, 0.0)], e.position)
+            rows.b[-1][index + 1] = -big_m
+            names.append("stop_line" if len(autos) == 1 and len(c.events) == 1 else f"{name}_{e.name or e.kind}")
+        switched = tuple(range(start, len(rows.h)))
+        events.append(Event(e.name or e.kind, e.kind, first, last, index, nh + j, switched, e.position, concerned))
+        hold_back = 13.0 if e.hold_back is None else float(e.hold_back)
+        order = list(lane.vehicles)
+        for h in lane.humans:  # a human with a concerned automated vehicle ahead waits behind the line
+            if any(v.name in concerned for v in order[: order.index(h)]):
+                hold.append((h, e.position - hold_back, last))
+    if len({e.name for e in events}) != len(events):
+        raise ValidationError("lane.events", "events with distinct names", [e.name for e in events])
+    lane = Lane(lane.vehicles, tuple(names), lane.red_light, tuple(events))
+    windows = _held_back(windows, hold, n_h)
+    return lane, combine_windows(windows, lane.events, n_h)
+
+
+def _held_back(windows: list[TimeWindow], hold: list[tuple[Vehicle, float, int]], n_h: int) -> list[TimeWindow]:
+    """The humans' windows with ``p_h <= bound`` for ``t <= until``, for each ``(h, bound, until)``."""
+    if not hold:
+        return windows
+    out = []
+    for w in windows:
+        cuts = sorted({u + 1 for _, _, u in hold if w.start <= u and (w.stop is None or u < w.stop)})
+        bounds = [w.start, *cuts]
+        for i, a in enumerate(bounds):
+            stop = bounds[i + 1] - 1 if i + 1 < len(bounds) else w.stop
+            extra = _Rows(0, n_h)
+            for h, bound, until in hold:
+                if a <= until:
+                    extra.add([(h, 1.0, 0.0)], bound)
+            s = w.set
+            if extra.h:
+                s = Polytope(np.vstack([s.H, np.array(extra.b)]), np.concatenate([s.h, extra.h]), name=s.name)
+            out.append(TimeWindow(a, stop, s))
+    return out
 
 
 def _box(bounds: list[tuple[float, float]], name: str) -> Polytope:

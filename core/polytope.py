@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.linalg import null_space
 from scipy.optimize import linprog
 
 from .errors import EmptySetError, ValidationError, as_matrix, as_vector
@@ -261,6 +262,52 @@ class Polytope:
         if res.status != 0:
             return None, np.nan
         return np.asarray(res.x[:-1]), float(res.x[-1])
+
+    def implicit_equalities(self, tol: float = 1e-9) -> np.ndarray:
+        """Mask of the rows that hold with equality at every point of the set (its affine hull's rows).
+
+        Rounds of one LP each: maximise ``sum s_r`` over the undecided rows, ``H x + s <= h``,
+        ``0 <= s_r <= 1``; a row with ``s_r > tol`` at the optimum has a point with slack and is not
+        implicit.  When the optimum is (about) zero, every undecided row is an implicit equality.  An
+        empty set raises :class:`EmptySetError`.
+        """
+        m, n = self.H.shape
+        undecided = np.linalg.norm(self.H, axis=1) > 0
+        implicit = np.zeros(m, bool)
+        while np.any(undecided):
+            idx = np.flatnonzero(undecided)
+            S = np.zeros((m, idx.size))
+            S[idx, np.arange(idx.size)] = 1.0
+            c = np.concatenate([np.zeros(n), -np.ones(idx.size)])
+            bounds = [(None, None)] * n + [(0.0, 1.0)] * idx.size
+            res = linprog(c, A_ub=np.hstack([self.H, S]), b_ub=self.h, bounds=bounds, method="highs")
+            if res.status == 2:
+                raise EmptySetError(self.name, "a non-empty set", "an empty set")
+            if res.status != 0:
+                raise ValidationError(self.name, "a set whose slack LP solves", res.message)
+            slack = res.x[n:]
+            if np.max(slack, initial=0.0) <= tol:
+                implicit[idx] = True
+                break
+            undecided[idx[slack > tol]] = False
+        return implicit
+
+    def in_affine_hull(self, tol: float = 1e-9) -> tuple[Polytope, np.ndarray, np.ndarray]:
+        """The set in coordinates ``y`` of its affine hull: ``x = x0 + Z y`` with ``Z`` orthonormal.
+
+        Returns ``(Polytope in y, x0, Z)``.  Distances in ``y`` are Euclidean distances in ``x``
+        within the hull, so the Chebyshev radius of the result is the radius of the largest ball of
+        the hull's dimension inside the set (its *relative* interior).
+        """
+        implicit = self.implicit_equalities(tol)
+        E, f = self.H[implicit], self.h[implicit]
+        if E.shape[0] == 0:
+            return Polytope(self.H, self.h, name=self.name), np.zeros(self.dim), np.eye(self.dim)
+        x0 = np.linalg.lstsq(E, f, rcond=None)[0]
+        Z = null_space(E)
+        H = self.H[~implicit] @ Z
+        h = self.h[~implicit] - self.H[~implicit] @ x0
+        return Polytope(H, h, name=f"{self.name} (affine hull)"), x0, Z
 
     def is_empty(self) -> bool:
         """True when no point satisfies ``H x <= h``."""

@@ -13,6 +13,7 @@ Both are turned into a validated, immutable :class:`Scenario` holding the matric
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
@@ -23,6 +24,7 @@ import numpy as np
 
 from .config import from_mapping, load_yaml, replace_path, to_mapping
 from .errors import ConfigError, EmptySetError, ValidationError, as_matrix, as_vector
+from .events import Event
 from .lane import Lane, LaneConfig, lane_pieces, platoon_lane
 from .linear import check_stabilizable, dlqr, maximal_invariant_set
 from .polytope import Polytope
@@ -232,6 +234,36 @@ class Scenario:
         return tuple(f"row_{i}" for i in range(self.n_rows))
 
     @property
+    def events(self) -> tuple[Event, ...]:
+        """The events at uncertain steps (:mod:`dfmpc.core.events`); their states close ``o``."""
+        return self.lane.events if self.lane is not None else ()
+
+    @cached_property
+    def without_events(self) -> "Scenario":
+        """The scenario of the humans alone: ``o``, ``v`` and every set without the events' parts.
+
+        The environment's drivers move the humans in it while the events' switching steps are drawn
+        apart; that needs ``O(t)`` and ``V`` to be products of a humans' part and an events' part
+        (:func:`~dfmpc.core.events.combine_windows` builds them so), which is checked here.
+        """
+        if not self.events:
+            return self
+        n_h = min(e.index for e in self.events)
+        m_h = min(e.input for e in self.events)
+        h, hv = np.arange(n_h), np.arange(m_h)
+        if np.any(self.T[:n_h, n_h:]) or np.any(self.S[:n_h, m_h:]) or np.any(self.S[n_h:, :m_h]):
+            raise ValidationError("lane.events", "events whose dynamics do not involve the humans", self.name)
+        windows = [TimeWindow(w.start, w.stop, _part(w.set, n_h, "O(t)")) for w in self.prediction.windows]
+        T, S = self.T[np.ix_(h, h)].copy(), self.S[np.ix_(h, hv)].copy()
+        G, o0 = self.G[:, :n_h].copy(), self.o0[:n_h].copy()
+        for a in (T, S, G, o0):
+            a.setflags(write=False)
+        prediction = AbsoluteTimeSets(_part(self.V, m_h, "V"), windows, self.N)
+        assert self.lane is not None
+        lane = dataclasses.replace(self.lane, events=())
+        return dataclasses.replace(self, prediction=prediction, lane=lane, T=T, S=S, G=G, o0=o0)
+
+    @property
     def V(self) -> Polytope:
         return self.prediction.V
 
@@ -364,6 +396,14 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self.config)
+
+
+def _part(P: Polytope, n: int, field: str) -> Polytope:
+    """The rows of ``P`` on its first ``n`` coordinates, when every other row involves only the rest."""
+    humans = np.any(P.H[:, :n], axis=1)
+    if np.any(P.H[humans, n:]):
+        raise ValidationError(f"lane.events ({field})", "sets that do not couple the humans and the events", P.name)
+    return Polytope(P.H[humans, :n], P.h[humans], name=P.name)
 
 
 # ----------------------------------------------------------------------------- validation

@@ -57,6 +57,9 @@ class PlatoonEnvConfig:
     initial_speed_noise: float = 1.0
     #: Rejection-sampling attempts for a randomized initial state.
     max_initial_attempts: int = 200
+    #: Switching step of an event, by name (for example ``{"light": 5}``); the others are drawn
+    #: uniformly from their windows at every reset.  A reset option of the same name overrides it.
+    event_steps: dict[str, int] = field(default_factory=dict)
     #: Rendered frame size [px].
     screen_width: int = 800
     screen_height: int = 200
@@ -83,6 +86,9 @@ class PlatoonEnvConfig:
             if not (16 <= getattr(self, name) <= 8192):
                 raise ValidationError(name, "an integer in [16, 8192] [px]", getattr(self, name))
         object.__setattr__(self, "driver_options", dict(self.driver_options))
+        if not isinstance(self.event_steps, Mapping):
+            raise ValidationError("event_steps", "a mapping of event names to switching steps", self.event_steps)
+        object.__setattr__(self, "event_steps", dict(self.event_steps))
 
 
 def make_config(config: Any, driver: str | None, overrides: dict[str, Any]) -> PlatoonEnvConfig:
@@ -177,8 +183,10 @@ def initial_range(env: Any) -> tuple[np.ndarray, np.ndarray]:
     nominal = np.concatenate([s.x0, s.o0])
     if s.lane is None:
         return nominal.copy(), nominal.copy()
-    # double integrators: (position, speed) pairs
-    noise = np.tile([c.initial_position_noise, c.initial_speed_noise], nominal.size // 2)
+    # double integrators: (position, speed) pairs; the events' indicators start at 0
+    vehicles = s.n_x + s.without_events.n_o
+    noise = np.zeros(nominal.size)
+    noise[:vehicles] = np.tile([c.initial_position_noise, c.initial_speed_noise], vehicles // 2)
     return nominal - noise, nominal + noise
 
 
@@ -224,6 +232,17 @@ def observation_bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def episode_start(env: Any, rng: np.random.Generator, options: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The start of an episode (:func:`start_state`), with the events' switching steps drawn (the
+    option ``event_steps`` fixes them) and the driver reset on the humans of the scenario."""
+    options = dict(options)
+    event_steps = options.pop("event_steps", None)
+    x0, o0 = start_state(env, rng, options)
+    env.events.reset(rng, env.planning_steps, event_steps)
+    env.driver.reset(rng, env.scenario.without_events, o0[: env._n_h], env.planning_steps)
+    return x0, o0
+
+
+def start_state(env: Any, rng: np.random.Generator, options: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """The start of an episode: where a recorded driver's recording starts, else :func:`initial_state`."""
     fixed = env.driver.initial_state(rng, env.scenario, env.episode_steps)
     if fixed is None:
@@ -243,7 +262,7 @@ def initial_state(env: Any, rng: np.random.Generator, options: Mapping[str, Any]
     s = env.scenario
     unknown = sorted(set(options) - {"x", "o"})
     if unknown:
-        raise ValidationError(f"options.{unknown[0]}", "reset options among ['o', 'x']", unknown[0])
+        raise ValidationError(f"options.{unknown[0]}", "reset options among ['event_steps', 'o', 'x']", unknown[0])
     if "x" in options or "o" in options:
         x = as_vector(options.get("x", s.x0), "options.x", env._n_x)
         o = as_vector(options.get("o", s.o0), "options.o", env._n_o)
@@ -271,7 +290,7 @@ def initial_state(env: Any, rng: np.random.Generator, options: Mapping[str, Any]
         x, o = z[: env._n_x], z[env._n_x :]
         if not O0.contains(o) or np.any(env._g - env._F @ x - env._G @ o < 0):
             continue
-        _, radius = chebyshev_center(s, env.planning_steps, o)
+        _, radius = chebyshev_center(s.without_events, env.planning_steps, o[: env._n_h])
         if np.isfinite(radius) and radius >= MIN_INITIAL_RADIUS:
             return x, o
     raise ValidationError(
@@ -284,7 +303,7 @@ def initial_state(env: Any, rng: np.random.Generator, options: Mapping[str, Any]
 
 def check_viable(env: Any, o: np.ndarray, field_name: str) -> None:
     """An environment state from which some admissible trajectory exists (else the error names ``field_name``)."""
-    _, radius = chebyshev_center(env.scenario, env.planning_steps, o)
+    _, radius = chebyshev_center(env.scenario.without_events, env.planning_steps, o[: env._n_h])
     if not (np.isfinite(radius) and radius >= 0):
         raise ValidationError(
             field_name,

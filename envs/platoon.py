@@ -49,6 +49,7 @@ from .construction import (
     warn_short_time_limit,
 )
 from .drivers import Driver
+from .events import EventSchedule
 from .registry import make_driver
 from .signals import REWARD_TERMS, assumption_distance, clip_action, reward_terms, step_info, trajectory_of
 from .statistics import SafetyTally
@@ -97,12 +98,11 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     | 5   | follower speed ``v_o2``        | 0       | 12     | m/s   |
     | 6   | time index ``k``               | 0       | 30     | steps |
 
-    (rounded; ``observation_space.low/high`` hold the exact values, padded by 1e-3 for float32.
-    Positions are metres along the lane, the red light at 0.  The ranges follow the initial
-    range below, also when ``randomize_initial_state`` is off.)  The humans' ranges hold while they
-    keep the standing assumption.  Drivers that leave the sets (``sumo``, ``replay``) can leave them:
-    such an observation is clipped into the box, and ``info["observation_clipped"]`` says by how much
-    (0 otherwise; the exact state is ``env.unwrapped.state``).
+    (rounded; ``observation_space.low/high`` are exact, padded by 1e-3 for float32; positions along
+    the lane, the red light at 0; from the initial range below, also when it is not randomized.)  The
+    humans' ranges hold while they keep the standing assumption; a driver that leaves the sets
+    (``sumo``, ``replay``) gets its observation clipped into the box, and
+    ``info["observation_clipped"]`` says by how much (the exact state is ``env.unwrapped.state``).
 
     ## Rewards
     ``r_k = sum of info["reward_terms"]``:
@@ -129,14 +129,14 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     ``+-initial_position_noise`` m (default 2) and every speed within ``+-initial_speed_noise``
     m/s (default 1), rejected until ``o(0) in O(0)``, ``x(0) in X(0)`` and the admissible set
     ``W_ep`` of the humans has a Chebyshev radius of at least 1e-3.  ``reset(options={"x": ...,
-    "o": ...})`` sets the state explicitly (it must lie in the same range).
+    "o": ...})`` sets the state explicitly (it must lie in the same range).  A scenario's events (the
+    uncertain light's green, :mod:`dfmpc.envs.events`) switch at a step drawn uniformly from their
+    window at every reset, or at the step that ``event_steps={"light": 5}`` (a keyword, or a reset
+    option) fixes; their indicators close ``o`` and ``info["events"]``; ``events.switch`` holds the steps.
 
     ## Episode End
-    * Truncation after ``episode_steps`` steps (default 30, i.e. 30 s; also the registered
-      ``max_episode_steps``).
-    * Termination at a constraint violation only with ``terminate_on_violation=True``
-      (off by default).
-
+    * Truncation after ``episode_steps`` steps (default 30 s; the registered ``max_episode_steps``).
+    * Termination at a constraint violation only with ``terminate_on_violation=True`` (off by default).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012  (Gymnasium's convention)
@@ -162,6 +162,9 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self.planning_steps = planning_steps(s, self.episode_steps)
         self.driver: Driver = make_driver(c.driver, **c.driver_options)
         require_platoon(s, c, render_mode)
+        #: the events' switching steps (a light's); the driver moves the humans of ``scenario.without_events``
+        self.events = EventSchedule(s, c.event_steps)
+        self._n_h = s.without_events.n_o
 
         # matrices as plain float64 arrays (the step is a handful of small products)
         self._A, self._B = np.array(s.A), np.array(s.B)
@@ -235,7 +238,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         ``None`` for reactive ones (``idm``, ``adversarial``).  ``k`` defaults to the current step.
         """
         k = self._k if k is None else int(k)
-        return self.driver.future_inputs(k, self.scenario.N)
+        return self.events.join_future(self.driver.future_inputs(k, self.scenario.N), k, self.scenario.N)
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far: ``t`` [s], ``x`` (K+1, 2), ``o`` (K+1, 4), ``u`` (K, 1), ``v`` (K, 2)."""
@@ -249,8 +252,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         if not self._warned_limit:
             self._warned_limit = warn_short_time_limit(self)
         rng = self.np_random
-        x0, o0 = episode_start(self, rng, options or {})
-        self.driver.reset(rng, self.scenario, o0, self.planning_steps)
+        x0, o0 = episode_start(self, rng, options or {})  # and the driver's and the events' draws
         self._x, self._o, self._k = x0, o0, 0
         self._history_x0, self._history_o0 = x0.copy(), o0.copy()
         self._history = []
@@ -277,7 +279,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         u = np.clip(self._u_mid + self._u_half * a_clipped, self._u_low, self._u_high)
 
         x, o, k = self._x, self._o, self._k
-        v = np.asarray(self.driver.act(k, o, x, u), float)
+        v = self.events.join(np.asarray(self.driver.act(k, o[: self._n_h], x, u), float), k)
         stage = float(x @ self._Q @ x + u @ self._R @ u)
         self._x = self._A @ x + self._B @ u
         self._o = self._T @ o + self._S @ v

@@ -5,7 +5,8 @@ The road is a highway-env :class:`~highway_env.road.road.Road` with one
 :class:`~highway_env.road.graphics.WorldSurface` by ``RoadGraphics``; the three cars are
 highway-env :class:`~highway_env.vehicle.kinematics.Vehicle` objects drawn by
 ``VehicleGraphics``, one per vehicle of the scenario's lane (automated ones green, humans ahead of
-the first automated car blue, the others orange).  On top: the red light at ``p = 0``, and a bar
+the first automated car blue, the others orange).  On top: the red light at ``p = 0`` (an event's
+light at its stop line, red until it turns green), and a bar
 for every gap that a constraint row guards (between an automated car and its neighbours), green
 when its gap and time-to-collision rows hold and red when violated, with the gap and the smallest
 margin of the two rows in metres.  Wrappers may add a second text line through
@@ -122,7 +123,10 @@ class PlatoonRenderer:
             vehicle.position[0] = float(position)
             vehicle.speed = float(speed)
         RoadGraphics.display(self._road, surface)
-        if red_light(self.scenario):
+        lights = [e for e in self._lane.events if e.kind == "light"]
+        for e in lights:  # an event's light: red until its indicator says green
+            self._draw_light(surface, e.position, green=bool(o[e.index] >= 0.5))
+        if red_light(self.scenario) and not lights:
             self._draw_light(surface)
         for vehicle in self._road.vehicles:
             VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
@@ -149,13 +153,13 @@ class PlatoonRenderer:
         frame = pygame.surfarray.array3d(surface)  # W x H x 3
         return np.ascontiguousarray(np.transpose(frame, (1, 0, 2)), dtype=np.uint8)
 
-    def _draw_light(self, surface: Any) -> None:
+    def _draw_light(self, surface: Any, position: float = 0.0, green: bool = False) -> None:
         pygame = self._pygame
         half = 0.5 * self._lane_width
-        top, bottom = surface.pos2pix(0.0, -half), surface.pos2pix(0.0, half)
+        top, bottom = surface.pos2pix(position, -half), surface.pos2pix(position, half)
         pygame.draw.line(surface, (255, 255, 255), top, bottom, max(2, surface.pix(0.4)))
-        cx, cy = surface.pos2pix(0.0, -half - 1.5)
-        pygame.draw.circle(surface, (220, 0, 0), (cx, cy), max(3, surface.pix(0.9)))
+        cx, cy = surface.pos2pix(position, -half - 1.5)
+        pygame.draw.circle(surface, (0, 200, 0) if green else (220, 0, 0), (cx, cy), max(3, surface.pix(0.9)))
 
     def _gap_bar(self, surface: Any, rear: float, front: float, y: float, margin: float) -> None:
         """A bar between two cars at lateral offset ``y`` [m], labelled with the gap and the margin."""

@@ -104,6 +104,7 @@ def step_info(
         "episode_stage_cost": float(t.stage_cost),
         "episode_assumption_failures": int(t.assumption_failures),
         "episode_max_assumption_violation": float(t.max_assumption_violation),
+        **({"events": env.events.states(env._o)} if env.events.events else {}),
     }
 
 

@@ -412,6 +412,50 @@ def chebyshev_radius(scenario, k: int, o_k) -> float:  # type: ignore[no-untyped
     return float(res.x[-1]) if res.status == 0 else float("-inf")
 
 
+def input_coordinates(scenario, k: int, o_k):  # type: ignore[no-untyped-def]
+    """The admissible set of eq. (O_pred) as ``{w : A w <= b}`` in the environment inputs
+    ``w = (v_0, ..., v_{N-1})``, the states eliminated by the dynamics (rows without a coefficient dropped)."""
+    _, _, Aub, bub, n_o, m_o, N = lifted_admissible_set(scenario, k, np.asarray(o_k, float))
+    T, S = np.asarray(scenario.T, float), np.asarray(scenario.S, float)
+    Phi, phi = np.zeros((N * n_o, N * m_o)), np.zeros(N * n_o)
+    o = np.asarray(o_k, float)
+    for i in range(1, N + 1):
+        o = T @ o
+        phi[(i - 1) * n_o : i * n_o] = o
+        for j in range(i):
+            Phi[(i - 1) * n_o : i * n_o, j * m_o : (j + 1) * m_o] = np.linalg.matrix_power(T, i - 1 - j) @ S
+    A = Aub[:, : N * n_o] @ Phi + Aub[:, N * n_o :]
+    b = bub - Aub[:, : N * n_o] @ phi
+    keep = np.linalg.norm(A, axis=1) > 0
+    return A[keep], b[keep]
+
+
+def hull_radius(scenario, k: int, o_k) -> tuple[float, int]:  # type: ignore[no-untyped-def]
+    """The radius of the largest ball of the admissible set within its affine hull, and the hull's
+    dimension: a row is an implicit equality when its own LP finds no point with slack (min of
+    ``b_r - A_r w`` over the set is 0), the hull is the null space of those rows (an SVD)."""
+    A, b = input_coordinates(scenario, k, o_k)
+    n = A.shape[1]
+    # the largest slack of row r over the set: b_r - min A_r w = b_r + max (-A_r) w
+    eq = np.array([b[r] + _support(A, b, -A[r]) <= 1e-9 for r in range(A.shape[0])])
+    E = A[eq]
+    w0 = np.linalg.lstsq(E, b[eq], rcond=None)[0] if E.size else np.zeros(n)
+    _, sv, Vt = np.linalg.svd(E) if E.size else (None, np.zeros(0), np.eye(n))
+    rank = int(np.sum(sv > 1e-9))
+    Z = Vt[rank:].T
+    Ah, bh = A[~eq] @ Z, b[~eq] - A[~eq] @ w0
+    norms = np.linalg.norm(Ah, axis=1)
+    res = linprog(
+        np.r_[np.zeros(Z.shape[1]), -1.0],
+        A_ub=np.hstack([Ah, norms[:, None]]),
+        b_ub=bh,
+        bounds=[(None, None)] * Z.shape[1] + [(0, None)],
+        method="highs",
+    )
+    assert res.status == 0, res.message
+    return float(res.x[-1]), int(Z.shape[1])
+
+
 def assumption_numbers(scenario, k_max: int | None = None) -> dict[str, float]:  # type: ignore[no-untyped-def]
     """The numbers behind Assumptions 2, 3, 6 and the ball of the paper, from the scenario's data:
     the LQR law from scipy's DARE (compared with the terminal law the scenario uses), X_f, the target
