@@ -16,8 +16,13 @@ from pathlib import Path
 from dfmpc.core.files import print_or_replace_block
 from dfmpc.experiments.cells import cell
 
-#: The shipped members: their ids by the lane's (cars, automated cars).
-SHIPPED = {(3, 1): "dfmpc/Platoon-v0", (5, 1): "dfmpc/Lane5-v0", (5, 2): "dfmpc/Lane5TwoAutomated-v0"}
+#: The shipped members: their ids by the measured scenario's name (``lane_mapping``'s for the lanes).
+SHIPPED = {
+    "lane-3": "dfmpc/Platoon-v0",
+    "lane-5": "dfmpc/Lane5-v0",
+    "lane-5-2": "dfmpc/Lane5TwoAutomated-v0",
+    "light": "dfmpc/UncertainLight-v0",
+}
 
 
 def _head(bench: dict, short: bool = False) -> str:
@@ -44,7 +49,7 @@ def short_table(bench: dict) -> str:
         "|---|---|---|---|---|",
     ]
     for row in bench["family"]:
-        env_id = SHIPPED.get((row["cars"], row["automated"]))
+        env_id = SHIPPED.get(row["scenario"])
         if env_id is None:
             continue
         lines.append(
@@ -87,7 +92,7 @@ def plot(bench: dict, path: Path) -> None:
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.4))
     for automated in sorted({r["automated"] for r in bench["family"]}):
-        rows = sorted((r for r in bench["family"] if r["automated"] == automated), key=lambda r: r["cars"])
+        rows = sorted((r for r in bench["family"] if r["automated"] == automated and r["scenario"].startswith("lane-")), key=lambda r: r["cars"])
         cars = [r["cars"] for r in rows]
         label = f"{automated} automated"
         (line,) = left.plot(cars, [r["dfmpc"]["step"]["mean_ms"] for r in rows], "o-", label=f"{label}, mean")

@@ -69,10 +69,6 @@ class Event:
     position: float = 0.0  # light: the stop line [m]
     vehicles: tuple[str, ...] = ()  # light: the automated vehicles it concerns
 
-    def indicator(self, t: int, switch: int | None) -> float:
-        """``e_t`` for the switching step ``switch`` (``None``: the event never happens)."""
-        return float(switch is not None and t >= switch)
-
     def inputs(self, steps: int, switch: int | None) -> np.ndarray:
         """The indicator's inputs ``v_e(0), ..., v_e(steps - 1)`` for the switching step ``switch``."""
         v = np.zeros(steps)

@@ -140,6 +140,7 @@ class PlatoonRenderer:
             )
         worst = float(np.min(margins))
         header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
+        header += "".join(f"   {e.name}: {'green' if o[e.index] >= 0.5 else 'red'}" for e in lights)
         self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
         if note is not None:
             self._text(surface, note[0], (6, 20), NOTE_COLOR if note[1] else TEXT_COLOR)

@@ -1,7 +1,7 @@
 """``dfmpc bench --include family``: how the cost grows with the lane (number of cars and of automated cars).
 
 For every lane of :func:`~dfmpc.core.lane.lane_mapping` (3 to 9 cars with one automated car, 5 and 7
-cars with two or three):
+cars with two or three) and the uncertain light (``light``):
 
 * ``size`` - the OCP's size (states, environment states, rows, policy variables) under the default
   ``support="rows"`` and the paper's full class;
@@ -32,9 +32,10 @@ from ..core.scenario import Scenario, load_scenario
 from ..ocp.rowgen import RowGenSettings
 from ..ocp.structure import OCPStructure
 
-#: (cars, automated cars) of the full run and of ``--quick``.
-LANES = ((3, 1), (5, 1), (7, 1), (9, 1), (5, 2), (7, 2), (7, 3))
-QUICK_LANES = ((3, 1), (5, 1), (5, 2))
+#: (cars, automated cars) of :func:`~dfmpc.core.lane.lane_mapping`, or a built-in scenario's name, of
+#: the full run and of ``--quick``.
+LANES: tuple[tuple[int, int] | str, ...] = ((3, 1), (5, 1), (7, 1), (9, 1), (5, 2), (7, 2), (7, 3), "light")
+QUICK_LANES: tuple[tuple[int, int] | str, ...] = ((3, 1), (5, 1), (5, 2), "light")
 
 
 def lane_size(sc: Scenario) -> dict[str, Any]:
@@ -94,8 +95,8 @@ def bench_family(quick: bool, seed: int, closed_loop_states: Any, bench_shield: 
     :func:`~dfmpc.experiments.bench.bench_shield`, passed in by ``run_bench``)."""
     out = []
     episodes, steps = (2, 20) if quick else (5, 30)
-    for cars, automated in QUICK_LANES if quick else LANES:
-        sc = load_scenario(lane_mapping(cars, automated))
+    for lane in QUICK_LANES if quick else LANES:
+        sc = load_scenario(lane if isinstance(lane, str) else lane_mapping(*lane))
         row: dict[str, Any] = {"scenario": sc.name, **lane_size(sc)}
         row["first_use_s"] = first_use(sc)
         states, stats = closed_loop_states(sc, episodes, steps, seed)

@@ -249,3 +249,27 @@ def test_the_shield_keeps_the_light_with_every_applied_policy_certified(light, m
         assert _worst(light, mu, M, x, o, k) <= 1e-7
         if info["x"][0] + STOP > LINE + 1e-9:
             assert o[4] == 1.0
+
+
+def test_the_humans_drivers_need_sets_that_do_not_couple_the_humans_and_the_light(light):
+    """``without_events`` splits O(t) into the humans' part and the light's; a row that ties the
+    follower's position to the light (a follower that waits only while red) is refused, naming it."""
+    import dataclasses
+
+    from dfmpc.core.prediction import AbsoluteTimeSets, TimeWindow
+
+    humans = light.without_events
+    assert humans.n_o == 4 and humans.m_o == 2 and np.array_equal(humans.o0, light.o0[:4])
+    for t in (0, FIRST, LAST, LAST + 1, light.N):
+        full, part = light.O(t), humans.O(t)
+        for c in np.random.default_rng(t).normal(size=(6, 4)):  # the same projection on the humans
+            assert part.support(c) == pytest.approx(full.support(np.r_[c, 0.0, 0.0]), rel=1e-9, abs=1e-9)
+    w = light.prediction.windows[0]
+    row = np.zeros((1, 6))
+    row[0, 2], row[0, 4] = 1.0, -100.0  # p_f <= -13 + 100 e
+    coupled = Polytope(np.vstack([w.set.H, row]), np.r_[w.set.h, -13.0], name=w.set.name)
+    windows = [TimeWindow(w.start, w.stop, coupled), *light.prediction.windows[1:]]
+    bad = dataclasses.replace(light, prediction=AbsoluteTimeSets(light.V, windows, light.N))
+    with pytest.raises(ValidationError) as err:
+        _ = bad.without_events
+    assert err.value.field.startswith("lane.events")
