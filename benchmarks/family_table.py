@@ -92,7 +92,10 @@ def plot(bench: dict, path: Path) -> None:
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.4))
     for automated in sorted({r["automated"] for r in bench["family"]}):
-        rows = sorted((r for r in bench["family"] if r["automated"] == automated and r["scenario"].startswith("lane-")), key=lambda r: r["cars"])
+        rows = sorted(
+            (r for r in bench["family"] if r["automated"] == automated and r["scenario"].startswith("lane-")),
+            key=lambda r: r["cars"],
+        )
         cars = [r["cars"] for r in rows]
         label = f"{automated} automated"
         (line,) = left.plot(cars, [r["dfmpc"]["step"]["mean_ms"] for r in rows], "o-", label=f"{label}, mean")

@@ -156,7 +156,7 @@ def warn_short_time_limit(env: Any) -> bool:
     return True
 
 
-def require_platoon(scenario: Scenario, config: PlatoonEnvConfig, render_mode: str | None) -> None:
+def require_vehicles(scenario: Scenario, config: PlatoonEnvConfig, render_mode: str | None) -> None:
     """What only a platoon scenario supports (the paper's drivers), and what needs a platoon or a lane
     of vehicles (rendering, random starts; the ``idm`` driver checks it at its reset)."""
     c = config

@@ -44,7 +44,7 @@ from .construction import (
     make_config,
     make_scenario,
     observation_bounds,
-    require_platoon,
+    require_vehicles,
     set_boxes,
     warn_short_time_limit,
 )
@@ -161,7 +161,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self.episode_steps = int(c.episode_steps if c.episode_steps is not None else s.config.episode_steps)
         self.planning_steps = planning_steps(s, self.episode_steps)
         self.driver: Driver = make_driver(c.driver, **c.driver_options)
-        require_platoon(s, c, render_mode)
+        require_vehicles(s, c, render_mode)
         #: the events' switching steps (a light's); the driver moves the humans of ``scenario.without_events``
         self.events = EventSchedule(s, c.event_steps)
         self._n_h = s.without_events.n_o
