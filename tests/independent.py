@@ -385,26 +385,14 @@ def _excess(outer_H, outer_h, inner_H, inner_h) -> float:  # type: ignore[no-unt
 def chebyshev_radius(scenario, k: int, o_k) -> float:  # type: ignore[no-untyped-def]
     """The radius of the largest ball in the admissible set of eq. (O_pred), in the coordinates of the
     environment inputs (v_0, ..., v_{N-1}): the states o_i are eliminated by the dynamics."""
-    _, _, Aub, bub, n_o, m_o, N = lifted_admissible_set(scenario, k, np.asarray(o_k, float))
-    T, S = np.asarray(scenario.T, float), np.asarray(scenario.S, float)
-    Phi, phi = np.zeros((N * n_o, N * m_o)), np.zeros(N * n_o)
-    o = np.asarray(o_k, float)
-    for i in range(1, N + 1):  # o_i = T^i o_k + sum_j T^(i-1-j) S v_j
-        o = T @ o
-        phi[(i - 1) * n_o : i * n_o] = o
-        for j in range(i):
-            Phi[(i - 1) * n_o : i * n_o, j * m_o : (j + 1) * m_o] = np.linalg.matrix_power(T, i - 1 - j) @ S
-    A = Aub[:, : N * n_o] @ Phi + Aub[:, N * n_o :]
-    b = bub - Aub[:, : N * n_o] @ phi
+    A, b = input_coordinates(scenario, k, o_k)
     norms = np.linalg.norm(A, axis=1)
-    keep = norms > 0
-    assert np.all(b[~keep] >= 0)
     cost = np.zeros(A.shape[1] + 1)
     cost[-1] = -1.0
     res = linprog(
         cost,
-        A_ub=np.hstack([A[keep], norms[keep, None]]),
-        b_ub=b[keep],
+        A_ub=np.hstack([A, norms[:, None]]),
+        b_ub=b,
         bounds=[(None, None)] * A.shape[1] + [(0, None)],
         method="highs",
     )
@@ -427,6 +415,7 @@ def input_coordinates(scenario, k: int, o_k):  # type: ignore[no-untyped-def]
     A = Aub[:, : N * n_o] @ Phi + Aub[:, N * n_o :]
     b = bub - Aub[:, : N * n_o] @ phi
     keep = np.linalg.norm(A, axis=1) > 0
+    assert np.all(b[~keep] >= 0)  # rows without a coefficient hold (0 <= b)
     return A[keep], b[keep]
 
 

@@ -141,7 +141,7 @@ def _worst(scenario, mu, M, x, o, k) -> float:
 
 
 @pytest.mark.parametrize(
-    "switch", [FIRST, LAST] + [pytest.param(s, marks=pytest.mark.slow) for s in range(FIRST + 1, LAST)]
+    "switch", [FIRST] + [pytest.param(s, marks=pytest.mark.slow) for s in range(FIRST + 1, LAST + 1)]
 )
 def test_for_every_switching_step_the_dfmpc_waits_for_green_and_keeps_every_row(light, switch):
     """A closed loop with the light green from ``switch``: every applied policy keeps every row over
