@@ -1,5 +1,7 @@
 """Print the scenario family's tables from a ``bench.json`` with a ``family`` part
-(``dfmpc bench --include family --out DIR``).
+(``dfmpc bench --include family --out DIR``), and for the README's table further benches of single
+members (``dfmpc bench --include family --scenario light --out DIR2``: ``family_table.py DIR/bench.json
+DIR2/bench.json --readme README.md``).
 
 ``--short``: the README's table (the shipped members only); without it, every lane measured
 (docs/scenarios.md).  With ``--readme FILE`` / ``--doc FILE`` the table goes between the
@@ -41,14 +43,20 @@ def _times(row: dict, digits: int = 1) -> str:
     return " / ".join(cell(st[k], f".{digits}f") for k in ("p50_ms", "p95_ms", "mean_ms"))
 
 
-def short_table(bench: dict) -> str:
+def short_table(bench: dict, *others: dict) -> str:
+    """The README's table: the shipped members of ``bench``, then those of ``others`` (benches of single
+    members, ``dfmpc bench --include family --scenario S``), each other's commit named in the head."""
+    head = _head(bench, short=True)
+    for other in others:
+        ids = ", ".join(f"`{SHIPPED[r['scenario']]}`" for r in other["family"] if r["scenario"] in SHIPPED)
+        head = head.replace("; ", f" ({ids}: `{other['machine'].get('commit', '?')}`); ", 1)
     lines = [
-        _head(bench, short=True),
+        head,
         "",
         "| id | cars (automated) | policy variables | DFMPC step p50 / p95 / mean [ms] | shield steps/s |",
         "|---|---|---|---|---|",
     ]
-    for row in bench["family"]:
+    for row in [r for b in (bench, *others) for r in b["family"]]:
         env_id = SHIPPED.get(row["scenario"])
         if env_id is None:
             continue
@@ -116,12 +124,14 @@ def plot(bench: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("bench", type=Path)
+    ap.add_argument("others", type=Path, nargs="*", help="benches of single members, added to the README's table")
     ap.add_argument("--readme", type=Path)
     ap.add_argument("--doc", type=Path)
     ap.add_argument("--plot", type=Path, help="write the plot of the cost's growth here (PNG)")
     args = ap.parse_args()
     bench = json.loads(args.bench.read_text())
-    print_or_replace_block(short_table(bench), args.readme, "family")
+    others = [json.loads(p.read_text()) for p in args.others]
+    print_or_replace_block(short_table(bench, *others), args.readme, "family")
     if args.doc is not None:
         print_or_replace_block(full_table(bench), args.doc, "family-full")
     if args.plot is not None:

@@ -100,11 +100,12 @@ def main() -> None:
     if args.from_file:
         data = json.loads(args.out.read_text())
     else:
-        import dfmpc  # noqa: F401  (registers the ids)
         from dfmpc.controllers.baselines import ClairvoyantMPC
         from dfmpc.controllers.dfmpc import DFMPC
         from dfmpc.core.scenario import load_scenario
         from dfmpc.experiments.bench import machine
+
+        import dfmpc  # noqa: F401  (registers the ids)
 
         sc = load_scenario("light")
         ev = sc.events[0]

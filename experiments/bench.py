@@ -527,7 +527,8 @@ def run_bench(out: Path, options: BenchOptions | None = None, **fields: Any) -> 
         from .bench_family import bench_family
 
         print("  the scenario family (lanes of cars):")
-        result["family"] = bench_family(quick, seed, closed_loop_states, bench_shield)
+        only = None if sc.name == "paper" else (opts.scenario,)  # --scenario S: the family part measures S alone
+        result["family"] = bench_family(quick, seed, closed_loop_states, bench_shield, lanes=only)
     if "ppo" in parts:
         result["ppo"] = [bench_ppo(2_000 if quick else 50_000, seed, n) for n in (1, 2)]
         _print_ppo(result["ppo"])

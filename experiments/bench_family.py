@@ -89,13 +89,16 @@ def cost_loss(sc: Scenario, states: list, limit: int) -> dict[str, Any]:
     }
 
 
-def bench_family(quick: bool, seed: int, closed_loop_states: Any, bench_shield: Any) -> list[dict[str, Any]]:
+def bench_family(
+    quick: bool, seed: int, closed_loop_states: Any, bench_shield: Any, lanes: tuple[Any, ...] | None = None
+) -> list[dict[str, Any]]:
     """Every lane's row (module docstring); the closed loop and the shielded episodes are those of the
     ``dfmpc`` and ``shield`` parts (:func:`~dfmpc.experiments.bench.closed_loop_states`,
-    :func:`~dfmpc.experiments.bench.bench_shield`, passed in by ``run_bench``)."""
+    :func:`~dfmpc.experiments.bench.bench_shield`, passed in by ``run_bench``).  ``lanes``: these
+    members instead of :data:`LANES` (``dfmpc bench --include family --scenario light``)."""
     out = []
     episodes, steps = (2, 20) if quick else (5, 30)
-    for lane in QUICK_LANES if quick else LANES:
+    for lane in lanes or (QUICK_LANES if quick else LANES):
         sc = load_scenario(lane if isinstance(lane, str) else lane_mapping(*lane))
         row: dict[str, Any] = {"scenario": sc.name, **lane_size(sc)}
         row["first_use_s"] = first_use(sc)
