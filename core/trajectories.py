@@ -437,7 +437,15 @@ def random_trajectory(
     same as the environment's ``uniform`` driver with the same generator state.
     """
     steps = planning_steps(scenario, scenario.config.episode_steps) if steps is None else steps
-    return sample_admissible(scenario, steps, rng, o0, burn_in=burn_in)
+    if not scenario.events:
+        return sample_admissible(scenario, steps, rng, o0, burn_in=burn_in)
+    # events (dfmpc.core.events): the humans' inputs drawn on the scenario without them, then each
+    # event's switching step uniformly from its window, as the environment draws them
+    humans = scenario.without_events
+    o_h = None if o0 is None else np.asarray(o0, float)[: humans.n_o]
+    w = sample_admissible(humans, steps, rng, o_h, burn_in=burn_in).reshape(steps, humans.m_o)
+    cols = [e.inputs(steps, int(rng.integers(e.first, e.last + 1))) for e in scenario.events]
+    return np.hstack([w, np.stack(cols, axis=1)]).ravel()
 
 
 def vertex_trajectory(
