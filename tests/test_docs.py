@@ -138,14 +138,42 @@ def test_the_family_tables_are_generated_from_the_committed_bench():
 
     module = _benchmark("family_table")
     bench = json.loads((ROOT / "docs" / "bench" / "family" / "bench.json").read_text())
+    light = json.loads((ROOT / "docs" / "bench" / "family-light" / "bench.json").read_text())
+    assert [row["scenario"] for row in light["family"]] == ["light"]
+    assert f"`dfmpc/UncertainLight-v0`: `{light['machine']['commit']}`" in module.short_table(bench, light)
     for path, name, text in (
-        (ROOT / "README.md", "family", module.short_table(bench)),
+        (ROOT / "README.md", "family", module.short_table(bench, light)),
         (ROOT / "docs" / "scenarios.md", "family-full", module.full_table(bench)),
     ):
         block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
         assert block is not None and block.group(1) == text, path
         assert f"`{bench['machine']['commit']}`" in text
     assert {row["scenario"] for row in bench["family"]} >= {"lane-3", "lane-5", "lane-5-2"}
+
+
+def test_the_light_soak_table_and_crossing_table_are_generated_from_their_files():
+    """docs/soak-light/README.md's table is what benchmarks/soak_table.py makes of its folders, and
+    docs/scenarios.md's crossing table what benchmarks/light_crossing.py makes of its record."""
+    import json
+
+    soak = _benchmark("soak_table")
+    base = ROOT / "docs" / "soak-light"
+    text = soak.table([base / "light", base / "light-exact"])
+    block = re.search(
+        r"<!-- soak-light:begin -->\n(.*?)\n<!-- soak-light:end -->", (base / "README.md").read_text(), re.S
+    )
+    assert block is not None and block.group(1) == text
+    assert "| `light` | DFMPC | adversarial | 51 | 1530 | 0 | 0 | 0 |" in text
+    crossing = _benchmark("light_crossing")
+    data = json.loads((ROOT / "docs" / "bench" / "light" / "crossing.json").read_text())
+    table = crossing.table(data["records"], data["machine"]["commit"])
+    block = re.search(
+        r"<!-- light-crossing:begin -->\n(.*?)\n<!-- light-crossing:end -->",
+        (ROOT / "docs" / "scenarios.md").read_text(),
+        re.S,
+    )
+    assert block is not None and block.group(1) == table
+    assert all(not r["crossed_on_red"] for r in data["records"])
 
 
 def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
