@@ -188,3 +188,32 @@ def test_support_lp_matches_linprog(paper, rng):
     # an unbounded direction falls through to the careful classification
     free = SupportLP(np.array([[1.0, 0.0]]), np.array([1.0]))
     assert free.maximize(np.array([0.0, 1.0]))[0] == "unbounded"
+
+
+def test_the_exact_filters_warm_state_carries_its_remembered_intervals(paper, paper_start_interval):
+    """A start's interval that the exact filter remembers (its second visit) travels with
+    :meth:`warm_state`: another filter given that state answers the start from it, without a QP
+    (counted here), with the end of the exact safe interval (separate LPs)."""
+    import dfmpc.ocp.rowgen as rowgen
+
+    lo, hi = paper_start_interval
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    first = SafetyFilter(paper, mode="exact", replayable=False)
+    for prop in (hi + 1.0, lo - 1.0):  # the first visit is seen, the second computes the ends
+        first.reset()
+        first.act(x, o, 0, proposal=[prop])
+    state = first.warm_state()
+    other = SafetyFilter(paper, mode="exact")
+    other.reset()
+    other.set_warm_state(state)
+    qp_calls = []
+    real = rowgen.solve_qp
+    rowgen.solve_qp = lambda *args, **kw: qp_calls.append(1) or real(*args, **kw)  # type: ignore[assignment]
+    try:
+        res = other.act(x, o, 0, proposal=[lo - 1.0])
+    finally:
+        rowgen.solve_qp = real
+    assert not qp_calls
+    assert res.u[0] == pytest.approx(lo, abs=1e-5) and not res.fallback
+    c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+    assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
