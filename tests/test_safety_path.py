@@ -335,3 +335,19 @@ def test_the_shields_candidate_input_without_a_plan_is_the_dfmpcs_solve_or_zero(
     failed = Solution(status="solver_error", feasible=False, u0=np.full(1, nan), objective=nan, solve_time=0.0)
     monkeypatch.setattr(env.controller.dfmpc, "solve", lambda *args, **kw: failed)
     assert np.array_equal(env.candidate_input(), np.zeros(1))
+
+
+def test_without_first_step_policies_the_shields_first_base_is_the_dfmpcs_solve(paper, start):
+    """A filter told to compute no first-step policies has no first-step input at any start, and the
+    shield's base at an episode's first step is then the DFMPC's own optimal input (2.75 m/s² at the
+    paper's start, the paper's u_0), inside the exact safe interval."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+
+    x0, o0, (lo, hi) = start
+    flt = SafetyFilter(paper, first_step=(), first_step_cache=False)
+    assert flt.first_step_input(x0, o0) is None
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=3), first_step=())
+    env.reset(seed=0)
+    u = env.candidate_input()
+    assert u.shape == (1,) and u[0] == pytest.approx(2.75, abs=1e-3) and lo - 1e-9 <= u[0] <= hi + 1e-9
