@@ -351,3 +351,33 @@ def test_without_first_step_policies_the_shields_first_base_is_the_dfmpcs_solve(
     env.reset(seed=0)
     u = env.candidate_input()
     assert u.shape == (1,) and u[0] == pytest.approx(2.75, abs=1e-3) and lo - 1e-9 <= u[0] <= hi + 1e-9
+
+
+def test_the_exact_row_maxima_are_each_rows_lp_and_infinite_over_an_empty_or_unbounded_set(paper, rng):
+    """``exact_row_maxima`` (the candidate check's plain-LP path): over ``W_0`` each row's maximum
+    minus its bound is scipy's LP; over an empty set (the follower cannot stop before -13 m: scipy
+    finds no point) every row holds vacuously (-inf), and the check then reports every margin +inf,
+    which the controller reads as an empty admissible set; over a set unbounded in the row's direction
+    the row is +inf."""
+    from types import SimpleNamespace
+
+    from dfmpc.core.worstcase import exact_row_maxima
+    from scipy.optimize import linprog
+
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    A, b = rng.standard_normal((4, W.P.shape[1])), rng.standard_normal(4)
+    for j, value in enumerate(exact_row_maxima(W, A, b)):
+        ref = linprog(-A[j], A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        assert ref.status == 0 and value == pytest.approx(-ref.fun - b[j], abs=1e-7)
+    o = np.array([0.0, 12.0, -20.0, 12.0])
+    empty = paper.admissible.build(0, o)
+    feas = linprog(np.zeros(empty.P.shape[1]), A_ub=empty.P, b_ub=empty.q, bounds=(None, None), method="highs")
+    assert feas.status == 2  # infeasible: no admissible environment trajectory
+    assert np.all(exact_row_maxima(empty, A, b) == -np.inf)
+    ctrl = DFMPC(paper)
+    sol = ctrl.solve(paper.x0, paper.o0, 0)
+    chk = check_candidate(ctrl.structure, sol.mu, sol.M, paper.x0, o, empty, exact=True)
+    assert np.all(np.isposinf(chk.margins[ctrl.structure.robust]))
+    half_plane = SimpleNamespace(P=np.array([[1.0, 0.0]]), q=np.array([1.0]))  # {w : w_1 <= 1}
+    got = exact_row_maxima(half_plane, np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0.0, 0.5]))
+    assert got[0] == np.inf and got[1] == pytest.approx(0.5)
