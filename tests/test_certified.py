@@ -325,3 +325,22 @@ def test_twenty_percent_injected_faults_on_the_certified_mode_are_safe_and_logge
     assert s["episodes"] == 12 and s["violations"] == 0
     assert s["fallbacks"] > 10 and s["fallbacks"] == s["logged_fallbacks"]
     assert s["solver_failures"] == s["fallbacks"]  # every fault was answered by a logged fallback
+
+
+def test_the_first_step_cache_is_written_into_a_folder_whose_parents_do_not_exist_yet(paper, tmp_path):
+    """A fresh cache folder (``$DFMPC_CACHE_DIR`` of a new machine) gets the file with its parents, and
+    the file reads back the same arrays for the same content key."""
+    from dfmpc.ocp.first_step import FirstStepPolicies, FirstStepPolicy, load, save
+
+    st = SafetyFilter(paper, first_step=(), first_step_cache=False).structure
+    box = StartBox(paper.x0, paper.o0, -np.full(6, 0.5), np.full(6, 0.5))
+    rng = np.random.default_rng(0)
+    M = np.where(st.mask, rng.standard_normal(st.mask.shape), 0.0)
+    policy = FirstStepPolicy("mpc", rng.standard_normal(st.n_mu), M, rng.standard_normal((st.n_mu, 6)), None)
+    path = tmp_path / "new" / "cache" / "first-step-test.npz"
+    save(FirstStepPolicies("key", box, (policy,)), path)
+    back = load(path, "key", st)
+    [read] = back.policies
+    assert read.name == "mpc" and read.multipliers is None
+    for a, b in ((read.mu, policy.mu), (read.M, policy.M), (read.L, policy.L), (back.box.upper, box.upper)):
+        assert np.array_equal(a, b)
