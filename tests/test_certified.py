@@ -344,3 +344,36 @@ def test_the_first_step_cache_is_written_into_a_folder_whose_parents_do_not_exis
     assert read.name == "mpc" and read.multipliers is None
     for a, b in ((read.mu, policy.mu), (read.M, policy.M), (read.L, policy.L), (back.box.upper, box.upper)):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("damage", ["name", "mu", "M", "L", "anticausal", "nan"])
+def test_a_first_step_cache_file_with_a_malformed_policy_is_refused(paper, tmp_path, damage):
+    """A file with the right content key but one policy that is not a policy of this scenario (an
+    unknown objective, arrays of other shapes, gains on or above the block diagonal, a NaN) is refused
+    as a whole; the same file with the policy intact is read."""
+    from dfmpc.ocp.first_step import FirstStepPolicies, FirstStepPolicy, load, save
+
+    st = SafetyFilter(paper, first_step=(), first_step_cache=False).structure
+    box = StartBox(paper.x0, paper.o0, -np.full(6, 0.5), np.full(6, 0.5))
+    rng = np.random.default_rng(1)
+    name, mu, L = "mpc", rng.standard_normal(st.n_mu), rng.standard_normal((st.n_mu, 6))
+    M = np.where(st.mask, rng.standard_normal(st.mask.shape), 0.0)
+    save(FirstStepPolicies("key", box, (FirstStepPolicy(name, mu, M, L, None),)), tmp_path / "good.npz")
+    assert load(tmp_path / "good.npz", "key", st).policies[0].name == "mpc"
+    if damage == "name":
+        name = "fastest"
+    elif damage == "mu":
+        mu = mu[:-1]
+    elif damage == "M":
+        M = M[:, :-1]
+    elif damage == "L":
+        L = L[:, :-1]
+    elif damage == "anticausal":
+        M = M.copy()
+        M[0, 0] = 1.0  # u_0 reacting to v_0
+    else:
+        mu = mu.copy()
+        mu[3] = np.nan
+    save(FirstStepPolicies("key", box, (FirstStepPolicy(name, mu, M, L, None),)), tmp_path / "bad.npz")
+    with pytest.raises(first_step.CacheError):
+        load(tmp_path / "bad.npz", "key", st)
