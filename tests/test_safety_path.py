@@ -381,3 +381,20 @@ def test_the_exact_row_maxima_are_each_rows_lp_and_infinite_over_an_empty_or_unb
     half_plane = SimpleNamespace(P=np.array([[1.0, 0.0]]), q=np.array([1.0]))  # {w : w_1 <= 1}
     got = exact_row_maxima(half_plane, np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0.0, 0.5]))
     assert got[0] == np.inf and got[1] == pytest.approx(0.5)
+
+
+def test_the_replacing_shield_applies_a_safe_proposal_unchanged(paper, start):
+    """``action="replace"`` replaces only a changed input: proposals inside the exact safe interval at
+    the paper's start (separate LPs) are applied as proposed, not as the DFMPC's own input."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+
+    x0, o0, (lo, hi) = start
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=3), action="replace")
+    env.reset(seed=0)
+    base = env.unwrapped
+    assert np.array_equal(base.state[0], x0) and np.array_equal(base.state[1], o0)
+    for a in (lo + 0.25 * (hi - lo), 0.5 * (lo + hi)):
+        applied, info = env.filter(base.physical_to_action(np.array([a]), exact=True))
+        assert applied[0] == pytest.approx(a, abs=1e-9) and not info["fallback"]
+        assert np.max(worst_rows(paper, *env.controller.plan, x0, o0, 0)) <= ROW_TOL
