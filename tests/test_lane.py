@@ -330,3 +330,62 @@ def test_a_master_infeasible_only_with_restricted_multipliers_is_solved_with_all
     assert step.status == "optimal" and step.solution.info.get("all_multipliers") is True
     assert step.solution.objective == pytest.approx(10968.914, rel=1e-5)
     assert worst_row(lane, (step.solution.mu, step.solution.M), lane.x0, lane.o0, 0) <= 1e-6
+
+
+def _largest_step(G, margins, backoff, mu_c, a, m):
+    """The largest ``t in [0, 1]`` with a plan ``mu`` that starts with ``mu_c[:m] + t (a - mu_c[:m])`` and
+    keeps every row of the slice, ``G (mu - mu_c) <= margins - backoff`` (rows already inside the
+    back-off: ``<= 0``), the rest of ``mu`` free: one scipy LP over ``(t, mu - mu_c)``."""
+    from scipy.optimize import linprog
+
+    n = mu_c.size
+    d = a - mu_c[:m]
+    A_eq = np.zeros((m, 1 + n))
+    A_eq[:, 0], A_eq[:, 1 : 1 + m] = -d, np.eye(m)  # (mu - mu_c)[:m] = t d
+    A_ub = np.hstack([np.zeros((G.shape[0], 1)), G])
+    c = np.zeros(1 + n)
+    c[0] = -1.0
+    res = linprog(
+        c,
+        A_ub=A_ub,
+        b_ub=np.maximum(margins - backoff, 0.0),
+        A_eq=A_eq,
+        b_eq=np.zeros(m),
+        bounds=[(0.0, 1.0)] + [(None, None)] * n,
+        method="highs",
+    )
+    assert res.status == 0
+    return float(res.x[0])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_vector_slice_steps_towards_the_proposal_as_far_as_its_rows_allow(two, seed):
+    """The slice of a certified policy for two inputs (ocp/ray.py) on lane-5-two's rows, with random
+    certified margins, then with one of them exactly 0 (the previous step ended on that row, certified
+    mode): the answer starts on the segment from the policy's input to the proposal at the largest
+    step that a separate LP finds, its plan keeps every row of the slice, and the row at 0 loses
+    nothing.  A negative margin (not certified) gives no answer: the QP decides."""
+    from dfmpc.ocp.ray import RaySlice
+    from dfmpc.ocp.structure import OCPStructure
+
+    st = OCPStructure(two)
+    G, m, backoff = np.asarray(st.Gam, float), st.m, 1e-6
+    rng = np.random.default_rng(seed)
+    mu_c = rng.standard_normal(st.n_mu)
+    a = mu_c[:m] + rng.uniform(2.0, 4.0, size=m) * rng.choice([-1.0, 1.0], size=m)
+    margins = rng.uniform(0.05, 1.0, size=st.n_rows)
+    # a row that the step towards a uses up and that the rest of the plan can relieve
+    zero = int(np.flatnonzero((G[:, :m] @ (a - mu_c[:m]) > 1e-3) & np.any(G[:, m:] != 0, axis=1))[0])
+    for how, ended in (("best", False), ("certified", True)):
+        if ended:
+            margins[zero] = 0.0
+        res = RaySlice(st, backoff).answer(a, mu_c, margins, None, {}, lambda j: None, how=how)
+        assert res is not None
+        t = _largest_step(G, margins, backoff, mu_c, a, m)
+        assert 0.0 < t < 1.0
+        np.testing.assert_allclose(res.u0, mu_c[:m] + t * (a - mu_c[:m]), rtol=0, atol=1e-7)
+        assert np.array_equal(res.mu[:m], res.u0)
+        moved = G @ (res.mu - mu_c)
+        assert np.all(moved <= np.maximum(margins - backoff, 0.0) + 1e-9) and moved[zero] <= margins[zero] + 1e-9
+    margins[zero] = -1e-9
+    assert RaySlice(st, backoff).answer(a, mu_c, margins, None, {}, lambda j: None, how="certified") is None
