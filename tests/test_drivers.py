@@ -366,3 +366,25 @@ def test_a_reactive_driver_whose_lps_fail_follows_its_last_plan_inside_the_sets(
 def _v_box(scenario):
     box = scenario.V.bounding_box()
     return np.asarray(box[0], float), np.asarray(box[1], float)
+
+
+@pytest.mark.parametrize("excess, kept", [(1e-9, True), (2e-9, False)])
+def test_a_reactive_driver_keeps_a_choice_within_the_lps_tolerance_and_not_beyond(
+    scenario, horizon, monkeypatch, excess, kept
+):
+    """A choice that breaks a row of ``W_rem`` by at most 1e-9 (HiGHS's tolerance) is applied; one that
+    breaks it by more is replaced by the continuation of the last plan.  The set here is
+    ``{w : w <= 0}``, so the excess is exact."""
+    from types import SimpleNamespace
+
+    import dfmpc.envs.drivers as drivers
+
+    driver = make_driver("adversarial")
+    driver.reset(np.random.default_rng(0), scenario, np.array(scenario.o0), horizon)
+    tail, m_o = driver._tail.copy(), scenario.m_o
+    box = SimpleNamespace(P=np.eye(tail.size), q=np.zeros(tail.size), dim=tail.size, m_o=m_o)
+    monkeypatch.setattr(drivers, "admissible_set", lambda *args, **kw: box)
+    monkeypatch.setattr(driver, "_choose", lambda *args: np.full(tail.size, excess))
+    v = driver.act(0, np.array(scenario.o0), np.array(scenario.x0), np.zeros(1))
+    expected = np.full(m_o, excess) if kept else tail[:m_o]
+    np.testing.assert_array_equal(v, np.clip(expected, *_v_box(scenario)))
