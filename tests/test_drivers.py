@@ -388,3 +388,56 @@ def test_a_reactive_driver_keeps_a_choice_within_the_lps_tolerance_and_not_beyon
     v = driver.act(0, np.array(scenario.o0), np.array(scenario.x0), np.zeros(1))
     expected = np.full(m_o, excess) if kept else tail[:m_o]
     np.testing.assert_array_equal(v, np.clip(expected, *_v_box(scenario)))
+
+
+class _FakeSumo:
+    """SUMO's API as the sumo driver uses it, for two humans that follow a fixed acceleration schedule:
+    every ``simulationStep`` moves them on by one step of it (counted)."""
+
+    def __init__(self, schedule: np.ndarray, dt: float) -> None:
+        self.schedule, self.dt, self.steps = schedule, dt, 0
+        self.speed: dict[str, float] = {}
+        self.vehicle = self
+
+    def moveTo(self, vid, lane, pos):  # noqa: ANN001, ANN201, N802
+        pass
+
+    def setPreviousSpeed(self, vid, speed):  # noqa: ANN001, ANN201, N802
+        self.speed[vid] = float(speed)
+
+    def setSpeed(self, vid, speed):  # noqa: ANN001, ANN201, N802
+        self.speed[vid] = float(speed)
+
+    def setStop(self, *args, **kw):  # noqa: ANN002, ANN003, ANN201, N802
+        pass
+
+    def getSpeed(self, vid):  # noqa: ANN001, ANN201, N802
+        return self.speed[vid]
+
+    def simulationStep(self):  # noqa: ANN201, N802
+        for i, vid in enumerate(("leader", "follower")):
+            self.speed[vid] += self.dt * float(self.schedule[self.steps, i])
+        self.steps += 1
+
+
+def test_the_projected_sumo_driver_steps_sumo_once_per_step_and_applies_that_steps_accelerations(scenario, horizon):
+    """``driver_options.project``: at every step the sumo driver advances SUMO once (here a stand-in
+    whose humans follow a schedule of small accelerations) and applies that step's accelerations,
+    which are viable here, never those of an earlier step; the humans stay in ``V`` and ``O(t)``."""
+    from dfmpc.envs.drivers import ReactiveDriver
+
+    schedule = np.array([[0.2, -0.1], [-0.3, 0.2], [0.1, -0.25], [-0.15, 0.05]])
+    driver = make_driver("sumo", project=True, red_light=False)
+    o, x = np.array(scenario.o0, float), np.array(scenario.x0, float)
+    ReactiveDriver.reset(driver, np.random.default_rng(0), scenario, o, horizon)  # no SUMO process
+    driver._conn, driver._dt, driver._offset = _FakeSumo(schedule, float(scenario.dt)), float(scenario.dt), 5000.0
+    inputs, states = [], [o]
+    for t in range(len(schedule)):
+        v = driver.act(t, o, x, np.zeros(1))
+        assert driver._conn.steps == t + 1
+        np.testing.assert_allclose(v, schedule[t], rtol=0, atol=1e-7)
+        x = scenario.A @ x
+        o = scenario.T @ o + scenario.S @ v
+        inputs.append(v)
+        states.append(o)
+    assert_admissible(scenario, inputs, states)
