@@ -217,3 +217,19 @@ def test_the_exact_filters_warm_state_carries_its_remembered_intervals(paper, pa
     assert res.u[0] == pytest.approx(lo, abs=1e-5) and not res.fallback
     c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
     assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+
+
+def test_the_exact_mode_applies_the_ends_of_the_safe_interval_to_round_off(paper, reference):
+    """At the paper's start, proposals beyond either end of U: the filter QP's ``u_0`` stops short of
+    the end (its ``(u_0 - a)^2`` is flat there: by about 5e-11 here), and the exact mode pushes it along
+    the answer's slice to the end of the interval of the rows tightened by the back-off (the reference,
+    solved to tight tolerances) to 1e-11."""
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
+    ctrl = SafetyFilter(paper, mode="exact", replayable=False)
+    for prop, end in ((5.0, hi), (-7.0, lo)):
+        ctrl.reset()
+        res = ctrl.act(x, o, 0, proposal=[prop])
+        assert abs(float(res.u[0]) - end) <= 1e-11, (prop, float(res.u[0]) - end)
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
