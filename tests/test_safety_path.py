@@ -398,3 +398,25 @@ def test_the_replacing_shield_applies_a_safe_proposal_unchanged(paper, start):
         applied, info = env.filter(base.physical_to_action(np.array([a]), exact=True))
         assert applied[0] == pytest.approx(a, abs=1e-9) and not info["fallback"]
         assert np.max(worst_rows(paper, *env.controller.plan, x0, o0, 0)) <= ROW_TOL
+
+
+def test_a_rows_margin_by_lp_leaves_its_certificate_for_the_next_check_of_that_row(paper, rng):
+    """``row_margin`` (the slice's margin of a row it moves onto, certified mode): the margin is the
+    row's bound minus its maximum over ``W_0`` (scipy's LP), and the row's multipliers are kept under
+    its label, so that the next check of the row is settled by them without an LP (counted here),
+    with a bound no lower than the maximum."""
+    from scipy.optimize import linprog
+
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    oracle = WorstCaseOracle()
+    a = rng.standard_normal(W.P.shape[1])
+    top = -linprog(-a, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+    box = float(np.sum(np.maximum(a * W.lower, a * W.upper)))
+    b = top + 0.25 * (box - top)  # holds over W, but not by the box bound alone
+    margin, w = oracle.row_margin(W, a, b, key="row")
+    assert margin == pytest.approx(b - top, abs=1e-7) and W.contains(w, tol=1e-7)
+    lps = []
+    real = oracle._lp
+    oracle._lp = lambda *args: lps.append(1) or real(*args)  # type: ignore[method-assign]
+    chk = oracle.check(W, a[None, :], np.array([b]), labels=["row"])
+    assert not lps and bool(chk.ok[0]) and chk.value[0] >= top - b - 1e-9
