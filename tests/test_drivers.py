@@ -441,3 +441,14 @@ def test_the_projected_sumo_driver_steps_sumo_once_per_step_and_applies_that_ste
         inputs.append(v)
         states.append(o)
     assert_admissible(scenario, inputs, states)
+
+
+@pytest.mark.parametrize("name", ["uniform", "vertex", "paper-A"])
+def test_a_planned_driver_has_no_plan_before_its_first_reset(scenario, horizon, name):
+    """Before the first reset a planned driver knows no inputs (``plan`` and ``future_inputs`` are
+    ``None``); after it, the plan covers the planning steps and ``future_inputs`` is its window."""
+    driver = make_driver(name)
+    assert driver.plan is None and driver.future_inputs(0, scenario.N) is None
+    driver.reset(np.random.default_rng(0), scenario, np.array(scenario.o0), horizon)
+    assert driver.plan.shape == (horizon, scenario.m_o)
+    np.testing.assert_array_equal(driver.future_inputs(2, scenario.N), driver.plan[2 : 2 + scenario.N].ravel())
