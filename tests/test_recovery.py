@@ -411,3 +411,18 @@ def test_the_stop_input_is_inside_U_to_the_last_bit(paper):
     for v in (8.0, 10.0, 11.9):
         for u in (stop_input(paper, np.array([-60.0, v])), project_onto_input_set(paper, np.array([-v]))):
             assert u[0] == lo and np.all(paper.U.H @ u <= paper.U.h)
+
+
+def test_with_recovery_a_candidate_broken_by_round_off_size_evidence_is_still_applied():
+    """The leader 1e-4 m/s² below V = [-2, 1] breaks the shifted candidate's rows by about 2e-4, below
+    the 1e-3 that counts as evidence of an assumption failure: with recovery the failed solve still
+    applies the candidate (its first input written out here), not the stop; 1e-2 below V is evidence,
+    and the controller brakes towards standstill (inside U), harder than the candidate, instead."""
+    s, first, v, res, _ = _after_one_step("resolve", -2.0 - 1e-4)
+    u_c = _shifted_first_input(first, v)
+    assert res.fallback and not res.candidate_feasible and observed(res) == "candidate"
+    assert float(res.u[0]) == pytest.approx(u_c, abs=1e-9)
+    s, first, v, res, x1 = _after_one_step("resolve", -2.0 - 1e-2)
+    assert res.fallback and observed(res) == "stop"
+    assert float(res.u[0]) == pytest.approx(max(-x1[1] / s.dt, -6.0), abs=1e-9)  # to standstill, inside U
+    assert float(res.u[0]) < _shifted_first_input(first, v) - 1.0
