@@ -219,17 +219,32 @@ def test_the_exact_filters_warm_state_carries_its_remembered_intervals(paper, pa
     assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
 
 
-def test_the_exact_mode_applies_the_ends_of_the_safe_interval_to_round_off(paper, reference):
+def test_the_exact_mode_applies_the_ends_of_the_safe_interval_to_round_off(paper, reference, monkeypatch):
     """At the paper's start, proposals beyond either end of U: the filter QP's ``u_0`` stops short of
     the end (its ``(u_0 - a)^2`` is flat there: by about 5e-11 here), and the exact mode pushes it along
     the answer's slice to the end of the interval of the rows tightened by the back-off (the reference,
-    solved to tight tolerances) to 1e-11."""
+    solved to tight tolerances) to 1e-11.  That push re-certifies the QP's policy from the row
+    certificates that the QP's own row check left under the rows' labels: no LP (counted here)."""
+    import dfmpc.controllers.qp_projection as qp_projection
+
     x, o = np.array(paper.x0, float), np.array(paper.o0, float)
     lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
     ctrl = SafetyFilter(paper, mode="exact", replayable=False)
+    oracle, lps, rechecks = ctrl.dfmpc.ocp.oracle, [], []
+    real_lp, real_check = oracle._lp, qp_projection.check_candidate
+    monkeypatch.setattr(oracle, "_lp", lambda *args: lps.append(1) or real_lp(*args))
+
+    def counted(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        before = len(lps)
+        out = real_check(*args, **kw)
+        rechecks.append(len(lps) - before)
+        return out
+
+    monkeypatch.setattr(qp_projection, "check_candidate", counted)
     for prop, end in ((5.0, hi), (-7.0, lo)):
         ctrl.reset()
         res = ctrl.act(x, o, 0, proposal=[prop])
         assert abs(float(res.u[0]) - end) <= 1e-11, (prop, float(res.u[0]) - end)
         c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
         assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+    assert rechecks and not any(rechecks), rechecks
