@@ -391,33 +391,32 @@ def test_the_vector_slice_steps_towards_the_proposal_as_far_as_its_rows_allow(tw
     assert RaySlice(st, backoff).answer(a, mu_c, margins, None, {}, lambda j: None, how="certified") is None
 
 
-def test_the_exact_filter_projects_a_vector_proposal_and_passes_a_safe_one_unchanged(
-    two, tmp_path_factory, monkeypatch
-):
-    """The exact filter at lane-5-two's start (u in R^2): for a proposal outside U the applied input
-    starts a plan that keeps every row over W_0 (separate LPs), and it is the projection of the
-    proposal onto the safe inputs as far as a second safe input shows (the DFMPC's own, its plan
-    checked here: the angle at the applied input is not acute); the midpoint of the two safe inputs
-    (safe: Pi_0 is convex) is applied unchanged."""
+def test_the_exact_filter_projects_a_vector_proposal_and_passes_a_safe_one_unchanged(two):
+    """The exact filter on lane-5-two (u in R^2) at its second step, where the shifted candidate is the
+    anchor: for a proposal outside U the applied input starts a plan that keeps every row over W_1
+    (separate LPs), and it is the projection of the proposal onto the safe inputs as far as a second
+    safe input shows (the DFMPC's own, its plan checked here: the angle at the applied input is not
+    acute); the midpoint of the two safe inputs (safe: Pi_1 is convex) is applied unchanged."""
     from dfmpc.controllers.dfmpc import DFMPC
     from dfmpc.controllers.filter import SafetyFilter
-    from dfmpc.ocp.first_step import StartBox
 
-    monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
+    flt = SafetyFilter(two, mode="exact", first_step=(), replayable=False)
     x, o = np.array(two.x0, float), np.array(two.o0, float)
-    own = DFMPC(two).solve(x, o, 0)
-    assert own.feasible and _worst(two, own.mu, own.M, x, o, 0) <= 1e-7
-    u_own = np.asarray(own.u0, float)
-    low, high = gym.make("dfmpc/Lane5TwoAutomated-v0").unwrapped.initial_range  # the shield's box, as above
-    flt = SafetyFilter(two, mode="exact", start_box=StartBox.around(x, o, low, high), replayable=False)
-    a = np.array([-7.0, 5.0])
     flt.reset()
-    res = flt.act(x, o, 0, proposal=a)
+    first = flt.act(x, o, 0, proposal=np.zeros(2))
+    W = two.admissible.build(0, o)
+    x, o = two.A @ x + two.B @ np.asarray(first.u, float), W.states(W.min_norm_point())[1]  # humans in the sets
+    own = DFMPC(two).solve(x, o, 1)
+    assert own.feasible and _worst(two, own.mu, own.M, x, o, 1) <= 1e-7
+    u_own = np.asarray(own.u0, float)
+    state = flt.episode_state()
+    a = np.array([-7.0, 5.0])
+    res = flt.act(x, o, 1, proposal=a)
     mu, M = flt.plan
     u = np.asarray(res.u, float)
-    assert not res.fallback and np.array_equal(mu[:2], u) and two.U.contains(u, tol=1e-9)
-    assert _worst(two, mu, M, x, o, 0) <= 1e-7
+    assert res.candidate_feasible and not res.fallback and np.array_equal(mu[:2], u) and two.U.contains(u, tol=1e-9)
+    assert _worst(two, mu, M, x, o, 1) <= 1e-7
     assert float((a - u) @ (u_own - u)) <= 1e-6
     mid = 0.5 * (u + u_own)
-    flt.reset()
-    np.testing.assert_allclose(flt.act(x, o, 0, proposal=mid).u, mid, rtol=0, atol=1e-7)
+    flt.restore(state)
+    np.testing.assert_allclose(flt.act(x, o, 1, proposal=mid).u, mid, rtol=0, atol=1e-7)
