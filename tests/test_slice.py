@@ -248,3 +248,56 @@ def test_the_exact_mode_applies_the_ends_of_the_safe_interval_to_round_off(paper
         c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
         assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
     assert rechecks and not any(rechecks), rechecks
+
+
+def _rows_by_lp(st, W, theta, x, o):
+    """Every row's exact margin over ``W`` (scipy's LP per robust row), the worst cases, and the
+    ``exact_row`` callback of the slice: ``(margins, points, exact_row)``."""
+    A, b = st.rows_at(theta, x, o)
+
+    def exact_row(j):  # noqa: ANN001, ANN202
+        r = linprog(-A[j], A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        return float(b[j] + r.fun), r.x
+
+    margins, points = np.array(b, float), {}
+    for j in np.flatnonzero(st.robust):
+        margins[j], points[j] = exact_row(j)
+    return margins, points, exact_row
+
+
+def test_the_slices_kkt_residual_is_that_of_its_end_points_active_rows(paper, paper_start_interval):
+    """The scalar slice's upper end for a certified policy whose gains were made for the lower end (the
+    filter QP's answer to -7 m/s² at the paper's start): the end is the largest ``u_0`` of the slice
+    polytope (a separate LP) and short of the exact interval's end (separate LPs), and the KKT residual
+    it reports is the NNLS residual (scipy) of ``e_0`` over its active rows' subgradients, here far above
+    the tolerance, so the exact mode takes no answer from it; for the DFMPC's own policy the end is the
+    exact one, with a residual at round-off."""
+    from dfmpc.controllers.dfmpc import DFMPC
+    from dfmpc.ocp.slice import ACTIVE_TOL, KKT_TOL, CandidateSlice
+    from scipy.optimize import nnls
+
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    _, hi = paper_start_interval
+    dfmpc_ = DFMPC(paper)
+    st, W = dfmpc_.structure, paper.admissible.build(0, o)
+    G, every = np.asarray(st.Gam, float), np.ones(st.n_rows, bool)
+    for proposal, exact_end in (([-7.0], False), (None, True)):
+        sol = dfmpc_.solve(x, o, 0) if proposal is None else dfmpc_.solve(x, o, 0, "filter", np.array(proposal))
+        mu_c = np.array(sol.mu, float)
+        margins, points, exact_row = _rows_by_lp(st, W, st.join(sol.mu, sol.M), x, o)
+        assert np.min(margins) >= 0  # certified here
+        slack = margins - BACKOFF
+        top = linprog(-np.eye(st.n_mu)[0], A_ub=G, b_ub=slack, bounds=(None, None), method="highs")
+        assert top.status == 0
+        res = CandidateSlice(st, BACKOFF).answer(5.0, mu_c, margins, every, points, exact_row, "best")
+        assert res.kind == "projected" and float(res.u0[0]) == pytest.approx(mu_c[0] - top.fun, abs=1e-9)
+        active = np.flatnonzero(slack - G @ (res.mu - mu_c) <= ACTIVE_TOL)
+        zero = np.zeros(st.n_M)
+        grads = [np.concatenate([G[j], st.gain_gradient(j, points[j]) if st.robust[j] else zero]) for j in active]
+        residual = nnls(np.array(grads).T, np.eye(st.n_theta)[0])[1]
+        assert res.info["kkt_residual"] == pytest.approx(residual, rel=1e-6, abs=1e-12)
+        if exact_end:
+            assert float(res.u0[0]) == pytest.approx(hi, abs=1e-5) and residual <= KKT_TOL
+        else:
+            assert float(res.u0[0]) < hi - 0.1 and residual > 100 * KKT_TOL
+            assert CandidateSlice(st, BACKOFF).answer(5.0, mu_c, margins, every, points, exact_row) is None
