@@ -377,3 +377,26 @@ def test_a_first_step_cache_file_with_a_malformed_policy_is_refused(paper, tmp_p
     save(FirstStepPolicies("key", box, (FirstStepPolicy(name, mu, M, L, None),)), tmp_path / "bad.npz")
     with pytest.raises(first_step.CacheError):
         load(tmp_path / "bad.npz", "key", st)
+
+
+def test_a_first_step_answer_hands_its_policys_multipliers_to_the_row_oracle(paper):
+    """A first step answered on the slice of the first-step ``mpc`` policy (a proposal inside it, at the
+    paper's start): the applied plan keeps every row over W_0 (separate LPs), and the oracle then holds
+    that policy's multipliers under the rows' labels, so that it certifies the applied plan's rows
+    without an LP (counted here): the plan shares the policy's gains."""
+    flt = SafetyFilter(paper, replayable=False)
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    flt.reset()
+    res = flt.act(x, o, 0, proposal=[2.5])
+    assert float(res.u[0]) == 2.5 and res.solution.info["anchor"] == "first-step:mpc"
+    mu, M = flt.plan
+    assert _worst(paper, mu, M, x, o, 0) <= ROW_TOL
+    st, oracle = flt.structure, flt.dfmpc.ocp.oracle
+    lps = []
+    real = oracle._lp
+    oracle._lp = lambda *args: lps.append(1) or real(*args)  # type: ignore[method-assign]
+    A, b = st.rows_at(st.join(mu, M), x, o)
+    robust = np.flatnonzero(st.robust)
+    labels = flt.dfmpc.ocp.labels(0)
+    chk = oracle.check(paper.admissible.build(0, o), A[robust], b[robust], [labels[j] for j in robust])
+    assert chk.all_ok and not lps
