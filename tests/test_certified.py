@@ -400,3 +400,24 @@ def test_a_first_step_answer_hands_its_policys_multipliers_to_the_row_oracle(pap
     labels = flt.dfmpc.ocp.labels(0)
     chk = oracle.check(paper.admissible.build(0, o), A[robust], b[robust], [labels[j] for j in robust])
     assert chk.all_ok and not lps
+
+
+def test_after_the_first_step_the_candidates_check_stands_at_a_state_inside_the_start_box(paper):
+    """The first-step policies answer an episode's first step only: at k = 1, at a state inside the
+    start box (the start itself, which the humans cannot have kept: the shifted candidate breaks a row
+    by about 23 by separate LPs), the step reports that check (checked, infeasible, its worst row)
+    and applies a plan that keeps every row over W_1 (separate LPs)."""
+    from dfmpc.ocp.candidate import paper_candidate
+
+    flt = SafetyFilter(paper, replayable=False)  # the start box: the paper's start alone
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    flt.reset()
+    flt.act(x, o, 0, proposal=[1.0])
+    c, K = disturbance_to_state(paper, *flt.plan)
+    c_new, K_new = paper_candidate(flt.structure, c, K, x, o)  # eqs. (candidate_c), (candidate_K)
+    worst = float(np.max(worst_case_rows(paper, paper.terminal.X_f, c_new, K_new, x, o, 1)))
+    assert worst > 1.0
+    res = flt.act(x, o, 1, proposal=[1.0])
+    assert res.candidate_checked and not res.candidate_feasible
+    assert res.candidate_violation == pytest.approx(worst, rel=1e-3)
+    assert _worst(paper, *flt.plan, x, o, 1) <= ROW_TOL
