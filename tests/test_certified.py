@@ -421,3 +421,19 @@ def test_after_the_first_step_the_candidates_check_stands_at_a_state_inside_the_
     assert res.candidate_checked and not res.candidate_feasible
     assert res.candidate_violation == pytest.approx(worst, rel=1e-3)
     assert _worst(paper, *flt.plan, x, o, 1) <= ROW_TOL
+
+
+def test_a_start_within_a_billionth_of_the_start_box_is_inside_and_beyond_it_is_not():
+    """``StartBox.offset``: a start that misses the box by at most its 1e-9 tolerance, on either side,
+    is inside (its offset is returned as is); one that misses it by more is outside.  The box here is
+    the origin alone, so every offset is exact."""
+    box = StartBox(np.zeros(2), np.zeros(4), np.zeros(6), np.zeros(6))
+    for i in range(6):
+        for miss, inside in ((1e-9, True), (2e-9, False)):
+            for side in (-1.0, 1.0):
+                delta = np.zeros(6)
+                delta[i] = side * miss
+                got = box.offset(delta[:2], delta[2:])
+                assert (got is not None) == inside, (i, side * miss)
+                if inside:
+                    assert np.array_equal(got, delta)
