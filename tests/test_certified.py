@@ -437,3 +437,17 @@ def test_a_start_within_a_billionth_of_the_start_box_is_inside_and_beyond_it_is_
                 assert (got is not None) == inside, (i, side * miss)
                 if inside:
                     assert np.array_equal(got, delta)
+
+
+def test_an_offered_policy_answers_a_first_step_without_first_step_policies(paper):
+    """No first-step policies and no candidate (an episode's first step): the DFMPC's policy offered
+    with its own input is certified over W_0 and answers, so that input passes unchanged on the
+    offer's gains, with a plan that keeps every row (separate LPs)."""
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    sol = DFMPC(paper).solve(x, o, 0)
+    flt = SafetyFilter(paper, first_step=(), first_step_cache=False, replayable=False)
+    flt.reset()
+    res = flt.act(x, o, 0, proposal=sol.u0, offer=Offer(np.array(sol.mu), np.array(sol.M)))
+    mu, M = flt.plan
+    assert not res.fallback and float(res.u[0]) == pytest.approx(float(sol.u0[0]), abs=1e-9)
+    assert np.array_equal(M, sol.M) and _worst(paper, mu, M, x, o, 0) <= ROW_TOL
