@@ -532,3 +532,19 @@ def test_a_driver_outside_the_sets_is_reported(scenario):
     assert [round(v, 12) for v, _ in seen] == [0.0, 0.0, 1.0, 1.0, 0.0, 0.0]
     assert all(total >= v for v, total in seen)
     assert info["episode_assumption_failures"] >= 2 and info["episode_max_assumption_violation"] >= 1.0
+
+
+def test_a_reset_with_options_inside_the_initial_range_starts_there():
+    """``reset(options={"x": ..., "o": ...})`` with states inside the initial range (and O(0), X(0),
+    checked here with the scenario's matrices) starts the episode at exactly those states."""
+    env = gym.make(ENV_ID)
+    base = env.unwrapped
+    s = base.scenario
+    lo, hi = base._initial_low, base._initial_high
+    for t in (0.25, 0.5, 0.75):
+        z = lo + t * (hi - lo)
+        x, o = z[: s.n_x], z[s.n_x :]
+        assert s.O(0).contains(o) and np.all(s.g - s.F @ x - s.G @ o >= 0)
+        env.reset(seed=0, options={"x": x.tolist(), "o": o.tolist()})
+        x0, o0, k = base.state
+        assert k == 0 and np.array_equal(x0, x) and np.array_equal(o0, o)
