@@ -548,3 +548,19 @@ def test_a_reset_with_options_inside_the_initial_range_starts_there():
         env.reset(seed=0, options={"x": x.tolist(), "o": o.tolist()})
         x0, o0, k = base.state
         assert k == 0 and np.array_equal(x0, x) and np.array_equal(o0, o)
+
+
+def test_a_driver_that_fixes_the_start_refuses_reset_options_naming_the_first():
+    """A driver whose recording fixes the start (``initial_state``, here a stand-in) starts there, and
+    reset options are refused, the error naming the first option in sorted order."""
+    env = gym.make(ENV_ID)
+    base = env.unwrapped
+    s = base.scenario
+    start = (np.array(s.x0, float) + np.array([0.5, 0.0]), np.array(s.o0, float))
+    base.driver.initial_state = lambda rng, scenario, steps: start
+    env.reset(seed=0)
+    assert np.array_equal(base.state[0], start[0]) and np.array_equal(base.state[1], start[1])
+    for options, field in (({"x": list(s.x0)}, "options.x"), ({"x": list(s.x0), "o": list(s.o0)}, "options.o")):
+        with pytest.raises(ValidationError) as excinfo:
+            env.reset(seed=0, options=options)
+        assert excinfo.value.field == field
