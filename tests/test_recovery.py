@@ -426,3 +426,26 @@ def test_with_recovery_a_candidate_broken_by_round_off_size_evidence_is_still_ap
     assert res.fallback and observed(res) == "stop"
     assert float(res.u[0]) == pytest.approx(max(-x1[1] / s.dt, -6.0), abs=1e-9)  # to standstill, inside U
     assert float(res.u[0]) < _shifted_first_input(first, v) - 1.0
+
+
+def test_a_first_solve_that_fails_for_the_solver_is_retried_before_any_fallback(paper, monkeypatch):
+    """No candidate and no certified policy yet (an episode's first step): a solve that fails for a
+    retryable reason (a solver error, forced here once) is solved again, and the step applies the
+    retried solve's input, the paper's u_0 = 2.75 m/s², not the emergency input (0)."""
+    from dfmpc.ocp.solution import Solution
+
+    ctrl = DFMPCController(paper, first_step_retries=2, replayable=False)
+    real = ctrl.dfmpc.solve
+    calls = []
+
+    def once(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        calls.append(1)
+        sol = real(*args, **kw)
+        if len(calls) == 1:
+            return Solution(**{**sol.__dict__, "status": "solver_error", "feasible": False})
+        return sol
+
+    monkeypatch.setattr(ctrl.dfmpc, "solve", once)
+    res = ctrl.act(np.array(paper.x0, float), np.array(paper.o0, float), 0)
+    assert len(calls) == 2 and not res.fallback
+    assert float(res.u[0]) == pytest.approx(2.75, abs=1e-5)
