@@ -301,3 +301,25 @@ def test_the_slices_kkt_residual_is_that_of_its_end_points_active_rows(paper, pa
         else:
             assert float(res.u0[0]) < hi - 0.1 and residual > 100 * KKT_TOL
             assert CandidateSlice(st, BACKOFF).answer(5.0, mu_c, margins, every, points, exact_row) is None
+
+
+def test_the_exact_mode_projects_onto_the_exact_interval_where_the_candidates_slice_is_shorter(paper, reference):
+    """At the second step of a ``uniform`` episode the shifted candidate's slice reaches about -4.5 m/s²
+    below, while the exact safe interval (the reference, rows tightened by the back-off) reaches U's
+    bound: the exact mode applies ``clip(a, lo, hi)`` of the reference for proposals beyond either end,
+    with plans that keep every row over W_1 (separate LPs)."""
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
+    env.reset(seed=0)
+    ctrl = SafetyFilter(paper, mode="exact", replayable=False)
+    ctrl.reset()
+    x, o, k = env.state
+    env.step(env.physical_to_action(ctrl.act(x, o, k, proposal=[1.0]).u, exact=True))
+    x, o, k = env.state
+    lo, hi = reference.u0_interval(x, o, k, margin=BACKOFF, **TIGHT)
+    state = ctrl.episode_state()
+    for prop in (-7.0, 5.0):
+        ctrl.restore(state)
+        res = ctrl.act(x, o, k, proposal=[prop])
+        assert res.u[0] == pytest.approx(min(max(prop, lo), hi), abs=1e-5) and not res.fallback
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
