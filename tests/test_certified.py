@@ -451,3 +451,17 @@ def test_an_offered_policy_answers_a_first_step_without_first_step_policies(pape
     mu, M = flt.plan
     assert not res.fallback and float(res.u[0]) == pytest.approx(float(sol.u0[0]), abs=1e-9)
     assert np.array_equal(M, sol.M) and _worst(paper, mu, M, x, o, 0) <= ROW_TOL
+
+
+def test_a_bad_start_box_names_the_field(paper):
+    """A start box that is not a StartBox, or one whose lower offsets exceed the upper ones, or that has
+    a NaN, is refused with an error naming its field."""
+    with pytest.raises(ValidationError) as excinfo:
+        SafetyFilter(paper, start_box=(np.zeros(6), np.ones(6)))
+    assert excinfo.value.field == "start_box"
+    with pytest.raises(ValidationError) as excinfo:
+        StartBox(paper.x0, paper.o0, np.full(6, 0.5), np.full(6, -0.5))
+    assert excinfo.value.field == "start_box"
+    with pytest.raises(ValidationError) as excinfo:
+        StartBox(paper.x0, paper.o0, np.full(6, np.nan), np.full(6, 0.5))
+    assert excinfo.value.field == "start_box.lower"
