@@ -420,3 +420,20 @@ def test_a_rows_margin_by_lp_leaves_its_certificate_for_the_next_check_of_that_r
     oracle._lp = lambda *args: lps.append(1) or real(*args)  # type: ignore[method-assign]
     chk = oracle.check(W, a[None, :], np.array([b]), labels=["row"])
     assert not lps and bool(chk.ok[0]) and chk.value[0] >= top - b - 1e-9
+
+
+def test_a_cached_supports_certificate_holds_a_row_at_exactly_the_tolerance_and_not_beyond(paper):
+    """The certificate from a row's cached active set (weak duality on those rows of W): for a row of
+    ``W_0`` that bounds one coordinate, ``+-w_i <= q_r``, with its own row as the active set, the bound
+    is ``q_r`` exactly; with the row's bound ``b = q_r - tol`` it is certified (at the tolerance,
+    inclusive, like the box bound and the stored multipliers), with ``b`` 1e-9 lower it is not."""
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    oracle = WorstCaseOracle()
+    unit = (np.count_nonzero(W.P, axis=1) == 1) & (np.abs(W.P).max(axis=1) == 1.0)
+    rows = [r for r in np.flatnonzero(unit) if float(W.q[r]) - oracle.tol + oracle.tol == W.q[r]]
+    assert len(rows) > 10
+    for r in rows:
+        a, q = W.P[r].copy(), float(W.q[r])
+        verdict, value, _ = oracle._certificate(W, a, q - oracle.tol, np.array([r]), False)
+        assert verdict == "ok" and value == pytest.approx(oracle.tol, rel=1e-6), r
+        assert oracle._certificate(W, a, q - oracle.tol - 1e-9, np.array([r]), False)[0] != "ok", r
