@@ -325,3 +325,143 @@ def test_twenty_percent_injected_faults_on_the_certified_mode_are_safe_and_logge
     assert s["episodes"] == 12 and s["violations"] == 0
     assert s["fallbacks"] > 10 and s["fallbacks"] == s["logged_fallbacks"]
     assert s["solver_failures"] == s["fallbacks"]  # every fault was answered by a logged fallback
+
+
+def test_the_first_step_cache_is_written_into_a_folder_whose_parents_do_not_exist_yet(paper, tmp_path):
+    """A fresh cache folder (``$DFMPC_CACHE_DIR`` of a new machine) gets the file with its parents, and
+    the file reads back the same arrays for the same content key."""
+    from dfmpc.ocp.first_step import FirstStepPolicies, FirstStepPolicy, load, save
+
+    st = SafetyFilter(paper, first_step=(), first_step_cache=False).structure
+    box = StartBox(paper.x0, paper.o0, -np.full(6, 0.5), np.full(6, 0.5))
+    rng = np.random.default_rng(0)
+    M = np.where(st.mask, rng.standard_normal(st.mask.shape), 0.0)
+    policy = FirstStepPolicy("mpc", rng.standard_normal(st.n_mu), M, rng.standard_normal((st.n_mu, 6)), None)
+    path = tmp_path / "new" / "cache" / "first-step-test.npz"
+    save(FirstStepPolicies("key", box, (policy,)), path)
+    back = load(path, "key", st)
+    [read] = back.policies
+    assert read.name == "mpc" and read.multipliers is None
+    for a, b in ((read.mu, policy.mu), (read.M, policy.M), (read.L, policy.L), (back.box.upper, box.upper)):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("damage", ["name", "mu", "M", "L", "anticausal", "nan"])
+def test_a_first_step_cache_file_with_a_malformed_policy_is_refused(paper, tmp_path, damage):
+    """A file with the right content key but one policy that is not a policy of this scenario (an
+    unknown objective, arrays of other shapes, gains on or above the block diagonal, a NaN) is refused
+    as a whole; the same file with the policy intact is read."""
+    from dfmpc.ocp.first_step import FirstStepPolicies, FirstStepPolicy, load, save
+
+    st = SafetyFilter(paper, first_step=(), first_step_cache=False).structure
+    box = StartBox(paper.x0, paper.o0, -np.full(6, 0.5), np.full(6, 0.5))
+    rng = np.random.default_rng(1)
+    name, mu, L = "mpc", rng.standard_normal(st.n_mu), rng.standard_normal((st.n_mu, 6))
+    M = np.where(st.mask, rng.standard_normal(st.mask.shape), 0.0)
+    save(FirstStepPolicies("key", box, (FirstStepPolicy(name, mu, M, L, None),)), tmp_path / "good.npz")
+    assert load(tmp_path / "good.npz", "key", st).policies[0].name == "mpc"
+    if damage == "name":
+        name = "fastest"
+    elif damage == "mu":
+        mu = mu[:-1]
+    elif damage == "M":
+        M = M[:, :-1]
+    elif damage == "L":
+        L = L[:, :-1]
+    elif damage == "anticausal":
+        M = M.copy()
+        M[0, 0] = 1.0  # u_0 reacting to v_0
+    else:
+        mu = mu.copy()
+        mu[3] = np.nan
+    save(FirstStepPolicies("key", box, (FirstStepPolicy(name, mu, M, L, None),)), tmp_path / "bad.npz")
+    with pytest.raises(first_step.CacheError):
+        load(tmp_path / "bad.npz", "key", st)
+
+
+def test_a_first_step_answer_hands_its_policys_multipliers_to_the_row_oracle(paper):
+    """A first step answered on the slice of the first-step ``mpc`` policy (a proposal inside it, at the
+    paper's start): the applied plan keeps every row over W_0 (separate LPs), and the oracle then holds
+    that policy's multipliers under the rows' labels, so that it certifies the applied plan's rows
+    without an LP (counted here): the plan shares the policy's gains."""
+    flt = SafetyFilter(paper, replayable=False)
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    flt.reset()
+    res = flt.act(x, o, 0, proposal=[2.5])
+    assert float(res.u[0]) == 2.5 and res.solution.info["anchor"] == "first-step:mpc"
+    mu, M = flt.plan
+    assert _worst(paper, mu, M, x, o, 0) <= ROW_TOL
+    st, oracle = flt.structure, flt.dfmpc.ocp.oracle
+    lps = []
+    real = oracle._lp
+    oracle._lp = lambda *args: lps.append(1) or real(*args)  # type: ignore[method-assign]
+    A, b = st.rows_at(st.join(mu, M), x, o)
+    robust = np.flatnonzero(st.robust)
+    labels = flt.dfmpc.ocp.labels(0)
+    chk = oracle.check(paper.admissible.build(0, o), A[robust], b[robust], [labels[j] for j in robust])
+    assert chk.all_ok and not lps
+
+
+def test_after_the_first_step_the_candidates_check_stands_at_a_state_inside_the_start_box(paper):
+    """The first-step policies answer an episode's first step only: at k = 1, at a state inside the
+    start box (the start itself, which the humans cannot have kept: the shifted candidate breaks a row
+    by about 23 by separate LPs), the step reports that check (checked, infeasible, its worst row)
+    and applies a plan that keeps every row over W_1 (separate LPs)."""
+    from dfmpc.ocp.candidate import paper_candidate
+
+    flt = SafetyFilter(paper, replayable=False)  # the start box: the paper's start alone
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    flt.reset()
+    flt.act(x, o, 0, proposal=[1.0])
+    c, K = disturbance_to_state(paper, *flt.plan)
+    c_new, K_new = paper_candidate(flt.structure, c, K, x, o)  # eqs. (candidate_c), (candidate_K)
+    worst = float(np.max(worst_case_rows(paper, paper.terminal.X_f, c_new, K_new, x, o, 1)))
+    assert worst > 1.0
+    res = flt.act(x, o, 1, proposal=[1.0])
+    assert res.candidate_checked and not res.candidate_feasible
+    assert res.candidate_violation == pytest.approx(worst, rel=1e-3)
+    assert _worst(paper, *flt.plan, x, o, 1) <= ROW_TOL
+
+
+def test_a_start_within_a_billionth_of_the_start_box_is_inside_and_beyond_it_is_not():
+    """``StartBox.offset``: a start that misses the box by at most its 1e-9 tolerance, on either side,
+    is inside (its offset is returned as is); one that misses it by more is outside.  The box here is
+    the origin alone, so every offset is exact."""
+    box = StartBox(np.zeros(2), np.zeros(4), np.zeros(6), np.zeros(6))
+    for i in range(6):
+        for miss, inside in ((1e-9, True), (2e-9, False)):
+            for side in (-1.0, 1.0):
+                delta = np.zeros(6)
+                delta[i] = side * miss
+                got = box.offset(delta[:2], delta[2:])
+                assert (got is not None) == inside, (i, side * miss)
+                if inside:
+                    assert np.array_equal(got, delta)
+
+
+def test_an_offered_policy_answers_a_first_step_without_first_step_policies(paper):
+    """No first-step policies and no candidate (an episode's first step): the DFMPC's policy offered
+    with its own input is certified over W_0 and answers, so that input passes unchanged on the
+    offer's gains, with a plan that keeps every row (separate LPs)."""
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    sol = DFMPC(paper).solve(x, o, 0)
+    flt = SafetyFilter(paper, first_step=(), first_step_cache=False, replayable=False)
+    flt.reset()
+    res = flt.act(x, o, 0, proposal=sol.u0, offer=Offer(np.array(sol.mu), np.array(sol.M)))
+    mu, M = flt.plan
+    assert not res.fallback and float(res.u[0]) == pytest.approx(float(sol.u0[0]), abs=1e-9)
+    assert np.array_equal(M, sol.M) and _worst(paper, mu, M, x, o, 0) <= ROW_TOL
+
+
+def test_a_bad_start_box_names_the_field(paper):
+    """A start box that is not a StartBox, or one whose lower offsets exceed the upper ones, or that has
+    a NaN, is refused with an error naming its field."""
+    with pytest.raises(ValidationError) as excinfo:
+        SafetyFilter(paper, start_box=(np.zeros(6), np.ones(6)))
+    assert excinfo.value.field == "start_box"
+    with pytest.raises(ValidationError) as excinfo:
+        StartBox(paper.x0, paper.o0, np.full(6, 0.5), np.full(6, -0.5))
+    assert excinfo.value.field == "start_box"
+    with pytest.raises(ValidationError) as excinfo:
+        StartBox(paper.x0, paper.o0, np.full(6, np.nan), np.full(6, 0.5))
+    assert excinfo.value.field == "start_box.lower"

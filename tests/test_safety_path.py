@@ -335,3 +335,105 @@ def test_the_shields_candidate_input_without_a_plan_is_the_dfmpcs_solve_or_zero(
     failed = Solution(status="solver_error", feasible=False, u0=np.full(1, nan), objective=nan, solve_time=0.0)
     monkeypatch.setattr(env.controller.dfmpc, "solve", lambda *args, **kw: failed)
     assert np.array_equal(env.candidate_input(), np.zeros(1))
+
+
+def test_without_first_step_policies_the_shields_first_base_is_the_dfmpcs_solve(paper, start):
+    """A filter told to compute no first-step policies has no first-step input at any start, and the
+    shield's base at an episode's first step is then the DFMPC's own optimal input (2.75 m/s² at the
+    paper's start, the paper's u_0), inside the exact safe interval."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+
+    x0, o0, (lo, hi) = start
+    flt = SafetyFilter(paper, first_step=(), first_step_cache=False)
+    assert flt.first_step_input(x0, o0) is None
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=3), first_step=())
+    env.reset(seed=0)
+    u = env.candidate_input()
+    assert u.shape == (1,) and u[0] == pytest.approx(2.75, abs=1e-3) and lo - 1e-9 <= u[0] <= hi + 1e-9
+
+
+def test_the_exact_row_maxima_are_each_rows_lp_and_infinite_over_an_empty_or_unbounded_set(paper, rng):
+    """``exact_row_maxima`` (the candidate check's plain-LP path): over ``W_0`` each row's maximum
+    minus its bound is scipy's LP; over an empty set (the follower cannot stop before -13 m: scipy
+    finds no point) every row holds vacuously (-inf), and the check then reports every margin +inf,
+    which the controller reads as an empty admissible set; over a set unbounded in the row's direction
+    the row is +inf."""
+    from types import SimpleNamespace
+
+    from dfmpc.core.worstcase import exact_row_maxima
+    from scipy.optimize import linprog
+
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    A, b = rng.standard_normal((4, W.P.shape[1])), rng.standard_normal(4)
+    for j, value in enumerate(exact_row_maxima(W, A, b)):
+        ref = linprog(-A[j], A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        assert ref.status == 0 and value == pytest.approx(-ref.fun - b[j], abs=1e-7)
+    o = np.array([0.0, 12.0, -20.0, 12.0])
+    empty = paper.admissible.build(0, o)
+    feas = linprog(np.zeros(empty.P.shape[1]), A_ub=empty.P, b_ub=empty.q, bounds=(None, None), method="highs")
+    assert feas.status == 2  # infeasible: no admissible environment trajectory
+    assert np.all(exact_row_maxima(empty, A, b) == -np.inf)
+    ctrl = DFMPC(paper)
+    sol = ctrl.solve(paper.x0, paper.o0, 0)
+    chk = check_candidate(ctrl.structure, sol.mu, sol.M, paper.x0, o, empty, exact=True)
+    assert np.all(np.isposinf(chk.margins[ctrl.structure.robust]))
+    half_plane = SimpleNamespace(P=np.array([[1.0, 0.0]]), q=np.array([1.0]))  # {w : w_1 <= 1}
+    got = exact_row_maxima(half_plane, np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0.0, 0.5]))
+    assert got[0] == np.inf and got[1] == pytest.approx(0.5)
+
+
+def test_the_replacing_shield_applies_a_safe_proposal_unchanged(paper, start):
+    """``action="replace"`` replaces only a changed input: proposals inside the exact safe interval at
+    the paper's start (separate LPs) are applied as proposed, not as the DFMPC's own input."""
+    import gymnasium as gym
+    from dfmpc.agents.shield import DFMPCShield
+
+    x0, o0, (lo, hi) = start
+    env = DFMPCShield(gym.make("dfmpc/Platoon-v0", driver="uniform", episode_steps=3), action="replace")
+    env.reset(seed=0)
+    base = env.unwrapped
+    assert np.array_equal(base.state[0], x0) and np.array_equal(base.state[1], o0)
+    for a in (lo + 0.25 * (hi - lo), 0.5 * (lo + hi)):
+        applied, info = env.filter(base.physical_to_action(np.array([a]), exact=True))
+        assert applied[0] == pytest.approx(a, abs=1e-9) and not info["fallback"]
+        assert np.max(worst_rows(paper, *env.controller.plan, x0, o0, 0)) <= ROW_TOL
+
+
+def test_a_rows_margin_by_lp_leaves_its_certificate_for_the_next_check_of_that_row(paper, rng):
+    """``row_margin`` (the slice's margin of a row it moves onto, certified mode): the margin is the
+    row's bound minus its maximum over ``W_0`` (scipy's LP), and the row's multipliers are kept under
+    its label, so that the next check of the row is settled by them without an LP (counted here),
+    with a bound no lower than the maximum."""
+    from scipy.optimize import linprog
+
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    oracle = WorstCaseOracle()
+    a = rng.standard_normal(W.P.shape[1])
+    top = -linprog(-a, A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs").fun
+    box = float(np.sum(np.maximum(a * W.lower, a * W.upper)))
+    b = top + 0.25 * (box - top)  # holds over W, but not by the box bound alone
+    margin, w = oracle.row_margin(W, a, b, key="row")
+    assert margin == pytest.approx(b - top, abs=1e-7) and W.contains(w, tol=1e-7)
+    lps = []
+    real = oracle._lp
+    oracle._lp = lambda *args: lps.append(1) or real(*args)  # type: ignore[method-assign]
+    chk = oracle.check(W, a[None, :], np.array([b]), labels=["row"])
+    assert not lps and bool(chk.ok[0]) and chk.value[0] >= top - b - 1e-9
+
+
+def test_a_cached_supports_certificate_holds_a_row_at_exactly_the_tolerance_and_not_beyond(paper):
+    """The certificate from a row's cached active set (weak duality on those rows of W): for a row of
+    ``W_0`` that bounds one coordinate, ``+-w_i <= q_r``, with its own row as the active set, the bound
+    is ``q_r`` exactly; with the row's bound ``b = q_r - tol`` it is certified (at the tolerance,
+    inclusive, like the box bound and the stored multipliers), with ``b`` 1e-9 lower it is not."""
+    W = paper.admissible.build(0, np.array(paper.o0, float))
+    oracle = WorstCaseOracle()
+    unit = (np.count_nonzero(W.P, axis=1) == 1) & (np.abs(W.P).max(axis=1) == 1.0)
+    rows = [r for r in np.flatnonzero(unit) if float(W.q[r]) - oracle.tol + oracle.tol == W.q[r]]
+    assert len(rows) > 10
+    for r in rows:
+        a, q = W.P[r].copy(), float(W.q[r])
+        verdict, value, _ = oracle._certificate(W, a, q - oracle.tol, np.array([r]), False)
+        assert verdict == "ok" and value == pytest.approx(oracle.tol, rel=1e-6), r
+        assert oracle._certificate(W, a, q - oracle.tol - 1e-9, np.array([r]), False)[0] != "ok", r

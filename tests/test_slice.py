@@ -188,3 +188,138 @@ def test_support_lp_matches_linprog(paper, rng):
     # an unbounded direction falls through to the careful classification
     free = SupportLP(np.array([[1.0, 0.0]]), np.array([1.0]))
     assert free.maximize(np.array([0.0, 1.0]))[0] == "unbounded"
+
+
+def test_the_exact_filters_warm_state_carries_its_remembered_intervals(paper, paper_start_interval):
+    """A start's interval that the exact filter remembers (its second visit) travels with
+    :meth:`warm_state`: another filter given that state answers the start from it, without a QP
+    (counted here), with the end of the exact safe interval (separate LPs)."""
+    import dfmpc.ocp.rowgen as rowgen
+
+    lo, hi = paper_start_interval
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    first = SafetyFilter(paper, mode="exact", replayable=False)
+    for prop in (hi + 1.0, lo - 1.0):  # the first visit is seen, the second computes the ends
+        first.reset()
+        first.act(x, o, 0, proposal=[prop])
+    state = first.warm_state()
+    other = SafetyFilter(paper, mode="exact")
+    other.reset()
+    other.set_warm_state(state)
+    qp_calls = []
+    real = rowgen.solve_qp
+    rowgen.solve_qp = lambda *args, **kw: qp_calls.append(1) or real(*args, **kw)  # type: ignore[assignment]
+    try:
+        res = other.act(x, o, 0, proposal=[lo - 1.0])
+    finally:
+        rowgen.solve_qp = real
+    assert not qp_calls
+    assert res.u[0] == pytest.approx(lo, abs=1e-5) and not res.fallback
+    c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+    assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+
+
+def test_the_exact_mode_applies_the_ends_of_the_safe_interval_to_round_off(paper, reference, monkeypatch):
+    """At the paper's start, proposals beyond either end of U: the filter QP's ``u_0`` stops short of
+    the end (its ``(u_0 - a)^2`` is flat there: by about 5e-11 here), and the exact mode pushes it along
+    the answer's slice to the end of the interval of the rows tightened by the back-off (the reference,
+    solved to tight tolerances) to 1e-11.  That push re-certifies the QP's policy from the row
+    certificates that the QP's own row check left under the rows' labels: no LP (counted here)."""
+    import dfmpc.controllers.qp_projection as qp_projection
+
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    lo, hi = reference.u0_interval(x, o, 0, margin=BACKOFF, **TIGHT)
+    ctrl = SafetyFilter(paper, mode="exact", replayable=False)
+    oracle, lps, rechecks = ctrl.dfmpc.ocp.oracle, [], []
+    real_lp, real_check = oracle._lp, qp_projection.check_candidate
+    monkeypatch.setattr(oracle, "_lp", lambda *args: lps.append(1) or real_lp(*args))
+
+    def counted(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        before = len(lps)
+        out = real_check(*args, **kw)
+        rechecks.append(len(lps) - before)
+        return out
+
+    monkeypatch.setattr(qp_projection, "check_candidate", counted)
+    for prop, end in ((5.0, hi), (-7.0, lo)):
+        ctrl.reset()
+        res = ctrl.act(x, o, 0, proposal=[prop])
+        assert abs(float(res.u[0]) - end) <= 1e-11, (prop, float(res.u[0]) - end)
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, 0)) <= 1e-7
+    assert rechecks and not any(rechecks), rechecks
+
+
+def _rows_by_lp(st, W, theta, x, o):
+    """Every row's exact margin over ``W`` (scipy's LP per robust row), the worst cases, and the
+    ``exact_row`` callback of the slice: ``(margins, points, exact_row)``."""
+    A, b = st.rows_at(theta, x, o)
+
+    def exact_row(j):  # noqa: ANN001, ANN202
+        r = linprog(-A[j], A_ub=W.P, b_ub=W.q, bounds=(None, None), method="highs")
+        return float(b[j] + r.fun), r.x
+
+    margins, points = np.array(b, float), {}
+    for j in np.flatnonzero(st.robust):
+        margins[j], points[j] = exact_row(j)
+    return margins, points, exact_row
+
+
+def test_the_slices_kkt_residual_is_that_of_its_end_points_active_rows(paper, paper_start_interval):
+    """The scalar slice's upper end for a certified policy whose gains were made for the lower end (the
+    filter QP's answer to -7 m/s² at the paper's start): the end is the largest ``u_0`` of the slice
+    polytope (a separate LP) and short of the exact interval's end (separate LPs), and the KKT residual
+    it reports is the NNLS residual (scipy) of ``e_0`` over its active rows' subgradients, here far above
+    the tolerance, so the exact mode takes no answer from it; for the DFMPC's own policy the end is the
+    exact one, with a residual at round-off."""
+    from dfmpc.controllers.dfmpc import DFMPC
+    from dfmpc.ocp.slice import ACTIVE_TOL, KKT_TOL, CandidateSlice
+    from scipy.optimize import nnls
+
+    x, o = np.array(paper.x0, float), np.array(paper.o0, float)
+    _, hi = paper_start_interval
+    dfmpc_ = DFMPC(paper)
+    st, W = dfmpc_.structure, paper.admissible.build(0, o)
+    G, every = np.asarray(st.Gam, float), np.ones(st.n_rows, bool)
+    for proposal, exact_end in (([-7.0], False), (None, True)):
+        sol = dfmpc_.solve(x, o, 0) if proposal is None else dfmpc_.solve(x, o, 0, "filter", np.array(proposal))
+        mu_c = np.array(sol.mu, float)
+        margins, points, exact_row = _rows_by_lp(st, W, st.join(sol.mu, sol.M), x, o)
+        assert np.min(margins) >= 0  # certified here
+        slack = margins - BACKOFF
+        top = linprog(-np.eye(st.n_mu)[0], A_ub=G, b_ub=slack, bounds=(None, None), method="highs")
+        assert top.status == 0
+        res = CandidateSlice(st, BACKOFF).answer(5.0, mu_c, margins, every, points, exact_row, "best")
+        assert res.kind == "projected" and float(res.u0[0]) == pytest.approx(mu_c[0] - top.fun, abs=1e-9)
+        active = np.flatnonzero(slack - G @ (res.mu - mu_c) <= ACTIVE_TOL)
+        zero = np.zeros(st.n_M)
+        grads = [np.concatenate([G[j], st.gain_gradient(j, points[j]) if st.robust[j] else zero]) for j in active]
+        residual = nnls(np.array(grads).T, np.eye(st.n_theta)[0])[1]
+        assert res.info["kkt_residual"] == pytest.approx(residual, rel=1e-6, abs=1e-12)
+        if exact_end:
+            assert float(res.u0[0]) == pytest.approx(hi, abs=1e-5) and residual <= KKT_TOL
+        else:
+            assert float(res.u0[0]) < hi - 0.1 and residual > 100 * KKT_TOL
+            assert CandidateSlice(st, BACKOFF).answer(5.0, mu_c, margins, every, points, exact_row) is None
+
+
+def test_the_exact_mode_projects_onto_the_exact_interval_where_the_candidates_slice_is_shorter(paper, reference):
+    """At the second step of a ``uniform`` episode the shifted candidate's slice reaches about -4.5 m/s²
+    below, while the exact safe interval (the reference, rows tightened by the back-off) reaches U's
+    bound: the exact mode applies ``clip(a, lo, hi)`` of the reference for proposals beyond either end,
+    with plans that keep every row over W_1 (separate LPs)."""
+    env = gym.make("dfmpc/Platoon-v0", driver="uniform").unwrapped
+    env.reset(seed=0)
+    ctrl = SafetyFilter(paper, mode="exact", replayable=False)
+    ctrl.reset()
+    x, o, k = env.state
+    env.step(env.physical_to_action(ctrl.act(x, o, k, proposal=[1.0]).u, exact=True))
+    x, o, k = env.state
+    lo, hi = reference.u0_interval(x, o, k, margin=BACKOFF, **TIGHT)
+    state = ctrl.episode_state()
+    for prop in (-7.0, 5.0):
+        ctrl.restore(state)
+        res = ctrl.act(x, o, k, proposal=[prop])
+        assert res.u[0] == pytest.approx(min(max(prop, lo), hi), abs=1e-5) and not res.fallback
+        c, K = disturbance_to_state(paper, res.solution.mu, res.solution.M)
+        assert np.max(worst_case_rows(paper, paper.terminal.X_f, c, K, x, o, k)) <= 1e-7
