@@ -20,3 +20,85 @@
   the same answer: at a proposal equal to the end e, > sends it to the segment with t = 1 (the end's
   policy, its first input set to a = e) and >= to the end's policy itself; both apply e with the end's
   policy, only the label ("passed" or "projected") differs
+"dfmpc.controllers.projection.xǁCertifiedProjectionǁ_hull__mutmut_52": >-
+  timing only: the elapsed time handed to wrap is only the hull answer's reported solve_time (or the
+  failure's, for an empty W); its input, plan and verdicts are the same
+"dfmpc.controllers.anchors.x_validate_offer__mutmut_53": >-
+  error text: the ValidationError for an anticausal offer is raised either way with the same field
+  and expectation; only its received value (shown in the message) becomes None, and nothing reads an
+  offer error's received attribute
+"dfmpc.agents.shield.xǁDFMPCShieldǁcandidate_input__mutmut_38": >-
+  the same answer: every u reaching the return is already a float64 array (the shifted candidate's
+  first input and the first-step policy's mu + L delta are float64 arithmetic, the solve's u0 is
+  converted on the line above), so np.asarray with or without dtype float returns the same array
+"dfmpc.envs.signals.x_trajectory_of__mutmut_22": >-
+  the same answer: numpy (2.4.6 here) infers any negative dimension of reshape, so reshape(-2, m)
+  and reshape(-1, m) give the same (K, m) array of inputs, without a warning
+"dfmpc.ocp.ray.xǁRaySliceǁanswer__mutmut_65": >-
+  unreachable: direct has one entry per row of Gam that moves with mu, and those include the input
+  rows of u_0 (U is bounded and non-empty, so H_U has non-zero rows), so direct is never empty and
+  np.min without initial=inf is the same minimum
+"dfmpc.agents.shield.xǁShieldǁfilter__mutmut_54": >-
+  the same numbers: np.asarray(res.u) without a dtype keeps the controller's own dtype (float64 for
+  every controller behind a shield), and even an int or float32 input converts to float64 exactly,
+  so the correction, the intervention flag and the applied action (physical_to_action converts to
+  float64) are the same
+"dfmpc.envs.drivers.xǁPlannedDriverǁreset__mutmut_1": >-
+  an argument nothing reads: PlannedDriver's base is Driver, whose reset stores the scenario, the
+  steps and o0 and never reads rng; the draw uses the local rng, which is unchanged
+"dfmpc.ocp.first_step.xǁStartBoxǁaround__mutmut_6": >-
+  the same numbers: np.concatenate with the float64 o0 promotes x0 to float64 whatever its own dtype
+  (ints and float32 convert exactly), so the box's offsets are the same
+"dfmpc.ocp.first_step.x_load__mutmut_87": >-
+  a label nothing reads: the key of policies read from disk (load is called only after the stored
+  key equals the wanted one) is read by save alone, and load_or_compute saves only policies it
+  computed
+"dfmpc.controllers.filter.xǁSafetyFilterǁcertify_action__mutmut_30": >-
+  the same answer: a step of the filter is a fallback exactly when its solution is not feasible
+  (RecedingHorizon._apply returns fallback=False only for a feasible solution, and SafetyFilter does
+  not override act), so "not fallback or feasible" and "not fallback and feasible" are both the
+  solution's feasibility, and the certificate's certified flag is the same
+"dfmpc.ocp.slice.xǁCandidateSliceǁ__init____mutmut_62": >-
+  an attribute nothing reads: _Gk is assigned in __init__ and read nowhere (the rows' matrix goes to
+  the HiGHS model as its CSC arrays on the lines above)
+"dfmpc.ocp.slice.xǁCandidateSliceǁanswer__mutmut_33": >-
+  unreachable: _rows holds the rows of Gam that move with mu, among them the input rows of u_0 (U is
+  bounded and non-empty), so slack[_rows] is never empty and np.min without initial=inf is the same
+"dfmpc.ocp.slice.xǁCandidateSliceǁanswer__mutmut_86": >-
+  the same numbers: mu_c is an anchor's mu, a float64 array (the shifted candidate's, a first-step
+  policy's mu + L delta, a validated offer's np.array(mu, float), the QP's), so np.asarray with or
+  without dtype float gives the same array, and _towards_end only adds float64 steps to it
+"dfmpc.controllers.projection.xǁSliceAnswersǁwrap__mutmut_8": >-
+  a label: the time index handed to wrap only becomes the Solution's k (policy_solution, or
+  Solution.failure for an empty W), which nothing reads but the Solution's repr; the plan kept is
+  built from the step's own k
+"dfmpc.controllers.filter.xǁSafetyFilterǁ_rehearsal_proposal__mutmut_3": >-
+  the same numbers: U.bounding_box returns float64 arrays (np.array of the support LPs' floats), so
+  np.array with or without dtype float gives the same rehearsal proposals
+"dfmpc.controllers.anchors.xǁFirstStepAnchorsǁat__mutmut_27": >-
+  the same answer by another route: without face points (want_points falsy) the first-step anchors'
+  rows certified by a cached certificate are not marked exact and carry no worst case, so the slice
+  re-derives by an exact LP each such row it needs (rows under the back-off, active rows at the end,
+  the KKT proof), whose margin is the certified one, and the warm start's points only seed cutting
+  planes of the QP (its work); measured: 3 episodes of each mode with full-range proposals apply the
+  same inputs to 15 digits by the same paths
+"dfmpc.core.worstcase.xǁWorstCaseOracleǁexact_row__mutmut_9": >-
+  the same numbers: every caller passes a float64 row (a row of rows_at's A, or row_margin's
+  np.asarray(a, float)), so np.asarray with or without dtype float gives the same array
+"dfmpc.controllers.filter.xǁSafetyFilterǁ_fast__mutmut_19": >-
+  a label: the injected fault's Solution gets policy None instead of the DFMPC's policy name, and no
+  code reads a Solution's policy field (the fallback reads its status and feasibility)
+"dfmpc.envs.construction.x_episode_start__mutmut_27": >-
+  the same numbers: the only driver that fixes the start, replay, returns np.array of float64 frame
+  positions and speeds, so np.asarray with or without dtype float copies the same arrays (the code
+  is start_state at 0264dfb)
+"dfmpc.envs.construction.x_initial_state__mutmut_119": >-
+  error text: the ValidationError for an initial range without admissible states is raised with the
+  same field; only its expected text (shown in the message) becomes None
+"dfmpc.ocp.first_step.xǁStartBoxǁ__post_init____mutmut_18": >-
+  error text: the ValidationError for a start box with a non-finite entry is raised with the same
+  field and expectation; only its received value (shown in the message) becomes None
+"dfmpc.controllers.receding.xǁEpisodeStateǁ_rehearse__mutmut_43": >-
+  the same numbers: a step's input is always a float64 array (every branch of _apply returns one:
+  the solution's u0, the candidate's or anchor's mu, the stop, the projected or emergency input), so
+  np.asarray with or without dtype float gives the same rehearsal state
