@@ -140,9 +140,8 @@ def _worst(scenario, mu, M, x, o, k) -> float:
     return float(np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k)))
 
 
-@pytest.mark.parametrize(
-    "switch", [FIRST] + [pytest.param(s, marks=pytest.mark.slow) for s in range(FIRST + 1, LAST + 1)]
-)
+@pytest.mark.slow
+@pytest.mark.parametrize("switch", range(FIRST, LAST + 1))
 def test_for_every_switching_step_the_dfmpc_waits_for_green_and_keeps_every_row(light, switch):
     """A closed loop with the light green from ``switch``: every applied policy keeps every row over
     W_k (separate LPs); the car is behind the line at every step that follows a red one, and crosses
@@ -225,7 +224,8 @@ def test_a_bad_event_names_the_field():
         assert err.value.field == field, change
 
 
-@pytest.mark.parametrize("mode", ["certified", pytest.param("exact", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["certified", "exact"])
 def test_the_shield_keeps_the_light_with_every_applied_policy_certified(light, mode, tmp_path_factory, monkeypatch):
     """Random proposals behind the shield, the adversarial driver, the light green at 5: every applied
     plan keeps every row over W_k by separate LPs and starts with the applied input."""
