@@ -39,7 +39,7 @@ from .errors import ValidationError
 from .polytope import Polytope
 from .prediction import TimeWindow
 
-__all__ = ["Event", "EventConfig", "combine_windows", "event_bounds"]
+__all__ = ["Event", "EventConfig", "combine_windows", "event_bounds", "event_inputs"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,10 @@ class Event:
         if switch is not None and 1 <= switch <= steps:
             v[switch - 1] = 1.0
         return v
+
+    def draw(self, rng: np.random.Generator) -> int:
+        """A switching step drawn uniformly from the window (the environment's and the bench's draw)."""
+        return int(rng.integers(self.first, self.last + 1))
 
     def check_switch(self, switch: int, field: str) -> int:
         """``switch`` as a step inside the window, else :class:`ValidationError` naming ``field``."""
@@ -139,3 +143,9 @@ def combine_windows(human: list[TimeWindow], events: tuple[Event, ...], n_h: int
                 bounds.append(np.array([hi, -lo]))
         windows.append(TimeWindow(a, stop, Polytope(np.vstack(rows), np.concatenate(bounds), name=base.name)))
     return windows
+
+
+def event_inputs(events: tuple[Event, ...], steps: int, switches: list[int | None]) -> np.ndarray:
+    """The events' inputs over ``steps`` steps for their switching steps, shape ``(steps, len(events))``."""
+    cols = [e.inputs(steps, s) for e, s in zip(events, switches)]
+    return np.stack(cols, axis=1) if cols else np.zeros((steps, 0))

@@ -34,6 +34,7 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import linprog
 
 from .errors import EmptySetError, ValidationError
+from .events import event_inputs
 from .polytope import lp_max
 from .prediction import AbsoluteTimeSets, AdmissibleSet, AdmissibleSetBuilder, least_distance_point
 from .scenario import Scenario
@@ -444,8 +445,8 @@ def random_trajectory(
     humans = scenario.without_events
     o_h = None if o0 is None else np.asarray(o0, float)[: humans.n_o]
     w = sample_admissible(humans, steps, rng, o_h, burn_in=burn_in).reshape(steps, humans.m_o)
-    cols = [e.inputs(steps, int(rng.integers(e.first, e.last + 1))) for e in scenario.events]
-    return np.hstack([w, np.stack(cols, axis=1)]).ravel()
+    events = scenario.events
+    return np.hstack([w, event_inputs(events, steps, [e.draw(rng) for e in events])]).ravel()
 
 
 def vertex_trajectory(

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 from dfmpc.core.errors import ValidationError
-from dfmpc.core.events import Event
+from dfmpc.core.events import Event, event_inputs
 from dfmpc.core.scenario import Scenario
 
 __all__ = ["EventSchedule"]
@@ -48,10 +48,9 @@ class EventSchedule:
         chosen = {**self.fixed, **(self.checked(fixed, "options.event_steps") if fixed else {})}
         self.switch = {}
         for e in self.events:
-            drawn = int(rng.integers(e.first, e.last + 1))  # drawn even when fixed: the same stream either way
+            drawn = e.draw(rng)  # drawn even when fixed: the same stream either way
             self.switch[e.name] = chosen.get(e.name, drawn)
-        cols = [e.inputs(steps, self.switch[e.name]) for e in self.events]
-        self._inputs = np.stack(cols, axis=1) if cols else np.zeros((steps, 0))
+        self._inputs = event_inputs(self.events, steps, [self.switch[e.name] for e in self.events])
         self._inputs.setflags(write=False)
 
     def join(self, humans: np.ndarray, t: int) -> np.ndarray:
