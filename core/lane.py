@@ -57,6 +57,7 @@ class VehicleConfig:
     accel: Optional[tuple[float, float]] = None  # automated: its input set U; human: its V [m/s^2]
     speed: Optional[tuple[float, float]] = None  # automated: its speed rows; human: its O(t) speed range [m/s]
     stop: Optional[float] = None  # automated: road position of its state's origin [m]
+    lane: int = 0  # 0: the lane; 1: the next lane (a human that may cut in, ``kind: cut_in``)
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,7 @@ class Vehicle:
     role: str
     index: int
     stop: float  # road position of x's origin (automated); 0 for humans
+    lane: int = 0  # 1: the next lane, until its cut-in (if any) has happened
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,10 @@ class Lane:
     @property
     def humans(self) -> tuple[Vehicle, ...]:
         return tuple(v for v in self.vehicles if v.role == "human")
+
+    def vehicle(self, name: str) -> Vehicle:
+        """The vehicle called ``name``."""
+        return next(v for v in self.vehicles if v.name == name)
 
     def pair_rows(self) -> list[tuple[int, int, int, int]]:
         """``(front, back, gap_row, ttc_row)`` for every consecutive pair with an automated vehicle:
@@ -191,23 +197,38 @@ def _layout(c: LaneConfig) -> tuple[Lane, list[tuple[float, float]], list[tuple[
         auto = v.role == "automated"
         if v.stop is not None and not auto:
             raise ConfigError(f"{field}.stop", "no stop for a human vehicle", v.stop)
-        if auto:
+        if v.lane not in (0, 1) or (v.lane == 1 and auto):
+            raise ValidationError(f"{field}.lane", "0, or 1 for a human that may cut in", v.lane)
+        if v.lane == 1:
+            pass  # in the next lane: not between the lane's vehicles
+        elif auto:
             default = 0.0 if stop is None else stop - spacing * (humans_since + 1)
             stop = default if v.stop is None else float(v.stop)
             humans_since = 0
         else:
             humans_since += 1
-        built.append(Vehicle(name, v.role, 2 * k, stop if auto else 0.0))  # type: ignore[arg-type]
+        built.append(Vehicle(name, v.role, 2 * k, stop if auto else 0.0, int(v.lane)))  # type: ignore[arg-type]
         accels.append(_interval(v.accel or (c.accel if auto else c.human_accel), f"{field}.accel"))
         speeds.append(_interval(v.speed or (c.speed if auto else c.human_speed), f"{field}.speed"))
+    nexts = {b.name for b in built if b.lane == 1 and b.role == "human"}
+    merging = {e.vehicle for e in c.events if e.kind == "cut_in"}
+    for j, e in enumerate(c.events):
+        if e.kind == "cut_in" and e.vehicle not in nexts:
+            raise ValidationError(
+                f"lane.events[{j}].vehicle", f"the name of a human in lane 1 among {sorted(nexts)}", e.vehicle
+            )
+    for i, b in enumerate(built):
+        if b.lane == 1 and b.name not in merging:
+            raise ValidationError(f"lane.vehicles[{i}].lane", "1 only for the vehicle of a cut_in event", b.lane)
     autos = [b for b in built if b.role == "automated"]
     lane = Lane(tuple(built), _row_names(tuple(built), len(autos) == 1), c.red_light)
     return lane, accels, speeds
 
 
 def _pairs(vehicles: tuple[Vehicle, ...]) -> list[tuple[Vehicle, Vehicle]]:
-    """Consecutive (front, back) pairs with at least one automated vehicle."""
-    return [(f, b) for f, b in zip(vehicles, vehicles[1:]) if "automated" in (f.role, b.role)]
+    """Consecutive (front, back) pairs of the lane (not the next one) with an automated vehicle."""
+    own = [v for v in vehicles if v.lane == 0]
+    return [(f, b) for f, b in zip(own, own[1:]) if "automated" in (f.role, b.role)]
 
 
 def _row_names(vehicles: tuple[Vehicle, ...], single: bool) -> tuple[str, ...]:
@@ -263,25 +284,30 @@ def _driving_set(c: LaneConfig, lane: Lane, speeds: list[tuple[float, float]]) -
     for h, (lo, hi) in zip(lane.humans, human_speeds):
         rows.add([(h, 0.0, 1.0)], hi)
         rows.add([(h, 0.0, -1.0)], -lo)
-    d = c.driving
-    cf = d.ttc_factor * c.tau
-    order = list(lane.vehicles)
-    humans = lane.humans
+    order = [v for v in lane.vehicles if v.lane == 0]
+    humans = [h for h in order if h.role == "human"]
     for f, b in zip(humans, humans[1:]):
         between = order.index(b) - order.index(f) - 1  # automated vehicles between two consecutive humans
-        gap = c.min_gap + between * (d.gap - c.min_gap)
-        rows.add([(f, -1.0, 0.0), (b, 1.0, 0.0)], -gap)
-        rows.add([(f, -1.0, -cf), (b, 1.0, cf)], -gap)
-        rows.add([(f, 0.0, 1.0), (b, 0.0, -1.0)], d.max_speed_difference)
-        rows.add([(f, 0.0, -1.0), (b, 0.0, 1.0)], d.max_speed_difference)
+        _follow(rows, c, f, b, c.min_gap + between * (c.driving.gap - c.min_gap))
     return Polytope(np.array(rows.b), np.array(rows.h), name="O(driving)")
+
+
+def _follow(rows: _Rows, c: LaneConfig, front: Vehicle, back: Vehicle, gap: float) -> None:
+    """The driving set's rows of a human ``back`` behind a human ``front``: ``p_f - p_b >= gap``, the
+    time-to-collision row ``(p_f - p_b) + c (v_f - v_b) >= gap`` and ``|v_f - v_b| <= max_speed_difference``."""
+    d = c.driving
+    cf = d.ttc_factor * c.tau
+    rows.add([(front, -1.0, 0.0), (back, 1.0, 0.0)], -gap)
+    rows.add([(front, -1.0, -cf), (back, 1.0, cf)], -gap)
+    rows.add([(front, 0.0, 1.0), (back, 0.0, -1.0)], d.max_speed_difference)
+    rows.add([(front, 0.0, -1.0), (back, 0.0, 1.0)], d.max_speed_difference)
 
 
 def _target_set(c: LaneConfig, lane: Lane) -> Polytope:
     rows = _Rows(0, 2 * len(lane.humans))
     t = c.target
-    order = list(lane.vehicles)
-    for h in lane.humans:
+    order = [v for v in lane.vehicles if v.lane == 0]  # the next lane's rows: its cut-in's (_cut_in)
+    for h in (v for v in order if v.role == "human"):
         i = order.index(h)
         behind = next((v for v in order[i + 1 :] if v.role == "automated"), None)
         ahead = next((v for v in reversed(order[:i]) if v.role == "automated"), None)
@@ -343,12 +369,13 @@ def lane_pieces(c: LaneConfig, N: int):  # type: ignore[no-untyped-def]
 def _with_events(
     c: LaneConfig, lane: Lane, rows: _Rows, windows: list[TimeWindow], target_time: int
 ) -> tuple[Lane, list[TimeWindow]]:
-    """The lane with its events (:mod:`dfmpc.core.events`): their stop-line rows appended to ``rows``
-    (``G`` padded with the events' columns), the humans' hold-back rows, and ``O(t)`` over ``o``."""
+    """The lane with its events (:mod:`dfmpc.core.events`): their rows appended to ``rows`` (``G``
+    padded with the events' columns), the humans' rows that they add to ``O(t)``, and ``O(t)`` over ``o``."""
     nh = len(lane.humans)
     n_h = 2 * nh
     autos = {a.name: a for a in lane.automated}
-    events, names, hold = [], list(lane.row_names), []
+    events, names = [], list(lane.row_names)
+    extra = _Extra(n_h)
     rows.n_o = n_h + 2 * len(c.events)
     rows.b = [np.concatenate([b, np.zeros(2 * len(c.events))]) for b in rows.b]
     for j, e in enumerate(c.events):
@@ -358,28 +385,112 @@ def _with_events(
         for name in concerned:
             if name not in autos:
                 raise ValidationError(f"{field}.vehicles", f"names of automated vehicles among {sorted(autos)}", name)
-        big_m = e.big_m if e.big_m is not None else max(autos[n].stop for n in concerned) - e.position + 100.0
-        if not (np.isfinite(big_m) and big_m > 0):
-            raise ValidationError(f"{field}.big_m", "a positive length [m]", big_m)
-        index = n_h + 2 * j
-        start = len(rows.h)
-        for name in concerned:  # p_a - M d_t <= position
-            a = autos[name]
-            rows.add([(a, 1.0, 0.0)], e.position)
-            rows.b[-1][index + 1] = -big_m
-            names.append("stop_line" if len(autos) == 1 and len(c.events) == 1 else f"{name}_{e.name or e.kind}")
+        index, start = n_h + 2 * j, len(rows.h)
+        single = len(autos) == 1 and len(c.events) == 1
+        name = e.name or e.kind
+        if e.kind == "cut_in":
+            merging = _cut_in(c, lane, e, field, concerned, rows, index, extra)
+            names += (
+                ["merged_gap", "merged_ttc"] if single else [f"{concerned[0]}-{merging}_{k}" for k in ("gap", "ttc")]
+            )
+        else:
+            merging = ""
+            _light(e, field, [autos[n] for n in concerned], rows, index)
+            names += ["stop_line" if single else f"{n}_{name}" for n in concerned]
+            hold_back = 13.0 if e.hold_back is None else float(e.hold_back)
+            order = [v for v in lane.vehicles if v.lane == 0]
+            for h in (v for v in order if v.role == "human"):  # behind a concerned vehicle: wait behind the line
+                if any(v.name in concerned for v in order[: order.index(h)]):
+                    extra.hold.append((h, e.position - hold_back, last))
         switched = tuple(range(start, len(rows.h)))
-        events.append(Event(e.name or e.kind, e.kind, first, last, index, nh + j, switched, e.position, concerned))
-        hold_back = 13.0 if e.hold_back is None else float(e.hold_back)
-        order = list(lane.vehicles)
-        for h in lane.humans:  # a human with a concerned automated vehicle ahead waits behind the line
-            if any(v.name in concerned for v in order[: order.index(h)]):
-                hold.append((h, e.position - hold_back, last))
+        events.append(Event(name, e.kind, first, last, index, nh + j, switched, e.position, concerned, merging))
     if len({e.name for e in events}) != len(events):
         raise ValidationError("lane.events", "events with distinct names", [e.name for e in events])
     lane = Lane(lane.vehicles, tuple(names), lane.red_light, tuple(events))
-    windows = _held_back(windows, hold, n_h)
+    windows = extra.apply(_held_back(windows, extra.hold, n_h), target_time)
     return lane, combine_windows(windows, lane.events, n_h)
+
+
+def _light(e: EventConfig, field: str, concerned: list[Vehicle], rows: _Rows, index: int) -> None:
+    """A light's stop-line rows ``p_a - M d_t <= position`` for the automated vehicles it concerns."""
+    big_m = e.big_m if e.big_m is not None else max(a.stop for a in concerned) - e.position + 100.0
+    if not (np.isfinite(big_m) and big_m > 0):
+        raise ValidationError(f"{field}.big_m", "a positive length [m]", big_m)
+    for a in concerned:
+        rows.add([(a, 1.0, 0.0)], e.position)
+        rows.b[-1][index + 1] = -big_m
+
+
+class _Extra:
+    """Rows that events add to the humans' ``O(t)``: a light's hold-back rows, a cut-in's band
+    (while driving) and its car's target rows (in the target region)."""
+
+    def __init__(self, n_h: int) -> None:
+        self.hold: list[tuple[Vehicle, float, int]] = []
+        self.driving, self.target = _Rows(0, n_h), _Rows(0, n_h)
+
+    def apply(self, windows: list[TimeWindow], target_time: int) -> list[TimeWindow]:
+        out = []
+        for w in windows:
+            extra = self.target if w.start >= target_time else self.driving
+            s = w.set
+            if extra.h:
+                s = Polytope(np.vstack([s.H, np.array(extra.b)]), np.concatenate([s.h, extra.h]), name=s.name)
+            out.append(TimeWindow(w.start, w.stop, s))
+        return out
+
+
+def _cut_in(
+    c: LaneConfig,
+    lane: Lane,
+    e: EventConfig,
+    field: str,
+    concerned: tuple[str, ...],
+    rows: _Rows,
+    index: int,
+    extra: _Extra,
+) -> str:
+    """A cut-in's rows (see :mod:`dfmpc.core.events`); returns the merging human's name."""
+    names = {v.name: v for v in lane.vehicles}
+    car = names[str(e.vehicle)]  # a human of lane 1 (_layout)
+    if len(concerned) != 1:
+        raise ValidationError(
+            f"{field}.vehicles", "the one automated vehicle that the car merges in front of", list(concerned)
+        )
+    a = names[concerned[0]]
+    own = [v for v in lane.vehicles if v.lane == 0]
+    i = own.index(a)
+    if i == 0 or own[i - 1].role != "human":
+        raise ValidationError(f"{field}.vehicles", "an automated vehicle with a human directly ahead of it", a.name)
+    leader = own[i - 1]
+    near, far = (c.min_gap, 14.0) if e.band is None else (float(e.band[0]), float(e.band[1]))
+    if not (0.0 < near <= far and np.isfinite(far)):
+        raise ValidationError(f"{field}.band", "[near, far] metres with 0 < near <= far", list(e.band or ()))
+    big_m = e.big_m if e.big_m is not None else far + 100.0
+    if not (np.isfinite(big_m) and big_m > 0):
+        raise ValidationError(f"{field}.big_m", "a positive length [m]", big_m)
+    # once merged (m_t = 1): p_a - p_C <= -min_gap and the time-to-collision row, each + M m_t <= + M
+    rows.add([(a, 1.0, 0.0), (car, -1.0, 0.0)], big_m - c.min_gap)
+    rows.b[-1][index] = big_m
+    rows.add([(a, 1.0, c.tau), (car, -1.0, -c.tau)], big_m - c.min_ttc_gap)
+    rows.b[-1][index] = big_m
+    # the car drives between near and far metres behind the leader, merged or not
+    _follow(extra.driving, c, leader, car, near)
+    extra.driving.add([(leader, 1.0, 0.0), (car, -1.0, 0.0)], far)
+    # a human behind a keeps far metres more from the leader: room for the car, a and their gaps
+    behind = own[i + 1] if i + 1 < len(own) else None
+    if behind is not None and behind.role == "human":
+        gap = c.driving.gap + far
+        cf = c.driving.ttc_factor * c.tau
+        extra.driving.add([(leader, -1.0, 0.0), (behind, 1.0, 0.0)], -gap)
+        extra.driving.add([(leader, -1.0, -cf), (behind, 1.0, cf)], -gap)
+    # in the target region it is past a's stop like a leader, and behind the leader
+    t = c.target
+    extra.target.add([(car, -1.0, 0.0)], -(a.stop + t.leader_position_min))
+    extra.target.add([(car, 0.0, 1.0)], t.leader_speed[1])
+    extra.target.add([(car, 0.0, -1.0)], -t.leader_speed[0])
+    extra.target.add([(leader, -1.0, 0.0), (car, 1.0, 0.0)], -c.min_gap)
+    return car.name
 
 
 def _held_back(windows: list[TimeWindow], hold: list[tuple[Vehicle, float, int]], n_h: int) -> list[TimeWindow]:

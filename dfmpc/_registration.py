@@ -21,7 +21,12 @@ ENV_ID = "dfmpc/Platoon-v0"
 ENTRY_POINT = "dfmpc.envs.platoon:PlatoonEnv"
 #: The shipped members of the scenario family other than the paper's platoon, one id each: the id and
 #: its built-in scenario (``gym.make("dfmpc/Platoon-v0", scenario=...)`` takes any YAML).
-FAMILY = {"dfmpc/Lane5-v0": "lane-5", "dfmpc/Lane5TwoAutomated-v0": "lane-5-two", "dfmpc/UncertainLight-v0": "light"}
+FAMILY = {
+    "dfmpc/Lane5-v0": "lane-5",
+    "dfmpc/Lane5TwoAutomated-v0": "lane-5-two",
+    "dfmpc/UncertainLight-v0": "light",
+    "dfmpc/CutIn-v0": "cut-in",
+}
 #: Default episode length [steps] of the built-in paper scenario (configs/scenarios/paper.yaml).
 DEFAULT_EPISODE_STEPS = 30
 

@@ -11,7 +11,7 @@ import dataclasses
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 from dfmpc.core.config import from_mapping, replace_path
@@ -57,9 +57,9 @@ class PlatoonEnvConfig:
     initial_speed_noise: float = 1.0
     #: Rejection-sampling attempts for a randomized initial state.
     max_initial_attempts: int = 200
-    #: Switching step of an event, by name (for example ``{"light": 5}``); the others are drawn
-    #: uniformly from their windows at every reset.  A reset option of the same name overrides it.
-    event_steps: dict[str, int] = field(default_factory=dict)
+    #: Switching step of an event, by name (for example ``{"light": 5}``; ``None``: a cut-in that does
+    #: not happen); the others are drawn at every reset.  A reset option of the same name overrides it.
+    event_steps: dict[str, Optional[int]] = field(default_factory=dict)
     #: Rendered frame size [px].
     screen_width: int = 800
     screen_height: int = 200

@@ -1,7 +1,9 @@
-"""The events' switching steps in simulation (:mod:`dfmpc.core.events`): a light that turns green.
+"""The events' switching steps in simulation (:mod:`dfmpc.core.events`): a light that turns green,
+a car that cuts in.
 
 In simulation an event is binary: at every reset the environment draws each event's switching step
-``t_s`` uniformly from its window (or takes the step that ``event_steps`` fixes), and the event's
+``t_s`` uniformly from its window, and for an event that may not happen (a cut-in) "never"
+(``None``) as one more outcome, or takes the step that ``event_steps`` fixes; the event's
 input is ``v_e(t) = 1`` at ``t = t_s - 1`` and 0 otherwise, so its indicator is 0 before ``t_s`` and 1
 from it on.  Every such sequence is a vertex of the events' admissible set, so the standing
 assumption holds whatever the draw.  The scenario's ``O(t)`` and ``V`` are products of a humans'
@@ -28,10 +30,10 @@ class EventSchedule:
     def __init__(self, scenario: Scenario, fixed: Mapping[str, Any] | None = None, field: str = "event_steps") -> None:
         self.events: tuple[Event, ...] = scenario.events
         self.fixed = self.checked(fixed or {}, field)
-        self.switch: dict[str, int] = {}
+        self.switch: dict[str, int | None] = {}
         self._inputs = np.zeros((0, len(self.events)))
 
-    def checked(self, steps: Mapping[str, Any], field: str) -> dict[str, int]:
+    def checked(self, steps: Mapping[str, Any], field: str) -> dict[str, int | None]:
         """``steps`` (event name -> switching step) validated against the events and their windows."""
         if not isinstance(steps, Mapping):
             raise ValidationError(field, "a mapping of event names to switching steps", steps)

@@ -6,7 +6,8 @@ The road is a highway-env :class:`~highway_env.road.road.Road` with one
 highway-env :class:`~highway_env.vehicle.kinematics.Vehicle` objects drawn by
 ``VehicleGraphics``, one per vehicle of the scenario's lane (automated ones green, humans ahead of
 the first automated car blue, the others orange).  On top: the red light at ``p = 0`` (an event's
-light at its stop line, red until it turns green), and a bar
+light at its stop line, red until it turns green), a second lane above for a car that may cut in
+(purple; drawn in its lane until its merged indicator is 1, then in the lane), and a bar
 for every gap that a constraint row guards (between an automated car and its neighbours), green
 when its gap and time-to-collision rows hold and red when violated, with the gap and the smallest
 margin of the two rows in metres.  Wrappers may add a second text line through
@@ -35,6 +36,7 @@ SAFE_COLOR = (60, 220, 60)
 UNSAFE_COLOR = (240, 40, 40)
 TEXT_COLOR = (255, 255, 255)
 NOTE_COLOR = (255, 210, 0)
+MERGING_COLOR = (190, 90, 255)
 
 
 def red_light(scenario: Scenario) -> bool:
@@ -73,17 +75,20 @@ class PlatoonRenderer:
             self._clock = pygame.time.Clock()
         self._surface = WorldSurface((self.width, self.height), 0, pygame.Surface((self.width, self.height)))
         network = RoadNetwork()
-        lane = StraightLane(
-            [-5000.0, 0.0],
-            [5000.0, 0.0],
-            line_types=(LineType.CONTINUOUS_LINE, LineType.CONTINUOUS_LINE),
-            speed_limit=30.0,
-        )
-        network.add_lane("a", "b", lane)
-        self._lane_width = lane.width
-        self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
         if scenario.lane is None:
             raise ValidationError("scenario", "a platoon or lane scenario (rendering draws its cars)", scenario.name)
+        two = any(v.lane == 1 for v in scenario.lane.vehicles)
+        width = StraightLane.DEFAULT_WIDTH
+        top = LineType.STRIPED if two else LineType.CONTINUOUS_LINE
+        lane = StraightLane([-5000.0, 0.0], [5000.0, 0.0], line_types=(top, LineType.CONTINUOUS_LINE), speed_limit=30.0)
+        network.add_lane("a", "b", lane)
+        if two:  # the next lane, above the lane
+            side = (LineType.CONTINUOUS_LINE, LineType.NONE)
+            network.add_lane(
+                "a", "b", StraightLane([-5000.0, -width], [5000.0, -width], line_types=side, speed_limit=30.0)
+            )
+        self._lane_width = lane.width
+        self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
         self._lane = scenario.lane
         vehicles = self._lane.vehicles
         first = next(i for i, v in enumerate(vehicles) if v.role == "automated")
@@ -91,7 +96,15 @@ class PlatoonRenderer:
         for i, v in enumerate(vehicles):
             car = Vehicle(self._road, [0.0, 0.0])
             car.color = EGO_COLOR if v.role == "automated" else (LEADER_COLOR if i < first else FOLLOWER_COLOR)
+            if v.lane == 1:
+                car.color = MERGING_COLOR
             self._cars.append(car)
+        #: the cars of the next lane, and the index in ``o`` of their merged indicators
+        self._merging = {
+            i: next(e.index for e in self._lane.events if e.vehicle == v.name)
+            for i, v in enumerate(vehicles)
+            if v.lane == 1
+        }
         self._road.vehicles = list(reversed(self._cars))
         self._pairs = self._lane.pair_rows()
         self._stagger = 0
@@ -119,9 +132,11 @@ class PlatoonRenderer:
         surface.scaling = float(np.clip(self.width / (right - left), 1.0, 12.0))
         surface.centering_position = [0.5, 0.5]
         surface.move_display_window_to(np.array([0.5 * (left + right), 0.0]))
-        for vehicle, position, speed in zip(self._cars, positions, speeds):
+        for i, (vehicle, position, speed) in enumerate(zip(self._cars, positions, speeds)):
             vehicle.position[0] = float(position)
             vehicle.speed = float(speed)
+            if i in self._merging:  # in the next lane until merged
+                vehicle.position[1] = 0.0 if o[self._merging[i]] >= 0.5 else -self._lane_width
         RoadGraphics.display(self._road, surface)
         lights = [e for e in self._lane.events if e.kind == "light"]
         for e in lights:  # an event's light: red until its indicator says green
@@ -138,9 +153,20 @@ class PlatoonRenderer:
             self._gap_bar(
                 surface, float(positions[back]), float(positions[front]), (-0.75 if above else 0.75) * lane_y, margin
             )
+        order = list(self._lane.vehicles)
+        for e in self._lane.events:  # a merged car's gap, below the lane (right of the follower's)
+            if e.kind == "cut_in" and o[e.index] >= 0.5:
+                back, front = (order.index(self._lane.vehicle(n)) for n in (e.vehicles[0], e.vehicle))
+                margin = float(min(margins[r] for r in e.rows))
+                self._gap_bar(surface, float(positions[back]), float(positions[front]), 0.75 * lane_y, margin)
         worst = float(np.min(margins))
         header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
         header += "".join(f"   {e.name}: {'green' if o[e.index] >= 0.5 else 'red'}" for e in lights)
+        header += "".join(
+            f"   {e.vehicle}: {'merged' if o[e.index] >= 0.5 else 'next lane'}"
+            for e in self._lane.events
+            if e.kind == "cut_in"
+        )
         self._text(surface, header, (6, 4), UNSAFE_COLOR if worst < 0 else TEXT_COLOR)
         if note is not None:
             self._text(surface, note[0], (6, 20), NOTE_COLOR if note[1] else TEXT_COLOR)
