@@ -24,6 +24,7 @@ SHIPPED = {
     "lane-5": "dfmpc/Lane5-v0",
     "lane-5-2": "dfmpc/Lane5TwoAutomated-v0",
     "light": "dfmpc/UncertainLight-v0",
+    "cut-in": "dfmpc/CutIn-v0",
 }
 
 
@@ -45,11 +46,15 @@ def _times(row: dict, digits: int = 1) -> str:
 
 def short_table(bench: dict, *others: dict) -> str:
     """The README's table: the shipped members of ``bench``, then those of ``others`` (benches of single
-    members, ``dfmpc bench --include family --scenario S``), each other's commit named in the head."""
+    members, ``dfmpc bench --include family --scenario S``), each other's commit named in the head by
+    its scenario."""
     head = _head(bench, short=True)
+    parts = []
     for other in others:
-        ids = ", ".join(f"`{SHIPPED[r['scenario']]}`" for r in other["family"] if r["scenario"] in SHIPPED)
-        head = head.replace("; ", f" ({ids}: `{other['machine'].get('commit', '?')}`); ", 1)
+        ids = ", ".join(f"`{r['scenario']}`" for r in other["family"] if r["scenario"] in SHIPPED)
+        parts.append(f"{ids}: `{other['machine'].get('commit', '?')}`")
+    if parts:
+        head = head.replace("; ", f" ({'; '.join(parts)}); ", 1)
     lines = [
         head,
         "",

@@ -27,6 +27,10 @@ of the paper's section 4:
 
 The list ``[human, automated, human]`` with the paper's values is the paper's scenario: the same
 matrices, row by row, as ``kind: platoon`` (tested).
+
+A human with ``lane: 1`` drives in the next lane: it has its speed range in ``O(t)`` and no rows of
+the lane's pairs; it must be the car of a cut-in event (``events: [{kind: cut_in, vehicle: ...}]``,
+:mod:`dfmpc.core.events`), whose rows and prediction it gets.
 """
 
 from __future__ import annotations
@@ -199,13 +203,11 @@ def _layout(c: LaneConfig) -> tuple[Lane, list[tuple[float, float]], list[tuple[
             raise ConfigError(f"{field}.stop", "no stop for a human vehicle", v.stop)
         if v.lane not in (0, 1) or (v.lane == 1 and auto):
             raise ValidationError(f"{field}.lane", "0, or 1 for a human that may cut in", v.lane)
-        if v.lane == 1:
-            pass  # in the next lane: not between the lane's vehicles
-        elif auto:
+        if auto:
             default = 0.0 if stop is None else stop - spacing * (humans_since + 1)
             stop = default if v.stop is None else float(v.stop)
             humans_since = 0
-        else:
+        elif v.lane == 0:  # a human of the next lane is not between the lane's vehicles
             humans_since += 1
         built.append(Vehicle(name, v.role, 2 * k, stop if auto else 0.0, int(v.lane)))  # type: ignore[arg-type]
         accels.append(_interval(v.accel or (c.accel if auto else c.human_accel), f"{field}.accel"))

@@ -55,8 +55,6 @@ class PlatoonRenderer:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         import pygame
         from highway_env.road.graphics import WorldSurface
-        from highway_env.road.lane import LineType, StraightLane
-        from highway_env.road.road import Road, RoadNetwork
         from highway_env.vehicle.kinematics import Vehicle
 
         self.scenario = scenario
@@ -74,22 +72,10 @@ class PlatoonRenderer:
             pygame.display.set_caption("dfmpc/Platoon-v0")
             self._clock = pygame.time.Clock()
         self._surface = WorldSurface((self.width, self.height), 0, pygame.Surface((self.width, self.height)))
-        network = RoadNetwork()
         if scenario.lane is None:
             raise ValidationError("scenario", "a platoon or lane scenario (rendering draws its cars)", scenario.name)
-        two = any(v.lane == 1 for v in scenario.lane.vehicles)
-        width = StraightLane.DEFAULT_WIDTH
-        top = LineType.STRIPED if two else LineType.CONTINUOUS_LINE
-        lane = StraightLane([-5000.0, 0.0], [5000.0, 0.0], line_types=(top, LineType.CONTINUOUS_LINE), speed_limit=30.0)
-        network.add_lane("a", "b", lane)
-        if two:  # the next lane, above the lane
-            side = (LineType.CONTINUOUS_LINE, LineType.NONE)
-            network.add_lane(
-                "a", "b", StraightLane([-5000.0, -width], [5000.0, -width], line_types=side, speed_limit=30.0)
-            )
-        self._lane_width = lane.width
-        self._road = Road(network=network, np_random=np.random.RandomState(0), record_history=False)
         self._lane = scenario.lane
+        self._road = self._build_road(any(v.lane == 1 for v in scenario.lane.vehicles))
         vehicles = self._lane.vehicles
         first = next(i for i, v in enumerate(vehicles) if v.role == "automated")
         self._cars = []
@@ -108,6 +94,22 @@ class PlatoonRenderer:
         self._road.vehicles = list(reversed(self._cars))
         self._pairs = self._lane.pair_rows()
         self._stagger = 0
+
+    def _build_road(self, two: bool) -> Any:
+        """highway-env's road: the lane at ``y = 0``, and with ``two`` the next lane above it."""
+        from highway_env.road.lane import LineType, StraightLane
+        from highway_env.road.road import Road, RoadNetwork
+
+        network = RoadNetwork()
+        top = LineType.STRIPED if two else LineType.CONTINUOUS_LINE
+        lane = StraightLane([-5000.0, 0.0], [5000.0, 0.0], line_types=(top, LineType.CONTINUOUS_LINE), speed_limit=30.0)
+        network.add_lane("a", "b", lane)
+        if two:
+            w = lane.width
+            side = (LineType.CONTINUOUS_LINE, LineType.NONE)
+            network.add_lane("a", "b", StraightLane([-5000.0, -w], [5000.0, -w], line_types=side, speed_limit=30.0))
+        self._lane_width = lane.width
+        return Road(network=network, np_random=np.random.RandomState(0), record_history=False)
 
     def render(
         self,
@@ -145,20 +147,7 @@ class PlatoonRenderer:
             self._draw_light(surface)
         for vehicle in self._road.vehicles:
             VehicleGraphics.display(vehicle, surface, offscreen=self.render_mode != "human")
-        lane_y = self._lane_width
-        for i, (front, back, gap_row, ttc_row) in enumerate(self._pairs):
-            margin = float(min(margins[gap_row], margins[ttc_row]))
-            above = self._lane.vehicles[front].role == "human"  # the gap to a car ahead above the lane
-            self._stagger = 12 * (i % 2) if len(self._pairs) > 2 else 0  # neighbouring labels apart
-            self._gap_bar(
-                surface, float(positions[back]), float(positions[front]), (-0.75 if above else 0.75) * lane_y, margin
-            )
-        order = list(self._lane.vehicles)
-        for e in self._lane.events:  # a merged car's gap, below the lane (right of the follower's)
-            if e.kind == "cut_in" and o[e.index] >= 0.5:
-                back, front = (order.index(self._lane.vehicle(n)) for n in (e.vehicles[0], e.vehicle))
-                margin = float(min(margins[r] for r in e.rows))
-                self._gap_bar(surface, float(positions[back]), float(positions[front]), 0.75 * lane_y, margin)
+        self._gap_bars(surface, o, positions, margins)
         worst = float(np.min(margins))
         header = f"k = {k}   v_x = {v_x:5.2f} m/s   p_x = {p_x:7.2f} m   min margin = {worst:6.2f}   driver: {driver}"
         header += "".join(f"   {e.name}: {'green' if o[e.index] >= 0.5 else 'red'}" for e in lights)
@@ -179,6 +168,24 @@ class PlatoonRenderer:
             return None
         frame = pygame.surfarray.array3d(surface)  # W x H x 3
         return np.ascontiguousarray(np.transpose(frame, (1, 0, 2)), dtype=np.uint8)
+
+    def _gap_bars(self, surface: Any, o: np.ndarray, positions: np.ndarray, margins: np.ndarray) -> None:
+        """A bar for every gap that rows guard: the lane's pairs, and a car that has cut in (below the
+        lane, right of the follower's)."""
+        lane_y = self._lane_width
+        for i, (front, back, gap_row, ttc_row) in enumerate(self._pairs):
+            margin = float(min(margins[gap_row], margins[ttc_row]))
+            above = self._lane.vehicles[front].role == "human"  # the gap to a car ahead above the lane
+            self._stagger = 12 * (i % 2) if len(self._pairs) > 2 else 0  # neighbouring labels apart
+            self._gap_bar(
+                surface, float(positions[back]), float(positions[front]), (-0.75 if above else 0.75) * lane_y, margin
+            )
+        order = list(self._lane.vehicles)
+        for e in self._lane.events:
+            if e.kind == "cut_in" and o[e.index] >= 0.5:
+                back, front = (order.index(self._lane.vehicle(n)) for n in (e.vehicles[0], e.vehicle))
+                margin = float(min(margins[r] for r in e.rows))
+                self._gap_bar(surface, float(positions[back]), float(positions[front]), 0.75 * self._lane_width, margin)
 
     def _draw_light(self, surface: Any, position: float = 0.0, green: bool = False) -> None:
         pygame = self._pygame

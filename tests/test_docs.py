@@ -139,10 +139,14 @@ def test_the_family_tables_are_generated_from_the_committed_bench():
     module = _benchmark("family_table")
     bench = json.loads((ROOT / "docs" / "bench" / "family" / "bench.json").read_text())
     light = json.loads((ROOT / "docs" / "bench" / "family-light" / "bench.json").read_text())
+    cut_in = json.loads((ROOT / "docs" / "bench" / "family-cut-in" / "bench.json").read_text())
     assert [row["scenario"] for row in light["family"]] == ["light"]
-    assert f"`dfmpc/UncertainLight-v0`: `{light['machine']['commit']}`" in module.short_table(bench, light)
+    assert [row["scenario"] for row in cut_in["family"]] == ["cut-in"]
+    short = module.short_table(bench, light, cut_in)
+    assert f"(`light`: `{light['machine']['commit']}`; `cut-in`: `{cut_in['machine']['commit']}`)" in short
+    assert "| `dfmpc/CutIn-v0` | 4 (1) |" in short
     for path, name, text in (
-        (ROOT / "README.md", "family", module.short_table(bench, light)),
+        (ROOT / "README.md", "family", short),
         (ROOT / "docs" / "scenarios.md", "family-full", module.full_table(bench)),
     ):
         block = re.search(rf"<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->", path.read_text(), re.S)
