@@ -180,6 +180,24 @@ def test_the_light_soak_table_and_crossing_table_are_generated_from_their_files(
     assert all(not r["crossed_on_red"] for r in data["records"])
 
 
+def test_the_cut_in_gaps_table_is_generated_from_its_record():
+    """docs/scenarios.md's cut-in table is what benchmarks/cut_in_gaps.py makes of its record, and the
+    record's gaps to the merged car hold (margins >= 0) for both controllers."""
+    import json
+
+    gaps = _benchmark("cut_in_gaps")
+    data = json.loads((ROOT / "docs" / "bench" / "cut-in" / "gaps.json").read_text())
+    block = re.search(
+        r"<!-- cut-in-gaps:begin -->\n(.*?)\n<!-- cut-in-gaps:end -->",
+        (ROOT / "docs" / "scenarios.md").read_text(),
+        re.S,
+    )
+    assert block is not None and block.group(1) == gaps.table(data["records"], data["machine"]["commit"])
+    merged = [r for r in data["records"] if r["merge"] is not None]
+    assert merged and all(r["min_gap_margin"] >= -1e-6 and r["min_ttc_margin"] >= -1e-6 for r in merged)
+    assert {r["merge"] for r in data["records"]} == {2, 3, 4, 5, 6, 7, 8, None}
+
+
 def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
     """docs/soak-lanes/README.md's table is what benchmarks/soak_table.py makes of its folders, and
     it names their commit."""
