@@ -35,6 +35,7 @@ the lane's pairs; it must be the car of a cut-in event (``events: [{kind: cut_in
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -114,6 +115,7 @@ class Vehicle:
     index: int
     stop: float  # road position of x's origin (automated); 0 for humans
     lane: int = 0  # 1: the next lane, until its cut-in (if any) has happened
+    follows: str = ""  # a car of the next lane: the leader it may cut in behind
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,24 @@ class Lane:
     def vehicle(self, name: str) -> Vehicle:
         """The vehicle called ``name``."""
         return next(v for v in self.vehicles if v.name == name)
+
+    def ahead(self, i: int) -> int | None:
+        """The place in :attr:`vehicles` of the vehicle that vehicle ``i`` follows: the one ahead of it
+        in the lane; for a car of the next lane, the leader it may cut in behind (``None``: none)."""
+        v = self.vehicles[i]
+        if v.lane == 1:
+            return self.vehicles.index(self.vehicle(v.follows))
+        before = [j for j, w in enumerate(self.vehicles) if w.lane == 0 and j < i]
+        return before[-1] if before else None
+
+    def behind_automated(self, i: int) -> bool:
+        """Whether an automated vehicle is ahead of vehicle ``i``, following :meth:`ahead`."""
+        j = self.ahead(i)
+        while j is not None:
+            if self.vehicles[j].role == "automated":
+                return True
+            j = self.ahead(j)
+        return False
 
     def pair_rows(self) -> list[tuple[int, int, int, int]]:
         """``(front, back, gap_row, ttc_row)`` for every consecutive pair with an automated vehicle:
@@ -377,7 +397,7 @@ def _with_events(
     n_h = 2 * nh
     autos = {a.name: a for a in lane.automated}
     events, names = [], list(lane.row_names)
-    extra = _Extra(n_h)
+    extra, follows = _Extra(n_h), {}
     rows.n_o = n_h + 2 * len(c.events)
     rows.b = [np.concatenate([b, np.zeros(2 * len(c.events))]) for b in rows.b]
     for j, e in enumerate(c.events):
@@ -391,7 +411,8 @@ def _with_events(
         single = len(autos) == 1 and len(c.events) == 1
         name = e.name or e.kind
         if e.kind == "cut_in":
-            merging = _cut_in(c, lane, e, field, concerned, rows, index, extra)
+            merging, leader = _cut_in(c, lane, e, field, concerned, rows, index, extra)
+            follows[merging] = leader
             names += (
                 ["merged_gap", "merged_ttc"] if single else [f"{concerned[0]}-{merging}_{k}" for k in ("gap", "ttc")]
             )
@@ -408,7 +429,8 @@ def _with_events(
         events.append(Event(name, e.kind, first, last, index, nh + j, switched, e.position, concerned, merging))
     if len({e.name for e in events}) != len(events):
         raise ValidationError("lane.events", "events with distinct names", [e.name for e in events])
-    lane = Lane(lane.vehicles, tuple(names), lane.red_light, tuple(events))
+    vehicles = tuple(dataclasses.replace(v, follows=follows.get(v.name, "")) for v in lane.vehicles)
+    lane = Lane(vehicles, tuple(names), lane.red_light, tuple(events))
     windows = extra.apply(_held_back(windows, extra.hold, n_h), target_time)
     return lane, combine_windows(windows, lane.events, n_h)
 
@@ -451,8 +473,9 @@ def _cut_in(
     rows: _Rows,
     index: int,
     extra: _Extra,
-) -> str:
-    """A cut-in's rows (see :mod:`dfmpc.core.events`); returns the merging human's name."""
+) -> tuple[str, str]:
+    """A cut-in's rows (see :mod:`dfmpc.core.events`); returns the names of the merging human and of
+    the leader it may merge behind."""
     names = {v.name: v for v in lane.vehicles}
     car = names[str(e.vehicle)]  # a human of lane 1 (_layout)
     if len(concerned) != 1:
@@ -492,7 +515,7 @@ def _cut_in(
     extra.target.add([(car, 0.0, 1.0)], t.leader_speed[1])
     extra.target.add([(car, 0.0, -1.0)], -t.leader_speed[0])
     extra.target.add([(leader, -1.0, 0.0), (car, 1.0, 0.0)], -c.min_gap)
-    return car.name
+    return car.name, leader.name
 
 
 def _held_back(windows: list[TimeWindow], hold: list[tuple[Vehicle, float, int]], n_h: int) -> list[TimeWindow]:

@@ -381,8 +381,9 @@ class IDMDriver(ReactiveDriver):
     scenario's lane (the platoon's leader and follower) and a plain
     :class:`highway_env.vehicle.kinematics.Vehicle` for every automated car.
     ``IDMVehicle.acceleration`` gives each human's desired acceleration behind the car ahead of it
-    (free road for the first).  Humans with no automated car ahead of them (the platoon's leader)
-    aim at ``leader_target_speed``, the others at ``follower_target_speed``.  The applied input is
+    (free road for the first; a car of the next lane follows the leader it may cut in behind).
+    Humans with no automated car ahead of them (the platoon's leader) aim at ``leader_target_speed``,
+    the others at ``follower_target_speed``.  The applied input is
     the viable input closest to them in the L1 norm (one LP over ``W_rem``), so the trajectory
     stays admissible to the end of the planning horizon.
     """
@@ -420,7 +421,7 @@ class IDMDriver(ReactiveDriver):
             if v.role == "automated":
                 cars.append(Vehicle(road, [0.0, 0.0], speed=0.0))
                 continue
-            leads = all(w.role == "human" for w in self.scenario.lane.vehicles[:i])
+            leads = not self.scenario.lane.behind_automated(i)
             target = self.options.leader_target_speed if leads else self.options.follower_target_speed
             cars.append(IDMVehicle(road, [0.0, 0.0], speed=0.0, target_speed=target, enable_lane_change=False))
         road.vehicles = list(reversed(cars))
@@ -442,7 +443,8 @@ class IDMDriver(ReactiveDriver):
         out = []
         for i, v in enumerate(lane.vehicles):
             if v.role == "human":
-                front = cars[i - 1] if i > 0 else None
+                ahead = lane.ahead(i)  # a car of the next lane follows the leader it may cut in behind
+                front = cars[ahead] if ahead is not None else None
                 rear = cars[i + 1] if i + 1 < len(cars) else None
                 out.append(cars[i].acceleration(ego_vehicle=cars[i], front_vehicle=front, rear_vehicle=rear))
         return np.nan_to_num(np.array(out, float), nan=0.0, posinf=1e3, neginf=-1e3)

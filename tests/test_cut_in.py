@@ -286,3 +286,29 @@ def test_the_shield_keeps_the_gaps_to_the_merged_car(cut_in, mode, tmp_path_fact
         assert _worst(cut_in, mu, M, x, o, k) <= 1e-7
         if info["k"] >= 3:
             assert min(_merged_gaps(info["x"], info["o"])) >= -1e-6
+
+
+def test_the_idm_car_of_the_next_lane_follows_the_leader(cut_in, monkeypatch):
+    """highway-env's IDM is asked for c's acceleration behind the leader (not the car listed before it
+    or the automated car), for the follower's behind the automated car, and the leader's on a free
+    road; c aims at the leaders' target speed."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    calls = []
+    original = IDMVehicle.acceleration
+
+    def spy(self, ego_vehicle, front_vehicle=None, rear_vehicle=None):
+        calls.append(
+            (float(ego_vehicle.position[0]), None if front_vehicle is None else float(front_vehicle.position[0]))
+        )
+        return original(self, ego_vehicle=ego_vehicle, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle)
+
+    monkeypatch.setattr(IDMVehicle, "acceleration", spy)
+    speeds = {"leader_target_speed": 11.0, "follower_target_speed": 7.0}
+    env = gym.make("dfmpc/CutIn-v0", driver="idm", driver_options=speeds, episode_steps=3)
+    env.reset(seed=0)
+    x, o, _ = env.unwrapped.state
+    env.step(np.zeros(1, np.float32))
+    assert calls[:3] == [(o[L], None), (o[C], o[L]), (o[F], x[0])]
+    _, cars = env.unwrapped.driver._road
+    assert [cars[i].target_speed for i in (0, 1, 3)] == [11.0, 11.0, 7.0]
