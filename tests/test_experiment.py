@@ -1,6 +1,7 @@
 """``dfmpc experiment`` end to end on a tiny grid: the learning curves are recomputed by hand from
 the runs' episode logs, the summary from the evaluation table, and the Ray backend gives the
-same numbers as local processes."""
+same numbers as local processes.  The grid trains 4 runs in fresh processes, so its tests are in the
+long tier; the default tier remakes a committed grid's curves from its logs (``report``) instead."""
 
 from __future__ import annotations
 
@@ -56,6 +57,7 @@ def _episodes(folder):
     return list(csv.DictReader(open(folder / "episodes.csv")))
 
 
+@pytest.mark.slow
 def test_runs_curves_and_figures_are_written(grid):
     _, out, info = grid
     for v in ("ppo-shield", "ppo-lagrangian"):
@@ -69,20 +71,22 @@ def test_runs_curves_and_figures_are_written(grid):
     assert info["commit"]
 
 
-def test_learning_curves_recomputed_by_hand(grid):
-    _, out, _ = grid
+def _check_curves_by_hand(out: Path, variants, seeds, ends, every: int) -> None:
+    """curves.csv against the runs' episode logs: per bin of ``every`` steps, each seed's mean, then the
+    mean over seeds with its t-interval, clipped to the quantity's range."""
     rows = list(csv.DictReader(open(out / "curves.csv")))
-    for variant in ("ppo-shield", "ppo-lagrangian"):
-        logs = [_episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in (0, 1)]
-        for end in (30, 60):
+    n = len(seeds)
+    for variant in variants:
+        logs = [_episodes(out / "runs" / variant / "uniform" / f"seed{s}") for s in seeds]
+        for end in ends:
             for metric, get, lowest, highest in (
                 ("violations", lambda r: float(r["violations"]), 0.0, math.inf),
                 ("intervention_rate", lambda r: int(r["interventions"]) / int(r["length"]), 0.0, 1.0),
                 ("stage_cost", lambda r: float(r["stage_cost"]), 0.0, math.inf),
             ):
-                per_seed = [np.mean([get(r) for r in log if end - 30 < int(r["timesteps"]) <= end]) for log in logs]
+                per_seed = [np.mean([get(r) for r in log if end - every < int(r["timesteps"]) <= end]) for log in logs]
                 m = np.mean(per_seed)
-                h = stats.t.ppf(0.975, 1) * np.std(per_seed, ddof=1) / math.sqrt(2)
+                h = stats.t.ppf(0.975, n - 1) * np.std(per_seed, ddof=1) / math.sqrt(n)
                 row = next(
                     r for r in rows if r["variant"] == variant and r["metric"] == metric and int(r["step"]) == end
                 )
@@ -90,12 +94,40 @@ def test_learning_curves_recomputed_by_hand(grid):
                 # the t-interval, clipped to the quantity's range (a count or a cost is >= 0, a rate <= 1)
                 assert float(row["ci_low"]) == pytest.approx(max(m - h, lowest), rel=1e-9, abs=1e-12)
                 assert float(row["ci_high"]) == pytest.approx(min(m + h, highest), rel=1e-9, abs=1e-12)
+
+
+def test_a_committed_grids_report_remakes_its_curves_by_hand(tmp_path):
+    """``report`` on a copy of a committed grid's episode logs (docs/experiments/shielded-rl-short, 9
+    variants x 3 seeds x 2048 steps; no training): curves.csv is recomputed by hand from the logs, and
+    the curves' figures and the training table are written."""
+    import shutil
+
+    import yaml
+
+    src = Path(__file__).resolve().parents[1] / "docs" / "experiments" / "shielded-rl-short"
+    out = tmp_path / "grid"
+    shutil.copytree(src, out, ignore=shutil.ignore_patterns("model.zip", "*.png", "*.pdf", "evaluation", "curves.csv"))
+    config = json.loads((src / "experiment.json").read_text())["config"]
+    (tmp_path / "grid.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    info = run_experiment(tmp_path / "grid.yaml", out, report=True)
+    assert info["report"] and info["n_runs"] == 27  # not "complete": the copy has no model.zip
+    _check_curves_by_hand(out, ("ppo-shield", "ppo-lagrangian", "sac"), (0, 1, 2), (256, 1280, 2048), 256)
+    for name in ("curves.png", "curves.pdf", "training.md", "training.json"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_learning_curves_recomputed_by_hand(grid):
+    _, out, _ = grid
+    _check_curves_by_hand(out, ("ppo-shield", "ppo-lagrangian"), (0, 1), (30, 60), 30)
+    rows = list(csv.DictReader(open(out / "curves.csv")))
     shield_viol = [r for r in rows if r["variant"] == "ppo-shield" and r["metric"] == "violations"]
     assert all(float(r["mean"]) == 0.0 for r in shield_viol)
     lag_viol = [r for r in rows if r["variant"] == "ppo-lagrangian" and r["metric"] == "violations"]
     assert any(float(r["mean"]) > 0 for r in lag_viol)  # the curves are live: without a shield it violates
 
 
+@pytest.mark.slow
 def test_summary_matches_the_evaluation_table(grid):
     _, out, _ = grid
     evaluation = json.loads((out / "evaluation" / "results.json").read_text())
@@ -123,6 +155,7 @@ def test_summary_matches_the_evaluation_table(grid):
     assert keyed[("ppo-lagrangian", False)]["train_violation_rate"] > 0.0
 
 
+@pytest.mark.slow
 def test_resume_keeps_finished_runs(grid):
     path, out, _ = grid
     before = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("model.zip")}
@@ -282,6 +315,7 @@ def test_stages_train_every_run_on_from_its_checkpoint(tmp_path, capsys):
     assert {f: (f / "model.zip").stat().st_mtime_ns for f in folders} == mtimes
 
 
+@pytest.mark.slow
 def test_training_table_by_hand(grid):
     """training.json: per variant, the violation rate over all training steps and, over each
     seed's last 30 steps, the intervention rate and stage cost, averaged with a t-interval."""
@@ -362,6 +396,7 @@ def _machine_paths(folder: Path, *paths: Path) -> list[str]:
     return found
 
 
+@pytest.mark.slow
 def test_the_folder_names_no_path_of_its_machine(grid):
     """The records name the agents relative to ``evaluation/``, the runs relative to the file that names
     them (``"out": "."`` in a run's run.json, ``runs/<key>`` in experiment.json, ``tb`` in its model)."""
@@ -451,6 +486,7 @@ def test_a_moved_experiment_resumes_summarizes_and_evaluates(grid, tmp_path):
     assert _machine_paths(moved, out, away, out.parent) == []
 
 
+@pytest.mark.slow
 def test_resume_keeps_the_episodes_older_records_named_by_absolute_paths(grid, tmp_path):
     """Records written before the names were relative hold the machine's path of each model: resumed in
     the same place, those episodes are the same agents' (renamed, not run again)."""
@@ -470,6 +506,7 @@ def test_resume_keeps_the_episodes_older_records_named_by_absolute_paths(grid, t
     assert json.loads((old / "summary.json").read_text()) == json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_evaluate_names_a_relative_agent_from_its_records_folder(grid, tmp_path, monkeypatch):
     """``dfmpc evaluate --controllers ppo:PATH``: a path relative to the working directory is named
     relative to ``--out`` in the records, an absolute one as given; a resume from another folder, with
