@@ -11,8 +11,8 @@ step: the proposal ``a``, the certified input ``u_c`` (applied) and the exact on
 gives, over the steps where the exact mode corrects, the ratio ``|u_c - a| / |u_e - a|`` (Euclidean;
 1 when the certified correction is minimal), the share of steps where ``u_c`` and ``u_e`` differ by
 more than 1e-3 m/s^2, and the steps where the certified mode corrects a proposal that the exact mode
-lets pass (there are none by construction: a safe proposal passes in both).  The table goes to the
-block ``vector-gap`` of docs/scenarios.md (``--write-docs``).
+lets pass (a safe proposal that no continuation on the anchor's slice certifies).  The table goes to
+the block ``vector-gap`` of docs/scenarios.md (``--write-docs``).
 """
 
 from __future__ import annotations

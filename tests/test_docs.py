@@ -198,6 +198,24 @@ def test_the_cut_in_gaps_table_is_generated_from_its_record():
     assert {r["merge"] for r in data["records"]} == {2, 3, 4, 5, 6, 7, 8, None}
 
 
+def test_the_vector_gap_table_is_generated_from_its_record():
+    """docs/scenarios.md's table of the certified against the exact mode for a vector action is what
+    benchmarks/vector_shield_gap.py makes of its record; the exact answer's correction, recomputed from
+    the record, is never larger than the certified one (it is the projection)."""
+    import json
+
+    import numpy as np
+
+    gap = _benchmark("vector_shield_gap")
+    data = json.loads((ROOT / "docs" / "bench" / "lane-5-two" / "vector-gap.json").read_text())
+    block = re.search(
+        r"<!-- vector-gap:begin -->\n(.*?)\n<!-- vector-gap:end -->", (ROOT / "docs" / "scenarios.md").read_text(), re.S
+    )
+    assert block is not None and block.group(1) == gap.table(data["records"], data["machine"]["commit"])
+    a, c, e = (np.array([r[key] for r in data["records"]]) for key in ("a", "certified", "exact"))
+    assert np.all(np.linalg.norm(e - a, axis=1) <= np.linalg.norm(c - a, axis=1) + 1e-6)
+
+
 def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
     """docs/soak-lanes/README.md's table is what benchmarks/soak_table.py makes of its folders, and
     it names their commit."""
