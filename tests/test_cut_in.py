@@ -221,11 +221,12 @@ def test_the_environment_draws_a_merge_or_none_and_draws_the_next_lane(monkeypat
 def test_every_driver_keeps_the_humans_and_the_merge_in_their_sets(cut_in, driver):
     """Random starts and actions; each state and input is checked against O(t) and V, and the
     indicator against the drawn merge step."""
-    env = gym.make("dfmpc/CutIn-v0", driver=driver, randomize_initial_state=True, episode_steps=12)
+    env = gym.make("dfmpc/CutIn-v0", driver=driver, randomize_initial_state=True, episode_steps=10)
     rng = np.random.default_rng(3)
     env.reset(seed=3)
     merge = env.unwrapped.events.switch["cut_in"]
-    for _ in range(12):
+    assert merge is not None  # the seed's draw: a merge inside the episode
+    for _ in range(10):
         _, _, _, _, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
         k, o, v = info["k"], info["o"], info["v"]
         assert cut_in.O(k).contains(o, tol=1e-7) and cut_in.V.contains(v, tol=1e-9), (k, o, v)

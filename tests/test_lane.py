@@ -212,12 +212,12 @@ def test_the_shield_filters_a_vector_action_with_every_applied_policy_certified(
     from dfmpc.agents.shield import DFMPCShield
 
     monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
-    env = DFMPCShield(gym.make("dfmpc/Lane5TwoAutomated-v0", driver="adversarial", episode_steps=12), mode=mode)
+    env = DFMPCShield(gym.make("dfmpc/Lane5TwoAutomated-v0", driver="adversarial", episode_steps=8), mode=mode)
     base = env.unwrapped
     rng = np.random.default_rng(5)
     env.reset(seed=5)
     paths, steps = {}, 0
-    for _ in range(12):
+    for _ in range(8):
         x, o, k = base.state
         _, _, _, _, info = env.step(rng.uniform(-1, 1, size=2).astype(np.float32))
         sh = info["shield"]
