@@ -437,3 +437,26 @@ def test_a_cached_supports_certificate_holds_a_row_at_exactly_the_tolerance_and_
         verdict, value, _ = oracle._certificate(W, a, q - oracle.tol, np.array([r]), False)
         assert verdict == "ok" and value == pytest.approx(oracle.tol, rel=1e-6), r
         assert oracle._certificate(W, a, q - oracle.tol - 1e-9, np.array([r]), False)[0] != "ok", r
+
+
+# ----------------------------------------------------------------------------- going back to a plan
+def test_restore_goes_back_to_a_plan_and_the_same_proposal_gets_the_same_safe_answer(paper):
+    """A filter asked two proposals at one state, put back to its earlier plan in between
+    (``episode_state`` / ``restore``, as the benchmarks that compare both modes do), answers the
+    first proposal again as it did; that answer starts a plan that keeps every row (separate LPs)."""
+    flt = SafetyFilter(paper)
+    x0, o0 = np.array(paper.x0, float), np.array(paper.o0, float)
+    first = flt.act(x0, o0, 0, proposal=[4.0])
+    x1 = paper.A @ x0 + paper.B @ first.u
+    o1 = paper.T @ o0 + paper.S @ np.array([-1.0, 0.5])
+    state = flt.episode_state()
+    assert state is not None
+    a = flt.act(x1, o1, 1, proposal=[4.0])
+    flt.act(x1, o1, 1, proposal=[-6.0])
+    assert flt.episode_state() is not state  # the second answer moved the plan on
+    flt.restore(state)
+    assert flt.episode_state() is state
+    b = flt.act(x1, o1, 1, proposal=[4.0])
+    assert b.u == pytest.approx(a.u, abs=1e-9) and b.fallback == a.fallback is False
+    mu, M = flt.plan
+    assert np.max(worst_rows(paper, mu, M, x1, o1, 1)) <= 1e-7
