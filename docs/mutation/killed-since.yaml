@@ -124,3 +124,6 @@
   
   tests/test_safety_path.py::test_a_cached_supports_certificate_holds_a_row_at_exactly_the_tolerance_and_not_beyond,
   rows of W_0 whose certificate bound is exactly the row's bound plus the tolerance (991424a)
+"dfmpc.controllers.receding.xǁEpisodeStateǁrestore__mutmut_1": >-
+  tests/test_safety_path.py::test_restore_goes_back_to_a_plan_and_the_same_proposal_gets_the_same_safe_answer,
+  the filter put back to its earlier plan holds that plan, not none (f24ffbc)
