@@ -102,3 +102,13 @@
   the same numbers: a step's input is always a float64 array (every branch of _apply returns one:
   the solution's u0, the candidate's or anchor's mu, the stop, the projected or emergency input), so
   np.asarray with or without dtype float gives the same rehearsal state
+"dfmpc.controllers.qp_projection.xǁQPProjectionǁsolve__mutmut_77": >-
+  the same answer to the QP's tolerance: the pinned filter solve without the step's warm start
+  (its working set and margins) starts its row generation cold and converges to the same certified
+  optimum; with this mutant and _towards_end__mutmut_38 applied by hand, 3 adversarial episodes of
+  the exact shield from random starts (90 steps) applied inputs that differ at 66 steps by at most
+  6.7e-6 m/s^2, every one of them certified row by row; only the speed and the last digits change
+"dfmpc.controllers.qp_projection.xǁQPProjectionǁ_towards_end__mutmut_38": >-
+  the same answer to the QP's tolerance: the end solve without the step's warm start converges to the
+  same end of the safe interval (measured with solve__mutmut_77, above: at most 6.7e-6 m/s^2 apart on
+  90 exact-shield steps, every applied policy certified)
