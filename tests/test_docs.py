@@ -216,6 +216,18 @@ def test_the_vector_gap_table_is_generated_from_its_record():
     assert np.all(np.linalg.norm(e - a, axis=1) <= np.linalg.norm(c - a, axis=1) + 1e-6)
 
 
+def test_the_cut_in_soak_table_is_generated_from_its_folder():
+    """docs/soak-cut-in/README.md's table is what benchmarks/soak_table.py makes of its folder."""
+    module = _benchmark("soak_table")
+    base = ROOT / "docs" / "soak-cut-in"
+    text = module.table([base / "cut-in"])
+    block = re.search(
+        r"<!-- soak-cut-in:begin -->\n(.*?)\n<!-- soak-cut-in:end -->", (base / "README.md").read_text(), re.S
+    )
+    assert block is not None and block.group(1) == text
+    assert "| `cut-in` | DFMPC | adversarial | 200 | 6000 | 0 | 0 | 0 |" in text
+
+
 def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
     """docs/soak-lanes/README.md's table is what benchmarks/soak_table.py makes of its folders, and
     it names their commit."""
