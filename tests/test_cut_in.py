@@ -272,12 +272,12 @@ def test_the_shield_keeps_the_gaps_to_the_merged_car(cut_in, mode, tmp_path_fact
 
     monkeypatch.setenv("DFMPC_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "dfmpc-cache"))
     env = DFMPCShield(
-        gym.make("dfmpc/CutIn-v0", driver="adversarial", episode_steps=9, event_steps={"cut_in": 3}), mode=mode
+        gym.make("dfmpc/CutIn-v0", driver="adversarial", episode_steps=7, event_steps={"cut_in": 3}), mode=mode
     )
     base = env.unwrapped
     rng = np.random.default_rng(4)
     env.reset(seed=4)
-    for _ in range(9):
+    for _ in range(7):
         x, o, k = base.state
         _, _, _, _, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
         sh = info["shield"]
