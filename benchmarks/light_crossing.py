@@ -16,7 +16,6 @@ docs/scenarios.md (``--write-docs``).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -90,43 +89,38 @@ def table(records: list[dict[str, Any]], commit: str) -> str:
     return "\n".join(lines)
 
 
+def measure(args: argparse.Namespace) -> list[dict[str, Any]]:
+    from dfmpc.controllers.baselines import ClairvoyantMPC
+    from dfmpc.controllers.dfmpc import DFMPC
+    from dfmpc.core.scenario import load_scenario
+
+    import dfmpc  # noqa: F401  (registers the ids)
+
+    sc = load_scenario("light")
+    ev = sc.events[0]
+    records = []
+    for switch in range(ev.first, ev.last + 1):
+        for seed in range(args.seeds):
+            for name, controller in (("dfmpc", DFMPC(sc)), ("clairvoyant", ClairvoyantMPC(sc))):
+                rec = episode(controller, switch, seed)
+                records.append({"controller": name, **rec})
+                print(name, switch, seed, rec["crossed"], rec["arrived"], round(rec["cost"], 1), flush=True)
+    return records
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench" / "light" / "crossing.json")
-    ap.add_argument("--write-docs", action="store_true", help="replace the light-crossing block of docs/scenarios.md")
-    ap.add_argument("--from-file", action="store_true", help="only remake the table from --out")
-    args = ap.parse_args()
-    if args.from_file:
-        data = json.loads(args.out.read_text())
-    else:
-        from dfmpc.controllers.baselines import ClairvoyantMPC
-        from dfmpc.controllers.dfmpc import DFMPC
-        from dfmpc.core.scenario import load_scenario
-        from dfmpc.experiments.bench import machine
+    from dfmpc.experiments.bench import record_command
 
-        import dfmpc  # noqa: F401  (registers the ids)
-
-        sc = load_scenario("light")
-        ev = sc.events[0]
-        records = []
-        for switch in range(ev.first, ev.last + 1):
-            for seed in range(args.seeds):
-                for name, controller in (("dfmpc", DFMPC(sc)), ("clairvoyant", ClairvoyantMPC(sc))):
-                    rec = episode(controller, switch, seed)
-                    records.append({"controller": name, **rec})
-                    print(name, switch, seed, rec["crossed"], rec["arrived"], round(rec["cost"], 1), flush=True)
-        data = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "records": records}
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(data, indent=1) + "\n")
-    text = table(data["records"], data["machine"]["commit"])
-    print(text)
-    if args.write_docs:
-        doc = DOC.read_text()
-        begin, end = "<!-- light-crossing:begin -->", "<!-- light-crossing:end -->"
-        head, _, rest = doc.partition(begin)
-        _, _, tail = rest.partition(end)
-        DOC.write_text(f"{head}{begin}\n{text}\n{end}{tail}")
+    out = ROOT / "docs" / "bench" / "light" / "crossing.json"
+    record_command(
+        __doc__.splitlines()[0],
+        out,
+        DOC,
+        "light-crossing",
+        measure,
+        table,
+        lambda ap: ap.add_argument("--seeds", type=int, default=3),
+    )
 
 
 if __name__ == "__main__":

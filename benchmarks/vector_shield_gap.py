@@ -18,7 +18,6 @@ the block ``vector-gap`` of docs/scenarios.md (``--write-docs``).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -92,35 +91,27 @@ def table(records: list[dict[str, Any]], commit: str) -> str:
     return "\n".join(lines).replace("%", " %")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def measure(args: argparse.Namespace) -> list[dict[str, Any]]:
+    import dfmpc  # noqa: F401  (registers the ids)
+
+    records = []
+    for driver in ("uniform", "adversarial"):
+        for seed in range(args.episodes):
+            records += episode(driver, seed, args.steps)
+            print(driver, seed, len(records), flush=True)
+    return records
+
+
+def _arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--episodes", type=int, default=4, help="per driver")
     ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench" / "lane-5-two" / "vector-gap.json")
-    ap.add_argument("--write-docs", action="store_true", help="replace the vector-gap block of docs/scenarios.md")
-    ap.add_argument("--from-file", action="store_true", help="only remake the table from --out")
-    args = ap.parse_args()
-    if args.from_file:
-        data = json.loads(args.out.read_text())
-    else:
-        from dfmpc.experiments.bench import machine
 
-        import dfmpc  # noqa: F401  (registers the ids)
 
-        records = []
-        for driver in ("uniform", "adversarial"):
-            for seed in range(args.episodes):
-                records += episode(driver, seed, args.steps)
-                print(driver, seed, len(records), flush=True)
-        data = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "records": records}
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(data, indent=1) + "\n")
-    text = table(data["records"], data["machine"]["commit"])
-    print(text)
-    if args.write_docs:
-        from dfmpc.core.files import print_or_replace_block
+def main() -> None:
+    from dfmpc.experiments.bench import record_command
 
-        print_or_replace_block(text, DOC, "vector-gap")
+    out = ROOT / "docs" / "bench" / "lane-5-two" / "vector-gap.json"
+    record_command(__doc__.splitlines()[0], out, DOC, "vector-gap", measure, table, _arguments)
 
 
 if __name__ == "__main__":

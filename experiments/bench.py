@@ -21,7 +21,7 @@ import os
 import platform
 import resource
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +64,43 @@ def machine() -> dict[str, Any]:
     info["cvxpy"] = cvxpy.__version__
     info["commit"] = source_commit()
     return info
+
+
+def record_command(
+    description: str,
+    default_out: Path,
+    doc: Path,
+    block: str,
+    measure: Callable[[Any], list[dict[str, Any]]],
+    table: Callable[[list[dict[str, Any]], str], str],
+    arguments: Callable[[Any], None] | None = None,
+) -> None:
+    """The command line of a benchmark script that measures a record and prints its table:
+    ``measure(args)`` gives the records, written with :func:`machine` and the date to ``--out``;
+    ``--from-file`` only remakes the table from it; ``--write-docs`` puts the table into the ``block``
+    of ``doc``.  ``arguments(parser)`` adds the script's own options."""
+    import argparse
+    import json
+
+    from ..core.files import print_or_replace_block
+
+    ap = argparse.ArgumentParser(description=description)
+    if arguments is not None:
+        arguments(ap)
+    ap.add_argument("--out", type=Path, default=default_out)
+    ap.add_argument("--write-docs", action="store_true", help=f"replace the {block} block of {doc.name}")
+    ap.add_argument("--from-file", action="store_true", help="only remake the table from --out")
+    args = ap.parse_args()
+    if args.from_file:
+        data = json.loads(args.out.read_text())
+    else:
+        data = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "records": measure(args)}
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(data, indent=1) + "\n")
+    text = table(data["records"], data["machine"]["commit"])
+    print(text)
+    if args.write_docs:
+        print_or_replace_block(text, doc, block)
 
 
 def percentiles(times: list[float]) -> dict[str, float]:

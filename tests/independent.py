@@ -108,6 +108,27 @@ def worst_case_rows(scenario, X_f, c, K, x, o_k, k):  # type: ignore[no-untyped-
     return np.asarray(out)
 
 
+def feasible_with_inputs(scenario, k: int, o_k, column: int, values) -> bool:  # type: ignore[no-untyped-def]
+    """Whether the lifted admissible set at ``(k, o_k)`` holds a point whose environment input
+    ``column`` (an event's, say) takes ``values`` over the horizon (one HiGHS feasibility LP)."""
+    A_eq, b_eq, A_ub, b_ub, n_o, m_o, N = lifted_admissible_set(scenario, k, o_k)
+    nz = A_eq.shape[1]
+    fix = np.zeros((N, nz))
+    for i in range(N):
+        fix[i, N * n_o + i * m_o + column] = 1.0
+    res = linprog(
+        np.zeros(nz),
+        A_ub=A_ub,
+        b_ub=b_ub,
+        A_eq=np.vstack([A_eq, fix]),
+        b_eq=np.concatenate([b_eq, values]),
+        bounds=(None, None),
+        method="highs",
+    )
+    assert res.status in (0, 2), res.message
+    return bool(res.status == 0)
+
+
 def disturbance_to_state(scenario, mu, M):  # type: ignore[no-untyped-def]
     """(mu, M) -> (c, K) with v_l = S^+ (o_{l+1} - T o_l), written independently."""
     N, m = scenario.N, scenario.m
@@ -508,3 +529,23 @@ def assumptions_hold(numbers: dict[str, float], tol: float = 1e-7) -> dict[str, 
         "6": bool(numbers["cost_decrease"] <= 1e-8),
         "ball": bool(numbers["radius"] > 1e-6),
     }
+
+
+def checked_shield_steps(env, scenario, steps: int, seed: int, tol: float = 1e-7):  # type: ignore[no-untyped-def]
+    """``steps`` random proposals to a one-input shield ``env`` from ``reset(seed=seed)``, each step
+    checked: the applied input starts the shield's plan and is the env's, nothing violates or falls
+    back, and the plan keeps every row over ``W_k`` by the separate LPs of :func:`worst_case_rows`.
+    Yields ``(x, o, k, info)`` with the state the step was taken from."""
+    base = env.unwrapped
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    for _ in range(steps):
+        x, o, k = base.state
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
+        sh = info["shield"]
+        mu, M = env.controller.plan
+        assert np.allclose(mu[:1], sh["applied"]) and np.allclose(info["u"], sh["applied"])
+        assert info["cost"] == 0.0 and not sh["fallback"]
+        c, K = disturbance_to_state(scenario, np.asarray(mu, float), np.asarray(M, float))
+        assert float(np.max(worst_case_rows(scenario, scenario.terminal.X_f, c, K, x, o, k))) <= tol
+        yield x, o, k, info

@@ -20,7 +20,9 @@ from gymnasium.utils.env_checker import check_env
 from independent import (
     assumption_numbers,
     assumptions_hold,
+    checked_shield_steps,
     disturbance_to_state,
+    feasible_with_inputs,
     hull_radius,
     lifted_admissible_set,
     worst_case_rows,
@@ -95,22 +97,7 @@ def test_the_sets_hold_the_merge_window_the_band_and_the_room_behind(cut_in):
 
 
 def _feasible_with(scenario, merge_inputs) -> bool:
-    A_eq, b_eq, A_ub, b_ub, n_o, m_o, N = lifted_admissible_set(scenario, 0, scenario.o0)
-    nz = A_eq.shape[1]
-    fix = np.zeros((N, nz))
-    for i in range(N):
-        fix[i, N * n_o + i * m_o + 3] = 1.0
-    res = linprog(
-        np.zeros(nz),
-        A_ub=A_ub,
-        b_ub=b_ub,
-        A_eq=np.vstack([A_eq, fix]),
-        b_eq=np.concatenate([b_eq, merge_inputs]),
-        bounds=(None, None),
-        method="highs",
-    )
-    assert res.status in (0, 2), res.message
-    return bool(res.status == 0)
+    return feasible_with_inputs(scenario, 0, scenario.o0, 3, merge_inputs)
 
 
 def test_the_sets_allow_exactly_a_merge_in_the_window_or_none(cut_in, rng):
@@ -274,17 +261,7 @@ def test_the_shield_keeps_the_gaps_to_the_merged_car(cut_in, mode, tmp_path_fact
     env = DFMPCShield(
         gym.make("dfmpc/CutIn-v0", driver="adversarial", episode_steps=7, event_steps={"cut_in": 3}), mode=mode
     )
-    base = env.unwrapped
-    rng = np.random.default_rng(4)
-    env.reset(seed=4)
-    for _ in range(7):
-        x, o, k = base.state
-        _, _, _, _, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
-        sh = info["shield"]
-        mu, M = env.controller.plan
-        assert np.allclose(mu[:1], sh["applied"]) and np.allclose(info["u"], sh["applied"])
-        assert info["cost"] == 0.0 and not sh["fallback"]
-        assert _worst(cut_in, mu, M, x, o, k) <= 1e-7
+    for _, _, _, info in checked_shield_steps(env, cut_in, 7, seed=4):
         if info["k"] >= 3:
             assert min(_merged_gaps(info["x"], info["o"])) >= -1e-6
 

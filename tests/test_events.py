@@ -18,7 +18,14 @@ from dfmpc.core.errors import ValidationError
 from dfmpc.core.polytope import Polytope
 from dfmpc.core.scenario import load_scenario
 from gymnasium.utils.env_checker import check_env
-from independent import assumption_numbers, assumptions_hold, hull_radius, lifted_admissible_set
+from independent import (
+    assumption_numbers,
+    assumptions_hold,
+    checked_shield_steps,
+    feasible_with_inputs,
+    hull_radius,
+    lifted_admissible_set,
+)
 from scipy.optimize import linprog
 
 LINE, STOP, M = 0.0, 30.0, 130.0  # the stop line, the automated car's stop past it, big M (30 + 100) [m]
@@ -63,22 +70,7 @@ def test_the_light_is_an_indicator_with_monotone_dynamics_and_a_stop_line_row(li
 
 def _feasible_with(scenario, k, o_k, event_inputs) -> bool:
     """Whether the lifted admissible set at (k, o_k) holds a point whose light inputs are ``event_inputs``."""
-    A_eq, b_eq, A_ub, b_ub, n_o, m_o, N = lifted_admissible_set(scenario, k, o_k)
-    nz = A_eq.shape[1]
-    fix = np.zeros((N, nz))
-    for i in range(N):
-        fix[i, N * n_o + i * m_o + 2] = 1.0
-    res = linprog(
-        np.zeros(nz),
-        A_ub=A_ub,
-        b_ub=b_ub,
-        A_eq=np.vstack([A_eq, fix]),
-        b_eq=np.concatenate([b_eq, event_inputs]),
-        bounds=(None, None),
-        method="highs",
-    )
-    assert res.status in (0, 2), res.message
-    return bool(res.status == 0)
+    return feasible_with_inputs(scenario, k, o_k, 2, event_inputs)
 
 
 def test_the_sets_allow_exactly_the_switching_steps_of_the_window_and_their_hull(light, rng):
@@ -236,17 +228,7 @@ def test_the_shield_keeps_the_light_with_every_applied_policy_certified(light, m
         gym.make("dfmpc/UncertainLight-v0", driver="adversarial", episode_steps=9, event_steps={"light": 5}),
         mode=mode,
     )
-    base = env.unwrapped
-    rng = np.random.default_rng(4)
-    env.reset(seed=4)
-    for _ in range(9):
-        x, o, k = base.state
-        _, _, _, _, info = env.step(rng.uniform(-1, 1, size=1).astype(np.float32))
-        sh = info["shield"]
-        mu, M = env.controller.plan
-        assert np.allclose(mu[:1], sh["applied"]) and np.allclose(info["u"], sh["applied"])
-        assert info["cost"] == 0.0 and not sh["fallback"]
-        assert _worst(light, mu, M, x, o, k) <= 1e-7
+    for _, o, _, info in checked_shield_steps(env, light, 9, seed=4):
         if info["x"][0] + STOP > LINE + 1e-9:
             assert o[4] == 1.0
 
