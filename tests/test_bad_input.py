@@ -234,3 +234,16 @@ def test_the_docs_table_lists_every_case():
     doc = (Path(__file__).parent.parent / "docs" / "bad-input.md").read_text()
     missing = [kind for kind, *_ in CASES if kind not in doc]
     assert not missing, missing
+
+
+def test_a_start_from_which_the_leader_cannot_reach_its_target_is_refused_naming_options_o():
+    """The leader 300 m behind the light at 8 m/s can drive at most 8 * 12 + 1 * 12^2 / 2 = 168 m in the
+    12 steps to the target region, which wants it 12 m past the light (by hand: -300 + 168 < 12): no
+    admissible trajectory exists, and the reset names ``options.o``.  The same cars 250 m further on
+    are accepted (-50 + 168 >= 12), from a range wide enough for both."""
+    env = gym.make("dfmpc/Platoon-v0", initial_position_noise=300.0)
+    with pytest.raises(ValidationError) as err:
+        env.reset(seed=0, options={"x": [-320.0, 8.0], "o": [-300.0, 8.0, -350.0, 8.0]})
+    assert err.value.field == "options.o" and "admissible trajectory" in str(err.value)
+    env.reset(seed=0, options={"x": [-70.0, 8.0], "o": [-50.0, 8.0, -100.0, 8.0]})
+    assert np.array_equal(env.unwrapped.state[1], [-50.0, 8.0, -100.0, 8.0])
