@@ -127,3 +127,6 @@
 "dfmpc.controllers.receding.xǁEpisodeStateǁrestore__mutmut_1": >-
   tests/test_safety_path.py::test_restore_goes_back_to_a_plan_and_the_same_proposal_gets_the_same_safe_answer,
   the filter put back to its earlier plan holds that plan, not none (f24ffbc)
+"dfmpc.envs.construction.x_check_viable__mutmut_4": >-
+  tests/test_bad_input.py::test_a_start_from_which_the_leader_cannot_reach_its_target_is_refused_naming_options_o,
+  a start 300 m behind the light from which no admissible trajectory exists (fda9671)
