@@ -68,9 +68,7 @@ class EventConfig:
     big_m: Optional[float] = None  # light: M of the stop-line rows [m]; null: 100 m past the farthest stop
     hold_back: Optional[float] = None  # light: humans behind stay this far behind the line [m]; null: 13
     vehicle: Optional[str] = None  # cut_in: the human of lane 1 that may merge
-    band: Optional[tuple[float, float]] = (
-        None  # cut_in: [near, far] behind the leader it merges behind [m]; null: [min_gap, 14]
-    )
+    band: Optional[tuple[float, float]] = None  # cut_in: [near, far] behind its leader [m]; null: [min_gap, 14]
 
 
 @dataclass(frozen=True)
@@ -188,7 +186,7 @@ def combine_windows(human: list[TimeWindow], events: tuple[Event, ...], n_h: int
     return windows
 
 
-def event_inputs(events: tuple[Event, ...], steps: int, switches: "list[int | None]") -> np.ndarray:
+def event_inputs(events: tuple[Event, ...], steps: int, switches: list[int | None]) -> np.ndarray:
     """The events' inputs over ``steps`` steps for their switching steps, shape ``(steps, len(events))``."""
     cols = [e.inputs(steps, s) for e, s in zip(events, switches)]
     return np.stack(cols, axis=1) if cols else np.zeros((steps, 0))
