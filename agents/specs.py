@@ -294,7 +294,10 @@ class LearnedController(_ActionController):
     def __init__(self, agent: Any, env: Any, wrapped: Any = None) -> None:
         super().__init__(env)
         self.agent = agent
-        residual = (agent.meta or {}).get("residual")
+        meta = agent.meta or {}
+        residual = meta.get("residual")
+        #: the agent saw ``u_(k-1)`` after ``k`` (it trained with the env option ``observe_input``)
+        self.observe_input = bool(((meta.get("env") or {}).get("options") or {}).get("observe_input"))
         self.residual: Any = None
         if residual:
             from .residual import BaseInput
@@ -310,6 +313,8 @@ class LearnedController(_ActionController):
 
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
         obs = self.env.observation_of(x, o, k)
+        if self.observe_input and not self.env.config.observe_input:  # the loop's last applied input
+            obs = np.concatenate([obs, np.asarray(self.env._u_prev, np.float32)])
         if self.residual is None:
             return self._step(self.agent.predict(obs, deterministic=True)[0], k)
         base, scale = self.residual

@@ -289,15 +289,19 @@ PLATOON_SCALE = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)
 def observation_scale(env_cfg: EnvSection, residual: ResidualSection | None) -> tuple[float, ...]:
     """The scaling of the policy's observation (one more entry, 1, for a residual's base input).  The
     default (the platoon's) is extended to a lane of any size: 100 m for every position, 10 m/s for
-    every speed, 30 steps for ``k``."""
-    scale = tuple(float(s) for s in env_cfg.observation_scale)
-    if scale == PLATOON_SCALE:
-        from ..core.scenario import load_scenario
+    every speed, 1 for an event's indicator, 30 steps for ``k``; with the env option ``observe_input``, a scale that ends at ``k``
+    is extended by ``U``'s largest magnitude for ``u_(k-1)``."""
+    from ..core.scenario import load_scenario
 
-        sc = load_scenario(env_cfg.scenario)
-        pairs = (sc.n_x + sc.n_o) // 2
-        if sc.lane is not None and 2 * pairs + 1 != len(scale):
-            scale = (100.0, 10.0) * pairs + (30.0,)
+    scale = tuple(float(s) for s in env_cfg.observation_scale)
+    sc = load_scenario(env_cfg.scenario)
+    pairs = (sc.n_x + sc.without_events.n_o) // 2
+    events = sc.n_o - sc.without_events.n_o
+    if scale == PLATOON_SCALE and sc.lane is not None and 2 * pairs + events + 1 != len(scale):
+        scale = (100.0, 10.0) * pairs + (1.0,) * events + (30.0,)
+    if env_cfg.options.get("observe_input") and len(scale) == sc.n_x + sc.n_o + 1:
+        lo, hi = sc.U.bounding_box()  # u_(k-1), by U's largest magnitude
+        scale = (*scale, *(float(v) for v in np.maximum(np.abs(lo), np.abs(hi))))
     return (*scale, *((1.0,) if residual is not None else ()))
 
 

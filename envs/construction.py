@@ -43,6 +43,10 @@ class PlatoonEnvConfig:
     #: The reward: a named one (``"stage-cost"``, the MPC's stage cost; ``"comfort"``, ``"crossing"``,
     #: ``"energy"``) or a mapping ``{term: weight}`` (:mod:`dfmpc.envs.rewards`).
     reward: Any = "stage-cost"
+    #: Append the last applied input ``u_(k-1)`` [m/s^2] (0 at reset) to the observation, after ``k``:
+    #: a reward with a ``jerk`` term (``comfort``, ``crossing``) depends on it, and without it the
+    #: observation is not Markov for that reward.
+    observe_input: bool = False
     #: Reward term ``stage_cost = -stage_cost_scale * l(x_k, u_k)`` of the named rewards [1 / cost unit].
     stage_cost_scale: float = 1e-3
     #: Reward term ``violation = -violation_weight * constraint_violation`` [1 / m].
@@ -233,7 +237,19 @@ def observation_bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
     low[-1], high[-1] = 0.0, float(env.episode_steps)
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         raise ValidationError("observation_space", "finite bounds", (low, high))
+    if env.config.observe_input:  # u_(k-1) in U's box, and 0 (at reset)
+        low = np.concatenate([low, np.minimum(env._u_low, 0.0)])
+        high = np.concatenate([high, np.maximum(env._u_high, 0.0)])
     return low.astype(np.float32), high.astype(np.float32)
+
+
+def observation_vector(env: Any, x: Any, o: Any, k: int, u_prev: Any = None) -> np.ndarray:
+    """The raw observation ``(x, o, k)``, and ``u_(k-1)`` with ``observe_input`` (``u_prev``; ``None``:
+    the env's last applied input)."""
+    parts = [np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), [float(k)]]
+    if env.config.observe_input:
+        parts.append(np.asarray(env._u_prev if u_prev is None else u_prev, float).reshape(-1))
+    return np.concatenate(parts)
 
 
 def episode_start(env: Any, rng: np.random.Generator, options: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:

@@ -44,6 +44,7 @@ from .construction import (
     make_config,
     make_scenario,
     observation_bounds,
+    observation_vector,
     require_vehicles,
     set_boxes,
     warn_short_time_limit,
@@ -338,16 +339,15 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
     def _margins(self) -> np.ndarray:
         return self._g - self._F @ self._x - self._G @ self._o
 
-    def observation_of(self, x: Any, o: Any, k: int) -> np.ndarray:
-        """The observation of the state ``(x, o, k)``: float32, clipped into ``observation_space``
-        (what :meth:`step` returns in that state)."""
-        raw = np.concatenate([np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), [float(k)]])
-        return np.clip(raw, self._obs_low, self._obs_high).astype(np.float32)
+    def observation_of(self, x: Any, o: Any, k: int, u_prev: Any = None) -> np.ndarray:
+        """The observation of the state ``(x, o, k)`` (and ``u_prev`` with ``observe_input``; ``None``:
+        the last applied input): float32, clipped into ``observation_space`` (what :meth:`step` returns)."""
+        return np.clip(observation_vector(self, x, o, k, u_prev), self._obs_low, self._obs_high).astype(np.float32)
 
     def _observation(self) -> np.ndarray:
         """``(x, o, k)`` in float32, clipped into ``observation_space`` (its bounds are reachable only
         while the humans keep the standing assumption); ``_clipped`` is how far it had to move."""
-        raw = np.concatenate([self._x, self._o, [float(self._k)]])
+        raw = observation_vector(self, self._x, self._o, self._k)
         obs = self.observation_of(self._x, self._o, self._k)
         self._clipped = float(np.max(np.abs(obs.astype(float) - raw)) if np.any(obs != raw.astype(np.float32)) else 0.0)
         return obs

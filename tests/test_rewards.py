@@ -207,3 +207,36 @@ def test_an_experiment_trains_and_evaluates_under_its_reward(tmp_path):
     with pytest.raises((ValidationError, ConfigError)) as excinfo:
         load_experiment(tmp_path / "b.yaml")
     assert excinfo.value.field == "reward" and "crossing" in str(excinfo.value)
+
+
+def test_observe_input_appends_the_last_applied_input_and_keeps_the_api():
+    """With ``observe_input`` the observation ends with ``u_(k-1)`` [m/s^2] (0 at reset): the jerk
+    term is then a function of the observation and the action (checked by recomputing it)."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("dfmpc/UncertainLight-v0", reward="crossing", observe_input=True)
+    check_env(env.unwrapped, skip_render_check=True)
+    plain = gym.make("dfmpc/UncertainLight-v0", reward="crossing")
+    obs, _ = env.reset(seed=3)
+    base, _ = plain.reset(seed=3)
+    assert obs.shape == (base.shape[0] + 1,) and obs[-1] == 0.0
+    np.testing.assert_array_equal(obs[:-1], base)
+    lo, hi = env.observation_space.low[-1], env.observation_space.high[-1]
+    assert (lo, hi) == (-6.0, 4.0)  # the light's U = [-6, 4] m/s^2
+    for action in (0.5, -1.0, 0.25):
+        prev = float(obs[-1])
+        obs, _, _, _, info = env.step(np.array([action], np.float32))
+        u = -6.0 + (action + 1.0) * 5.0  # U's affine map of the normalized action
+        assert obs[-1] == pytest.approx(u)
+        assert info["reward_terms"]["jerk"] == pytest.approx(-0.05 * (u - prev) ** 2)
+    assert env.unwrapped.observation_of(env.unwrapped.state[0], env.unwrapped.state[1], 3, [1.5])[-1] == 1.5
+
+
+def test_the_training_scale_of_events_and_of_the_observed_input():
+    """Event indicators are in [0, 1] and are scaled by 1 (not as positions); ``u_(k-1)`` by U's
+    largest magnitude."""
+    from dfmpc.agents.train import EnvSection, observation_scale
+
+    light = observation_scale(EnvSection(scenario="light", options={"observe_input": True}), None)
+    assert light == (100.0, 10.0) * 3 + (1.0, 1.0, 30.0, 6.0)
+    assert observation_scale(EnvSection(scenario="paper"), None) == (100.0, 10.0) * 3 + (30.0,)

@@ -1,0 +1,41 @@
+# The light-crossing task (docs/tasks.md): the uncertain light (dfmpc/UncertainLight-v0) under the
+# reward "crossing" (-1 s per step before the stop line, 0.05 x squared jerk), PPO and SAC behind
+# the certified shield and the residual SAC on the shield's shifted candidate, 3 seeds x 100k steps.
+# The agents see u_(k-1) (observe_input: the jerk term depends on it).  The final agents are
+# evaluated on held-out episodes behind the exact shield and without one, next to the DFMPC with its
+# own weights, the DFMPC tuned for the task (R x 10, the best of R x 1, 3, 10 on training episodes,
+# benchmarks/task_baselines.py) and the clairvoyant that plans each episode for the task's reward
+# (planned drivers only).  Run it with --jobs 2 --resume (2 jobs on 2 cores, 2k-step probe: PPO
+# 104 steps/s, SAC 57, the residual SAC 54).
+name: task-light-crossing
+scenario: light
+reward: crossing
+timesteps: 100000
+curve_every: 5000
+checkpoint_every: 5000
+seeds: [0, 1, 2]
+drivers: [uniform]
+variants:               # trained in this order
+  # the action corrects the shield's shifted candidate (the DFMPC's input as the base would cost one
+  # DFMPC solve per training step: 245 ms mean on this scenario)
+  sac-residual:
+    algo: sac
+    shield: {enabled: true, beta: 1.0, learner_action: proposed}
+    residual: {base: candidate, scale: 2.0}
+    env: {options: {observe_input: true, randomize_initial_state: true}}
+  ppo-shield:
+    algo: ppo
+    shield: {enabled: true, beta: 1.0, learner_action: proposed}
+    env: {options: {observe_input: true, randomize_initial_state: true}}
+  sac-shield:
+    algo: sac
+    shield: {enabled: true, beta: 1.0, learner_action: proposed}
+    env: {options: {observe_input: true, randomize_initial_state: true}}
+evaluation:
+  episodes: 30
+  drivers: [uniform, adversarial]
+  seed: 1000
+  shield: [false, true]
+  shield_mode: exact
+  references: [dfmpc, "dfmpc:plan.cost.R=[[10.0]]", task-clairvoyant]
+  random_start: true
