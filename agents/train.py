@@ -289,8 +289,9 @@ PLATOON_SCALE = (100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0)
 def observation_scale(env_cfg: EnvSection, residual: ResidualSection | None) -> tuple[float, ...]:
     """The scaling of the policy's observation (one more entry, 1, for a residual's base input).  The
     default (the platoon's) is extended to a lane of any size: 100 m for every position, 10 m/s for
-    every speed, 1 for an event's indicator, 30 steps for ``k``; with the env option ``observe_input``, a scale that ends at ``k``
-    is extended by ``U``'s largest magnitude for ``u_(k-1)``."""
+    every speed, 1 for an event's indicator, 30 steps for ``k``; with the env option
+    ``observe_input``, a scale that ends at ``k`` is extended by ``U``'s largest magnitude for
+    ``u_(k-1)``."""
     from ..core.scenario import load_scenario
 
     scale = tuple(float(s) for s in env_cfg.observation_scale)

@@ -217,14 +217,24 @@ class DFMPC:
         proposal: Any = None,
         warm: WarmStart = COLD,
         fixed_u0: Any = None,
+        previous_input: Any = None,
     ) -> Solution:
         """Solve the OCP at ``(x(k), o(k), k)``.  Failures are statuses, never exceptions.
 
         ``warm`` holds what the step's candidate check found (:class:`~dfmpc.ocp.warmstart.WarmStart`);
         it changes the work done, never the result.  With a certified anchor and its margins, the
-        unconstrained optimum is tried first (see :func:`unconstrained_optimum`).
+        unconstrained optimum is tried first (see :func:`unconstrained_optimum`).  ``previous_input``
+        is ``u_(k-1)`` of a cost with an input-rate term (``cost.R_rate``; ``None``: 0, as at an
+        episode's start); without one it changes nothing.
         """
         x, o, k = validate_measurement(self.scenario, x, o, k)
+        if self.structure.rate is not None:
+            u_prev = np.zeros(self.scenario.m) if previous_input is None else np.asarray(previous_input, float)
+            if u_prev.shape != (self.scenario.m,) or not np.all(np.isfinite(u_prev)):
+                raise ValidationError("previous_input", f"a finite vector of {self.scenario.m} inputs", previous_input)
+            self.structure.previous_input = u_prev
+            if self._reference is not None:
+                self._reference.structure.previous_input = u_prev
         t0 = time.perf_counter()
         if self.faults():
             return self._failure("injected_fault", k, t0)
@@ -559,7 +569,7 @@ class DFMPCController(RecedingHorizon):
         return hit.solutions[0]
 
     def _solve(self, a: np.ndarray | None, step: CandidateStep, ctx: StepContext) -> Solution:
-        return self.dfmpc.solve(ctx.x, ctx.o, ctx.k, warm=step.warm)
+        return self.dfmpc.solve(ctx.x, ctx.o, ctx.k, warm=step.warm, previous_input=self.last_input)
 
     def _caches(self) -> dict[str, Any]:
         return {"first_steps": self._cache.items()}

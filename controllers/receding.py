@@ -146,6 +146,8 @@ class EpisodeState:
     def _begin_episode(self) -> None:
         """The first :meth:`act` of an episode: a replayable controller starts from the :meth:`prior`."""
         self._started = True
+        #: the input this controller applied at the previous step (0 at an episode's start)
+        self.last_input = np.zeros(self.scenario.m)
         if self.replayable:
             prior = self.prior()
             self.dfmpc.forget()
@@ -269,6 +271,7 @@ class RecedingHorizon(EpisodeState):
         self._started = False
         self.dfmpc = dfmpc
         self.scenario = dfmpc.scenario
+        self.last_input = np.zeros(dfmpc.scenario.m)
         self.structure = dfmpc.structure
         self.check_candidate = bool(check_candidate)
         self.first_step_retries = first_step_retries
@@ -313,6 +316,7 @@ class RecedingHorizon(EpisodeState):
         self.last_step = (ctx.key, step)
         self.last_method = str(sol.info.get("method", sol.status)) if sol.feasible else sol.status
         u, fallback, kind = self._apply(sol, step, ctx)
+        self.last_input = np.asarray(u, float).reshape(-1).copy()
         return StepResult(
             u=u,
             fallback=fallback,

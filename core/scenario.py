@@ -125,10 +125,13 @@ class LinearConfig:
 
 @dataclass(frozen=True)
 class CostConfig:
-    """Stage cost l(x, u) = x'Qx + u'Ru."""
+    """Stage cost l(x, u) = x'Qx + u'Ru, and an optional input-rate term ``(u_i - u_(i-1))' R_rate
+    (u_i - u_(i-1))`` of the planned inputs (``u_(-1)``: the input applied before the solve)."""
 
     Q: tuple[tuple[float, ...], ...] = ((1.0, 0.0), (0.0, 1.0))
     R: tuple[tuple[float, ...], ...] = ((1.0,),)
+    #: the rate term's weight (``None``: no rate term, the paper's cost)
+    R_rate: Optional[tuple[tuple[float, ...], ...]] = None
 
 
 @dataclass(frozen=True)
@@ -232,6 +235,14 @@ class Scenario:
         if self.lane is not None:
             return self.lane.row_names
         return tuple(f"row_{i}" for i in range(self.n_rows))
+
+    @cached_property
+    def R_rate(self) -> np.ndarray:
+        """The input-rate weight of the planned inputs (``cost.R_rate``; zeros without one)."""
+        m = self.B.shape[1]
+        Rr = rate_matrix(_per_vehicle_cost(self.config, self.A.shape[0], m), m)
+        Rr.setflags(write=False)
+        return Rr
 
     @property
     def events(self) -> tuple[Event, ...]:
@@ -456,7 +467,11 @@ def _per_vehicle_cost(config: ScenarioConfig, n: int, m: int) -> CostConfig:
         Q = np.kron(np.eye(m), Q)
     if R.shape == (1, 1):
         R = np.kron(np.eye(m), R)
-    return CostConfig(Q=tuple(map(tuple, Q.tolist())), R=tuple(map(tuple, R.tolist())))
+    rate = None
+    if cost.R_rate is not None:
+        Rr = np.asarray(cost.R_rate, float)
+        rate = tuple(map(tuple, (np.kron(np.eye(m), Rr) if Rr.shape == (1, 1) else Rr).tolist()))
+    return CostConfig(Q=tuple(map(tuple, Q.tolist())), R=tuple(map(tuple, R.tolist())), R_rate=rate)
 
 
 def _per_vehicle_box(config: ScenarioConfig, n: int) -> BoxConfig:
@@ -509,7 +524,18 @@ def _checked_cost(cost: CostConfig, n: int, m: int) -> tuple[np.ndarray, np.ndar
         raise ValidationError("cost.Q", "a symmetric positive semidefinite matrix", Q)
     if not np.allclose(R, R.T) or np.min(np.linalg.eigvalsh(0.5 * (R + R.T))) <= 0:
         raise ValidationError("cost.R", "a symmetric positive definite matrix", R)
+    rate_matrix(cost, m)
     return Q, R
+
+
+def rate_matrix(cost: CostConfig, m: int) -> np.ndarray:
+    """The input-rate weight ``R_rate`` (m x m, symmetric positive semidefinite; zeros without one)."""
+    if cost.R_rate is None:
+        return np.zeros((m, m))
+    Rr = as_matrix(cost.R_rate, "cost.R_rate", (m, m))
+    if not np.allclose(Rr, Rr.T) or np.min(np.linalg.eigvalsh(0.5 * (Rr + Rr.T))) < -1e-12:
+        raise ValidationError("cost.R_rate", "a symmetric positive semidefinite matrix", Rr)
+    return Rr
 
 
 def _terminal_box(box: BoxConfig, n: int) -> Polytope:

@@ -127,6 +127,8 @@ class DualizedOCP:
         self.P = cp.Parameter((nW, nw), name="P")
         self.q = cp.Parameter(nW, name="q")
         self.w_hat = cp.Parameter(nw, name="w_hat")
+        #: ``u_(-1)`` of the rate term (the structure's ``previous_input`` at :meth:`bind`)
+        self.u_prev = cp.Parameter(st.m, name="u_prev", value=np.zeros(st.m))
 
     def _state_policy(self, feedback: bool) -> tuple[Any, Any]:
         """``u = c + K o`` with ``K`` block lower triangular (eq. inputParam), as ``(mu, M)`` of
@@ -178,7 +180,15 @@ class DualizedOCP:
         x_hat = st.Abar @ self.x + st.Bbar @ u_hat
         Lq = np.linalg.cholesky(st.Qbar + 1e-12 * np.eye(st.Qbar.shape[0])).T
         Lr = np.linalg.cholesky(st.Rbar).T
-        return cp.sum_squares(Lq @ x_hat) + cp.sum_squares(Lr @ u_hat)
+        cost = cp.sum_squares(Lq @ x_hat) + cp.sum_squares(Lr @ u_hat)
+        if st.rate is not None:  # |D u_hat - (u_(-1), 0, ...)|^2 with R_rate's square root
+            D, Rr_bar = st.rate
+            values, vectors = np.linalg.eigh(Rr_bar)
+            Lrr = (vectors * np.sqrt(np.clip(values, 0.0, None))).T
+            first = np.zeros((D.shape[0], st.m))
+            first[: st.m] = np.eye(st.m)
+            cost = cost + cp.sum_squares(Lrr @ (D @ u_hat - first @ self.u_prev))
+        return cost
 
     @staticmethod
     def _embed(mask: np.ndarray, entries: Any) -> Any:
@@ -199,6 +209,7 @@ class DualizedOCP:
         self.P.value = P
         self.q.value = q
         self.w_hat.value = np.asarray(w_hat, float)
+        self.u_prev.value = np.asarray(self.structure.previous_input, float)
         return W
 
     def solve(

@@ -182,6 +182,17 @@ class OCPStructure:
         self.Qbar = Qbar
         self.Rbar = np.kron(np.eye(N), self.scenario.R)
         self.Hu = self.Bbar.T @ Qbar @ self.Bbar + self.Rbar  # J = u'Hu u + 2 u' Bbar'Q Abar x + ...
+        #: the input applied before this solve, ``u_(-1)`` of the rate term (set by the controller)
+        self.previous_input = np.zeros(self.m)
+        #: ``(D, Rr_bar)`` of the rate term ``|D u - (u_(-1), 0, ...)|^2_Rr_bar`` (``None``: no rate term)
+        self.rate: tuple[np.ndarray, np.ndarray] | None = None
+        Rr = self.scenario.R_rate
+        if np.any(Rr):
+            m = self.m
+            D = np.eye(N * m) - np.kron(np.eye(N, k=-1), np.eye(m))  # (D u)_i = u_i - u_(i-1), u_(-1) apart
+            Rr_bar = np.kron(np.eye(N), Rr)
+            self.rate = (D, Rr_bar)
+            self.Hu = self.Hu + D.T @ Rr_bar @ D
 
     # ------------------------------------------------------------------ row data
     def d(self, x: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -236,12 +247,19 @@ class OCPStructure:
         return U
 
     def cost(self, x: np.ndarray, w_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(H, f, c)`` with ``J(theta) = theta' H theta + 2 f' theta + c`` (eq. nomCost)."""
+        """``(H, f, c)`` with ``J(theta) = theta' H theta + 2 f' theta + c`` (eq. nomCost, and the rate
+        term from :attr:`previous_input` when the scenario's cost has ``R_rate``)."""
         U = self.input_map(w_hat)
         ax = self.Abar @ x
         fu = self.Bbar.T @ self.Qbar @ ax
         H = U.T @ self.Hu @ U
-        return 0.5 * (H + H.T), U.T @ fu, float(ax @ self.Qbar @ ax)
+        c = float(ax @ self.Qbar @ ax)
+        if self.rate is not None:
+            D, Rr_bar = self.rate
+            u_prev = np.asarray(self.previous_input, float)
+            fu = fu - D.T @ (Rr_bar[:, : self.m] @ u_prev)
+            c += float(u_prev @ self.scenario.R_rate @ u_prev)
+        return 0.5 * (H + H.T), U.T @ fu, c
 
     @staticmethod
     def cost_value(theta: np.ndarray, H: np.ndarray, f: np.ndarray, c: float) -> float:
