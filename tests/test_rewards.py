@@ -240,3 +240,34 @@ def test_the_training_scale_of_events_and_of_the_observed_input():
     light = observation_scale(EnvSection(scenario="light", options={"observe_input": True}), None)
     assert light == (100.0, 10.0) * 3 + (1.0, 1.0, 30.0, 6.0)
     assert observation_scale(EnvSection(scenario="paper"), None) == (100.0, 10.0) * 3 + (30.0,)
+
+
+def test_an_agent_that_saw_the_previous_input_gets_it_back_in_evaluation(tmp_path):
+    """A saved agent trained with ``observe_input`` (its ``dfmpc.json`` says so) is evaluated on an env
+    built without it: :class:`LearnedController` appends the loop's last applied input, so the policy
+    sees what it saw in training (checked against the policy on the env that observes it)."""
+    from dfmpc.agents.saved import load_agent, save_agent
+    from dfmpc.agents.specs import LearnedController
+    from stable_baselines3 import PPO
+
+    seen = gym.make("dfmpc/Platoon-v0", reward="comfort", observe_input=True)
+    model = PPO("MlpPolicy", seen, n_steps=32, batch_size=32, seed=0)
+    scale = [100.0, 10.0, 100.0, 10.0, 100.0, 10.0, 30.0, 6.0]
+    save_agent(
+        model,
+        tmp_path / "model.zip",
+        {"algo": "ppo", "observation_scale": scale, "env": {"options": {"observe_input": True}}},
+    )
+    agent = load_agent(tmp_path / "model.zip")
+    plain = gym.make("dfmpc/Platoon-v0", reward="comfort")
+    ctrl = LearnedController(agent, plain.unwrapped)
+    plain.reset(seed=4)
+    obs, _ = seen.reset(seed=4)
+    for _ in range(4):
+        x, o, k = plain.unwrapped.state
+        res = ctrl.act(x, o, k)
+        expected = agent.predict(obs, deterministic=True)[0]
+        np.testing.assert_allclose(res.info["action"], expected)
+        plain.step(res.info["action"])
+        obs, *_ = seen.step(res.info["action"])
+        assert obs[-1] == pytest.approx(float(plain.unwrapped._u_prev[0]))
