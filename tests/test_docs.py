@@ -100,14 +100,15 @@ def test_the_shield_tables_are_generated_from_the_committed_comparison():
     assert f"`{run['commit']}`" in text and "ppo-shield-beta (seed 0)" in text and "sac-residual (seed 0)" in text
 
 
-def test_the_readmes_rl_table_is_generated_from_the_committed_experiment():
-    """README's rl block is what benchmarks/experiment_table.py makes of the committed 100k grids
-    (each experiment.json names its commit)."""
+def test_the_rl_table_is_generated_from_the_committed_experiment():
+    """docs/experiments/README.md's rl block is what benchmarks/experiment_table.py makes of the
+    committed 100k grids (each experiment.json names its commit)."""
     import json
 
     module = _benchmark("experiment_table")
     folders = [ROOT / "docs" / "experiments" / name for name in RL_TABLE]
-    block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", (ROOT / "README.md").read_text(), re.S)
+    text = (ROOT / "docs" / "experiments" / "README.md").read_text()
+    block = re.search(r"<!-- rl:begin -->\n(.*?)\n<!-- rl:end -->", text, re.S)
     assert block is not None and block.group(1) == module.table(folders, "uniform", gain=False)
     for folder in folders:
         info = json.loads((folder / "experiment.json").read_text())

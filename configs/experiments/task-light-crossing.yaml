@@ -2,7 +2,7 @@
 # reward "crossing" (-1 s per step before the stop line, 0.05 x squared jerk), PPO and SAC behind
 # the certified shield and the residual SAC on the shield's shifted candidate, 3 seeds x 100k steps.
 # The agents see u_(k-1) (observe_input: the jerk term depends on it).  The final agents are
-# evaluated on held-out episodes behind the exact shield and without one, next to the DFMPC with its
+# evaluated on held-out episodes behind the certified shield and without one, next to the DFMPC with its
 # own weights, the DFMPC tuned for the task (R x 10, the best of R x 1, 3, 10 on training episodes,
 # benchmarks/task_baselines.py) and the clairvoyant that plans each episode for the task's reward
 # (planned drivers only).  Run it with --jobs 2 --resume (2 jobs on 2 cores, 2k-step probe: PPO
@@ -36,6 +36,8 @@ evaluation:
   drivers: [uniform, adversarial]
   seed: 1000
   shield: [false, true]
-  shield_mode: exact
+  # the training's mode: the exact mode's projection costs 0.1-12 s a step on this scenario (PIQP
+  # masters of 0.3 s, a rehearsal of 9 s per environment; full-throttle proposals, 2 busy cores)
+  shield_mode: certified
   references: [dfmpc, "dfmpc:plan.cost.R=[[10.0]]", task-clairvoyant]
   random_start: true
