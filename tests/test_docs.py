@@ -241,3 +241,22 @@ def test_the_lane_soak_table_is_generated_from_the_committed_soaks():
     )
     assert block is not None and block.group(1) == text
     assert "| `lane-5` | random + shield (exact) | adversarial | 200 |" in text
+
+
+#: The task experiments whose table the README shows (docs/tasks.md).
+TASK_TABLE = ("task-light-crossing",)
+
+
+def test_the_readmes_task_table_is_generated_from_the_committed_task_experiments():
+    """README's tasks block is what benchmarks/task_table.py makes of the committed task folders
+    (each experiment.json names its commit; every variant has a row)."""
+    import json
+
+    module = _benchmark("task_table")
+    folders = [ROOT / "docs" / "experiments" / name for name in TASK_TABLE]
+    block = re.search(r"<!-- tasks:begin -->\n(.*?)\n<!-- tasks:end -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None and block.group(1) == module.table(folders, "uniform")
+    for folder in folders:
+        info = json.loads((folder / "experiment.json").read_text())
+        assert f"`{info['config']['name']}` at `{info['commit']}`" in block.group(1)
+        assert all(f" {v} (" in block.group(1) for v in info["config"]["variants"])

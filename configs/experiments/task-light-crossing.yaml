@@ -4,9 +4,9 @@
 # on its own actions, 57 steps/s here, is left to a longer run).
 # The agents see u_(k-1) (observe_input: the jerk term depends on it).  The final agents are
 # evaluated on held-out episodes behind the certified shield and without one, next to the DFMPC with its
-# own weights, the DFMPC tuned for the task (R x 10, the best of R x 1, 3, 10 on training episodes,
-# benchmarks/task_baselines.py) and the clairvoyant that plans each episode for the task's reward
-# (planned drivers only).  Run it with --jobs 2 --resume (2 jobs on 2 cores, 2k-step probe: PPO
+# own weights, the DFMPC tuned for the task (R x 10 and an input-rate weight of 100: the best of
+# R x 1, 10, 100 and R_rate 0, 10, 100 on 6 training episodes, benchmarks/task_baselines.py) and the
+# clairvoyant that plans each episode for the task's reward (planned drivers only).  Run it with --jobs 2 --resume (2 jobs on 2 cores, 2k-step probe: PPO
 # 104 steps/s, SAC 57, the residual SAC 54; the full runs, 3 to 4 at a time: the residual 42).
 name: task-light-crossing
 scenario: light
@@ -36,5 +36,5 @@ evaluation:
   # the training's mode: the exact mode's projection costs 0.1-12 s a step on this scenario (PIQP
   # masters of 0.3 s, a rehearsal of 9 s per environment; full-throttle proposals, 2 busy cores)
   shield_mode: certified
-  references: [dfmpc, "dfmpc:plan.cost.R=[[10.0]]", task-clairvoyant]
+  references: [dfmpc, "dfmpc:plan.cost.R=[[10.0]]:plan.cost.R_rate=[[100.0]]", task-clairvoyant]
   random_start: true
