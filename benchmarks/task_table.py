@@ -103,12 +103,8 @@ def task_rows(folder: Path, driver: str) -> tuple[str, list[str]]:
     n = base.size
     rng = np.random.default_rng(SEED)
     task = f"`{cfg['name']}` (`{cfg['scenario']}`, `{cfg['reward']}`)"
-    head = (
-        f"{task}: best DFMPC `{best}` {base.mean():.2f}, clairvoyant {top.mean():.2f}"
-        f" (the DFMPC's own weights {mpcs['dfmpc'].mean():.2f})"
-        if "dfmpc" in mpcs
-        else f"{task}: best DFMPC `{best}` {base.mean():.2f}, clairvoyant {top.mean():.2f}"
-    )
+    own = f", own weights {mpcs['dfmpc'].mean():.2f}" if "dfmpc" in mpcs and best != "dfmpc" else ""
+    head = f"{task}: best DFMPC `{best}` {base.mean():.2f}{own}; clairvoyant {top.mean():.2f}"
     rows = []
     for variant in cfg["variants"]:
         on, off = agents.get((variant, True)), agents.get((variant, False))
@@ -141,14 +137,12 @@ def table(folders: list[Path], driver: str = "uniform") -> str:
         rows += r
     runs = "; ".join(f"`{i['config']['name']}` at `{i['commit']}`" for i in infos)
     lines = [
-        f"{runs}: {ev['episodes']} held-out episodes of `{driver}`"
-        f"{' from random starts' if ev.get('random_start') else ''}, behind the {ev.get('shield_mode', 'certified')} "
-        "shield (violations also without it); return: mean over seeds and episodes; against the best DFMPC "
-        "baseline and the share of its gap to the clairvoyant closed, 95 % two-way bootstrap intervals "
-        "(seeds and episodes).",
+        f"{runs}: {ev['episodes']} held-out `{driver}` episodes"
+        f"{', random starts' if ev.get('random_start') else ''}, {ev.get('shield_mode', 'certified')} shield; "
+        "mean over seeds and episodes, against the best DFMPC and the share of its gap to the clairvoyant "
+        "closed (95 % bootstrap over seeds and episodes).",
         "",
-        "| task | agent | return | - best DFMPC | gap closed | violations, no shield | violations, shield "
-        "| interventions |",
+        "| task | agent | return | - best DFMPC | gap closed | violations: no shield | shield | interventions |",
         "|---|---|---|---|---|---|---|---|",
         *rows,
         "",

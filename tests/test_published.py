@@ -34,7 +34,10 @@ GRIDS = {
     "shielded-rl-100k-beta5": None,
     "shielded-rl-residual-dfmpc": None,
     "shielded-rl-residual-dfmpc-offered": None,
+    "task-light-crossing": None,
 }
+#: a grid's scenario and reward, where they are not the paper's platoon and its stage cost
+TASKS = {"task-light-crossing": ("light", "crossing")}
 #: where the records name the agents: relative to their folder, ``evaluation/``
 RUNS = "../runs"
 CELLS = [  # (grid, agent, driver, episodes)
@@ -59,13 +62,15 @@ CELLS = [  # (grid, agent, driver, episodes)
         "uniform",
         (2,),
     ),  # 3 interventions
+    ("task-light-crossing", "ppo:ppo-shield/uniform/seed0/model.zip", "uniform", (0,)),
+    ("task-light-crossing", "sac:sac-residual/uniform/seed1/model.zip+shield", "uniform", (1,)),
 ]
 
 
 def _published(grid: str) -> dict[tuple[str, str, int], dict]:
     docs = EXPERIMENTS / grid
     run = json.loads((docs / "evaluation" / "run.json").read_text())
-    assert run["seed"] == SEED and run["random_start"] is True and run["scenario"] == "paper"
+    assert run["seed"] == SEED and run["random_start"] is True and run["scenario"] == TASKS.get(grid, ("paper",))[0]
     records = read_records(docs / "evaluation" / "episodes.jsonl.gz")
     return {(r["controller"], r["driver"], r["episode"]): r for r in records}
 
@@ -108,7 +113,8 @@ def test_committed_agents_reproduce_the_published_records(published, grid, agent
     name = f"{algo}:{RUNS}/{rel}"  # the record's own name, read from the records' folder as written
     here = resolve_controller(name, EXPERIMENTS / grid / "evaluation")
     assert here.text == name
-    runner = EpisodeRunner("paper", None, random_start=True)
+    scenario, reward = TASKS.get(grid, ("paper", None))
+    runner = EpisodeRunner(scenario, None, random_start=True, reward=reward)
     for e in episodes:
         new = runner.run(here, driver, e, episode_seed(SEED, driver, e))
         old = published[grid][(name, driver, e)]
@@ -116,5 +122,6 @@ def test_committed_agents_reproduce_the_published_records(published, grid, agent
         for key in COUNTS:
             assert new[key] == old[key], (agent, driver, e, key)
         assert new["stage_cost"] == pytest.approx(old["stage_cost"], rel=1e-7)
+        assert new["ret"] == pytest.approx(old["ret"], rel=1e-7, abs=1e-9)
         assert new["max_violation"] == pytest.approx(old["max_violation"], rel=1e-7, abs=1e-9)
         assert new["correction"] == pytest.approx(old["correction"], rel=1e-6, abs=1e-9)

@@ -66,7 +66,7 @@ def test_the_task_table_is_the_hand_computed_comparison(tmp_path):
     assert cells[4].startswith("40 % [")  # 4 of the gap of 10 to the clairvoyant
     assert cells[5] == f"{100 * 2 / 180:.1f} %"  # 2 violating steps of 6 x 30 without the shield
     assert cells[6] == "0.0 %" and cells[7] == f"{100 * 18 / 180:.1f} %"
-    assert "best DFMPC `dfmpc:plan.cost.R=[[10.0]]` -19.00, clairvoyant -9.00" in text
+    assert "best DFMPC `dfmpc:plan.cost.R=[[10.0]]` -19.00, own weights -22.00; clairvoyant -9.00" in text
     assert "`task-x` at `abc1234`" in text
 
 
