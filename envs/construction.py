@@ -246,7 +246,7 @@ def observation_bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
 def observation_vector(env: Any, x: Any, o: Any, k: int, u_prev: Any = None) -> np.ndarray:
     """The raw observation ``(x, o, k)``, and ``u_(k-1)`` with ``observe_input`` (``u_prev``; ``None``:
     the env's last applied input)."""
-    parts = [np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), [float(k)]]
+    parts: list[np.ndarray] = [np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), np.array([float(k)])]
     if env.config.observe_input:
         parts.append(np.asarray(env._u_prev if u_prev is None else u_prev, float).reshape(-1))
     return np.concatenate(parts)
