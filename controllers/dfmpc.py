@@ -229,12 +229,7 @@ class DFMPC:
         """
         x, o, k = validate_measurement(self.scenario, x, o, k)
         if self.structure.rate is not None:
-            u_prev = np.zeros(self.scenario.m) if previous_input is None else np.asarray(previous_input, float)
-            if u_prev.shape != (self.scenario.m,) or not np.all(np.isfinite(u_prev)):
-                raise ValidationError("previous_input", f"a finite vector of {self.scenario.m} inputs", previous_input)
-            self.structure.previous_input = u_prev
-            if self._reference is not None:
-                self._reference.structure.previous_input = u_prev
+            self._set_previous_input(previous_input)
         t0 = time.perf_counter()
         if self.faults():
             return self._failure("injected_fault", k, t0)
@@ -273,6 +268,15 @@ class DFMPC:
             # W_k), not for the paper's OCP: a status of its own
             return dataclasses.replace(sol, status="recovered", info={**sol.info, "recovery": recovery})
         return sol
+
+    def _set_previous_input(self, previous_input: Any) -> None:
+        """``u_(-1)`` of the rate term, for both formulations (``None``: 0)."""
+        u_prev = np.zeros(self.scenario.m) if previous_input is None else np.asarray(previous_input, float)
+        if u_prev.shape != (self.scenario.m,) or not np.all(np.isfinite(u_prev)):
+            raise ValidationError("previous_input", f"a finite vector of {self.scenario.m} inputs", previous_input)
+        self.structure.previous_input = u_prev
+        if self._reference is not None:
+            self._reference.structure.previous_input = u_prev
 
     def _failure(self, status: str, k: int, t0: float, **info: Any) -> Solution:
         return Solution.failure(status, self.scenario.m, time.perf_counter() - t0, k, self.policy, **info)
