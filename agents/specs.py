@@ -314,7 +314,7 @@ class LearnedController(_ActionController):
     def act(self, x: Any, o: Any, k: int, proposal: Any = None) -> StepResult:
         obs = self.env.observation_of(x, o, k)
         if self.observe_input and not self.env.config.observe_input:  # the loop's last applied input
-            obs = np.concatenate([obs, np.asarray(self.env._u_prev, np.float32)])
+            obs = np.concatenate([obs, np.asarray(self.env.last_input, np.float32)])
         if self.residual is None:
             return self._step(self.agent.predict(obs, deterministic=True)[0], k)
         base, scale = self.residual

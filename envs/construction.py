@@ -248,7 +248,7 @@ def observation_vector(env: Any, x: Any, o: Any, k: int, u_prev: Any = None) -> 
     the env's last applied input)."""
     parts: list[np.ndarray] = [np.asarray(x, float).reshape(-1), np.asarray(o, float).reshape(-1), np.array([float(k)])]
     if env.config.observe_input:
-        parts.append(np.asarray(env._u_prev if u_prev is None else u_prev, float).reshape(-1))
+        parts.append(np.asarray(env.last_input if u_prev is None else u_prev, float).reshape(-1))
     return np.concatenate(parts)
 
 

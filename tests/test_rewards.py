@@ -270,4 +270,4 @@ def test_an_agent_that_saw_the_previous_input_gets_it_back_in_evaluation(tmp_pat
         np.testing.assert_allclose(res.info["action"], expected)
         plain.step(res.info["action"])
         obs, *_ = seen.step(res.info["action"])
-        assert obs[-1] == pytest.approx(float(plain.unwrapped._u_prev[0]))
+        assert obs[-1] == pytest.approx(float(plain.unwrapped.last_input[0]))
