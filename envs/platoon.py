@@ -181,7 +181,6 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         #: the reward's terms on this scenario (``reward``: :mod:`dfmpc.envs.rewards`)
         self.reward = resolve_reward(c.reward, s, c.stage_cost_scale)
-        self._u_prev = np.zeros(self._m)
         self._started = False
         self._done = False
         #: the episode's safety tally (:class:`~dfmpc.envs.statistics.SafetyTally`): its steps here, and
@@ -256,7 +255,6 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         self._started, self._done = True, False
         self._reset_totals()
         margins = self._margins()
-        self._u_prev = np.zeros(self._m)
         zeros = {**self.reward.zeros(), **dict.fromkeys(SAFETY_TERMS, 0.0)}
         info = step_info(
             self, margins, np.zeros(self._m), np.zeros(self._m_o), np.zeros(self._m, np.float32), 0.0, zeros
@@ -277,6 +275,7 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         u = np.clip(self._u_mid + self._u_half * a_clipped, self._u_low, self._u_high)
 
         x, o, k = self._x, self._o, self._k
+        u_prev = self.last_input  # u_(k-1): 0 at the first step
         v = self.events.join(np.asarray(self.driver.act(k, o[: self._n_h], x, u), float), k)
         stage = float(x @ self._Q @ x + u @ self._R @ u)
         self._x = self._A @ x + self._B @ u
@@ -287,9 +286,8 @@ class PlatoonEnv(gym.Env[np.ndarray, np.ndarray]):
         margins = self._margins()
         violation = float(max(0.0, -float(np.min(margins))))
         cost = 1.0 if violation > 0.0 else 0.0
-        step = StepData(x, u, self._x, self._u_prev, o, self._o, k, self.scenario.dt, self.scenario)
+        step = StepData(x, u, self._x, u_prev, o, self._o, k, self.scenario.dt, self.scenario)
         terms = {**self.reward.terms(step), **safety_terms(self.config, violation, cost, clip_amount)}
-        self._u_prev = u
         reward = float(sum(terms.values()))
         v_out, o_out = assumption_distance(self.scenario, k, o, v, self._o)
         assumption = max(v_out, o_out)
